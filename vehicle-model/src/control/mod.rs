@@ -1,0 +1,1 @@
+//! OWNER: control helper. The paper's controllers as pure math.

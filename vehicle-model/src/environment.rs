@@ -1,0 +1,125 @@
+//! The world around the vehicle: gravity, the ISA atmosphere, the Earth's magnetic field at home, and wind.
+
+use nalgebra::Vector3;
+
+/// A point on the Earth.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GeoPoint {
+    /// Latitude, degrees north.
+    pub lat_deg: f64,
+    /// Longitude, degrees east.
+    pub lon_deg: f64,
+    /// Altitude above mean sea level, m.
+    pub alt_msl_m: f64,
+}
+
+impl GeoPoint {
+    /// PX4's default SITL home (Zurich): 47.397742 N, 8.545594 E, 488 m.
+    pub const PX4_DEFAULT_HOME: GeoPoint = GeoPoint {
+        lat_deg: 47.397742,
+        lon_deg: 8.545594,
+        alt_msl_m: 488.0,
+    };
+}
+
+/// Everything outside the airframe that the plant and the sensors depend on.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Environment {
+    /// Gravitational acceleration, m/s² (acts along +z NED).
+    pub gravity_m_s2: f64,
+    /// Home: the NED origin (floor at z = 0) on the Earth.
+    pub home: GeoPoint,
+    /// Earth's magnetic field at home in NED, gauss.
+    pub mag_field_ned_gauss: Vector3<f64>,
+    /// Wind.
+    pub wind: WindConfig,
+}
+
+/// Wind: a constant mean plus first-order (Gauss–Markov) gusts, per axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WindConfig {
+    /// Mean wind velocity in NED, m/s (the velocity of the air, not where it comes from).
+    pub mean_ned_m_s: Vector3<f64>,
+    /// Gust standard deviation per axis, m/s (0 = steady air).
+    pub gust_sigma_m_s: f64,
+    /// Gust correlation time, s.
+    pub gust_time_constant_s: f64,
+}
+
+impl WindConfig {
+    /// Still air.
+    pub const CALM: WindConfig = WindConfig {
+        mean_ned_m_s: Vector3::new(0.0, 0.0, 0.0),
+        gust_sigma_m_s: 0.0,
+        gust_time_constant_s: 2.0,
+    };
+}
+
+impl Default for Environment {
+    /// PX4's default home, standard gravity, the World Magnetic Model field at Zurich, still air.
+    fn default() -> Self {
+        Self {
+            gravity_m_s2: STANDARD_GRAVITY_M_S2,
+            home: GeoPoint::PX4_DEFAULT_HOME,
+            // WMM2020 at 47.40 N, 8.55 E: horizontal 0.216 G, declination +3.0°, inclination +63.3°.
+            mag_field_ned_gauss: Vector3::new(0.2156, 0.0113, 0.4294),
+            wind: WindConfig::CALM,
+        }
+    }
+}
+
+impl Environment {
+    /// Air density at a height above home, kg/m³ (ISA).
+    pub fn air_density_kg_m3(&self, height_above_home_m: f64) -> f64 {
+        isa_density_kg_m3(self.home.alt_msl_m + height_above_home_m)
+    }
+}
+
+/// Standard gravity, m/s².
+pub const STANDARD_GRAVITY_M_S2: f64 = 9.80665;
+
+const ISA_SEA_LEVEL_PRESSURE_PA: f64 = 101_325.0;
+const ISA_SEA_LEVEL_TEMPERATURE_K: f64 = 288.15;
+const ISA_LAPSE_RATE_K_PER_M: f64 = 0.0065;
+const AIR_GAS_CONSTANT_J_PER_KG_K: f64 = 287.052_87;
+/// Exponent g₀/(L·R) of the ISA troposphere's pressure law.
+const ISA_PRESSURE_EXPONENT: f64 =
+    STANDARD_GRAVITY_M_S2 / (ISA_LAPSE_RATE_K_PER_M * AIR_GAS_CONSTANT_J_PER_KG_K);
+
+/// ISA temperature at an altitude above mean sea level (troposphere), K.
+pub fn isa_temperature_k(alt_msl_m: f64) -> f64 {
+    ISA_SEA_LEVEL_TEMPERATURE_K - ISA_LAPSE_RATE_K_PER_M * alt_msl_m
+}
+
+/// ISA static pressure at an altitude above mean sea level (troposphere), Pa.
+pub fn isa_pressure_pa(alt_msl_m: f64) -> f64 {
+    ISA_SEA_LEVEL_PRESSURE_PA
+        * (isa_temperature_k(alt_msl_m) / ISA_SEA_LEVEL_TEMPERATURE_K).powf(ISA_PRESSURE_EXPONENT)
+}
+
+/// ISA air density at an altitude above mean sea level, kg/m³.
+pub fn isa_density_kg_m3(alt_msl_m: f64) -> f64 {
+    isa_pressure_pa(alt_msl_m) / (AIR_GAS_CONSTANT_J_PER_KG_K * isa_temperature_k(alt_msl_m))
+}
+
+/// Altitude above mean sea level that the ISA assigns to a static pressure, m (inverse of [`isa_pressure_pa`]).
+pub fn isa_altitude_m(pressure_pa: f64) -> f64 {
+    ISA_SEA_LEVEL_TEMPERATURE_K / ISA_LAPSE_RATE_K_PER_M
+        * (1.0 - (pressure_pa / ISA_SEA_LEVEL_PRESSURE_PA).powf(1.0 / ISA_PRESSURE_EXPONENT))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn isa_sea_level_and_round_trip() {
+        assert!((isa_pressure_pa(0.0) - 101_325.0).abs() < 1e-9);
+        assert!((isa_density_kg_m3(0.0) - 1.225).abs() < 1e-3);
+        // Tabulated ISA: 1000 m → 89 874.6 Pa.
+        assert!((isa_pressure_pa(1000.0) - 89_874.6).abs() < 1.0);
+        for alt in [-100.0, 0.0, 488.0, 3000.0] {
+            assert!((isa_altitude_m(isa_pressure_pa(alt)) - alt).abs() < 1e-6);
+        }
+    }
+}

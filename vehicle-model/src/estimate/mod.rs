@@ -1,0 +1,1 @@
+//! OWNER: control helper. The estimators the reference firmware runs, as pure math.

@@ -1,0 +1,1 @@
+//! OWNER: sensors helper. The moving ground target carrying the coloured mark.
