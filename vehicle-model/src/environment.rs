@@ -1,6 +1,9 @@
 //! The world around the vehicle: gravity, the ISA atmosphere, the Earth's magnetic field at home, and wind.
 
 use nalgebra::Vector3;
+use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
+use rand_pcg::Pcg64;
 
 /// A point on the Earth.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -75,6 +78,58 @@ impl Environment {
     }
 }
 
+/// The gust part of the wind: per axis a first-order Gauss–Markov process with standard deviation σ and
+/// correlation time τ, g[k+1] = φ·g[k] + σ·√(1 − φ²)·n[k], φ = e^(−Δt/τ), n standard normal. Exact
+/// discretisation: the variance stays σ² for any step. Seeded, so the same seed gives the same gusts.
+#[derive(Debug, Clone)]
+pub struct Gusts {
+    seed: u64,
+    rng: Pcg64,
+    gust_ned_m_s: Vector3<f64>,
+}
+
+impl Gusts {
+    /// Calm gusts (zero) with the random stream from `seed`.
+    pub fn new(seed: u64) -> Self {
+        Self {
+            seed,
+            rng: Pcg64::seed_from_u64(seed),
+            gust_ned_m_s: Vector3::zeros(),
+        }
+    }
+
+    /// Back to the state of [`Gusts::new`] with the same seed.
+    pub fn reset(&mut self) {
+        *self = Self::new(self.seed);
+    }
+
+    /// Current gust velocity (without the mean), NED, m/s.
+    pub fn gust_ned_m_s(&self) -> Vector3<f64> {
+        self.gust_ned_m_s
+    }
+
+    /// Advances the gusts by `dt_s` and returns the wind (mean + gust), NED, m/s. σ = 0 means steady air.
+    pub fn update(&mut self, wind: &WindConfig, dt_s: f64) -> Vector3<f64> {
+        let sigma = wind.gust_sigma_m_s;
+        if !(sigma.is_finite() && sigma > 0.0) {
+            self.gust_ned_m_s = Vector3::zeros();
+        } else {
+            let tau = wind.gust_time_constant_s;
+            let phi = if tau.is_finite() && tau > 0.0 {
+                (-dt_s / tau).exp()
+            } else {
+                0.0
+            };
+            let drive = sigma * (1.0 - phi * phi).sqrt();
+            for axis in 0..3 {
+                let n: f64 = StandardNormal.sample(&mut self.rng);
+                self.gust_ned_m_s[axis] = phi * self.gust_ned_m_s[axis] + drive * n;
+            }
+        }
+        wind.mean_ned_m_s + self.gust_ned_m_s
+    }
+}
+
 /// Standard gravity, m/s².
 pub const STANDARD_GRAVITY_M_S2: f64 = 9.80665;
 
@@ -121,5 +176,40 @@ mod tests {
         for alt in [-100.0, 0.0, 488.0, 3000.0] {
             assert!((isa_altitude_m(isa_pressure_pa(alt)) - alt).abs() < 1e-6);
         }
+    }
+
+    #[test]
+    fn gusts_are_seeded_and_have_the_configured_spread() {
+        let wind = WindConfig {
+            mean_ned_m_s: Vector3::new(2.0, -1.0, 0.0),
+            gust_sigma_m_s: 1.5,
+            gust_time_constant_s: 0.5,
+        };
+        let dt = 0.01;
+        let mut a = Gusts::new(7);
+        let mut b = Gusts::new(7);
+        let (mut sum, mut sum_sq, n) = (Vector3::zeros(), Vector3::zeros(), 200_000);
+        for _ in 0..n {
+            let wa = a.update(&wind, dt);
+            assert_eq!(wa, b.update(&wind, dt));
+            let g = wa - wind.mean_ned_m_s;
+            sum += g;
+            sum_sq += g.component_mul(&g);
+        }
+        for axis in 0..3 {
+            let mean = sum[axis] / n as f64;
+            let sd = (sum_sq[axis] / n as f64 - mean * mean).sqrt();
+            // 2000 s of a 0.5 s process: ~2000 independent samples, σ estimate good to a few %.
+            assert!((sd - 1.5).abs() < 0.15, "axis {axis}: σ {sd}");
+        }
+        a.reset();
+        let mut c = Gusts::new(7);
+        assert_eq!(a.update(&wind, dt), c.update(&wind, dt));
+        assert_ne!(
+            Gusts::new(8).update(&wind, dt),
+            Gusts::new(7).update(&wind, dt)
+        );
+        // Steady air: exactly the mean.
+        assert_eq!(a.update(&WindConfig::CALM, dt), Vector3::zeros());
     }
 }

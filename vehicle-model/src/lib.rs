@@ -26,6 +26,7 @@ pub mod state;
 pub mod target;
 pub mod vehicle;
 
-pub use airframe::Airframe;
+pub use airframe::{Airframe, AirframeError};
 pub use environment::Environment;
 pub use state::{MotorCommands, RigidBodyState, ROTOR_COUNT, Truth};
+pub use vehicle::{Hold, Vehicle};

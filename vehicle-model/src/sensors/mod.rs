@@ -2,8 +2,35 @@
 //!
 //! The sample types below are the contract with `protocol` (which maps them to MAVLink) and with the
 //! firmware's estimators (which consume them). Times are simulated seconds since reset.
+//!
+//! Layout:
+//! - [`SensorConfig`] (`config`): noise, rates and geometry of every sensor, the `[sensors]` table of an
+//!   airframe file, with ADIS16448-class defaults.
+//! - [`SensorSuite`] (`suite`): all sensors together, sampled once per IMU period on the truth.
+//! - `imu`, `mag`, `baro`, `rangefinder`, `camera`, `gps`: one model each; `noise`: the seeded streams.
+//!
+//! Every sensor draws from its own PCG stream derived from the suite's seed, so a sensor's readings depend
+//! only on the seed, its own configuration and the truth — not on which other sensors are enabled.
 
 use nalgebra::Vector3;
+
+mod baro;
+mod camera;
+mod config;
+mod gps;
+mod imu;
+mod mag;
+mod noise;
+mod rangefinder;
+mod suite;
+#[cfg(test)]
+mod testing;
+
+pub use config::{
+    BaroConfig, CameraConfig, GpsConfig, ImuConfig, MagConfig, RangefinderConfig, SensorConfig,
+    SensorConfigError,
+};
+pub use suite::SensorSuite;
 
 /// One IMU reading: specific force and angular rate in body FRD.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -67,15 +94,19 @@ pub struct CameraSample {
 /// The mark as seen in one image.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MarkObservation {
-    /// Angle of the mark from the optical axis about body x and y (LANDING_TARGET's angle_x, angle_y), rad.
+    /// Angular offset of the mark from the optical axis along the image x axis, rad (LANDING_TARGET's
+    /// angle_x). The camera frame is the body frame (image x = body forward, image y = body right, optical
+    /// axis = body down), so this is atan(x/z) of the mark in body FRD, positive when the mark is ahead.
     pub angle_x_rad: f64,
-    /// See `angle_x_rad`.
+    /// Angular offset along the image y axis, rad (LANDING_TARGET's angle_y): atan(y/z) of the mark in
+    /// body FRD, positive when the mark is to the right.
     pub angle_y_rad: f64,
     /// Distance to the mark along the line of sight, m (from the pixel geometry and the measured height).
     pub distance_m: f64,
     /// Position of the mark relative to the vehicle, rotated into NED (north, east, down), m.
     pub rel_pos_ned_m: Vector3<f64>,
-    /// Pixel coordinates of the mark's centroid (column, row), after quantisation.
+    /// Pixel coordinates of the mark's centroid (column along image x, row along image y), after
+    /// quantisation to whole pixels; the optical axis is at (width/2, height/2).
     pub pixel: (f64, f64),
 }
 
@@ -116,8 +147,3 @@ pub struct SensorFrame {
     /// A fresh GPS fix, if GPS is enabled and one is due.
     pub gps: Option<GpsSample>,
 }
-
-/// Sensor suite parameters, the `[sensors]` table of an airframe file. OWNER: sensors helper.
-#[derive(Debug, Clone, PartialEq, Default, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SensorConfig {}
