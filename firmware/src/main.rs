@@ -1,1 +1,110 @@
-fn main() {}
+//! `hil-firmware`: the reference flight firmware as a MAVLink HIL peer (see the `firmware` crate docs).
+
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+use anyhow::Context;
+use clap::Parser;
+use firmware::{CommanderConfig, Firmware, FirmwareConfig};
+use protocol::{Address, AddressError, Link, LinkOptions};
+use vehicle_model::Airframe;
+use vehicle_model::control::Gains;
+
+/// Where ground-station traffic goes: a link, or `none` for the simulator link.
+#[derive(Debug, Clone)]
+struct GcsTarget(Option<Address>);
+
+impl FromStr for GcsTarget {
+    type Err = AddressError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s.eq_ignore_ascii_case("none") {
+            Ok(GcsTarget(None))
+        } else {
+            s.parse().map(|address| GcsTarget(Some(address)))
+        }
+    }
+}
+
+/// The reference flight firmware: the paper's estimator and cascade behind PX4's HIL messages.
+#[derive(Debug, Parser)]
+#[command(name = "hil-firmware", version, about)]
+struct Cli {
+    /// Airframe file (TOML, the same one the simulator uses or a deliberately different one).
+    #[arg(long, value_name = "FILE")]
+    airframe: PathBuf,
+    /// Controller gains (TOML, see fixtures/gains/default.toml); the built-in defaults without it.
+    #[arg(long, value_name = "FILE")]
+    gains: Option<PathBuf>,
+    /// Simulator link: udpin:|udpout:|tcpin:|tcpout:HOST:PORT or serial:PATH:BAUD.
+    #[arg(long, value_name = "ADDR", default_value = "tcpout:127.0.0.1:4560")]
+    sim: Address,
+    /// Ground-station link, or `none` to send ground-station traffic on the simulator link (one path).
+    #[arg(
+        long,
+        value_name = "ADDR|none",
+        default_value = "udpout:127.0.0.1:14550"
+    )]
+    gcs: GcsTarget,
+    /// Failsafe: land when armed without HIL_SENSOR for this long (wall clock), s.
+    #[arg(long, value_name = "S", default_value_t = CommanderConfig::default().sensor_timeout_wall_s)]
+    sensor_timeout_s: f64,
+}
+
+fn load_gains(path: &Path) -> anyhow::Result<Gains> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read gains file {}", path.display()))?;
+    Ok(Gains::from_toml_str(&text, &path.display().to_string())?)
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    anyhow::ensure!(
+        cli.sensor_timeout_s.is_finite() && cli.sensor_timeout_s > 0.0,
+        "--sensor-timeout-s must be positive, got {}",
+        cli.sensor_timeout_s
+    );
+    let airframe = Airframe::load(&cli.airframe)?;
+    let gains = match &cli.gains {
+        Some(path) => load_gains(path)?,
+        None => Gains::default(),
+    };
+    let mut config = FirmwareConfig::default();
+    config.commander.sensor_timeout_wall_s = cli.sensor_timeout_s;
+    let firmware = Firmware::new(&airframe, &gains, &config);
+
+    let options = LinkOptions::default();
+    let sim = Link::open(&cli.sim, &options)
+        .await
+        .with_context(|| format!("opening the simulator link {}", cli.sim))?;
+    let gcs = match &cli.gcs.0 {
+        Some(address) => Some(
+            Link::open(address, &options)
+                .await
+                .with_context(|| format!("opening the ground-station link {address}"))?,
+        ),
+        None => None,
+    };
+    let gcs_name = cli
+        .gcs
+        .0
+        .as_ref()
+        .map_or("none (via the simulator)".to_owned(), |a| a.to_string());
+    tracing::info!(airframe = %airframe.name, sim = %cli.sim, gcs = %gcs_name, "hil-firmware running");
+    let shutdown = async {
+        // If the signal handler cannot be installed the firmware runs until its simulator link closes.
+        if tokio::signal::ctrl_c().await.is_err() {
+            std::future::pending::<()>().await;
+        }
+    };
+    firmware::run(firmware, sim, gcs, shutdown).await?;
+    tracing::info!("hil-firmware stopped");
+    Ok(())
+}

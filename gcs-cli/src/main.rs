@@ -1,1 +1,203 @@
-fn main() {}
+//! `hil-gcs`: the bench's ground station. The command line only; the work is in the `gcs_cli` library (see its
+//! docs for the layout).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context as _;
+use clap::{Parser, Subcommand, ValueEnum};
+use gcs_cli::bench::{self, BenchOptions};
+use gcs_cli::checks::CheckKind;
+use gcs_cli::experiments::ExperimentKind;
+use gcs_cli::run::{self, DEFAULT_AIRFRAME, Plan};
+use protocol::address::Address;
+
+/// Where QGroundControl listens, and so where hil-server sends by default.
+const DEFAULT_LINK: &str = "udpin:127.0.0.1:14550";
+
+/// Ground station of the HIL bench: monitor, the paper's checks and experiments, the one-command bench.
+#[derive(Debug, Parser)]
+#[command(name = "hil-gcs", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Live terminal view (80×24): heartbeats, mode, arming, attitude, position, motors, link, simulated time.
+    Monitor {
+        /// Link to listen on (hil-server's --gcs sends here).
+        #[arg(long, value_name = "ADDR", default_value = DEFAULT_LINK)]
+        link: Address,
+    },
+    /// The paper's HIL checks: perturb through sim control, judge motor and setpoint responses against the
+    /// airframe's geometry. Exit status 0 only if every row passes.
+    Check {
+        /// Which check.
+        which: CheckChoice,
+        /// Link to listen on.
+        #[arg(long, value_name = "ADDR", default_value = DEFAULT_LINK)]
+        link: Address,
+        /// Airframe whose geometry the responses are judged against.
+        #[arg(long, value_name = "FILE", default_value = DEFAULT_AIRFRAME)]
+        airframe: PathBuf,
+        /// Report directory.
+        #[arg(long, value_name = "DIR", default_value = "report")]
+        out: PathBuf,
+    },
+    /// The paper's flight experiments, judged on the simulator's truth against the paper's bounds, with plots.
+    Experiment {
+        /// Which experiment.
+        which: ExperimentChoice,
+        /// Link to listen on.
+        #[arg(long, value_name = "ADDR", default_value = DEFAULT_LINK)]
+        link: Address,
+        /// Airframe file (for the report).
+        #[arg(long, value_name = "FILE", default_value = DEFAULT_AIRFRAME)]
+        airframe: PathBuf,
+        /// Report directory.
+        #[arg(long, value_name = "DIR", default_value = "report")]
+        out: PathBuf,
+    },
+    /// Start hil-server and hil-firmware on free loopback ports, run every check and experiment, write the
+    /// report (summary.md, summary.json, figures, run.mcap). Exit status 0 only if everything passes.
+    Bench {
+        /// Fly external firmware instead (PX4 SITL: tcpin:127.0.0.1:4560; HITL: serial:/dev/ttyACM0:921600);
+        /// only hil-server is started.
+        #[arg(long, value_name = "ADDR")]
+        firmware: Option<Address>,
+        /// Seed of the simulator's noise and gusts.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Report directory.
+        #[arg(long, value_name = "DIR", default_value = "report")]
+        out: PathBuf,
+        /// Airframe file for the simulator, the firmware and the judge.
+        #[arg(long, value_name = "FILE", default_value = DEFAULT_AIRFRAME)]
+        airframe: PathBuf,
+    },
+}
+
+/// A check or all of them.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum CheckChoice {
+    Attitude,
+    Altitude,
+    Position,
+    All,
+}
+
+/// An experiment or all of them.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum ExperimentChoice {
+    Attitude,
+    Altitude,
+    Hover,
+    Track,
+    All,
+}
+
+impl CheckChoice {
+    fn plan(self) -> Plan {
+        let checks = match self {
+            CheckChoice::Attitude => vec![CheckKind::Attitude],
+            CheckChoice::Altitude => vec![CheckKind::Altitude],
+            CheckChoice::Position => vec![CheckKind::Position],
+            CheckChoice::All => CheckKind::ALL.to_vec(),
+        };
+        Plan {
+            checks,
+            experiments: Vec::new(),
+        }
+    }
+}
+
+impl ExperimentChoice {
+    fn plan(self) -> Plan {
+        let experiments = match self {
+            ExperimentChoice::Attitude => vec![ExperimentKind::Attitude],
+            ExperimentChoice::Altitude => vec![ExperimentKind::Altitude],
+            ExperimentChoice::Hover => vec![ExperimentKind::Hover],
+            ExperimentChoice::Track => vec![ExperimentKind::Track],
+            ExperimentChoice::All => ExperimentKind::ALL.to_vec(),
+        };
+        Plan {
+            checks: Vec::new(),
+            experiments,
+        }
+    }
+}
+
+async fn dispatch(command: Command) -> anyhow::Result<bool> {
+    match command {
+        Command::Monitor { link } => gcs_cli::monitor::run(link).await.map(|()| true),
+        Command::Check {
+            which,
+            link,
+            airframe,
+            out,
+        } => run::connect_and_run(&link, &airframe, &which.plan(), &out).await,
+        Command::Experiment {
+            which,
+            link,
+            airframe,
+            out,
+        } => run::connect_and_run(&link, &airframe, &which.plan(), &out).await,
+        Command::Bench {
+            firmware,
+            seed,
+            out,
+            airframe,
+        } => {
+            let options = BenchOptions {
+                firmware,
+                seed,
+                out,
+                airframe,
+                plan: Plan::everything(),
+            };
+            bench::run(options).await.map(|summary| summary.pass)
+        }
+    }
+}
+
+/// Resolves on Ctrl-C or SIGTERM.
+async fn interrupted() -> anyhow::Result<&'static str> {
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .context("installing the SIGTERM handler")?;
+    tokio::select! {
+        r = tokio::signal::ctrl_c() => r.map(|()| "interrupted (Ctrl-C)").context("waiting for Ctrl-C"),
+        _ = term.recv() => Ok("terminated (SIGTERM)"),
+    }
+}
+
+#[tokio::main]
+async fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let monitor = matches!(cli.command, Command::Monitor { .. });
+    // The monitor handles Ctrl-C itself (it restores the cursor and exits 0); everything else stops on it,
+    // dropping the run, which stops any child processes by PID.
+    let result = if monitor {
+        dispatch(cli.command).await
+    } else {
+        tokio::select! {
+            r = dispatch(cli.command) => r,
+            why = interrupted() => why.and_then(|why| Err(anyhow::anyhow!(why))),
+        }
+    };
+    match result {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::FAILURE,
+        Err(e) => {
+            eprintln!("hil-gcs: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,1 +1,91 @@
-//! placeholder
+//! # hil-server
+//!
+//! The hardware-in-the-loop simulator: it simulates the airframe and its sensors (vehicle-model) for
+//! flight firmware over MAVLink (protocol) — real PX4 in SITL over TCP 4560 (lockstep) or HITL over
+//! serial (real time), or the bench's reference firmware over UDP — routes ground-station traffic,
+//! takes sim-control commands, and records everything to MCAP. It contains no physics and no control
+//! math: it schedules them and moves messages.
+//!
+//! ## Layout
+//! - [`config`]: flags and `--config FILE.toml` (same keys), validated into [`Config`] and [`Settings`].
+//! - [`clock`]: [`Speed`], the [`clock::Pacer`] mapping simulated time to wall deadlines, send-jitter stats.
+//! - [`sim`]: [`sim::Simulation`] — vehicle, sensor suite and ground target on the simulated clock (IMU at
+//!   `--imu-hz`, magnetometer ~100 Hz, barometer ~50 Hz, ultrasonic 10 Hz, camera 25 Hz, GPS when enabled;
+//!   physics substeps ≤ 1 ms), holds and perturbations.
+//! - [`router`]: which frames go to the firmware, to the ground stations, or to the simulator itself.
+//! - [`control`]: sim-control commands carried out, and the COMMAND_ACK result of each.
+//! - [`publish`]: the simulator's own telemetry to ground stations (truth, motors received, statistics).
+//! - [`record`]: the MCAP recorder thread and its channels.
+//! - [`budget`]: the serial link budget check.
+//! - [`server`]: [`run`], the loop: lockstep (freewheel start, one IMU period per answer, timeouts,
+//!   reconnects) and real time.
+//! - [`summary`]: the exit [`Summary`].
+//!
+//! The binary (`src/main.rs`) parses the command line, opens the links, checks the serial budget and
+//! calls [`run`] with SIGINT/SIGTERM as the shutdown future; tests pass links opened on port 0 or made with
+//! `protocol::Link::pair()` and a future of their own.
+//!
+//! ## Sim control
+//! COMMAND_LONG to system 1, component 51 ([`protocol::ids::SIM_COMPONENT_ID`]), from a ground-station
+//! link only (from the firmware link: DENIED). Each is answered with COMMAND_ACK for the same command:
+//! ACCEPTED, DENIED (a parameter out of range — the STATUSTEXT names it — or an action impossible now) or
+//! UNSUPPORTED (not a simulator command); every refusal comes with a STATUSTEXT saying why. COMMAND_INT to
+//! component 51 is answered COMMAND_LONG_ONLY.
+//!
+//! | id | MAV_CMD | command | param1 | param2 | param3 | param4 |
+//! |---|---|---|---|---|---|---|
+//! | 31010 | `MAV_CMD_USER_1` | HOLD_ATTITUDE: hold the vehicle where it is, attitude offset from the current one (a hand tilting it) | roll offset deg | pitch offset deg | yaw offset deg | duration s (0 = until released) |
+//! | 31011 | `MAV_CMD_USER_2` | DISPLACE: move it by an offset, keeping attitude (refused below the floor) | north m | east m | up m | hold s (0 = teleport, then free) |
+//! | 31012 | `MAV_CMD_USER_3` | RELEASE: end any hold | — | — | — | — |
+//! | 31013 | `MAV_CMD_USER_4` | RESET: vehicle landed at the origin, at rest; the clock goes on | — | — | — | — |
+//! | 31014 | `MAV_CMD_USER_5` | PAUSE: freeze simulated time (lockstep only: the firmware waits; refused in real time) | 1 = pause, 0 = resume | — | — | — |
+//! | 31000 | `MAV_CMD_WAYPOINT_USER_1` | WIND: mean wind and gusts | north m/s | east m/s | down m/s | gust σ m/s |
+//! | 31001 | `MAV_CMD_WAYPOINT_USER_2` | TARGET: start or stop the ground target, optionally a new path from where it stands | 1 = start, 0 = stop | path: 0 parked, 1 line, 2 circle, NaN = keep | speed m/s, NaN = keep | — |
+//!
+//! Line paths use the configured `target-heading-deg`, circles `target-radius-m` around `target-at`.
+//!
+//! ## What else the firmware gets
+//! HIL_SENSOR every IMU period (mag and baro bits only on fresh samples, bit 31 after a reset or
+//! teleport), DISTANCE_SENSOR at the rangefinder rate, LANDING_TARGET and VISION_POSITION_ESTIMATE for
+//! each camera sighting of the mark (stamped with the capture time), HIL_GPS when enabled, HEARTBEAT from
+//! component 51 (every cycle until the firmware first answers, then 1 Hz), and HIL_STATE_QUATERNION at the
+//! interval the firmware asks for with SET_MESSAGE_INTERVAL (PX4 asks for 5000 µs).
+//!
+//! ## What the ground stations get
+//! All non-HIL firmware traffic, unchanged; and from component 51 what [`publish`] lists: HEARTBEAT,
+//! truth (HIL_STATE_QUATERNION, DEBUG_VECT `truth_pos` / `target_pos`), SERVO_OUTPUT_RAW of the motor
+//! commands applied, NAMED_VALUE_FLOAT statistics, SYSTEM_TIME, and every server report as STATUSTEXT.
+//! Ground-station traffic not addressed to component 51 goes to the firmware.
+
+pub mod budget;
+pub mod clock;
+pub mod config;
+pub mod control;
+pub mod publish;
+pub mod record;
+pub mod router;
+pub mod server;
+pub mod sim;
+pub mod summary;
+
+pub use clock::Speed;
+pub use config::{Config, Mode, Settings};
+pub use server::{ServerError, run};
+pub use summary::Summary;
+
+#[cfg(test)]
+mod test_support {
+    use std::path::Path;
+
+    use vehicle_model::Airframe;
+
+    use crate::config::{Config, DEFAULT_AIRFRAME};
+
+    /// The shipped Iris-like airframe with the default settings.
+    pub fn iris_config() -> Config {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("..")
+            .join(DEFAULT_AIRFRAME);
+        Config::new(Airframe::load(&path).expect("fixtures/airframes/iris-x.toml loads"))
+    }
+}

@@ -1,1 +1,38 @@
-//! placeholder
+//! # protocol
+//!
+//! Everything that crosses the wire between the simulator, the flight firmware and ground stations:
+//! MAVLink 2 frames, the mapping between model types and messages, links, and honest link statistics.
+//! It knows no physics. The facts it implements are in `PX4-HIL-CONTRACT.md`.
+//!
+//! Layout:
+//! - [`ids`]: the system and component ids the bench uses.
+//! - [`address`]: [`Address`], the one link syntax of every binary (`udpin:`, `udpout:`, `tcpin:`, `tcpout:`,
+//!   `serial:`).
+//! - [`frame`]: [`Frame`], the MAVLink 2 encoder and a [`FrameParser`] that parses raw bytes itself and counts
+//!   CRC failures, skipped bytes, sequence gaps, unknown ids and signed frames.
+//! - [`stats`]: [`LinkStats`], atomic per-link counters, and their [`LinkStatsSnapshot`].
+//! - [`link`]: [`Link`], async links over UDP, TCP, serial (with a line-rate model) and in process.
+//! - [`mapping`]: model types ⇄ MAVLink messages (HIL_SENSOR, HIL_GPS, DISTANCE_SENSOR, LANDING_TARGET,
+//!   VISION_POSITION_ESTIMATE, HIL_OPTICAL_FLOW, HIL_STATE_QUATERNION, HIL_ACTUATOR_CONTROLS, HEARTBEAT).
+//! - [`sim_control`]: [`SimCommand`], the ground station's perturbation and control commands as COMMAND_LONG.
+//!
+//! Golden frames made by an independent encoder (pymavlink) live in `fixtures/golden/`; the tests check that
+//! this crate reproduces them byte for byte and reads them back field for field.
+
+pub mod address;
+pub mod frame;
+pub mod ids;
+pub mod link;
+pub mod mapping;
+pub mod sim_control;
+pub mod stats;
+
+pub use address::{Address, AddressError};
+pub use frame::{Frame, FrameEncoder, FrameParser};
+pub use link::{Link, LinkError, LinkEvent, LinkOptions, LinkSender};
+/// The common dialect's messages and enums (`mavlink::dialects::common`; the crate has no `mavlink::common`).
+pub use mavlink::dialects::common;
+pub use mavlink::dialects::common::MavMessage;
+pub use mavlink::{MavHeader, MavlinkVersion};
+pub use sim_control::{SimCommand, SimCommandError};
+pub use stats::{LinkStats, LinkStatsSnapshot};

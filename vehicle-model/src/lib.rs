@@ -28,5 +28,5 @@ pub mod vehicle;
 
 pub use airframe::{Airframe, AirframeError};
 pub use environment::Environment;
-pub use state::{MotorCommands, RigidBodyState, ROTOR_COUNT, Truth};
+pub use state::{MotorCommands, ROTOR_COUNT, RigidBodyState, Truth};
 pub use vehicle::{Hold, Vehicle};

@@ -1,0 +1,672 @@
+//! The firmware core driven by scripted messages (a vehicle at rest on the floor): the HIL answer contract,
+//! command acknowledgement, requests, streams and identity. Flights with a plant in the loop are in
+//! `tests/flight.rs`.
+
+use mavlink::MavHeader;
+use mavlink::dialects::common::{
+    COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult,
+    MavState, MavSysStatusSensor, MavType, TIMESYNC_DATA,
+};
+use nalgebra::Vector3;
+use protocol::mapping;
+use vehicle_model::Environment;
+use vehicle_model::airframe::Airframe;
+use vehicle_model::control::Gains;
+use vehicle_model::sensors::{BaroSample, ImuSample, MagSample, RangeSample};
+
+use super::*;
+
+const GCS: MavHeader = MavHeader {
+    system_id: 255,
+    component_id: 190,
+    sequence: 0,
+};
+const SIM: MavHeader = MavHeader {
+    system_id: 1,
+    component_id: 51,
+    sequence: 0,
+};
+const PERIOD_USEC: u64 = 4_000;
+
+fn firmware() -> Firmware {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/airframes/iris-x.toml");
+    Firmware::new(
+        &Airframe::load(&path).unwrap(),
+        &Gains::default(),
+        &FirmwareConfig::default(),
+    )
+}
+
+/// HIL_SENSOR of a vehicle at rest, level, facing north; the barometer every 5th message.
+fn hil_sensor(time_usec: u64, sensor_id: u8) -> MavMessage {
+    let environment = Environment::default();
+    let time_s = mapping::time_s(time_usec);
+    let imu = ImuSample {
+        time_s,
+        accel_frd_m_s2: Vector3::new(0.0, 0.0, -environment.gravity_m_s2),
+        gyro_frd_rad_s: Vector3::zeros(),
+    };
+    let mag = MagSample {
+        time_s,
+        field_frd_gauss: environment.mag_field_ned_gauss,
+    };
+    let baro = BaroSample {
+        time_s,
+        pressure_hpa: 955.0,
+        pressure_alt_m: environment.home.alt_msl_m,
+        temperature_degc: 15.0,
+    };
+    let with_baro = (time_usec / PERIOD_USEC).is_multiple_of(5);
+    mapping::hil_sensor(
+        time_usec,
+        &imu,
+        Some(&mag),
+        with_baro.then_some(&baro),
+        sensor_id,
+        false,
+    )
+}
+
+fn command(command: MavCmd, params: [f32; 7], target_component: u8) -> MavMessage {
+    let [param1, param2, param3, param4, param5, param6, param7] = params;
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1,
+        param2,
+        param3,
+        param4,
+        param5,
+        param6,
+        param7,
+        command,
+        target_system: 1,
+        target_component,
+        confirmation: 0,
+    })
+}
+
+fn acks(out: &[Outgoing]) -> Vec<(Route, Ack)> {
+    out.iter()
+        .filter_map(|o| match &o.message {
+            MavMessage::COMMAND_ACK(ack) => Some((
+                o.route,
+                Ack {
+                    command: ack.command,
+                    result: ack.result,
+                    target: (ack.target_system, ack.target_component),
+                },
+            )),
+            _ => None,
+        })
+        .collect()
+}
+
+/// The fields of a COMMAND_ACK the tests look at.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Ack {
+    command: MavCmd,
+    result: MavResult,
+    target: (u8, u8),
+}
+
+/// Sends a command from the ground station and returns its single ACK's result.
+fn ask(fw: &mut Firmware, cmd: MavCmd, params: [f32; 7]) -> (MavResult, Vec<Outgoing>) {
+    let out = fw.handle(Route::Gcs, &GCS, &command(cmd, params, 1), 0.0);
+    let acks = acks(&out);
+    assert_eq!(acks.len(), 1, "{out:?}");
+    assert_eq!(acks[0].0, Route::Gcs);
+    assert_eq!(acks[0].1.command, cmd);
+    assert_eq!(
+        acks[0].1.target,
+        (255, 190),
+        "the ACK is addressed to the sender"
+    );
+    (acks[0].1.result, out)
+}
+
+fn statustexts(out: &[Outgoing]) -> Vec<String> {
+    out.iter()
+        .filter_map(|o| match &o.message {
+            MavMessage::STATUSTEXT(data) => {
+                let text: Vec<u8> = data.text.iter().copied().take_while(|&b| b != 0).collect();
+                Some(String::from_utf8(text).unwrap())
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+/// Runs `seconds` of HIL_SENSOR at 250 Hz (plus a valid range at 10 Hz) from `start_usec`; returns all
+/// outputs and the next time.
+fn run(fw: &mut Firmware, start_usec: u64, seconds: f64) -> (Vec<Outgoing>, u64) {
+    let mut out = Vec::new();
+    let steps = (seconds * 1e6 / PERIOD_USEC as f64).round() as u64;
+    let mut time = start_usec;
+    for _ in 0..steps {
+        let wall = mapping::time_s(time);
+        out.extend(fw.handle(Route::Sim, &SIM, &hil_sensor(time, 0), wall));
+        if (time / PERIOD_USEC).is_multiple_of(25) {
+            let range = RangeSample {
+                time_s: mapping::time_s(time),
+                range_m: Some(0.05),
+                min_range_m: 0.02,
+                max_range_m: 4.0,
+                noise_sigma_m: 0.01,
+            };
+            let message = mapping::distance_sensor((time / 1000) as u32, &range);
+            out.extend(fw.handle(Route::Sim, &SIM, &message, wall));
+        }
+        time += PERIOD_USEC;
+    }
+    (out, time)
+}
+
+fn heartbeats(out: &[Outgoing]) -> Vec<(Route, HEARTBEAT_DATA)> {
+    out.iter()
+        .filter_map(|o| match &o.message {
+            MavMessage::HEARTBEAT(hb) => Some((o.route, hb.clone())),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn speaks_first_with_a_px4_quadrotor_heartbeat_on_every_link() {
+    let mut fw = firmware();
+    let out = fw.idle(0.0);
+    let beats = heartbeats(&out);
+    assert_eq!(beats.len(), 1);
+    let (route, hb) = &beats[0];
+    assert_eq!(*route, Route::All);
+    assert_eq!(hb.mavtype, MavType::MAV_TYPE_QUADROTOR);
+    assert_eq!(hb.autopilot, MavAutopilot::MAV_AUTOPILOT_PX4);
+    assert!(hb.base_mode.contains(
+        MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MavModeFlag::MAV_MODE_FLAG_HIL_ENABLED
+    ));
+    assert!(
+        !hb.base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
+    );
+    assert_eq!(hb.custom_mode, FlightMode::Position.custom_mode());
+    assert_eq!(hb.system_status, MavState::MAV_STATE_STANDBY);
+    assert!(
+        out.iter()
+            .any(|o| matches!(o.message, MavMessage::SYS_STATUS(_)))
+    );
+    // Wall-clock heartbeats at 1 Hz while no sensor data flows.
+    assert!(heartbeats(&fw.idle(0.5)).is_empty());
+    assert_eq!(heartbeats(&fw.idle(1.0)).len(), 1);
+    // Once HIL_SENSOR flows, heartbeats follow the simulated clock instead.
+    run(&mut fw, 2_000_000, 0.1);
+    assert!(heartbeats(&fw.idle(3.05)).is_empty());
+}
+
+#[test]
+fn one_actuator_answer_per_primary_hil_sensor_echoing_its_time() {
+    let mut fw = firmware();
+    for i in 0..100u64 {
+        let time = 1_000_000 + i * PERIOD_USEC;
+        let out = fw.handle(Route::Sim, &SIM, &hil_sensor(time, 0), 0.0);
+        let answers: Vec<_> = out
+            .iter()
+            .filter_map(|o| match &o.message {
+                MavMessage::HIL_ACTUATOR_CONTROLS(data) => Some((o.route, data.clone())),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(answers.len(), 1);
+        let (route, data) = &answers[0];
+        assert_eq!(*route, Route::Sim);
+        let controls = mapping::read_actuator_controls(data);
+        assert_eq!(controls.time_usec, time);
+        assert!(controls.lockstep);
+        assert!(!controls.armed);
+        assert_eq!(data.mode.bits(), 1, "mode 1 while disarmed, as PX4 sends");
+        assert_eq!(data.controls, [0.0; 16], "all zeros while disarmed");
+        // A secondary IMU does not drive the loop and gets no answer.
+        let secondary = fw.handle(Route::Sim, &SIM, &hil_sensor(time, 1), 0.0);
+        assert!(
+            !secondary
+                .iter()
+                .any(|o| matches!(o.message, MavMessage::HIL_ACTUATOR_CONTROLS(_)))
+        );
+    }
+    // HIL inputs arriving from a ground station are not sensor data.
+    let from_gcs = fw.handle(Route::Gcs, &GCS, &hil_sensor(2_000_000, 0), 0.0);
+    assert!(from_gcs.is_empty());
+}
+
+#[test]
+fn arming_is_refused_with_a_reason_until_ready_then_accepted_and_reported() {
+    let mut fw = firmware();
+    let (result, out) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+    assert_eq!(statustexts(&out), ["arming refused: no HIL_SENSOR yet"]);
+    let (_, time) = run(&mut fw, 0, 0.5);
+    let (result, out) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+    assert_eq!(
+        statustexts(&out),
+        ["arming refused: not at rest (level calibration)"]
+    );
+    let (out, _) = run(&mut fw, time, 3.0);
+    let sys_status = out
+        .iter()
+        .rev()
+        .find_map(|o| match &o.message {
+            MavMessage::SYS_STATUS(s) => Some(s.clone()),
+            _ => None,
+        })
+        .unwrap();
+    assert!(
+        sys_status
+            .onboard_control_sensors_health
+            .contains(MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK)
+    );
+    assert!(
+        sys_status
+            .onboard_control_sensors_health
+            .contains(MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_LASER_POSITION)
+    );
+    let (result, out) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(fw.armed());
+    assert!(
+        out.iter()
+            .any(|o| matches!(o.message, MavMessage::HOME_POSITION(_))),
+        "home is reported on arming"
+    );
+    let (result, _) = ask(&mut fw, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0; 7]);
+    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(!fw.armed());
+}
+
+#[test]
+fn unknown_commands_are_acknowledged_unsupported_and_other_components_ignored() {
+    let mut fw = firmware();
+    let (result, _) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_DO_SET_SERVO,
+        [1.0, 1500.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_UNSUPPORTED);
+    let (result, _) = ask(&mut fw, MavCmd::MAV_CMD_NAV_WAYPOINT, [0.0; 7]);
+    assert_eq!(result, MavResult::MAV_RESULT_UNSUPPORTED);
+    // A command for the simulator's component is not ours to answer.
+    let for_sim = fw.handle(
+        Route::Gcs,
+        &GCS,
+        &command(MavCmd::MAV_CMD_USER_1, [0.0; 7], 51),
+        0.0,
+    );
+    assert!(for_sim.is_empty());
+    // A broadcast command (component 0) is answered by the autopilot.
+    let broadcast = fw.handle(
+        Route::Gcs,
+        &GCS,
+        &command(MavCmd::MAV_CMD_DO_SET_SERVO, [0.0; 7], 0),
+        0.0,
+    );
+    assert_eq!(acks(&broadcast).len(), 1);
+    // Commands that arrive through the simulator's routing are answered on that link.
+    let routed = fw.handle(
+        Route::Sim,
+        &GCS,
+        &command(MavCmd::MAV_CMD_DO_SET_SERVO, [0.0; 7], 1),
+        0.0,
+    );
+    assert_eq!(acks(&routed)[0].0, Route::Sim);
+}
+
+#[test]
+fn mode_changes_are_acknowledged_and_checked() {
+    let mut fw = firmware();
+    let base = f32::from(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits());
+    let (result, _) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [base, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(fw.mode(), FlightMode::Altitude);
+    let (result, _) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [base, 7.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(fw.mode(), FlightMode::Attitude);
+    assert_eq!(
+        heartbeats(&fw.idle(0.0))[0].1.custom_mode,
+        FlightMode::Attitude.custom_mode()
+    );
+    // Track needs the mark in view.
+    let (result, out) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [base, 4.0, 8.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+    assert_eq!(statustexts(&out), ["track: no position (mark not seen)"]);
+    // Not a PX4 custom mode, or one this firmware does not fly.
+    let (result, _) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [0.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_DENIED);
+    let (result, out) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [base, 4.0, 4.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_DENIED);
+    assert_eq!(statustexts(&out).len(), 1);
+    assert_eq!(fw.mode(), FlightMode::Attitude);
+    // Land while disarmed on the floor is just a mode; arming in it is denied.
+    let (result, _) = ask(&mut fw, MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]);
+    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    run(&mut fw, 0, 3.0);
+    let (result, _) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_DENIED);
+}
+
+#[test]
+#[allow(deprecated)] // SET_MODE is deprecated but still sent by older tools.
+fn set_mode_message_is_acknowledged_like_do_set_mode() {
+    let mut fw = firmware();
+    let message = MavMessage::SET_MODE(mavlink::dialects::common::SET_MODE_DATA {
+        custom_mode: FlightMode::Altitude.custom_mode(),
+        target_system: 1,
+        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    });
+    let out = fw.handle(Route::Gcs, &GCS, &message, 0.0);
+    let acks = acks(&out);
+    assert_eq!(acks.len(), 1);
+    assert_eq!(acks[0].1.command, MavCmd::MAV_CMD_DO_SET_MODE);
+    assert_eq!(acks[0].1.result, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(fw.mode(), FlightMode::Altitude);
+}
+
+#[test]
+fn takeoff_needs_a_home_altitude() {
+    let mut fw = firmware();
+    let nan = f32::NAN;
+    let (result, out) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [0.0, 0.0, 0.0, nan, nan, nan, nan],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+    assert_eq!(statustexts(&out), ["takeoff refused: no home altitude yet"]);
+    run(&mut fw, 0, 0.1);
+    let (result, _) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [0.0, 0.0, 0.0, nan, nan, nan, nan],
+    );
+    assert_eq!(
+        result,
+        MavResult::MAV_RESULT_ACCEPTED,
+        "accepted while disarmed, as PX4 does"
+    );
+    assert_eq!(fw.mode(), FlightMode::Takeoff);
+}
+
+#[test]
+fn requested_messages_are_sent_after_their_ack() {
+    let mut fw = firmware();
+    let (result, out) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [148.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(matches!(
+        out.last().unwrap().message,
+        MavMessage::AUTOPILOT_VERSION(_)
+    ));
+    let (result, _) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [242.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(
+        result,
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+        "no home before the first barometer sample"
+    );
+    run(&mut fw, 0, 0.1);
+    let (result, out) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [242.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    let Some(MavMessage::HOME_POSITION(home)) = out.last().map(|o| &o.message) else {
+        panic!("{out:?}");
+    };
+    assert_eq!(home.altitude, 488_000);
+    let (result, out) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [245.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(matches!(
+        out.last().unwrap().message,
+        MavMessage::EXTENDED_SYS_STATE(_)
+    ));
+    let (result, _) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [395.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_UNSUPPORTED);
+    #[allow(deprecated)] // Older ground stations still use it.
+    let legacy = MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES;
+    let (result, out) = ask(&mut fw, legacy, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(matches!(
+        out.last().unwrap().message,
+        MavMessage::AUTOPILOT_VERSION(_)
+    ));
+}
+
+/// Counts of each message id sent toward the ground station.
+fn count(out: &[Outgoing], id: u32) -> usize {
+    use mavlink::Message;
+    out.iter()
+        .filter(|o| o.route != Route::Sim && o.message.message_id() == id)
+        .count()
+}
+
+#[test]
+fn telemetry_rates_follow_the_simulated_clock_and_set_message_interval() {
+    let mut fw = firmware();
+    let (out, time) = run(&mut fw, 0, 10.0);
+    assert_eq!(count(&out, 0), 10, "HEARTBEAT 1 Hz");
+    assert_eq!(count(&out, 1), 10, "SYS_STATUS 1 Hz");
+    assert_eq!(count(&out, 245), 10, "EXTENDED_SYS_STATE 1 Hz");
+    assert_eq!(count(&out, 30), 500, "ATTITUDE 50 Hz");
+    assert_eq!(count(&out, 32), 500, "LOCAL_POSITION_NED 50 Hz");
+    assert_eq!(count(&out, 83), 0, "no ATTITUDE_TARGET while not flying");
+    let (result, _) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [30.0, 100_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    let (result, _) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [32.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    let (result, _) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [115.0, 5_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(
+        result,
+        MavResult::MAV_RESULT_UNSUPPORTED,
+        "ground truth is not ours to stream"
+    );
+    let (out, _) = run(&mut fw, time, 10.0);
+    assert_eq!(count(&out, 30), 100, "ATTITUDE at the requested 10 Hz");
+    assert_eq!(count(&out, 32), 0, "LOCAL_POSITION_NED stopped");
+}
+
+#[test]
+#[allow(deprecated)] // PING is deprecated but ground stations still send it.
+fn ping_and_timesync_are_answered_and_gcs_heartbeats_ignored() {
+    use mavlink::dialects::common::PING_DATA;
+    let mut fw = firmware();
+    run(&mut fw, 0, 0.1);
+    let ping = MavMessage::PING(PING_DATA {
+        time_usec: 42,
+        seq: 7,
+        target_system: 0,
+        target_component: 0,
+    });
+    let out = fw.handle(Route::Gcs, &GCS, &ping, 0.0);
+    let [
+        Outgoing {
+            route: Route::Gcs,
+            message: MavMessage::PING(reply),
+        },
+    ] = out.as_slice()
+    else {
+        panic!("{out:?}");
+    };
+    assert_eq!(
+        (
+            reply.time_usec,
+            reply.seq,
+            reply.target_system,
+            reply.target_component
+        ),
+        (42, 7, 255, 190)
+    );
+    let timesync = MavMessage::TIMESYNC(TIMESYNC_DATA {
+        tc1: 0,
+        ts1: 123,
+        target_system: 0,
+        target_component: 0,
+    });
+    let out = fw.handle(Route::Gcs, &GCS, &timesync, 0.0);
+    let [
+        Outgoing {
+            message: MavMessage::TIMESYNC(reply),
+            ..
+        },
+    ] = out.as_slice()
+    else {
+        panic!("{out:?}");
+    };
+    assert_eq!(reply.ts1, 123);
+    assert!(reply.tc1 > 0);
+    let gcs_heartbeat = mapping::heartbeat(mapping::HeartbeatKind::GroundStation);
+    assert!(fw.handle(Route::Gcs, &GCS, &gcs_heartbeat, 0.0).is_empty());
+}
+
+#[test]
+fn simulator_reset_disarms_and_restarts_the_estimator() {
+    let mut fw = firmware();
+    let (_, time) = run(&mut fw, 0, 3.5);
+    let (result, _) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    let MavMessage::HIL_SENSOR(mut data) = hil_sensor(time, 0) else {
+        unreachable!()
+    };
+    data.fields_updated |=
+        mavlink::dialects::common::HilSensorUpdatedFlags::HIL_SENSOR_UPDATED_RESET;
+    let out = fw.handle(
+        Route::Sim,
+        &SIM,
+        &MavMessage::HIL_SENSOR(data),
+        mapping::time_s(time),
+    );
+    assert!(!fw.armed());
+    assert!(
+        statustexts(&out)
+            .iter()
+            .any(|t| t == "simulator reset: disarmed")
+    );
+    let (result, _) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(
+        result,
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+        "the estimator aligns again"
+    );
+}
+
+#[test]
+fn non_finite_estimate_disarms_with_a_statustext_and_zero_outputs() {
+    let mut fw = firmware();
+    let (_, time) = run(&mut fw, 0, 3.5);
+    let (result, _) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    let MavMessage::HIL_SENSOR(mut data) = hil_sensor(time, 0) else {
+        unreachable!()
+    };
+    data.xacc = f32::NAN;
+    data.xgyro = f32::INFINITY;
+    let out = fw.handle(
+        Route::Sim,
+        &SIM,
+        &MavMessage::HIL_SENSOR(data),
+        mapping::time_s(time),
+    );
+    let controls = out
+        .iter()
+        .find_map(|o| match &o.message {
+            MavMessage::HIL_ACTUATOR_CONTROLS(data) => Some(mapping::read_actuator_controls(data)),
+            _ => None,
+        })
+        .unwrap();
+    assert_eq!(controls.clamped, 0);
+    assert!(controls.motors.iter().all(|u| (0.0..=1.0).contains(u)));
+    assert!(!fw.armed(), "a non-finite estimate disarms");
+    assert_eq!(statustexts(&out), ["estimate not finite: disarmed"]);
+    assert_eq!(controls.motors, [0.0; 4]);
+    assert!(nav_is_finite(&fw.nav_state()), "the estimator starts over");
+}
+
+#[test]
+fn bounded_clamps_and_zeroes_non_finite_commands() {
+    assert_eq!(bounded([f64::NAN, -0.5, 1.5, 0.25]), [0.0, 0.0, 1.0, 0.25]);
+    assert_eq!(
+        bounded([f64::INFINITY, f64::NEG_INFINITY, 0.0, 1.0]),
+        [0.0, 0.0, 0.0, 1.0]
+    );
+}

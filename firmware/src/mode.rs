@@ -1,0 +1,150 @@
+//! Flight modes and their PX4 `custom_mode` encoding.
+//!
+//! Ground stations decode the flight mode from HEARTBEAT `custom_mode` in PX4's layout when `base_mode` carries
+//! the custom-mode flag: `custom_mode = main_mode << 16 | sub_mode << 24`. MAV_CMD_DO_SET_MODE carries the
+//! same pair as param2 (main) and param3 (sub). This firmware's modes map as follows:
+//!
+//! | mode | what it flies | PX4 main | PX4 sub | PX4 name |
+//! |---|---|---|---|---|
+//! | [`FlightMode::Attitude`] | roll/pitch/yaw from SET_ATTITUDE_TARGET, altitude held by the vertical loop | 7 | 0 | STABILIZED |
+//! | [`FlightMode::Altitude`] | level attitude, held yaw, altitude setpoint | 2 | 0 | ALTCTL |
+//! | [`FlightMode::Position`] | position setpoint in the estimator's mark frame (SET_POSITION_TARGET_LOCAL_NED) | 3 | 0 | POSCTL |
+//! | [`FlightMode::Track`] | hold the altitude right over the camera's mark, following it | 4 | 8 | AUTO FOLLOW_TARGET |
+//! | [`FlightMode::Land`] | descend, then disarm on touchdown | 4 | 6 | AUTO LAND |
+//! | [`FlightMode::Takeoff`] | climb to the take-off height, then hold in [`FlightMode::Position`] | 4 | 2 | AUTO TAKEOFF |
+
+/// PX4 main mode ALTCTL.
+const MAIN_ALTCTL: u8 = 2;
+/// PX4 main mode POSCTL.
+const MAIN_POSCTL: u8 = 3;
+/// PX4 main mode AUTO.
+const MAIN_AUTO: u8 = 4;
+/// PX4 main mode STABILIZED.
+const MAIN_STABILIZED: u8 = 7;
+/// PX4 AUTO sub mode TAKEOFF.
+const SUB_AUTO_TAKEOFF: u8 = 2;
+/// PX4 AUTO sub mode LAND.
+const SUB_AUTO_LAND: u8 = 6;
+/// PX4 AUTO sub mode FOLLOW_TARGET.
+const SUB_AUTO_FOLLOW_TARGET: u8 = 8;
+
+/// The firmware's flight modes (see the module docs for the PX4 encoding).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FlightMode {
+    /// Attitude from SET_ATTITUDE_TARGET; the vertical loop holds the altitude.
+    Attitude,
+    /// Level attitude and held yaw; the vertical loop holds the altitude setpoint.
+    Altitude,
+    /// Position hold at a setpoint in the estimator's mark frame.
+    Position,
+    /// Hold the altitude over the camera's mark, following it when it moves.
+    Track,
+    /// Descend and disarm on touchdown.
+    Land,
+    /// Climb to the take-off height, then switch to [`FlightMode::Position`].
+    Takeoff,
+}
+
+impl FlightMode {
+    /// Every mode, in the order of the module docs' table.
+    pub const ALL: [FlightMode; 6] = [
+        FlightMode::Attitude,
+        FlightMode::Altitude,
+        FlightMode::Position,
+        FlightMode::Track,
+        FlightMode::Land,
+        FlightMode::Takeoff,
+    ];
+
+    /// PX4's (main, sub) mode pair for this mode.
+    pub fn px4_main_sub(self) -> (u8, u8) {
+        match self {
+            FlightMode::Attitude => (MAIN_STABILIZED, 0),
+            FlightMode::Altitude => (MAIN_ALTCTL, 0),
+            FlightMode::Position => (MAIN_POSCTL, 0),
+            FlightMode::Track => (MAIN_AUTO, SUB_AUTO_FOLLOW_TARGET),
+            FlightMode::Land => (MAIN_AUTO, SUB_AUTO_LAND),
+            FlightMode::Takeoff => (MAIN_AUTO, SUB_AUTO_TAKEOFF),
+        }
+    }
+
+    /// HEARTBEAT `custom_mode` in PX4's layout: `main << 16 | sub << 24`.
+    pub fn custom_mode(self) -> u32 {
+        let (main, sub) = self.px4_main_sub();
+        (u32::from(main) << 16) | (u32::from(sub) << 24)
+    }
+
+    /// The mode a PX4 (main, sub) pair names, as MAV_CMD_DO_SET_MODE sends it; `None` for modes this firmware
+    /// does not fly. The sub mode is ignored for the non-AUTO main modes, as PX4 does.
+    pub fn from_px4(main: u8, sub: u8) -> Option<FlightMode> {
+        match (main, sub) {
+            (MAIN_STABILIZED, _) => Some(FlightMode::Attitude),
+            (MAIN_ALTCTL, _) => Some(FlightMode::Altitude),
+            (MAIN_POSCTL, _) => Some(FlightMode::Position),
+            (MAIN_AUTO, SUB_AUTO_FOLLOW_TARGET) => Some(FlightMode::Track),
+            (MAIN_AUTO, SUB_AUTO_LAND) => Some(FlightMode::Land),
+            (MAIN_AUTO, SUB_AUTO_TAKEOFF) => Some(FlightMode::Takeoff),
+            _ => None,
+        }
+    }
+
+    /// The mode a HEARTBEAT-style `custom_mode` names (inverse of [`FlightMode::custom_mode`]).
+    pub fn from_custom_mode(custom_mode: u32) -> Option<FlightMode> {
+        let main = ((custom_mode >> 16) & 0xff) as u8;
+        let sub = ((custom_mode >> 24) & 0xff) as u8;
+        FlightMode::from_px4(main, sub)
+    }
+
+    /// Whether the mode flies on the camera's horizontal position estimate.
+    pub fn needs_position(self) -> bool {
+        matches!(self, FlightMode::Position | FlightMode::Track)
+    }
+
+    /// Whether PX4 counts the mode as an AUTO mode (sets MAV_MODE_FLAG_AUTO_ENABLED).
+    pub fn is_auto(self) -> bool {
+        self.px4_main_sub().0 == MAIN_AUTO
+    }
+
+    /// Short name for STATUSTEXT and logs.
+    pub fn name(self) -> &'static str {
+        match self {
+            FlightMode::Attitude => "attitude",
+            FlightMode::Altitude => "altitude",
+            FlightMode::Position => "position",
+            FlightMode::Track => "track",
+            FlightMode::Land => "land",
+            FlightMode::Takeoff => "takeoff",
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn custom_mode_matches_px4_layout() {
+        assert_eq!(FlightMode::Position.custom_mode(), 3 << 16);
+        assert_eq!(FlightMode::Altitude.custom_mode(), 2 << 16);
+        assert_eq!(FlightMode::Attitude.custom_mode(), 7 << 16);
+        assert_eq!(FlightMode::Land.custom_mode(), (4 << 16) | (6 << 24));
+        assert_eq!(FlightMode::Takeoff.custom_mode(), (4 << 16) | (2 << 24));
+        assert_eq!(FlightMode::Track.custom_mode(), (4 << 16) | (8 << 24));
+    }
+
+    #[test]
+    fn custom_mode_round_trips() {
+        for mode in FlightMode::ALL {
+            assert_eq!(FlightMode::from_custom_mode(mode.custom_mode()), Some(mode));
+            let (main, sub) = mode.px4_main_sub();
+            assert_eq!(FlightMode::from_px4(main, sub), Some(mode));
+        }
+    }
+
+    #[test]
+    fn unsupported_px4_modes_are_none() {
+        assert_eq!(FlightMode::from_px4(1, 0), None); // MANUAL
+        assert_eq!(FlightMode::from_px4(6, 0), None); // OFFBOARD
+        assert_eq!(FlightMode::from_px4(4, 4), None); // AUTO MISSION
+    }
+}

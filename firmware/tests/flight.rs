@@ -1,0 +1,658 @@
+//! Flights of the firmware core against a small test-only simulator: `vehicle_model`'s plant and sensor
+//! suite, their samples mapped to MAVLink by `protocol::mapping` and handed to [`Firmware::handle`] in
+//! lockstep, the HIL_ACTUATOR_CONTROLS answer applied to the plant. No sockets, no wall clock: the test's
+//! wall time advances with the simulated time unless a stall is staged.
+
+use std::path::Path;
+
+use firmware::{Firmware, FirmwareConfig, FlightMode, Landed, Outgoing, Route};
+use mavlink::MavHeader;
+use mavlink::dialects::common::{
+    COMMAND_LONG_DATA, MavCmd, MavMessage, MavModeFlag, MavResult, SET_ATTITUDE_TARGET_DATA,
+    SET_POSITION_TARGET_LOCAL_NED_DATA,
+};
+use nalgebra::UnitQuaternion;
+use protocol::mapping;
+use vehicle_model::control::Gains;
+use vehicle_model::sensors::SensorSuite;
+use vehicle_model::target::{GroundTarget, TargetPath};
+use vehicle_model::{Airframe, Environment, MotorCommands, Vehicle};
+
+const IMU_RATE_HZ: f64 = 250.0;
+const DT_S: f64 = 1.0 / IMU_RATE_HZ;
+/// The plant's integration step, s.
+const PHYSICS_STEP_S: f64 = 0.001;
+/// A ground station (QGroundControl's ids).
+const GCS: MavHeader = MavHeader {
+    system_id: 255,
+    component_id: 190,
+    sequence: 0,
+};
+/// The simulator's component.
+const SIM: MavHeader = MavHeader {
+    system_id: 1,
+    component_id: 51,
+    sequence: 0,
+};
+
+fn airframe() -> Airframe {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/airframes/iris-x.toml");
+    Airframe::load(&path).expect("iris-x airframe")
+}
+
+/// The test-only simulator with the firmware in the loop.
+struct Bench {
+    vehicle: Vehicle,
+    sensors: SensorSuite,
+    target: GroundTarget,
+    environment: Environment,
+    firmware: Firmware,
+    motors: MotorCommands,
+    wall_s: f64,
+    /// Send DISTANCE_SENSOR (false: the rangefinder stalls).
+    range_on: bool,
+    /// Send LANDING_TARGET (false: the camera stalls).
+    camera_on: bool,
+    /// Every STATUSTEXT the firmware sent, in order.
+    statustexts: Vec<String>,
+    /// Every message the firmware sent toward the ground station since the last [`Bench::take_gcs`].
+    gcs: Vec<MavMessage>,
+}
+
+impl Bench {
+    fn new(seed: u64) -> Bench {
+        let airframe = airframe();
+        let environment = Environment::default();
+        let firmware = Firmware::new(&airframe, &Gains::default(), &FirmwareConfig::default());
+        Bench {
+            sensors: SensorSuite::new(&airframe.sensors, IMU_RATE_HZ, seed),
+            vehicle: Vehicle::new(airframe, environment.clone(), seed),
+            target: GroundTarget::new(TargetPath::default()),
+            environment,
+            firmware,
+            motors: [0.0; 4],
+            wall_s: 0.0,
+            range_on: true,
+            camera_on: true,
+            statustexts: Vec::new(),
+            gcs: Vec::new(),
+        }
+    }
+
+    fn time_s(&self) -> f64 {
+        self.vehicle.time_s()
+    }
+
+    fn height_m(&self) -> f64 {
+        -self.vehicle.truth().state.pos_ned_m.z
+    }
+
+    /// Hands one message to the firmware and files what comes back; returns it too.
+    fn deliver(&mut self, origin: Route, from: &MavHeader, message: &MavMessage) -> Vec<Outgoing> {
+        let out = self.firmware.handle(origin, from, message, self.wall_s);
+        self.file(&out);
+        out
+    }
+
+    fn file(&mut self, out: &[Outgoing]) {
+        for outgoing in out {
+            if let MavMessage::STATUSTEXT(data) = &outgoing.message {
+                let text: Vec<u8> = data.text.iter().copied().take_while(|&b| b != 0).collect();
+                self.statustexts
+                    .push(String::from_utf8_lossy(&text).into_owned());
+            }
+            if outgoing.route != Route::Sim {
+                self.gcs.push(outgoing.message.clone());
+            }
+        }
+    }
+
+    /// One lockstep cycle: HIL_SENSOR (answered by exactly one HIL_ACTUATOR_CONTROLS echoing its time),
+    /// then the rangefinder and camera samples that are due, then the plant advances one IMU period.
+    fn step(&mut self) {
+        let truth = self.vehicle.truth();
+        let frame = self.sensors.sample(&truth, &self.environment, &self.target);
+        let time_usec = mapping::time_usec(truth.time_s);
+        let hil_sensor = mapping::hil_sensor(
+            time_usec,
+            &frame.imu,
+            frame.mag.as_ref(),
+            frame.baro.as_ref(),
+            0,
+            false,
+        );
+        let out = self.deliver(Route::Sim, &SIM, &hil_sensor);
+        let answers: Vec<_> = out
+            .iter()
+            .filter_map(|o| match &o.message {
+                MavMessage::HIL_ACTUATOR_CONTROLS(data) => {
+                    Some((o.route, mapping::read_actuator_controls(data)))
+                }
+                _ => None,
+            })
+            .collect();
+        assert_eq!(
+            answers.len(),
+            1,
+            "exactly one HIL_ACTUATOR_CONTROLS per primary HIL_SENSOR"
+        );
+        let (route, controls) = answers[0];
+        assert_eq!(route, Route::Sim);
+        assert_eq!(
+            controls.time_usec, time_usec,
+            "HIL_ACTUATOR_CONTROLS echoes time_usec"
+        );
+        assert!(controls.lockstep);
+        assert_eq!(controls.clamped, 0, "outputs bounded and finite");
+        assert_eq!(controls.armed, self.firmware.armed());
+        if !controls.armed {
+            assert_eq!(controls.motors, [0.0; 4], "zeros while disarmed");
+        }
+        self.motors = controls.motors;
+        if let Some(range) = frame.range.filter(|_| self.range_on) {
+            let message = mapping::distance_sensor((time_usec / 1000) as u32, &range);
+            self.deliver(Route::Sim, &SIM, &message);
+        }
+        if let Some(camera) = frame.camera.filter(|_| self.camera_on)
+            && let Some(mark) = camera.mark
+        {
+            let message = mapping::landing_target(mapping::time_usec(camera.capture_time_s), &mark);
+            self.deliver(Route::Sim, &SIM, &message);
+        }
+        self.vehicle.advance(DT_S, &self.motors, PHYSICS_STEP_S);
+        self.wall_s += DT_S;
+    }
+
+    fn run(&mut self, seconds: f64) {
+        let steps = (seconds * IMU_RATE_HZ).round() as usize;
+        for _ in 0..steps {
+            self.step();
+        }
+    }
+
+    /// Runs until `done` holds (checked every cycle) or `seconds` pass; returns whether it held.
+    fn run_until(&mut self, seconds: f64, done: impl Fn(&Bench) -> bool) -> bool {
+        let steps = (seconds * IMU_RATE_HZ).round() as usize;
+        for _ in 0..steps {
+            if done(self) {
+                return true;
+            }
+            self.step();
+        }
+        done(self)
+    }
+
+    /// Sends a COMMAND_LONG from the ground station and returns the result of its single COMMAND_ACK.
+    fn command(&mut self, command: MavCmd, params: [f32; 7]) -> MavResult {
+        let [param1, param2, param3, param4, param5, param6, param7] = params;
+        let message = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1,
+            param2,
+            param3,
+            param4,
+            param5,
+            param6,
+            param7,
+            command,
+            target_system: 1,
+            target_component: 1,
+            confirmation: 0,
+        });
+        let out = self.deliver(Route::Gcs, &GCS, &message);
+        let acks: Vec<_> = out
+            .iter()
+            .filter_map(|o| match &o.message {
+                MavMessage::COMMAND_ACK(ack) => Some((o.route, ack.clone())),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(acks.len(), 1, "one COMMAND_ACK per command: {out:?}");
+        let (route, ack) = acks[0].clone();
+        assert_eq!(
+            route,
+            Route::Gcs,
+            "the ACK goes back where the command came from"
+        );
+        assert_eq!(ack.command, command);
+        assert_eq!((ack.target_system, ack.target_component), (255, 190));
+        ack.result
+    }
+
+    fn arm(&mut self) -> MavResult {
+        self.command(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+    }
+
+    fn set_mode(&mut self, mode: FlightMode) -> MavResult {
+        let (main, sub) = mode.px4_main_sub();
+        let base = f32::from(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits());
+        self.command(
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [base, f32::from(main), f32::from(sub), 0.0, 0.0, 0.0, 0.0],
+        )
+    }
+
+    fn takeoff(&mut self, param7: f32) -> MavResult {
+        let nan = f32::NAN;
+        self.command(
+            MavCmd::MAV_CMD_NAV_TAKEOFF,
+            [0.0, 0.0, 0.0, nan, nan, nan, param7],
+        )
+    }
+
+    /// Retries arming once per simulated second, as ground stations do, until accepted.
+    fn arm_when_ready(&mut self) {
+        for _ in 0..20 {
+            if self.arm() == MavResult::MAV_RESULT_ACCEPTED {
+                return;
+            }
+            self.run(1.0);
+        }
+        panic!("never ready to arm: {:?}", self.statustexts);
+    }
+
+    /// Armed, took off to the default height and holding in position mode.
+    fn airborne(seed: u64) -> Bench {
+        let mut bench = Bench::new(seed);
+        bench.arm_when_ready();
+        assert_eq!(bench.takeoff(f32::NAN), MavResult::MAV_RESULT_ACCEPTED);
+        assert!(
+            bench.run_until(15.0, |b| b.firmware.mode() == FlightMode::Position),
+            "take-off never finished: {:?}",
+            bench.statustexts
+        );
+        bench
+    }
+
+    fn said(&self, fragment: &str) -> bool {
+        self.statustexts.iter().any(|t| t.contains(fragment))
+    }
+
+    /// Largest deviation over `seconds` of flight from the given truth position (horizontal, vertical), m.
+    fn hold_error(&mut self, seconds: f64, north: f64, east: f64, height: f64) -> (f64, f64) {
+        let mut worst = (0.0f64, 0.0f64);
+        for _ in 0..(seconds * IMU_RATE_HZ).round() as usize {
+            self.step();
+            let pos = self.vehicle.truth().state.pos_ned_m;
+            worst.0 = worst.0.max((pos.x - north).hypot(pos.y - east));
+            worst.1 = worst.1.max((-pos.z - height).abs());
+        }
+        worst
+    }
+
+    fn landed_and_disarmed(&self) -> bool {
+        !self.firmware.armed() && self.vehicle.truth().on_ground
+    }
+
+    /// The latest HEARTBEAT sent toward the ground station.
+    fn last_heartbeat(&self) -> mavlink::dialects::common::HEARTBEAT_DATA {
+        self.gcs
+            .iter()
+            .rev()
+            .find_map(|m| match m {
+                MavMessage::HEARTBEAT(hb) => Some(hb.clone()),
+                _ => None,
+            })
+            .expect("a HEARTBEAT")
+    }
+}
+
+#[test]
+fn arm_is_refused_until_the_estimator_is_ready_then_accepted() {
+    let mut bench = Bench::new(1);
+    assert_eq!(
+        bench.arm(),
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+        "no sensor data yet"
+    );
+    assert!(bench.said("arming refused"), "{:?}", bench.statustexts);
+    bench.step();
+    assert_eq!(
+        bench.arm(),
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+        "estimator not settled after one sample"
+    );
+    let refusals = bench.statustexts.len();
+    bench.arm_when_ready();
+    assert!(bench.firmware.armed());
+    assert!(bench.statustexts.len() > refusals && bench.said("armed"));
+    // Armed on the floor without a take-off: the motors idle, the vehicle stays down.
+    bench.run(2.0);
+    assert!(bench.vehicle.truth().on_ground);
+    assert_eq!(bench.firmware.landed(), Landed::OnGround);
+    let heartbeat = bench.last_heartbeat();
+    assert!(
+        heartbeat
+            .base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
+    );
+}
+
+#[test]
+fn takeoff_with_nan_climbs_to_the_default_height_and_holds() {
+    let mut bench = Bench::airborne(2);
+    assert!(bench.said("takeoff done"), "{:?}", bench.statustexts);
+    assert_eq!(bench.firmware.landed(), Landed::InAir);
+    bench.run(3.0);
+    let (horizontal, vertical) = bench.hold_error(10.0, 0.0, 0.0, 1.5);
+    assert!(horizontal < 0.1, "hover error {horizontal:.3} m");
+    assert!(vertical < 0.1, "height error {vertical:.3} m");
+    assert_eq!(
+        bench.last_heartbeat().custom_mode,
+        FlightMode::Position.custom_mode()
+    );
+}
+
+/// The home altitude the firmware reports (HOME_POSITION on REQUEST_MESSAGE 242), m AMSL.
+fn home_altitude_m(bench: &mut Bench) -> f64 {
+    let result = bench.command(
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [242.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    bench
+        .gcs
+        .iter()
+        .rev()
+        .find_map(|m| match m {
+            MavMessage::HOME_POSITION(home) => Some(f64::from(home.altitude) / 1000.0),
+            _ => None,
+        })
+        .expect("HOME_POSITION")
+}
+
+#[test]
+fn takeoff_to_an_amsl_altitude() {
+    let mut bench = Bench::new(3);
+    bench.arm_when_ready();
+    let home = home_altitude_m(&mut bench);
+    assert!(
+        (home - Environment::default().home.alt_msl_m).abs() < 1.0,
+        "home {home} m"
+    );
+    assert_eq!(
+        bench.takeoff((home + 2.0) as f32),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert!(bench.run_until(15.0, |b| b.firmware.mode() == FlightMode::Position));
+    bench.run(3.0);
+    let (_, vertical) = bench.hold_error(3.0, 0.0, 0.0, 2.0);
+    assert!(vertical < 0.1, "height error {vertical:.3} m at 2 m");
+}
+
+#[test]
+fn takeoff_below_home_flies_the_minimum_height_and_says_so() {
+    let mut bench = Bench::new(4);
+    bench.arm_when_ready();
+    // MAVSDK's generic path: param7 = 2.0 meaning 2 m, which PX4 reads as 2 m AMSL, far below home.
+    assert_eq!(bench.takeoff(2.0), MavResult::MAV_RESULT_ACCEPTED);
+    assert!(bench.said("min height"), "{:?}", bench.statustexts);
+    assert!(bench.run_until(15.0, |b| b.firmware.mode() == FlightMode::Position));
+    bench.run(3.0);
+    let minimum = firmware::CommanderConfig::default().min_takeoff_height_m;
+    let (_, vertical) = bench.hold_error(2.0, 0.0, 0.0, minimum);
+    assert!(
+        vertical < 0.1,
+        "height error {vertical:.3} m at the minimum height"
+    );
+}
+
+#[test]
+fn land_descends_and_disarms_on_touchdown() {
+    let mut bench = Bench::airborne(5);
+    bench.run(2.0);
+    let nan = f32::NAN;
+    let result = bench.command(
+        MavCmd::MAV_CMD_NAV_LAND,
+        [0.0, 0.0, 0.0, nan, nan, nan, nan],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(bench.firmware.landed(), Landed::Landing);
+    assert!(
+        bench.run_until(20.0, Bench::landed_and_disarmed),
+        "{:?}",
+        bench.statustexts
+    );
+    assert!(bench.said("landed: disarmed"));
+    let pos = bench.vehicle.truth().state.pos_ned_m;
+    assert!(
+        pos.x.hypot(pos.y) < 0.15,
+        "landed {:.3} m from the mark",
+        pos.x.hypot(pos.y)
+    );
+    bench.run(1.0);
+    assert!(bench.vehicle.truth().on_ground && !bench.firmware.armed());
+}
+
+#[test]
+fn rangefinder_stall_lands_then_disarms() {
+    let mut bench = Bench::airborne(6);
+    bench.run(2.0);
+    bench.range_on = false;
+    assert!(bench.run_until(2.0, |b| b.firmware.failsafe().is_some()));
+    assert!(
+        bench.said("failsafe: rangefinder stale: landing"),
+        "{:?}",
+        bench.statustexts
+    );
+    assert_eq!(bench.firmware.mode(), FlightMode::Land);
+    // Mode changes other than land are refused during the failsafe.
+    assert_eq!(
+        bench.set_mode(FlightMode::Position),
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
+    assert!(
+        bench.run_until(30.0, Bench::landed_and_disarmed),
+        "{:?}",
+        bench.statustexts
+    );
+    assert!(bench.said("landed: disarmed"));
+}
+
+#[test]
+fn camera_stall_lands_then_disarms() {
+    let mut bench = Bench::airborne(7);
+    bench.run(2.0);
+    bench.camera_on = false;
+    assert!(bench.run_until(2.0, |b| b.firmware.failsafe().is_some()));
+    assert!(
+        bench.said("failsafe: camera mark lost: landing"),
+        "{:?}",
+        bench.statustexts
+    );
+    assert!(
+        bench.run_until(20.0, Bench::landed_and_disarmed),
+        "{:?}",
+        bench.statustexts
+    );
+}
+
+#[test]
+fn hil_sensor_stall_on_the_wall_clock_lands_then_disarms() {
+    let mut bench = Bench::airborne(8);
+    bench.run(1.0);
+    // The simulator stops sending (lockstep: its clock stops too); the wall clock goes on.
+    bench.wall_s += 0.3;
+    let out = bench.firmware.idle(bench.wall_s);
+    bench.file(&out);
+    assert!(
+        bench.firmware.failsafe().is_none(),
+        "0.3 s is within the timeout"
+    );
+    bench.wall_s += 0.5;
+    let out = bench.firmware.idle(bench.wall_s);
+    bench.file(&out);
+    assert!(
+        bench.said("failsafe: no HIL_SENSOR for 0.8 s: landing"),
+        "{:?}",
+        bench.statustexts
+    );
+    assert_eq!(bench.firmware.mode(), FlightMode::Land);
+    // The simulator comes back: the landing goes on and ends disarmed.
+    assert!(
+        bench.run_until(20.0, Bench::landed_and_disarmed),
+        "{:?}",
+        bench.statustexts
+    );
+}
+
+#[test]
+fn position_setpoint_moves_the_vehicle_in_the_mark_frame() {
+    let mut bench = Bench::airborne(9);
+    let setpoint = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        x: 0.3,
+        y: -0.2,
+        z: -1.2,
+        type_mask: mavlink::dialects::common::PositionTargetTypemask::from_bits_retain(
+            0b1111_1111_1000,
+        ),
+        target_system: 1,
+        target_component: 1,
+        coordinate_frame: mavlink::dialects::common::MavFrame::MAV_FRAME_LOCAL_NED,
+        ..SET_POSITION_TARGET_LOCAL_NED_DATA::DEFAULT
+    });
+    let out = bench.deliver(Route::Gcs, &GCS, &setpoint);
+    assert!(out.is_empty(), "setpoints are not acknowledged");
+    bench.run(6.0);
+    // The mark is parked at the origin, so the mark frame is the truth frame here.
+    let (horizontal, vertical) = bench.hold_error(3.0, 0.3, -0.2, 1.2);
+    assert!(
+        horizontal < 0.1 && vertical < 0.1,
+        "error {horizontal:.3} m / {vertical:.3} m"
+    );
+}
+
+#[test]
+fn attitude_mode_flies_the_commanded_attitude_and_holds_the_altitude() {
+    let mut bench = Bench::airborne(10);
+    assert_eq!(
+        bench.set_mode(FlightMode::Attitude),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    let roll = 3f64.to_radians();
+    let q = UnitQuaternion::from_euler_angles(roll, 0.0, 0.0);
+    let command = MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+        q: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
+        thrust: 0.9, // not used: the vertical loop holds the altitude
+        target_system: 1,
+        target_component: 1,
+        ..SET_ATTITUDE_TARGET_DATA::DEFAULT
+    });
+    bench.deliver(Route::Gcs, &GCS, &command);
+    bench.run(0.3);
+    // Over the next second the vehicle flies the command; after that it accelerates sideways and the
+    // estimator's accelerometer tilt correction (vehicle_model::estimate) starts to pull its roll estimate.
+    let mut worst_roll = 0.0f64;
+    let mut worst_estimate = 0.0f64;
+    let mut worst_height = 0.0f64;
+    for _ in 0..IMU_RATE_HZ as usize {
+        bench.step();
+        let (r, _, _) = bench.vehicle.truth().euler_rad();
+        let (estimated, _, _) = bench.firmware.nav_state().att_frd_to_ned.euler_angles();
+        worst_roll = worst_roll.max((r - roll).abs());
+        worst_estimate = worst_estimate.max((estimated - roll).abs());
+        worst_height = worst_height.max((bench.height_m() - 1.5).abs());
+    }
+    // The paper's attitude bound (the estimator itself is off by a few tenths of a degree in hover).
+    assert!(
+        worst_roll < 2f64.to_radians(),
+        "roll error {:.2}°",
+        worst_roll.to_degrees()
+    );
+    assert!(
+        worst_estimate < 0.5f64.to_radians(),
+        "estimated roll error {:.2}°",
+        worst_estimate.to_degrees()
+    );
+    assert!(
+        worst_height < 0.15,
+        "height error {worst_height:.3} m while tilted"
+    );
+    assert_eq!(
+        bench.last_heartbeat().custom_mode,
+        FlightMode::Attitude.custom_mode()
+    );
+}
+
+#[test]
+fn track_mode_follows_the_moving_mark() {
+    let mut bench = Bench::airborne(11);
+    assert_eq!(
+        bench.set_mode(FlightMode::Track),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    let now = bench.time_s();
+    bench.target.set_path(
+        TargetPath::Line {
+            start_ned_m: [0.0; 3],
+            heading_deg: 45.0,
+            speed_m_s: 0.3,
+        },
+        now,
+    );
+    bench.target.start(now);
+    bench.run(5.0);
+    let mut worst = 0.0f64;
+    for _ in 0..(5.0 * IMU_RATE_HZ) as usize {
+        bench.step();
+        let mark = bench.target.position_ned_m(bench.time_s());
+        let pos = bench.vehicle.truth().state.pos_ned_m;
+        worst = worst.max((pos.x - mark.x).hypot(pos.y - mark.y));
+    }
+    assert!(worst < 0.15, "tracking error {worst:.3} m");
+    assert_eq!(
+        bench.last_heartbeat().custom_mode,
+        FlightMode::Track.custom_mode()
+    );
+}
+
+#[test]
+fn every_mode_change_is_acknowledged_and_shown_in_the_heartbeat() {
+    let mut bench = Bench::airborne(12);
+    for mode in [
+        FlightMode::Altitude,
+        FlightMode::Position,
+        FlightMode::Track,
+        FlightMode::Attitude,
+        FlightMode::Land,
+    ] {
+        assert_eq!(
+            bench.set_mode(mode),
+            MavResult::MAV_RESULT_ACCEPTED,
+            "{mode:?}"
+        );
+        bench.run(1.1);
+        assert_eq!(
+            bench.last_heartbeat().custom_mode,
+            mode.custom_mode(),
+            "{mode:?}"
+        );
+    }
+    // PX4 modes this firmware does not fly are denied with a reason.
+    let base = f32::from(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits());
+    let offboard = bench.command(
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [base, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(offboard, MavResult::MAV_RESULT_DENIED);
+    assert!(bench.said("not flown here"));
+    assert!(bench.run_until(20.0, Bench::landed_and_disarmed));
+}
+
+#[test]
+fn debug_trace() {
+    let mut bench = Bench::new(2);
+    bench.arm_when_ready();
+    bench.takeoff(f32::NAN);
+    for i in 0..(5.0 * IMU_RATE_HZ) as usize {
+        bench.step();
+        if i % 10 == 0 {
+            let nav = bench.firmware.nav_state();
+            let t = bench.vehicle.truth();
+            println!("t={:.2} truth=({:.3},{:.3},{:.3}) est=({:.3},{:.3},{:.3}) v=({:.3},{:.3}) estv=({:.3},{:.3}) rp=({:.2},{:.2}) est_rp=({:.2},{:.2}) {:?} sp=({:.3},{:.3})", bench.time_s(), t.state.pos_ned_m.x, t.state.pos_ned_m.y, t.state.pos_ned_m.z, nav.pos_ned_m.x, nav.pos_ned_m.y, nav.pos_ned_m.z, t.state.vel_ned_m_s.x, t.state.vel_ned_m_s.y, nav.vel_ned_m_s.x, nav.vel_ned_m_s.y, t.euler_rad().0.to_degrees(), t.euler_rad().1.to_degrees(), nav.att_frd_to_ned.euler_angles().0.to_degrees(), nav.att_frd_to_ned.euler_angles().1.to_degrees(), bench.firmware.mode(), bench.firmware.setpoint().pos_ned_m.x, bench.firmware.setpoint().pos_ned_m.y);
+        }
+    }
+    println!("{:?}", bench.statustexts);
+}

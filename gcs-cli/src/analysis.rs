@@ -1,0 +1,446 @@
+//! The paper's experiments judged on the simulator's truth: error series, max and RMS against the bounds, and
+//! the reference-against-actual figures. Pure functions of a recorded [`History`].
+
+use serde::Serialize;
+
+use crate::telemetry::{Euler, History, Series};
+
+/// The paper's bound on pitch and roll error, degrees.
+pub const ROLL_PITCH_BOUND_DEG: f64 = 2.0;
+/// The paper's bound on yaw error, degrees.
+pub const YAW_BOUND_DEG: f64 = 5.0;
+/// The paper's bound on altitude-hold error, cm.
+pub const ALTITUDE_BOUND_CM: f64 = 5.0;
+/// The paper's bound on hovering and tracking error, cm.
+pub const POSITION_BOUND_CM: f64 = 10.0;
+
+/// One judged number of an experiment (one entry of `summary.json`'s `experiments`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Metric {
+    /// Experiment name (`attitude`, `altitude`, `hover`, `track`).
+    pub name: String,
+    /// What is measured, e.g. `pitch_error_max`.
+    pub metric: String,
+    /// Measured value.
+    pub value: f64,
+    /// The paper's bound.
+    pub bound: f64,
+    /// Unit of `value` and `bound`.
+    pub unit: String,
+    /// `value <= bound` (and the value was measured at all).
+    pub pass: bool,
+    /// Samples the value was computed from.
+    pub samples: usize,
+    /// Judged window of simulated time, s.
+    pub window_s: [f64; 2],
+}
+
+/// One plotted quantity: reference against actual over simulated time.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Panel {
+    /// Quantity, e.g. `pitch`.
+    pub title: String,
+    /// Unit on the y axis.
+    pub unit: String,
+    /// Reference (setpoint) samples (t s, value).
+    pub reference: Vec<(f64, f64)>,
+    /// Actual (truth) samples (t s, value).
+    pub actual: Vec<(f64, f64)>,
+    /// The judged window, shaded.
+    pub judged_s: Option<[f64; 2]>,
+}
+
+/// A figure: several panels stacked, written as `<name>.png` and `<name>.svg`.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Figure {
+    /// File stem.
+    pub name: String,
+    /// Caption.
+    pub title: String,
+    /// Panels, top to bottom.
+    pub panels: Vec<Panel>,
+}
+
+/// An experiment's outcome: its metrics and its figure.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ExperimentOutcome {
+    /// Experiment name.
+    pub name: String,
+    /// Judged metrics.
+    pub metrics: Vec<Metric>,
+    /// Reference against actual.
+    pub figure: Figure,
+    /// Anything the reader should know (a fallback reference, a failed step).
+    pub notes: Vec<String>,
+}
+
+impl ExperimentOutcome {
+    /// All metrics passed (and there was at least one).
+    pub fn pass(&self) -> bool {
+        !self.metrics.is_empty() && self.metrics.iter().all(|m| m.pass)
+    }
+}
+
+/// Maximum and RMS of the absolute error.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ErrorStats {
+    /// Largest |error|.
+    pub max: f64,
+    /// Root mean square of the error.
+    pub rms: f64,
+    /// Number of samples.
+    pub samples: usize,
+}
+
+impl ErrorStats {
+    /// Statistics of `errors`; `None` when empty.
+    pub fn of(errors: &[f64]) -> Option<ErrorStats> {
+        if errors.is_empty() {
+            return None;
+        }
+        let max = errors.iter().fold(0.0_f64, |m, e| m.max(e.abs()));
+        let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+        Some(ErrorStats {
+            max,
+            rms,
+            samples: errors.len(),
+        })
+    }
+}
+
+/// The two metrics (`<quantity>_error_max`, `<quantity>_error_rms`) of one error series. An empty series gives
+/// failing metrics with a NaN value, so a flight that produced no data cannot pass.
+pub fn error_metrics(
+    experiment: &str,
+    quantity: &str,
+    errors: &[f64],
+    bound: f64,
+    unit: &str,
+    window_s: [f64; 2],
+) -> Vec<Metric> {
+    let stats = ErrorStats::of(errors);
+    let make = |kind: &str, value: Option<f64>| Metric {
+        name: experiment.to_string(),
+        metric: format!("{quantity}_error_{kind}"),
+        value: value.unwrap_or(f64::NAN),
+        bound,
+        unit: unit.to_string(),
+        pass: value.is_some_and(|v| v <= bound),
+        samples: stats.map_or(0, |s| s.samples),
+        window_s,
+    };
+    vec![
+        make("max", stats.map(|s| s.max)),
+        make("rms", stats.map(|s| s.rms)),
+    ]
+}
+
+/// Wraps an angle difference into (−180°, 180°].
+pub fn wrap_deg(angle: f64) -> f64 {
+    let a = (angle + 180.0).rem_euclid(360.0) - 180.0;
+    if a == -180.0 { 180.0 } else { a }
+}
+
+/// One constant attitude setpoint held over `[from_s, to_s)`, judged from `judged_from_s` (after settling).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AttitudeSegment {
+    /// Start, simulated s.
+    pub from_s: f64,
+    /// Start of the judged part, simulated s.
+    pub judged_from_s: f64,
+    /// End, simulated s.
+    pub to_s: f64,
+    /// Commanded attitude.
+    pub reference: Euler,
+}
+
+/// Attitude hold and steps: truth attitude against the commanded one, judged after each segment settled.
+pub fn attitude(history: &History, segments: &[AttitudeSegment]) -> ExperimentOutcome {
+    let axes = [
+        ("roll", ROLL_PITCH_BOUND_DEG),
+        ("pitch", ROLL_PITCH_BOUND_DEG),
+        ("yaw", YAW_BOUND_DEG),
+    ];
+    let mut errors: [Vec<f64>; 3] = Default::default();
+    let mut panels: Vec<Panel> = axes
+        .iter()
+        .map(|(axis, _)| Panel {
+            title: axis.to_string(),
+            unit: "deg".to_string(),
+            ..Panel::default()
+        })
+        .collect();
+    for segment in segments {
+        let reference = segment.reference.degrees();
+        for (i, panel) in panels.iter_mut().enumerate() {
+            panel.reference.push((segment.from_s, reference[i]));
+            panel.reference.push((segment.to_s, reference[i]));
+        }
+        for (t, actual) in history.truth_attitude.window(segment.from_s, segment.to_s) {
+            let actual = actual.degrees();
+            for i in 0..3 {
+                // Plot yaw unwrapped around its reference so a ±180° crossing draws no spike.
+                let error = wrap_deg(actual[i] - reference[i]);
+                panels[i].actual.push((*t, reference[i] + error));
+                if *t >= segment.judged_from_s {
+                    errors[i].push(error);
+                }
+            }
+        }
+    }
+    let window = span(segments.iter().map(|s| [s.judged_from_s, s.to_s]));
+    for panel in &mut panels {
+        panel.judged_s = Some(window);
+    }
+    let metrics = axes
+        .iter()
+        .zip(&errors)
+        .flat_map(|((axis, bound), e)| error_metrics("attitude", axis, e, *bound, "deg", window))
+        .collect();
+    ExperimentOutcome {
+        name: "attitude".to_string(),
+        metrics,
+        figure: Figure {
+            name: "attitude".to_string(),
+            title: "Attitude hold and steps (attitude mode): setpoint vs truth".to_string(),
+            panels,
+        },
+        notes: Vec::new(),
+    }
+}
+
+/// Altitude hold: truth altitude against the firmware's altitude setpoint (POSITION_TARGET_LOCAL_NED z, in its
+/// own frame: height above the floor), or against `fallback_m` (the altitude at the mode switch) where the
+/// firmware publishes no setpoint. `plot_from_s` shows the lead-in (the manual phase) before `window`.
+pub fn altitude(
+    history: &History,
+    plot_from_s: f64,
+    window: [f64; 2],
+    fallback_m: f64,
+) -> ExperimentOutcome {
+    let published = !history
+        .position_target_ned_m
+        .window(window[0], window[1])
+        .is_empty();
+    let reference_at = |t: f64| -> f64 {
+        if published {
+            history
+                .position_target_ned_m
+                .at(t)
+                .map_or(fallback_m, |p| -p[2])
+        } else {
+            fallback_m
+        }
+    };
+    let mut panel = Panel {
+        title: "altitude".to_string(),
+        unit: "m".to_string(),
+        judged_s: Some(window),
+        ..Panel::default()
+    };
+    let mut errors = Vec::new();
+    for (t, p) in history.truth_pos_ned_m.window(plot_from_s, window[1]) {
+        let actual = -p[2];
+        let reference = reference_at(*t);
+        panel.actual.push((*t, actual));
+        panel.reference.push((*t, reference));
+        if *t >= window[0] {
+            errors.push((actual - reference) * 100.0);
+        }
+    }
+    let mut notes = Vec::new();
+    if !published {
+        notes.push(format!(
+            "the firmware published no POSITION_TARGET_LOCAL_NED: reference is the altitude at the switch, {fallback_m:.3} m"
+        ));
+    }
+    ExperimentOutcome {
+        name: "altitude".to_string(),
+        metrics: error_metrics(
+            "altitude",
+            "altitude",
+            &errors,
+            ALTITUDE_BOUND_CM,
+            "cm",
+            window,
+        ),
+        figure: Figure {
+            name: "altitude".to_string(),
+            title: "Altitude hold after the switch from attitude to altitude mode".to_string(),
+            panels: vec![panel],
+        },
+        notes,
+    }
+}
+
+/// Hovering over (`name` = `hover`) or tracking (`track`) the mark: horizontal distance between the truth
+/// position and the mark's, judged over `window`.
+pub fn over_mark(
+    history: &History,
+    name: &str,
+    window: [f64; 2],
+    plot_from_s: f64,
+) -> ExperimentOutcome {
+    let mut north = Panel {
+        title: "north".to_string(),
+        unit: "m".to_string(),
+        judged_s: Some(window),
+        ..Panel::default()
+    };
+    let mut east = Panel {
+        title: "east".to_string(),
+        unit: "m".to_string(),
+        ..north.clone()
+    };
+    let mut errors = Vec::new();
+    for (t, p) in history.truth_pos_ned_m.window(plot_from_s, window[1]) {
+        let Some(mark) = nearest(&history.target_pos_ned_m, *t) else {
+            continue;
+        };
+        north.actual.push((*t, p[0]));
+        north.reference.push((*t, mark[0]));
+        east.actual.push((*t, p[1]));
+        east.reference.push((*t, mark[1]));
+        if *t >= window[0] {
+            errors.push((p[0] - mark[0]).hypot(p[1] - mark[1]) * 100.0);
+        }
+    }
+    let (title, quantity) = if name == "track" {
+        (
+            "Tracking the mark moving at 0.3 m/s: mark vs truth",
+            "track",
+        )
+    } else {
+        ("Hovering over the mark: mark vs truth", "hover")
+    };
+    ExperimentOutcome {
+        name: name.to_string(),
+        metrics: error_metrics(name, quantity, &errors, POSITION_BOUND_CM, "cm", window),
+        figure: Figure {
+            name: name.to_string(),
+            title: title.to_string(),
+            panels: vec![north, east],
+        },
+        notes: Vec::new(),
+    }
+}
+
+/// The mark sample at `t` (latest at or before, else the first after).
+fn nearest(series: &Series<[f64; 3]>, t: f64) -> Option<[f64; 3]> {
+    series
+        .at(t)
+        .or_else(|| series.all().first().map(|(_, v)| *v))
+}
+
+fn span(windows: impl Iterator<Item = [f64; 2]>) -> [f64; 2] {
+    windows
+        .reduce(|a, b| [a[0].min(b[0]), a[1].max(b[1])])
+        .unwrap_or([0.0, 0.0])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn euler_deg(roll: f64, pitch: f64, yaw: f64) -> Euler {
+        Euler {
+            roll_rad: roll.to_radians(),
+            pitch_rad: pitch.to_radians(),
+            yaw_rad: yaw.to_radians(),
+        }
+    }
+
+    #[test]
+    fn stats_are_max_abs_and_rms() {
+        let s = ErrorStats::of(&[3.0, -4.0]).unwrap();
+        assert_eq!(s.max, 4.0);
+        assert!((s.rms - (12.5_f64).sqrt()).abs() < 1e-12);
+        assert!(ErrorStats::of(&[]).is_none());
+    }
+
+    #[test]
+    fn empty_series_fails_with_nan() {
+        let m = error_metrics("hover", "hover", &[], 10.0, "cm", [0.0, 1.0]);
+        assert_eq!(m.len(), 2);
+        assert!(
+            m.iter()
+                .all(|m| !m.pass && m.value.is_nan() && m.samples == 0)
+        );
+    }
+
+    #[test]
+    fn wrap_keeps_differences_short() {
+        assert_eq!(wrap_deg(350.0), -10.0);
+        assert_eq!(wrap_deg(-190.0), 170.0);
+        assert_eq!(wrap_deg(180.0), 180.0);
+        assert_eq!(wrap_deg(-180.0), 180.0);
+    }
+
+    #[test]
+    fn attitude_errors_skip_settling_and_wrap_yaw() {
+        let mut h = History::default();
+        for i in 0..100 {
+            let t = f64::from(i) * 0.1;
+            // 1° pitch error throughout; a big transient in the first 0.5 s; yaw near ±180°.
+            let pitch = if t < 0.5 { 30.0 } else { 1.0 };
+            h.truth_attitude.push(t, euler_deg(0.0, pitch, -179.0));
+        }
+        let seg = AttitudeSegment {
+            from_s: 0.0,
+            judged_from_s: 0.5,
+            to_s: 10.0,
+            reference: euler_deg(0.0, 0.0, 179.0),
+        };
+        let out = attitude(&h, &[seg]);
+        let get = |m: &str| out.metrics.iter().find(|x| x.metric == m).unwrap().clone();
+        assert!((get("pitch_error_max").value - 1.0).abs() < 1e-9);
+        assert!((get("yaw_error_max").value - 2.0).abs() < 1e-6);
+        assert_eq!(get("pitch_error_max").samples, 95);
+        assert!(out.pass());
+        assert_eq!(out.figure.panels.len(), 3);
+        let seg_bad = AttitudeSegment {
+            reference: euler_deg(0.0, -2.5, 179.0),
+            ..seg
+        };
+        assert!(!attitude(&h, &[seg_bad]).pass());
+    }
+
+    #[test]
+    fn altitude_uses_published_setpoint_or_fallback() {
+        let mut h = History::default();
+        for i in 0..50 {
+            let t = f64::from(i) * 0.1;
+            h.truth_pos_ned_m.push(t, [0.0, 0.0, -1.52]);
+        }
+        let out = altitude(&h, 0.0, [1.0, 5.0], 1.5);
+        assert!(
+            (out.metrics[0].value - 2.0).abs() < 1e-6,
+            "{:?}",
+            out.metrics
+        );
+        assert_eq!(out.notes.len(), 1);
+        for i in 0..50 {
+            h.position_target_ned_m
+                .push(f64::from(i) * 0.1, [0.0, 0.0, -1.6]);
+        }
+        let out = altitude(&h, 0.0, [1.0, 5.0], 1.5);
+        assert!((out.metrics[0].value - 8.0).abs() < 1e-6);
+        assert!(!out.pass());
+        assert!(out.notes.is_empty());
+    }
+
+    #[test]
+    fn over_mark_measures_horizontal_distance() {
+        let mut h = History::default();
+        for i in 0..100 {
+            let t = f64::from(i) * 0.1;
+            h.target_pos_ned_m.push(t, [0.3 * t, 0.0, 0.0]);
+            h.truth_pos_ned_m.push(t, [0.3 * t - 0.03, 0.04, -1.5]);
+        }
+        let out = over_mark(&h, "track", [2.0, 10.0], 0.0);
+        assert!((out.metrics[0].value - 5.0).abs() < 1e-6);
+        assert!(out.pass());
+        assert_eq!(out.metrics[0].metric, "track_error_max");
+        assert_eq!(out.figure.panels[0].actual.len(), 100);
+    }
+}

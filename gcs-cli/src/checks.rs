@@ -1,0 +1,363 @@
+//! The paper's HIL checks: the simulator holds the vehicle (a hand holding it on the bench), perturbs it
+//! through sim control, and the firmware's motor outputs (SERVO_OUTPUT_RAW) and attitude setpoint
+//! (ATTITUDE_TARGET) are judged with [`crate::judge`].
+//!
+//! The vehicle first takes off and hovers over the mark; the simulator then holds it there, level. If the
+//! firmware cannot fly (a broken one flips on take-off), the simulator resets the vehicle, lifts it to the
+//! take-off height over the mark and holds it there while the firmware arms and takes off — so the checks
+//! still run and show *which* motor or axis is wrong. Each perturbation, with the vehicle held throughout:
+//! the mean of the signals over [`BASELINE_S`] is the baseline; the perturbed hold lasts [`HOLD_S`] and the
+//! mean over it (after [`RESPONSE_DELAY_S`]) minus the baseline is the observed change; the opposite command
+//! brings the vehicle back, then [`RECOVERY_S`] pass before the next baseline. The vehicle is released at the
+//! end.
+
+use protocol::sim_control::SimCommand;
+use serde::Serialize;
+
+use crate::flight::Flight;
+use crate::judge::{Axis, CheckRow, Geometry, Observation, Perturbation, judge};
+use crate::progress::StepBar;
+use crate::report::CheckOutcome;
+use crate::telemetry::{History, Series, mean};
+
+/// How long each perturbation is held, simulated s.
+pub const HOLD_S: f64 = 2.0;
+/// Held level over the mark before the first baseline, simulated s.
+pub const SETTLE_S: f64 = 2.0;
+/// Duration given to position holds (superseded by the next command; holds ended by a release), s.
+const HELD_S: f64 = 3600.0;
+/// Baseline window before the perturbation, simulated s.
+pub const BASELINE_S: f64 = 1.0;
+/// Part of the hold left out of the observation (the response building up), simulated s.
+pub const RESPONSE_DELAY_S: f64 = 0.3;
+/// Held level after each perturbation, before the next baseline, simulated s.
+pub const RECOVERY_S: f64 = 3.0;
+/// Attitude offset of the attitude checks (well inside the rangefinder's 15° cone), degrees.
+pub const TILT_DEG: f64 = 8.0;
+/// Yaw offset of the yaw checks, degrees.
+pub const YAW_DEG: f64 = 20.0;
+/// Vertical displacement of the altitude checks, m.
+pub const ALTITUDE_STEP_M: f64 = 0.3;
+/// Horizontal displacement of the position checks (the mark stays in the camera's view), m.
+pub const POSITION_STEP_M: f64 = 0.3;
+
+/// Which check.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum CheckKind {
+    /// Pitch ±, roll ±, yaw ± → each motor's command.
+    Attitude,
+    /// Held low / high → all four motors and the thrust setpoint.
+    Altitude,
+    /// Displaced ±north, ±east → the attitude setpoint.
+    Position,
+}
+
+impl CheckKind {
+    /// All checks, in the bench's order.
+    pub const ALL: [CheckKind; 3] = [
+        CheckKind::Attitude,
+        CheckKind::Altitude,
+        CheckKind::Position,
+    ];
+
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            CheckKind::Attitude => "attitude",
+            CheckKind::Altitude => "altitude",
+            CheckKind::Position => "position",
+        }
+    }
+
+    /// The perturbations applied, in order.
+    pub fn perturbations(self) -> Vec<Perturbation> {
+        match self {
+            CheckKind::Attitude => [
+                (Axis::Pitch, TILT_DEG),
+                (Axis::Pitch, -TILT_DEG),
+                (Axis::Roll, TILT_DEG),
+                (Axis::Roll, -TILT_DEG),
+                (Axis::Yaw, YAW_DEG),
+                (Axis::Yaw, -YAW_DEG),
+            ]
+            .into_iter()
+            .map(|(axis, offset_deg)| Perturbation::Attitude { axis, offset_deg })
+            .collect(),
+            CheckKind::Altitude => [-ALTITUDE_STEP_M, ALTITUDE_STEP_M]
+                .into_iter()
+                .map(|up_m| Perturbation::Altitude { up_m })
+                .collect(),
+            CheckKind::Position => [
+                (POSITION_STEP_M, 0.0),
+                (-POSITION_STEP_M, 0.0),
+                (0.0, POSITION_STEP_M),
+                (0.0, -POSITION_STEP_M),
+            ]
+            .into_iter()
+            .map(|(north_m, east_m)| Perturbation::Position { north_m, east_m })
+            .collect(),
+        }
+    }
+
+    /// Simulated seconds the check takes when all goes well (for the progress bar).
+    pub fn planned_s(self) -> f64 {
+        SETTLE_S + self.perturbations().len() as f64 * (BASELINE_S + HOLD_S + RECOVERY_S)
+    }
+}
+
+/// The sim-control command that applies a perturbation to the held vehicle (`sign` 1) or takes it back
+/// (`sign` −1). Attitude offsets are relative to the current attitude, displacements to the current position;
+/// both keep the vehicle held.
+pub fn sim_command(perturbation: &Perturbation, sign: f64) -> SimCommand {
+    match *perturbation {
+        Perturbation::Attitude { axis, offset_deg } => {
+            let pick = |a: Axis| if a == axis { sign * offset_deg } else { 0.0 };
+            SimCommand::HoldAttitude {
+                roll_offset_deg: pick(Axis::Roll),
+                pitch_offset_deg: pick(Axis::Pitch),
+                yaw_offset_deg: pick(Axis::Yaw),
+                duration_s: 0.0,
+            }
+        }
+        Perturbation::Altitude { up_m } => displace(0.0, 0.0, sign * up_m),
+        Perturbation::Position { north_m, east_m } => displace(sign * north_m, sign * east_m, 0.0),
+    }
+}
+
+/// Moves the vehicle by an offset and holds it there.
+fn displace(north_m: f64, east_m: f64, up_m: f64) -> SimCommand {
+    SimCommand::Displace {
+        north_m,
+        east_m,
+        up_m,
+        hold_s: HELD_S,
+    }
+}
+
+fn mean_change<const N: usize, T: Copy>(
+    series: &Series<T>,
+    value: impl Fn(&T) -> [f64; N],
+    baseline: [f64; 2],
+    response: [f64; 2],
+) -> Option<[f64; N]> {
+    let values = |w: [f64; 2]| -> Vec<(f64, [f64; N])> {
+        series
+            .window(w[0], w[1])
+            .iter()
+            .map(|(t, v)| (*t, value(v)))
+            .collect()
+    };
+    let (before, during) = (mean(&values(baseline))?, mean(&values(response))?);
+    Some(std::array::from_fn(|i| during[i] - before[i]))
+}
+
+/// The observed change of the firmware's outputs: mean over `response` minus mean over `baseline` (simulated
+/// time windows), with the heading from the truth at the baseline's end.
+pub fn observe(history: &History, baseline: [f64; 2], response: [f64; 2]) -> Observation {
+    let setpoint = mean_change(
+        &history.attitude_target,
+        |a| {
+            let [r, p, y] = a.attitude.degrees();
+            [r, p, y, a.thrust]
+        },
+        baseline,
+        response,
+    );
+    Observation {
+        motors_delta: mean_change(&history.motors, |m| *m, baseline, response),
+        setpoint_delta_deg: setpoint.map(|s| [s[0], s[1], crate::analysis::wrap_deg(s[2])]),
+        thrust_delta: setpoint.map(|s| s[3]),
+        yaw_rad: history
+            .truth_attitude
+            .at(baseline[1])
+            .map_or(0.0, |e| e.yaw_rad),
+    }
+}
+
+/// Runs one check and judges it. Errors (a refused command, a stalled simulator) become notes and failing
+/// rows; the check goes on with the next perturbation.
+pub async fn run(flight: &Flight, geometry: &Geometry, kind: CheckKind, bar: &StepBar) -> CheckOutcome {
+    let mut rows = Vec::new();
+    let mut notes = Vec::new();
+    bar.message("taking off, then held over the mark");
+    match hold_in_hover(flight).await {
+        Ok(mut n) => notes.append(&mut n),
+        Err(e) => {
+            notes.push(format!("could not hold the vehicle in hover: {e:#}"));
+            for perturbation in kind.perturbations() {
+                rows.extend(not_measured(geometry, &perturbation));
+            }
+            return CheckOutcome::new(kind.name(), rows, notes);
+        }
+    }
+    for perturbation in kind.perturbations() {
+        bar.message(&perturbation.describe());
+        match perturb(flight, geometry, &perturbation, &mut notes).await {
+            Ok(mut judged) => rows.append(&mut judged),
+            Err(e) => {
+                notes.push(format!("{}: {e:#}", perturbation.describe()));
+                rows.extend(not_measured(geometry, &perturbation));
+            }
+        }
+    }
+    if let Err(e) = flight.session().sim(SimCommand::Release).await {
+        notes.push(format!("releasing the vehicle: {e:#}"));
+    }
+    CheckOutcome::new(kind.name(), rows, notes)
+}
+
+/// The rows of a perturbation that could not be applied, all failing.
+fn not_measured(geometry: &Geometry, perturbation: &Perturbation) -> Vec<CheckRow> {
+    judge(geometry, perturbation, &Observation::default())
+        .into_iter()
+        .map(|row| CheckRow {
+            pass: false,
+            reason: Some("not measured (see the notes)".to_string()),
+            ..row
+        })
+        .collect()
+}
+
+/// Flies to a hover over the mark and has the simulator hold the vehicle there, level. If the firmware cannot
+/// fly, lifts the reset vehicle to the take-off height over the mark and lets the firmware take off held.
+async fn hold_in_hover(flight: &Flight) -> anyhow::Result<Vec<String>> {
+    let session = flight.session();
+    let notes = match flight.hover_over_mark().await {
+        Ok(notes) => {
+            session.sim(displace(0.0, 0.0, 0.0)).await?;
+            notes
+        }
+        Err(e) => {
+            let mut notes = vec![format!(
+                "the vehicle could not hover ({e:#}): the checks run with it held at the take-off height"
+            )];
+            session.sim(SimCommand::Reset).await?;
+            session.sleep_sim(1.0).await?;
+            let [north, east] = session
+                .with(|t| t.truth_offset_from_mark_m())
+                .unwrap_or([0.0, 0.0]);
+            session
+                .sim(displace(-north, -east, crate::flight::TAKEOFF_HEIGHT_M))
+                .await?;
+            notes.extend(flight.takeoff_held().await?);
+            notes
+        }
+    };
+    session.sleep_sim(SETTLE_S).await?;
+    Ok(notes)
+}
+
+async fn perturb(
+    flight: &Flight,
+    geometry: &Geometry,
+    perturbation: &Perturbation,
+    notes: &mut Vec<String>,
+) -> anyhow::Result<Vec<CheckRow>> {
+    let session = flight.session();
+    let before = session.sleep_sim(BASELINE_S).await?;
+    session.sim(sim_command(perturbation, 1.0)).await?;
+    let start = session.current_sim_time().await?;
+    let end = session.sleep_sim(HOLD_S).await?;
+    session.sim(sim_command(perturbation, -1.0)).await?;
+    if let Some(why) = flight.not_armed() {
+        notes.push(format!("{}: {why}", perturbation.describe()));
+    }
+    let observation = session.with(|t| {
+        t.history.as_ref().map(|h| {
+            observe(
+                h,
+                [before - BASELINE_S, before],
+                [start + RESPONSE_DELAY_S, end],
+            )
+        })
+    });
+    session.sleep_sim(RECOVERY_S).await?;
+    Ok(judge(
+        geometry,
+        perturbation,
+        &observation.unwrap_or_default(),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::telemetry::{AttitudeTarget, Euler};
+
+    #[test]
+    fn perturbations_cover_both_signs_of_each_axis() {
+        assert_eq!(CheckKind::Attitude.perturbations().len(), 6);
+        assert_eq!(CheckKind::Altitude.perturbations().len(), 2);
+        assert_eq!(CheckKind::Position.perturbations().len(), 4);
+    }
+
+    #[test]
+    fn unmeasured_perturbations_fail_every_row() {
+        let g = Geometry::from_airframe(&crate::testing::iris_x()).unwrap();
+        let rows = not_measured(&g, &Perturbation::Altitude { up_m: -0.3 });
+        assert_eq!(rows.len(), 5);
+        assert!(rows.iter().all(|r| !r.pass));
+    }
+
+    #[test]
+    fn perturbations_map_to_sim_commands() {
+        let p = Perturbation::Attitude {
+            axis: Axis::Pitch,
+            offset_deg: 8.0,
+        };
+        assert_eq!(
+            sim_command(&p, 1.0),
+            SimCommand::HoldAttitude {
+                roll_offset_deg: 0.0,
+                pitch_offset_deg: 8.0,
+                yaw_offset_deg: 0.0,
+                duration_s: 0.0
+            }
+        );
+        assert!(matches!(
+            sim_command(&p, -1.0),
+            SimCommand::HoldAttitude { pitch_offset_deg, .. } if pitch_offset_deg == -8.0
+        ));
+        let p = Perturbation::Position {
+            north_m: 0.3,
+            east_m: 0.0,
+        };
+        assert!(
+            matches!(sim_command(&p), SimCommand::Displace { north_m, up_m, .. } if north_m == 0.3 && up_m == 0.0)
+        );
+    }
+
+    #[test]
+    fn observation_is_mean_during_minus_mean_before() {
+        let mut h = History::default();
+        for i in 0..40 {
+            let t = f64::from(i) * 0.1;
+            let during = t >= 2.0;
+            let m = if during {
+                [0.6, 0.4, 0.5, 0.5]
+            } else {
+                [0.5; 4]
+            };
+            h.motors.push(t, m);
+            let pitch = if during { 5.0_f64 } else { 0.0 };
+            h.attitude_target.push(
+                t,
+                AttitudeTarget {
+                    attitude: Euler {
+                        pitch_rad: pitch.to_radians(),
+                        ..Euler::default()
+                    },
+                    thrust: if during { 0.6 } else { 0.5 },
+                },
+            );
+        }
+        let o = observe(&h, [1.0, 2.0], [2.5, 4.0]);
+        let m = o.motors_delta.unwrap();
+        assert!((m[0] - 0.1).abs() < 1e-9 && (m[1] + 0.1).abs() < 1e-9 && m[2].abs() < 1e-9);
+        assert!((o.setpoint_delta_deg.unwrap()[1] - 5.0).abs() < 1e-6);
+        assert!((o.thrust_delta.unwrap() - 0.1).abs() < 1e-6);
+        let none = observe(&h, [10.0, 11.0], [11.0, 12.0]);
+        assert!(none.motors_delta.is_none() && none.thrust_delta.is_none());
+    }
+}

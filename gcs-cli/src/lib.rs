@@ -1,0 +1,43 @@
+//! # gcs-cli
+//!
+//! The bench's ground station, binary `hil-gcs`: a live monitor, the paper's HIL perturbation checks, its
+//! flight experiments, and the one-command bench that starts the simulator and the firmware and writes the
+//! report. It speaks standard MAVLink to the autopilot (component 1) plus the simulator's documented
+//! sim-control commands (component 51), so it works the same against the reference firmware and PX4, and it
+//! measures every duration in **simulated** time (the simulator may run many times faster than real time).
+//!
+//! Layout (`src/main.rs` is only the command line; everything else is this library):
+//! - [`session`]: one MAVLink connection — telemetry folded in the background, commands with their ACKs,
+//!   waiting in simulated time, the "no heartbeat" diagnosis.
+//! - [`telemetry`]: what has been received, latest values and time series ([`telemetry::History`]), pure.
+//! - [`mode`]: flight modes in PX4's `custom_mode` layout.
+//! - [`flight`]: arm, take off, modes, setpoints, back over the mark.
+//! - [`judge`]: the expected response to each perturbation from the airframe's geometry, and verdicts.
+//! - [`checks`]: the perturbation checks (attitude, altitude, position) flown and judged.
+//! - [`analysis`]: the experiments' errors from truth, max and RMS against the paper's bounds, the figures'
+//!   data.
+//! - [`experiments`]: the experiments flown (hover, track, attitude, altitude).
+//! - [`run`]: a plan of checks and experiments run into a [`report::Summary`].
+//! - [`report`]: `summary.json`, `summary.md` and the terminal tables.
+//! - [`plot`]: PNG and SVG figures with the embedded font.
+//! - [`progress`]: progress bars that follow simulated time.
+//! - [`monitor`]: the live 80×24 terminal view.
+//! - [`bench`]: the child processes (`hil-server`, `hil-firmware`) and the whole bench run.
+
+pub mod analysis;
+pub mod bench;
+pub mod checks;
+pub mod experiments;
+pub mod flight;
+pub mod judge;
+pub mod mode;
+pub mod monitor;
+pub mod plot;
+pub mod progress;
+pub mod report;
+pub mod run;
+pub mod session;
+pub mod telemetry;
+
+#[cfg(test)]
+mod testing;

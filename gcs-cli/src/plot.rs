@@ -1,0 +1,203 @@
+//! Reference-against-actual figures as PNG and SVG (plotters), with the embedded DejaVu Sans font
+//! (`fixtures/fonts/`, registered with plotters' ab_glyph backend, so no system font is needed).
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::{FontStyle, register_font};
+use thiserror::Error;
+
+use crate::analysis::{Figure, Panel};
+
+/// DejaVu Sans (Bitstream Vera licence, see `fixtures/fonts/DejaVuSans-LICENSE.txt`).
+const FONT: &[u8] = include_bytes!("../../fixtures/fonts/DejaVuSans.ttf");
+/// Family name the figures ask for.
+const FAMILY: &str = "sans-serif";
+/// Width of a figure, px.
+const WIDTH: u32 = 1000;
+/// Height of one panel, px.
+const PANEL_HEIGHT: u32 = 260;
+/// Height of the caption band, px.
+const CAPTION_HEIGHT: u32 = 40;
+
+/// A figure could not be written.
+#[derive(Debug, Error)]
+pub enum PlotError {
+    /// The embedded font failed to load (a corrupt `fixtures/fonts/DejaVuSans.ttf`).
+    #[error("embedded font fixtures/fonts/DejaVuSans.ttf is not a valid TrueType font")]
+    Font,
+    /// Drawing or encoding failed.
+    #[error("plot {path}: {message}")]
+    Draw {
+        /// The file being written.
+        path: PathBuf,
+        /// What the backend said.
+        message: String,
+    },
+}
+
+fn ensure_font() -> Result<(), PlotError> {
+    static REGISTERED: OnceLock<bool> = OnceLock::new();
+    let ok = *REGISTERED.get_or_init(|| register_font(FAMILY, FontStyle::Normal, FONT).is_ok());
+    if ok { Ok(()) } else { Err(PlotError::Font) }
+}
+
+/// Writes `<dir>/<figure.name>.png` and `.svg`; returns both paths (PNG first).
+pub fn write_figure(figure: &Figure, dir: &Path) -> Result<[PathBuf; 2], PlotError> {
+    ensure_font()?;
+    let height = CAPTION_HEIGHT + PANEL_HEIGHT * figure.panels.len().max(1) as u32;
+    let png = dir.join(format!("{}.png", figure.name));
+    let svg = dir.join(format!("{}.svg", figure.name));
+    let err = |path: &Path| {
+        let path = path.to_path_buf();
+        move |message: String| PlotError::Draw { path, message }
+    };
+    {
+        let root = BitMapBackend::new(&png, (WIDTH, height)).into_drawing_area();
+        draw(&root, figure).map_err(err(&png))?;
+        root.present().map_err(|e| err(&png)(e.to_string()))?;
+    }
+    {
+        let root = SVGBackend::new(&svg, (WIDTH, height)).into_drawing_area();
+        draw(&root, figure).map_err(err(&svg))?;
+        root.present().map_err(|e| err(&svg)(e.to_string()))?;
+    }
+    Ok([png, svg])
+}
+
+fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, figure: &Figure) -> Result<(), String> {
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let area = root
+        .titled(&figure.title, (FAMILY, 22))
+        .map_err(|e| e.to_string())?;
+    let panels = area.split_evenly((figure.panels.len().max(1), 1));
+    for (panel, cell) in figure.panels.iter().zip(&panels) {
+        draw_panel(cell, panel).map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
+
+/// Range of the values with a margin; never empty.
+fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    if !lo.is_finite() {
+        return (-1.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.1).max(1e-3);
+    (lo - pad, hi + pad)
+}
+
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    panel: &Panel,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let all = || panel.reference.iter().chain(&panel.actual);
+    let (t0, t1) = padded_range(all().map(|(t, _)| *t));
+    let (y0, y1) = padded_range(all().map(|(_, v)| *v));
+    let mut chart = ChartBuilder::on(area)
+        .margin(8)
+        .x_label_area_size(45)
+        .y_label_area_size(60)
+        .build_cartesian_2d(t0..t1, y0..y1)?;
+    chart
+        .configure_mesh()
+        .x_desc("simulated time (s)")
+        .y_desc(format!("{} ({})", panel.title, panel.unit))
+        .label_style((FAMILY, 13))
+        .light_line_style(RGBColor(235, 235, 235))
+        .axis_desc_style((FAMILY, 14))
+        .draw()?;
+    if let Some([a, b]) = panel.judged_s {
+        chart.draw_series(std::iter::once(Rectangle::new(
+            [(a, y0), (b, y1)],
+            RGBColor(230, 240, 255).filled(),
+        )))?;
+    }
+    let reference = RGBColor(200, 60, 40);
+    chart
+        .draw_series(DashedLineSeries::new(
+            panel.reference.iter().copied(),
+            6,
+            4,
+            reference.stroke_width(2),
+        ))?
+        .label("reference")
+        .legend(move |(x, y)| {
+            PathElement::new(vec![(x, y), (x + 20, y)], reference.stroke_width(2))
+        });
+    let actual = RGBColor(30, 90, 200);
+    chart
+        .draw_series(LineSeries::new(
+            panel.actual.iter().copied(),
+            actual.stroke_width(2),
+        ))?
+        .label("actual (truth)")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], actual.stroke_width(2)));
+    chart
+        .configure_series_labels()
+        .label_font((FAMILY, 13))
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn figure() -> Figure {
+        let actual: Vec<(f64, f64)> = (0..200)
+            .map(|i| {
+                let t = f64::from(i) * 0.1;
+                (t, 1.5 + 0.02 * (t * 2.0).sin())
+            })
+            .collect();
+        Figure {
+            name: "altitude".to_string(),
+            title: "Altitude hold — test".to_string(),
+            panels: vec![Panel {
+                title: "altitude".to_string(),
+                unit: "m".to_string(),
+                reference: vec![(0.0, 1.5), (19.9, 1.5)],
+                actual,
+                judged_s: Some([5.0, 19.9]),
+            }],
+        }
+    }
+
+    #[test]
+    fn writes_png_and_svg() {
+        let dir = tempfile::tempdir().unwrap();
+        let [png, svg] = write_figure(&figure(), dir.path()).unwrap();
+        let png_bytes = std::fs::read(&png).unwrap();
+        assert_eq!(&png_bytes[..8], b"\x89PNG\r\n\x1a\n");
+        let svg_text = std::fs::read_to_string(&svg).unwrap();
+        assert!(svg_text.starts_with("<svg"), "{}", &svg_text[..40]);
+        assert!(svg_text.contains("simulated time"));
+        assert!(svg_text.contains("<polyline") || svg_text.contains("<path"));
+    }
+
+    #[test]
+    fn empty_panels_still_render() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut f = figure();
+        f.panels[0].actual.clear();
+        f.panels[0].reference.clear();
+        write_figure(&f, dir.path()).unwrap();
+    }
+
+    #[test]
+    fn range_is_padded_and_never_empty() {
+        assert_eq!(padded_range(std::iter::empty()), (-1.0, 1.0));
+        let (lo, hi) = padded_range([2.0, 2.0].into_iter());
+        assert!(lo < 2.0 && hi > 2.0);
+    }
+}

@@ -1,0 +1,379 @@
+//! Pacing the simulated clock against the wall clock, and measuring how late paced sends go out.
+//!
+//! Simulated time is counted in whole microseconds (`time_usec`, what HIL_SENSOR carries). A [`Pacer`]
+//! maps a simulated instant to the monotonic wall-clock instant at which it is due at the configured
+//! [`Speed`]; an [`Alarm`] wakes the server at such an instant with sub-millisecond precision (tokio's
+//! timer works in whole milliseconds, too coarse for a 1 kHz IMU); [`JitterStats`] keeps a fixed-size
+//! histogram of how late each paced send was.
+
+use std::fmt;
+use std::str::FromStr;
+use std::sync::{Arc, Condvar, Mutex, PoisonError};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use serde::Serialize;
+use tokio::sync::Notify;
+use tokio::time::Instant;
+
+/// How fast simulated time runs against the wall clock.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Speed {
+    /// Simulated time runs at this multiple of real time (1 = real time).
+    Factor(f64),
+    /// Unpaced: as fast as the firmware answers (lockstep only).
+    Max,
+}
+
+impl Default for Speed {
+    fn default() -> Self {
+        Speed::Factor(1.0)
+    }
+}
+
+impl fmt::Display for Speed {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Speed::Factor(x) => write!(f, "{x}"),
+            Speed::Max => f.write_str("max"),
+        }
+    }
+}
+
+/// A speed that is neither `max` nor a positive finite number.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("speed must be a positive number (1 = real time) or `max`, got `{0}`")]
+pub struct SpeedError(pub String);
+
+impl FromStr for Speed {
+    type Err = SpeedError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let s = s.trim();
+        if s.eq_ignore_ascii_case("max") {
+            return Ok(Speed::Max);
+        }
+        match s.parse::<f64>() {
+            Ok(x) if x.is_finite() && x > 0.0 => Ok(Speed::Factor(x)),
+            _ => Err(SpeedError(s.to_owned())),
+        }
+    }
+}
+
+/// Maps simulated time onto wall-clock deadlines at a speed factor.
+///
+/// The mapping is anchored at one (wall, simulated) pair; re-anchor it after a stall (waiting for the
+/// firmware, pause, fresh clock) so that the lost time is not made up in a burst.
+#[derive(Debug, Clone)]
+pub struct Pacer {
+    speed: Speed,
+    anchor_wall: Instant,
+    anchor_sim_us: u64,
+}
+
+impl Pacer {
+    /// A pacer at `speed` whose simulated instant `sim_us` is due at `now`.
+    pub fn new(speed: Speed, now: Instant, sim_us: u64) -> Self {
+        Self {
+            speed,
+            anchor_wall: now,
+            anchor_sim_us: sim_us,
+        }
+    }
+
+    /// The speed this pacer runs at.
+    pub fn speed(&self) -> Speed {
+        self.speed
+    }
+
+    /// Moves the anchor: `sim_us` is due at `now`.
+    pub fn reanchor(&mut self, now: Instant, sim_us: u64) {
+        self.anchor_wall = now;
+        self.anchor_sim_us = sim_us;
+    }
+
+    /// Changes the speed, keeping `sim_us` due at `now`.
+    pub fn set_speed(&mut self, speed: Speed, now: Instant, sim_us: u64) {
+        self.speed = speed;
+        self.reanchor(now, sim_us);
+    }
+
+    /// Wall-clock instant at which simulated instant `sim_us` is due; `None` when unpaced.
+    pub fn deadline(&self, sim_us: u64) -> Option<Instant> {
+        match self.speed {
+            Speed::Max => None,
+            Speed::Factor(factor) => {
+                let ahead_us = sim_us.saturating_sub(self.anchor_sim_us) as f64 / factor;
+                Some(self.anchor_wall + Duration::from_secs_f64(ahead_us * 1e-6))
+            }
+        }
+    }
+}
+
+/// A wake-up at a monotonic instant, kept by a thread of its own that sleeps on a condition variable
+/// (nanosecond timeouts) and then notifies the async side. Setting a new instant replaces the old one.
+pub struct Alarm {
+    shared: Arc<AlarmShared>,
+    thread: Option<JoinHandle<()>>,
+}
+
+struct AlarmShared {
+    state: Mutex<AlarmState>,
+    changed: Condvar,
+    ring: Notify,
+}
+
+#[derive(Default)]
+struct AlarmState {
+    at: Option<std::time::Instant>,
+    stop: bool,
+}
+
+impl Default for Alarm {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Alarm {
+    /// Starts the alarm thread, with no wake-up set.
+    pub fn new() -> Alarm {
+        let shared = Arc::new(AlarmShared {
+            state: Mutex::new(AlarmState::default()),
+            changed: Condvar::new(),
+            ring: Notify::new(),
+        });
+        let keeper = shared.clone();
+        let thread = std::thread::Builder::new()
+            .name("hil-alarm".into())
+            .spawn(move || keeper.keep())
+            .expect("spawn the alarm thread");
+        Alarm {
+            shared,
+            thread: Some(thread),
+        }
+    }
+
+    /// Rings at `at` (replacing any earlier setting).
+    pub fn set(&self, at: Instant) {
+        let mut state = self
+            .shared
+            .state
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner);
+        state.at = Some(at.into_std());
+        self.shared.changed.notify_one();
+    }
+
+    /// Completes when the alarm rings (at once if it rang since the last wait).
+    pub async fn rung(&self) {
+        self.shared.ring.notified().await;
+    }
+}
+
+impl AlarmShared {
+    fn keep(&self) {
+        let mut state = self.state.lock().unwrap_or_else(PoisonError::into_inner);
+        loop {
+            if state.stop {
+                return;
+            }
+            state = match state.at {
+                None => self
+                    .changed
+                    .wait(state)
+                    .unwrap_or_else(PoisonError::into_inner),
+                Some(at) => {
+                    let now = std::time::Instant::now();
+                    if now >= at {
+                        state.at = None;
+                        self.ring.notify_one();
+                        state
+                    } else {
+                        self.changed
+                            .wait_timeout(state, at - now)
+                            .unwrap_or_else(PoisonError::into_inner)
+                            .0
+                    }
+                }
+            };
+        }
+    }
+}
+
+impl Drop for Alarm {
+    fn drop(&mut self) {
+        self.shared
+            .state
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .stop = true;
+        self.shared.changed.notify_one();
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
+}
+
+/// Width of one histogram bucket, µs.
+const BUCKET_US: u64 = 10;
+/// Number of buckets: lateness up to 100 ms is resolved to 10 µs, beyond that it counts as overflow.
+const BUCKETS: usize = 10_000;
+
+/// Lateness of paced sends: a fixed histogram (10 µs buckets up to 100 ms), the maximum, and the
+/// maximum since the last [`JitterStats::take_interval_max_us`]. Recording never allocates.
+#[derive(Debug, Clone)]
+pub struct JitterStats {
+    buckets: Vec<u64>,
+    overflow: u64,
+    samples: u64,
+    max_us: u64,
+    interval_max_us: u64,
+}
+
+/// Send-jitter figures at one moment.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct JitterSnapshot {
+    /// Paced sends measured.
+    pub samples: u64,
+    /// Median lateness, µs (upper edge of its 10 µs bucket).
+    pub p50_us: u64,
+    /// 99th-percentile lateness, µs (upper edge of its 10 µs bucket).
+    pub p99_us: u64,
+    /// Largest lateness seen, µs.
+    pub max_us: u64,
+}
+
+impl Default for JitterStats {
+    fn default() -> Self {
+        Self {
+            buckets: vec![0; BUCKETS],
+            overflow: 0,
+            samples: 0,
+            max_us: 0,
+            interval_max_us: 0,
+        }
+    }
+}
+
+impl JitterStats {
+    /// Records one send that went out `lateness` after its deadline.
+    pub fn record(&mut self, lateness: Duration) {
+        let us = u64::try_from(lateness.as_micros()).unwrap_or(u64::MAX);
+        match self.buckets.get_mut((us / BUCKET_US) as usize) {
+            Some(bucket) => *bucket += 1,
+            None => self.overflow += 1,
+        }
+        self.samples += 1;
+        self.max_us = self.max_us.max(us);
+        self.interval_max_us = self.interval_max_us.max(us);
+    }
+
+    /// Largest lateness since the previous call, µs; starts a new interval.
+    pub fn take_interval_max_us(&mut self) -> u64 {
+        std::mem::take(&mut self.interval_max_us)
+    }
+
+    /// Percentiles and maximum so far.
+    pub fn snapshot(&self) -> JitterSnapshot {
+        JitterSnapshot {
+            samples: self.samples,
+            p50_us: self.percentile_us(0.50),
+            p99_us: self.percentile_us(0.99),
+            max_us: self.max_us,
+        }
+    }
+
+    fn percentile_us(&self, q: f64) -> u64 {
+        if self.samples == 0 {
+            return 0;
+        }
+        let rank = ((q * self.samples as f64).ceil() as u64).max(1);
+        let mut seen = 0;
+        for (i, count) in self.buckets.iter().enumerate() {
+            seen += count;
+            if seen >= rank {
+                return ((i as u64 + 1) * BUCKET_US).min(self.max_us);
+            }
+        }
+        self.max_us
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn speed_parses_factor_and_max() {
+        assert_eq!("2".parse::<Speed>(), Ok(Speed::Factor(2.0)));
+        assert_eq!("MAX".parse::<Speed>(), Ok(Speed::Max));
+        assert!("0".parse::<Speed>().is_err());
+        assert!("-1".parse::<Speed>().is_err());
+        assert!(
+            "fast"
+                .parse::<Speed>()
+                .unwrap_err()
+                .to_string()
+                .contains("fast")
+        );
+        assert_eq!(Speed::Factor(0.5).to_string(), "0.5");
+    }
+
+    #[test]
+    fn pacer_scales_simulated_time() {
+        let now = Instant::now();
+        let pacer = Pacer::new(Speed::Factor(2.0), now, 1_000);
+        assert_eq!(pacer.deadline(1_000), Some(now));
+        assert_eq!(
+            pacer.deadline(5_001_000),
+            Some(now + Duration::from_millis(2_500))
+        );
+        assert_eq!(Pacer::new(Speed::Max, now, 0).deadline(10), None);
+    }
+
+    #[test]
+    fn pacer_reanchor_forgets_the_stall() {
+        let now = Instant::now();
+        let mut pacer = Pacer::new(Speed::Factor(1.0), now, 0);
+        let later = now + Duration::from_secs(3);
+        pacer.reanchor(later, 4_000);
+        assert_eq!(
+            pacer.deadline(8_000),
+            Some(later + Duration::from_millis(4))
+        );
+        pacer.set_speed(Speed::Factor(4.0), later, 4_000);
+        assert_eq!(
+            pacer.deadline(8_000),
+            Some(later + Duration::from_millis(1))
+        );
+    }
+
+    #[tokio::test]
+    async fn alarm_rings_after_its_instant_and_the_latest_setting_wins() {
+        let alarm = Alarm::new();
+        let start = Instant::now();
+        alarm.set(start + Duration::from_secs(3600));
+        let at = start + Duration::from_millis(2);
+        alarm.set(at);
+        alarm.rung().await;
+        assert!(Instant::now() >= at);
+    }
+
+    #[test]
+    fn jitter_percentiles_from_the_histogram() {
+        let mut stats = JitterStats::default();
+        assert_eq!(stats.snapshot(), JitterSnapshot::default());
+        for us in 1..=100 {
+            stats.record(Duration::from_micros(us));
+        }
+        stats.record(Duration::from_secs(1));
+        let snap = stats.snapshot();
+        assert_eq!(snap.samples, 101);
+        assert_eq!(snap.p50_us, 60);
+        assert_eq!(snap.p99_us, 110);
+        assert_eq!(snap.max_us, 1_000_000);
+        assert_eq!(stats.take_interval_max_us(), 1_000_000);
+        assert_eq!(stats.take_interval_max_us(), 0);
+    }
+}

@@ -1,0 +1,280 @@
+//! Sim control: carrying out [`SimCommand`]s on the [`Simulation`] and deciding each COMMAND_ACK result.
+//!
+//! Every COMMAND_LONG addressed to component 51 gets an [`Outcome`]: ACCEPTED, DENIED (a parameter out of
+//! range, an action that cannot be done now, or a command from the firmware link) or UNSUPPORTED (not a
+//! simulator command); refusals carry the reason the server sends as STATUSTEXT. The firmware's
+//! SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION is read by [`state_interval`].
+
+use mavlink::dialects::common::{COMMAND_LONG_DATA, MavResult};
+use nalgebra::Vector3;
+use protocol::sim_control::{SimCommand, TargetPathKind};
+use vehicle_model::environment::WindConfig;
+
+use crate::config::{Mode, TargetKind};
+use crate::sim::Simulation;
+
+/// What became of a command.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outcome {
+    /// The COMMAND_ACK result.
+    pub result: MavResult,
+    /// What was done, or why not (the STATUSTEXT of a refusal).
+    pub detail: String,
+}
+
+impl Outcome {
+    fn accepted(detail: String) -> Self {
+        Self {
+            result: MavResult::MAV_RESULT_ACCEPTED,
+            detail,
+        }
+    }
+
+    fn denied(detail: String) -> Self {
+        Self {
+            result: MavResult::MAV_RESULT_DENIED,
+            detail,
+        }
+    }
+
+    /// True for ACCEPTED.
+    pub fn is_accepted(&self) -> bool {
+        self.result == MavResult::MAV_RESULT_ACCEPTED
+    }
+}
+
+/// Carries out a COMMAND_LONG from a ground station.
+pub fn execute(sim: &mut Simulation, mode: Mode, command: &COMMAND_LONG_DATA) -> Outcome {
+    match SimCommand::from_command_long(command) {
+        Ok(Some(sim_command)) => apply(sim, mode, sim_command),
+        Ok(None) => Outcome {
+            result: MavResult::MAV_RESULT_UNSUPPORTED,
+            detail: format!(
+                "{:?} is not a simulator command (sim control uses MAV_CMD_USER_1..5 and \
+                 MAV_CMD_WAYPOINT_USER_1..2)",
+                command.command
+            ),
+        },
+        Err(e) => Outcome::denied(e.to_string()),
+    }
+}
+
+/// The refusal of a COMMAND_LONG to component 51 that came from the firmware link.
+pub fn refuse_from_firmware(command: &COMMAND_LONG_DATA) -> Outcome {
+    Outcome::denied(format!(
+        "{:?} refused: sim control is accepted only from ground-station links",
+        command.command
+    ))
+}
+
+fn target_kind(kind: TargetPathKind) -> TargetKind {
+    match kind {
+        TargetPathKind::Parked => TargetKind::Parked,
+        TargetPathKind::Line => TargetKind::Line,
+        TargetPathKind::Circle => TargetKind::Circle,
+    }
+}
+
+fn apply(sim: &mut Simulation, mode: Mode, command: SimCommand) -> Outcome {
+    match command {
+        SimCommand::HoldAttitude {
+            roll_offset_deg,
+            pitch_offset_deg,
+            yaw_offset_deg,
+            duration_s,
+        } => {
+            sim.hold_attitude(
+                [roll_offset_deg, pitch_offset_deg, yaw_offset_deg].map(f64::to_radians),
+                duration_s,
+            );
+            Outcome::accepted(format!(
+                "holding attitude offset roll {roll_offset_deg:+.1}° pitch {pitch_offset_deg:+.1}° \
+                 yaw {yaw_offset_deg:+.1}° {}",
+                until(duration_s)
+            ))
+        }
+        SimCommand::Displace {
+            north_m,
+            east_m,
+            up_m,
+            hold_s,
+        } => match sim.displace(Vector3::new(north_m, east_m, -up_m), hold_s) {
+            Ok(()) => Outcome::accepted(format!(
+                "displaced by north {north_m:+.2} m, east {east_m:+.2} m, up {up_m:+.2} m{}",
+                if hold_s > 0.0 {
+                    format!(", held {hold_s} s")
+                } else {
+                    String::new()
+                }
+            )),
+            Err(reason) => Outcome::denied(format!("DISPLACE refused: {reason}")),
+        },
+        SimCommand::Release => Outcome::accepted(if sim.release() {
+            "released".into()
+        } else {
+            "released (nothing was held)".into()
+        }),
+        SimCommand::Reset => {
+            sim.reset_vehicle();
+            Outcome::accepted("vehicle reset: landed at the origin (clock kept)".into())
+        }
+        SimCommand::Pause { paused } => {
+            if paused && mode == Mode::Realtime {
+                return Outcome::denied(
+                    "PAUSE refused: needs --mode lockstep (a HITL board keeps its own clock)"
+                        .into(),
+                );
+            }
+            sim.set_paused(paused);
+            Outcome::accepted(if paused { "paused" } else { "resumed" }.into())
+        }
+        SimCommand::Wind {
+            north_m_s,
+            east_m_s,
+            down_m_s,
+            gust_sigma_m_s,
+        } => {
+            sim.set_wind(WindConfig {
+                mean_ned_m_s: Vector3::new(north_m_s, east_m_s, down_m_s),
+                gust_sigma_m_s,
+                ..sim.wind()
+            });
+            Outcome::accepted(format!(
+                "wind N {north_m_s:+.1} E {east_m_s:+.1} D {down_m_s:+.1} m/s, gusts σ {gust_sigma_m_s:.1} m/s"
+            ))
+        }
+        SimCommand::Target {
+            running,
+            path,
+            speed_m_s,
+        } => {
+            sim.set_target(running, path.map(target_kind), speed_m_s);
+            Outcome::accepted(format!(
+                "target {}{}{}",
+                if running { "started" } else { "stopped" },
+                path.map(|p| format!(", path {p:?}").to_lowercase())
+                    .unwrap_or_default(),
+                speed_m_s.map(|v| format!(", {v} m/s")).unwrap_or_default()
+            ))
+        }
+    }
+}
+
+fn until(duration_s: f64) -> String {
+    if duration_s > 0.0 {
+        format!("for {duration_s} s")
+    } else {
+        "until released".into()
+    }
+}
+
+/// Reads SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION: param2 > 0 is the interval in µs, −1 disables and
+/// 0 asks for the default (off: nothing is streamed unasked). `Err` names the bad parameter.
+pub fn state_interval(command: &COMMAND_LONG_DATA) -> Result<Option<u64>, String> {
+    match command.param2 {
+        v if v > 0.0 && v.is_finite() => Ok(Some((v.round() as u64).max(1))),
+        v if v == -1.0 || v == 0.0 => Ok(None),
+        v => Err(format!(
+            "SET_MESSAGE_INTERVAL param2 (interval µs) = {v}: expected > 0, 0 (default) or -1 (off)"
+        )),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_support::iris_config;
+    use mavlink::dialects::common::{MavCmd, MavMessage};
+
+    fn long(command: SimCommand) -> COMMAND_LONG_DATA {
+        match command.to_command_long(1, 51) {
+            MavMessage::COMMAND_LONG(data) => data,
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn valid_commands_are_accepted_and_applied() {
+        let mut sim = Simulation::new(&iris_config());
+        let hold = long(SimCommand::HoldAttitude {
+            roll_offset_deg: 10.0,
+            pitch_offset_deg: 0.0,
+            yaw_offset_deg: 0.0,
+            duration_s: 0.0,
+        });
+        let outcome = execute(&mut sim, Mode::Lockstep, &hold);
+        assert!(outcome.is_accepted(), "{outcome:?}");
+        assert!((sim.truth().euler_rad().0 - 10f64.to_radians()).abs() < 1e-9);
+        let wind = long(SimCommand::Wind {
+            north_m_s: 2.0,
+            east_m_s: 0.0,
+            down_m_s: 0.0,
+            gust_sigma_m_s: 0.5,
+        });
+        assert!(execute(&mut sim, Mode::Lockstep, &wind).is_accepted());
+        assert_eq!(sim.wind().mean_ned_m_s.x, 2.0);
+        assert_eq!(sim.wind().gust_sigma_m_s, 0.5);
+        let pause = long(SimCommand::Pause { paused: true });
+        assert!(execute(&mut sim, Mode::Lockstep, &pause).is_accepted());
+        assert!(sim.is_paused());
+    }
+
+    #[test]
+    fn refusals_say_why() {
+        let mut sim = Simulation::new(&iris_config());
+        let mut bad = long(SimCommand::HoldAttitude {
+            roll_offset_deg: 0.0,
+            pitch_offset_deg: 0.0,
+            yaw_offset_deg: 0.0,
+            duration_s: 1.0,
+        });
+        bad.param4 = -1.0;
+        let outcome = execute(&mut sim, Mode::Lockstep, &bad);
+        assert_eq!(outcome.result, MavResult::MAV_RESULT_DENIED);
+        assert!(outcome.detail.contains("param4"), "{}", outcome.detail);
+
+        let below = long(SimCommand::Displace {
+            north_m: 0.0,
+            east_m: 0.0,
+            up_m: -1.0,
+            hold_s: 0.0,
+        });
+        assert_eq!(
+            execute(&mut sim, Mode::Lockstep, &below).result,
+            MavResult::MAV_RESULT_DENIED
+        );
+
+        let pause = long(SimCommand::Pause { paused: true });
+        let outcome = execute(&mut sim, Mode::Realtime, &pause);
+        assert_eq!(outcome.result, MavResult::MAV_RESULT_DENIED);
+        assert!(!sim.is_paused());
+
+        let unknown = COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_NAV_TAKEOFF,
+            ..long(SimCommand::Release)
+        };
+        assert_eq!(
+            execute(&mut sim, Mode::Lockstep, &unknown).result,
+            MavResult::MAV_RESULT_UNSUPPORTED
+        );
+        assert_eq!(
+            refuse_from_firmware(&unknown).result,
+            MavResult::MAV_RESULT_DENIED
+        );
+    }
+
+    #[test]
+    fn message_interval_parameters() {
+        let mut cmd = COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            param1: 115.0,
+            param2: 5000.0,
+            ..COMMAND_LONG_DATA::default()
+        };
+        assert_eq!(state_interval(&cmd), Ok(Some(5000)));
+        cmd.param2 = -1.0;
+        assert_eq!(state_interval(&cmd), Ok(None));
+        cmd.param2 = f32::NAN;
+        assert!(state_interval(&cmd).unwrap_err().contains("param2"));
+    }
+}

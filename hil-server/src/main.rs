@@ -1,0 +1,99 @@
+//! `hil-server`: the HIL simulator binary. Logs go to stderr, the exit summary to stdout.
+
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use hil_server::budget::LinkBudget;
+use hil_server::config::{Cli, Settings};
+use hil_server::{Mode, Summary};
+use protocol::address::Address;
+use protocol::link::{Link, LinkOptions};
+use tracing_subscriber::EnvFilter;
+
+#[tokio::main]
+async fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
+        )
+        .init();
+    match serve(Cli::parse()).await {
+        Ok(summary) => {
+            print!("{summary}");
+            if summary.record.as_ref().is_some_and(|r| r.error.is_some()) {
+                ExitCode::FAILURE
+            } else {
+                ExitCode::SUCCESS
+            }
+        }
+        Err(e) => {
+            eprintln!("hil-server: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+async fn serve(cli: Cli) -> Result<Summary> {
+    let settings = Settings::load(cli)?;
+    tracing::info!("airframe {}", settings.airframe_path.display());
+    if let Address::Serial { baud, .. } = &settings.firmware {
+        if settings.config.mode == Mode::Lockstep {
+            tracing::warn!(
+                "lockstep over serial: PX4 HITL has no lockstep (the board keeps its own clock); \
+                 use --mode realtime for a real board"
+            );
+        }
+        match LinkBudget::new(&settings.config, *baud).check() {
+            Ok(budget) => tracing::info!("serial link budget: {budget}"),
+            Err(over) if settings.allow_overbudget => {
+                tracing::warn!("{over} (--allow-overbudget given)")
+            }
+            Err(over) => return Err(over.into()),
+        }
+    }
+    let options = LinkOptions {
+        bandwidth_model: false,
+        allow_non_loopback: settings.bind_any,
+    };
+    let firmware = Link::open(&settings.firmware, &options)
+        .await
+        .with_context(|| format!("opening the firmware link {}", settings.firmware))?;
+    let mut gcs = Vec::with_capacity(settings.gcs.len());
+    for address in &settings.gcs {
+        gcs.push(
+            Link::open(address, &options)
+                .await
+                .with_context(|| format!("opening the ground-station link {address}"))?,
+        );
+    }
+    if let Some(record) = &settings.config.record {
+        tracing::info!("recording to {}", record.display());
+    }
+    Ok(hil_server::run(settings.config, firmware, gcs, shutdown_signal()).await?)
+}
+
+/// Completes on SIGINT (Ctrl-C) or SIGTERM.
+async fn shutdown_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = term.recv() => {}
+                }
+            }
+            Err(_) => {
+                let _ = tokio::signal::ctrl_c().await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+    tracing::info!("shutting down: finishing the recording");
+}

@@ -1,0 +1,710 @@
+//! MCAP recording (zstd chunks) on a thread of its own, so the simulation loop never waits for the disk.
+//!
+//! Channels (log time = simulated ns since the server started, monotonic across fresh clocks; publish
+//! time = wall-clock ns since the UNIX epoch):
+//!
+//! | topic | encoding / schema | content |
+//! |---|---|---|
+//! | `/link/{link}/rx`, `/link/{link}/tx` | `mavlink`, no schema | raw frame bytes as received / sent (v1 or v2, signature included) |
+//! | `/mavlink/{link}/{rx,tx}/{MESSAGE}` | `json`, no schema | `{"header": {…}, "message": {"type": "HEARTBEAT", …}}`: serde of `MavMessage`, one topic per message name |
+//! | `/truth` | `json`, `foxglove.PoseInFrame` | vehicle pose, frame `ned` (position NED m, orientation FRD → NED) |
+//! | `/truth/state` | `json`, no schema | full ground truth: velocities, rates, rotor speeds, acceleration, wind |
+//! | `/target` | `json`, `foxglove.PoseInFrame` | the ground target's mark, frame `ned` |
+//! | `/sensors/{imu,mag,baro,range,camera,gps}` | `json`, no schema | each sample as the firmware got it |
+//! | `/motors` | `json`, no schema | every HIL_ACTUATOR_CONTROLS received and what the server made of it |
+//! | `/events` | `json`, `foxglove.Log` | the server's reports (connects, timeouts, link loss, resets) |
+//! | `/sim_control` | `json`, no schema | each sim-control command, its origin, result and reason |
+//!
+//! Link names are `firmware`, `gcs0`, `gcs1`, …. Chunks are flushed at least every wall second, so a
+//! killed run loses at most a second; a finished recording (SIGINT, SIGTERM, end of run) has its summary.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use mavlink::Message;
+use mcap::records::MessageHeader;
+use mcap::{WriteOptions, Writer};
+use nalgebra::{UnitQuaternion, Vector3};
+use protocol::frame::Frame;
+use serde::Serialize;
+use serde_json::{Value, json};
+use vehicle_model::Truth;
+use vehicle_model::sensors::SensorFrame;
+
+/// Longest wall time between chunk flushes.
+pub const FLUSH_INTERVAL: Duration = Duration::from_secs(1);
+
+/// Direction of a frame on a link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Direction {
+    /// Received by the server.
+    Rx,
+    /// Sent by the server.
+    Tx,
+}
+
+impl Direction {
+    fn as_str(self) -> &'static str {
+        match self {
+            Direction::Rx => "rx",
+            Direction::Tx => "tx",
+        }
+    }
+}
+
+/// Severity of an event (foxglove.Log levels).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Level {
+    /// Normal operation worth a line.
+    Info = 2,
+    /// Something the user should look at.
+    Warning = 3,
+    /// A failure.
+    Error = 4,
+}
+
+/// One HIL_ACTUATOR_CONTROLS as received, with the server's verdict.
+#[derive(Debug, Clone, Serialize)]
+pub struct MotorRecord {
+    /// The message's `time_usec` (the HIL_SENSOR it answers, in lockstep).
+    pub time_usec: u64,
+    /// Motor commands, output order, after clamping to `[0, 1]`.
+    pub motors: [f64; 4],
+    /// Armed flag of the message's mode.
+    pub armed: bool,
+    /// Lockstep flag of the message.
+    pub lockstep: bool,
+    /// Values that were non-finite or out of range in this message.
+    pub clamped: u32,
+    /// `applied`, `stale` (an older HIL_SENSOR's answer), `duplicate` (answered already) or `unexpected`.
+    pub verdict: &'static str,
+}
+
+/// One sim-control command and its outcome.
+#[derive(Debug, Clone, Serialize)]
+pub struct SimControlRecord {
+    /// Link it came from.
+    pub link: String,
+    /// Sender system and component.
+    pub from: (u8, u8),
+    /// MAV_CMD id.
+    pub command: u32,
+    /// param1..param7.
+    pub params: [f32; 7],
+    /// MAV_RESULT name.
+    pub result: String,
+    /// What was done, or why not.
+    pub detail: String,
+}
+
+/// What the recording came to.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct RecordSummary {
+    /// The file.
+    pub path: PathBuf,
+    /// Its size, bytes.
+    pub bytes: u64,
+    /// Messages written.
+    pub messages: u64,
+    /// Messages per topic.
+    pub channels: BTreeMap<String, u64>,
+    /// The first write error, if recording failed part way.
+    pub error: Option<String>,
+}
+
+/// The recording could not be started.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot record to {}: {message}", path.display())]
+pub struct RecordError {
+    /// The file.
+    pub path: PathBuf,
+    /// What went wrong.
+    pub message: String,
+}
+
+enum Item {
+    Frame {
+        log_ns: u64,
+        link: usize,
+        direction: Direction,
+        frame: Frame,
+    },
+    Truth {
+        log_ns: u64,
+        truth: Truth,
+        target_ned_m: Vector3<f64>,
+    },
+    Sensors {
+        log_ns: u64,
+        frame: SensorFrame,
+    },
+    Json {
+        log_ns: u64,
+        topic: Topic,
+        value: Value,
+    },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+enum Topic {
+    Motors,
+    Events,
+    SimControl,
+}
+
+/// Handle to the recording thread. Dropping it without [`Recorder::finish`] still finishes the file.
+pub struct Recorder {
+    tx: Option<mpsc::Sender<Item>>,
+    thread: Option<JoinHandle<RecordSummary>>,
+}
+
+impl Recorder {
+    /// Creates `path` and starts the recording thread; `links` names the links (`firmware`, `gcs0`, …).
+    pub fn create(path: &Path, links: &[String]) -> Result<Recorder, RecordError> {
+        let fail = |message: String| RecordError {
+            path: path.to_owned(),
+            message,
+        };
+        let file = File::create(path).map_err(|e| fail(e.to_string()))?;
+        let options = WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_threads(0)
+            .profile("hil-bench")
+            .library(concat!("hil-server ", env!("CARGO_PKG_VERSION")));
+        let writer = options
+            .create(BufWriter::new(file))
+            .map_err(|e| fail(e.to_string()))?;
+        let mut state =
+            WriterState::new(writer, path.to_owned(), links).map_err(|e| fail(e.to_string()))?;
+        let (tx, rx) = mpsc::channel();
+        let thread = std::thread::Builder::new()
+            .name("mcap-recorder".into())
+            .spawn(move || {
+                state.run(rx);
+                state.finish()
+            })
+            .map_err(|e| fail(e.to_string()))?;
+        Ok(Recorder {
+            tx: Some(tx),
+            thread: Some(thread),
+        })
+    }
+
+    fn send(&self, item: Item) {
+        if let Some(tx) = &self.tx {
+            // A dead recorder has already reported its error; the run goes on.
+            let _ = tx.send(item);
+        }
+    }
+
+    /// A frame received or sent on link number `link`.
+    pub fn frame(&self, log_ns: u64, link: usize, direction: Direction, frame: &Frame) {
+        self.send(Item::Frame {
+            log_ns,
+            link,
+            direction,
+            frame: frame.clone(),
+        });
+    }
+
+    /// Ground truth and the mark's position.
+    pub fn truth(&self, log_ns: u64, truth: &Truth, target_ned_m: &Vector3<f64>) {
+        self.send(Item::Truth {
+            log_ns,
+            truth: *truth,
+            target_ned_m: *target_ned_m,
+        });
+    }
+
+    /// The sensor samples of one IMU period.
+    pub fn sensors(&self, log_ns: u64, frame: &SensorFrame) {
+        self.send(Item::Sensors {
+            log_ns,
+            frame: *frame,
+        });
+    }
+
+    /// A received motor command.
+    pub fn motors(&self, log_ns: u64, record: &MotorRecord) {
+        self.json(log_ns, Topic::Motors, json!(record));
+    }
+
+    /// A server event.
+    pub fn event(&self, log_ns: u64, level: Level, text: &str) {
+        let (sec, nsec) = split_ns(log_ns);
+        self.json(
+            log_ns,
+            Topic::Events,
+            json!({
+                "timestamp": {"sec": sec, "nsec": nsec},
+                "level": level as u8,
+                "message": text,
+                "name": "hil-server",
+                "file": "",
+                "line": 0,
+            }),
+        );
+    }
+
+    /// A sim-control command.
+    pub fn sim_control(&self, log_ns: u64, record: &SimControlRecord) {
+        self.json(log_ns, Topic::SimControl, json!(record));
+    }
+
+    fn json(&self, log_ns: u64, topic: Topic, value: Value) {
+        self.send(Item::Json {
+            log_ns,
+            topic,
+            value,
+        });
+    }
+
+    /// Finishes the file (summary, footer) and returns what was written. Blocks until the thread is done.
+    pub fn finish(mut self) -> RecordSummary {
+        self.stop()
+    }
+
+    fn stop(&mut self) -> RecordSummary {
+        self.tx = None;
+        match self.thread.take().map(JoinHandle::join) {
+            Some(Ok(summary)) => summary,
+            Some(Err(_)) => RecordSummary {
+                error: Some("the recording thread panicked".into()),
+                ..RecordSummary::default()
+            },
+            None => RecordSummary::default(),
+        }
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        if self.thread.is_some() {
+            self.stop();
+        }
+    }
+}
+
+fn split_ns(ns: u64) -> (u64, u64) {
+    (ns / 1_000_000_000, ns % 1_000_000_000)
+}
+
+fn wall_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+}
+
+/// JSON Schema of foxglove.PoseInFrame.
+const POSE_IN_FRAME_SCHEMA: &str = r#"{"title":"foxglove.PoseInFrame","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}},"frame_id":{"type":"string"},"pose":{"type":"object","properties":{"position":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}},"orientation":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}}}}}"#;
+/// JSON Schema of foxglove.Log.
+const LOG_SCHEMA: &str = r#"{"title":"foxglove.Log","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}},"level":{"type":"integer","enum":[0,1,2,3,4,5]},"message":{"type":"string"},"name":{"type":"string"},"file":{"type":"string"},"line":{"type":"integer","minimum":0}}}"#;
+
+/// A registered channel and its running sequence number.
+struct Channel {
+    id: u16,
+    topic: String,
+    sequence: u32,
+}
+
+/// Static topics, registered at creation so every one is present even when empty.
+const TRUTH: usize = 0;
+const TRUTH_STATE: usize = 1;
+const TARGET: usize = 2;
+const IMU: usize = 3;
+const MAG: usize = 4;
+const BARO: usize = 5;
+const RANGE: usize = 6;
+const CAMERA: usize = 7;
+const GPS: usize = 8;
+const MOTORS: usize = 9;
+const EVENTS: usize = 10;
+const SIM_CONTROL: usize = 11;
+/// (topic, schema name, schema) of the static channels, indexed by the constants above.
+const STATIC_TOPICS: [(&str, Option<(&str, &str)>); 12] = [
+    (
+        "/truth",
+        Some(("foxglove.PoseInFrame", POSE_IN_FRAME_SCHEMA)),
+    ),
+    ("/truth/state", None),
+    (
+        "/target",
+        Some(("foxglove.PoseInFrame", POSE_IN_FRAME_SCHEMA)),
+    ),
+    ("/sensors/imu", None),
+    ("/sensors/mag", None),
+    ("/sensors/baro", None),
+    ("/sensors/range", None),
+    ("/sensors/camera", None),
+    ("/sensors/gps", None),
+    ("/motors", None),
+    ("/events", Some(("foxglove.Log", LOG_SCHEMA))),
+    ("/sim_control", None),
+];
+
+struct WriterState {
+    writer: Option<Writer<BufWriter<File>>>,
+    path: PathBuf,
+    links: Vec<String>,
+    statics: Vec<Channel>,
+    raw: HashMap<(usize, Direction), Channel>,
+    decoded: HashMap<(usize, Direction, &'static str), Channel>,
+    error: Option<String>,
+    last_flush: Instant,
+}
+
+impl WriterState {
+    fn new(
+        writer: Writer<BufWriter<File>>,
+        path: PathBuf,
+        links: &[String],
+    ) -> mcap::McapResult<Self> {
+        let mut state = WriterState {
+            writer: Some(writer),
+            path,
+            links: links.to_vec(),
+            statics: Vec::new(),
+            raw: HashMap::new(),
+            decoded: HashMap::new(),
+            error: None,
+            last_flush: Instant::now(),
+        };
+        for (topic, schema) in STATIC_TOPICS {
+            let channel = state.add_channel(topic, "json", schema, BTreeMap::new())?;
+            state.statics.push(channel);
+        }
+        for (link, name) in links.iter().enumerate() {
+            for direction in [Direction::Rx, Direction::Tx] {
+                let topic = format!("/link/{name}/{}", direction.as_str());
+                let metadata = BTreeMap::from([
+                    (
+                        "format".to_owned(),
+                        "MAVLink v1/v2 frame bytes, common dialect".to_owned(),
+                    ),
+                    ("link".to_owned(), name.clone()),
+                ]);
+                let channel = state.add_channel(&topic, "mavlink", None, metadata)?;
+                state.raw.insert((link, direction), channel);
+            }
+        }
+        Ok(state)
+    }
+
+    fn writer(&mut self) -> &mut Writer<BufWriter<File>> {
+        self.writer.as_mut().expect("writer present until finish")
+    }
+
+    fn add_channel(
+        &mut self,
+        topic: &str,
+        encoding: &str,
+        schema: Option<(&str, &str)>,
+        metadata: BTreeMap<String, String>,
+    ) -> mcap::McapResult<Channel> {
+        let writer = self.writer();
+        let schema_id = match schema {
+            Some((name, data)) => writer.add_schema(name, "jsonschema", data.as_bytes())?,
+            None => 0,
+        };
+        let id = writer.add_channel(schema_id, topic, encoding, &metadata)?;
+        Ok(Channel {
+            id,
+            topic: topic.to_owned(),
+            sequence: 0,
+        })
+    }
+
+    fn run(&mut self, rx: mpsc::Receiver<Item>) {
+        loop {
+            let wait = FLUSH_INTERVAL.saturating_sub(self.last_flush.elapsed());
+            match rx.recv_timeout(wait) {
+                Ok(item) => {
+                    if let Err(e) = self.write_item(item) {
+                        self.fail(e.to_string());
+                    }
+                }
+                Err(mpsc::RecvTimeoutError::Timeout) => {}
+                Err(mpsc::RecvTimeoutError::Disconnected) => return,
+            }
+            if self.last_flush.elapsed() >= FLUSH_INTERVAL {
+                self.last_flush = Instant::now();
+                if let Some(writer) = self.writer.as_mut()
+                    && let Err(e) = writer.flush()
+                {
+                    self.fail(e.to_string());
+                }
+            }
+        }
+    }
+
+    fn fail(&mut self, message: String) {
+        if self.error.is_none() {
+            tracing::error!(path = %self.path.display(), "recording failed: {message}; the run goes on unrecorded");
+            self.error = Some(message);
+        }
+    }
+
+    fn write_item(&mut self, item: Item) -> mcap::McapResult<()> {
+        if self.error.is_some() {
+            return Ok(());
+        }
+        match item {
+            Item::Frame {
+                log_ns,
+                link,
+                direction,
+                frame,
+            } => self.write_frame(log_ns, link, direction, &frame),
+            Item::Truth {
+                log_ns,
+                truth,
+                target_ned_m,
+            } => {
+                let pose =
+                    pose_in_frame(log_ns, &truth.state.pos_ned_m, &truth.state.att_frd_to_ned);
+                self.write_static(TRUTH, log_ns, &pose)?;
+                self.write_static(TRUTH_STATE, log_ns, &truth_json(&truth))?;
+                let target = pose_in_frame(log_ns, &target_ned_m, &UnitQuaternion::identity());
+                self.write_static(TARGET, log_ns, &target)
+            }
+            Item::Sensors { log_ns, frame } => self.write_sensors(log_ns, &frame),
+            Item::Json {
+                log_ns,
+                topic,
+                value,
+            } => {
+                let index = match topic {
+                    Topic::Motors => MOTORS,
+                    Topic::Events => EVENTS,
+                    Topic::SimControl => SIM_CONTROL,
+                };
+                self.write_static(index, log_ns, &value)
+            }
+        }
+    }
+
+    fn write_frame(
+        &mut self,
+        log_ns: u64,
+        link: usize,
+        direction: Direction,
+        frame: &Frame,
+    ) -> mcap::McapResult<()> {
+        let Some(channel) = self.raw.get_mut(&(link, direction)) else {
+            return Ok(());
+        };
+        let header = next_header(channel, log_ns);
+        self.writer
+            .as_mut()
+            .expect("writer present until finish")
+            .write_to_known_channel(&header, &frame.raw)?;
+        let Some(message) = &frame.message else {
+            return Ok(());
+        };
+        let name = message.message_name();
+        let key = (link, direction, name);
+        if !self.decoded.contains_key(&key) {
+            let topic = format!(
+                "/mavlink/{}/{}/{name}",
+                self.links[link],
+                direction.as_str()
+            );
+            let channel = self.add_channel(&topic, "json", None, BTreeMap::new())?;
+            self.decoded.insert(key, channel);
+        }
+        let value = json!({
+            "header": {
+                "system_id": frame.header.system_id,
+                "component_id": frame.header.component_id,
+                "sequence": frame.header.sequence,
+            },
+            "message": message,
+        });
+        let channel = self.decoded.get_mut(&key).expect("inserted above");
+        let header = next_header(channel, log_ns);
+        let data = serde_json::to_vec(&value).expect("JSON values serialise");
+        self.writer().write_to_known_channel(&header, &data)
+    }
+
+    fn write_static(&mut self, index: usize, log_ns: u64, value: &Value) -> mcap::McapResult<()> {
+        let header = next_header(&mut self.statics[index], log_ns);
+        let data = serde_json::to_vec(value).expect("JSON values serialise");
+        self.writer().write_to_known_channel(&header, &data)
+    }
+
+    fn write_sensors(&mut self, log_ns: u64, frame: &SensorFrame) -> mcap::McapResult<()> {
+        let imu = &frame.imu;
+        self.write_static(
+            IMU,
+            log_ns,
+            &json!({"time_s": imu.time_s, "accel_frd_m_s2": vec3(&imu.accel_frd_m_s2), "gyro_frd_rad_s": vec3(&imu.gyro_frd_rad_s)}),
+        )?;
+        if let Some(mag) = &frame.mag {
+            self.write_static(
+                MAG,
+                log_ns,
+                &json!({"time_s": mag.time_s, "field_frd_gauss": vec3(&mag.field_frd_gauss)}),
+            )?;
+        }
+        if let Some(baro) = &frame.baro {
+            self.write_static(
+                BARO,
+                log_ns,
+                &json!({"time_s": baro.time_s, "pressure_hpa": baro.pressure_hpa, "pressure_alt_m": baro.pressure_alt_m, "temperature_degc": baro.temperature_degc}),
+            )?;
+        }
+        if let Some(range) = &frame.range {
+            self.write_static(
+                RANGE,
+                log_ns,
+                &json!({"time_s": range.time_s, "range_m": range.range_m, "min_range_m": range.min_range_m, "max_range_m": range.max_range_m}),
+            )?;
+        }
+        if let Some(camera) = &frame.camera {
+            let mark = camera.mark.map(|m| {
+                json!({"angle_x_rad": m.angle_x_rad, "angle_y_rad": m.angle_y_rad, "distance_m": m.distance_m,
+                       "rel_pos_ned_m": vec3(&m.rel_pos_ned_m), "pixel": [m.pixel.0, m.pixel.1]})
+            });
+            self.write_static(
+                CAMERA,
+                log_ns,
+                &json!({"capture_time_s": camera.capture_time_s, "delivery_time_s": camera.delivery_time_s, "mark": mark}),
+            )?;
+        }
+        if let Some(gps) = &frame.gps {
+            self.write_static(
+                GPS,
+                log_ns,
+                &json!({"time_s": gps.time_s, "lat_deg": gps.lat_deg, "lon_deg": gps.lon_deg, "alt_msl_m": gps.alt_msl_m,
+                        "vel_ned_m_s": vec3(&gps.vel_ned_m_s), "eph_m": gps.eph_m, "epv_m": gps.epv_m, "satellites": gps.satellites}),
+            )?;
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self) -> RecordSummary {
+        if let Some(mut writer) = self.writer.take()
+            && let Err(e) = writer.finish()
+        {
+            self.fail(e.to_string());
+        }
+        let mut channels = BTreeMap::new();
+        for channel in self
+            .statics
+            .iter()
+            .chain(self.raw.values())
+            .chain(self.decoded.values())
+        {
+            channels.insert(channel.topic.clone(), u64::from(channel.sequence));
+        }
+        RecordSummary {
+            bytes: std::fs::metadata(&self.path).map_or(0, |m| m.len()),
+            path: self.path.clone(),
+            messages: channels.values().sum(),
+            channels,
+            error: self.error.clone(),
+        }
+    }
+}
+
+fn next_header(channel: &mut Channel, log_ns: u64) -> MessageHeader {
+    channel.sequence += 1;
+    MessageHeader {
+        channel_id: channel.id,
+        sequence: channel.sequence,
+        log_time: log_ns,
+        publish_time: wall_ns(),
+    }
+}
+
+fn vec3(v: &Vector3<f64>) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+fn pose_in_frame(log_ns: u64, pos: &Vector3<f64>, att: &UnitQuaternion<f64>) -> Value {
+    let (sec, nsec) = split_ns(log_ns);
+    json!({
+        "timestamp": {"sec": sec, "nsec": nsec},
+        "frame_id": "ned",
+        "pose": {
+            "position": {"x": pos.x, "y": pos.y, "z": pos.z},
+            "orientation": {"x": att.i, "y": att.j, "z": att.k, "w": att.w},
+        },
+    })
+}
+
+fn truth_json(truth: &Truth) -> Value {
+    let s = &truth.state;
+    let (roll, pitch, yaw) = truth.euler_rad();
+    json!({
+        "time_s": truth.time_s,
+        "pos_ned_m": vec3(&s.pos_ned_m),
+        "vel_ned_m_s": vec3(&s.vel_ned_m_s),
+        "att_frd_to_ned_wxyz": [s.att_frd_to_ned.w, s.att_frd_to_ned.i, s.att_frd_to_ned.j, s.att_frd_to_ned.k],
+        "euler_rad": [roll, pitch, yaw],
+        "rate_frd_rad_s": vec3(&s.rate_frd_rad_s),
+        "rotor_speed_rad_s": s.rotor_speed_rad_s,
+        "accel_ned_m_s2": vec3(&truth.accel_ned_m_s2),
+        "wind_ned_m_s": vec3(&truth.wind_ned_m_s),
+        "on_ground": truth.on_ground,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::MavHeader;
+    use mavlink::dialects::common::{HEARTBEAT_DATA, MavMessage};
+
+    #[test]
+    fn every_static_and_link_channel_is_present_and_counted() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("run.mcap");
+        let recorder =
+            Recorder::create(&path, &["firmware".into(), "gcs0".into()]).expect("create");
+        let header = MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 0,
+        };
+        let frame = Frame::encode(header, &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
+        recorder.frame(1, 0, Direction::Rx, &frame);
+        recorder.frame(2, 1, Direction::Tx, &frame);
+        recorder.event(3, Level::Warning, "something happened");
+        let summary = recorder.finish();
+        assert_eq!(summary.error, None);
+        assert!(summary.bytes > 0);
+        assert_eq!(summary.channels["/link/firmware/rx"], 1);
+        assert_eq!(summary.channels["/link/gcs0/tx"], 1);
+        assert_eq!(summary.channels["/link/gcs0/rx"], 0);
+        assert_eq!(summary.channels["/mavlink/firmware/rx/HEARTBEAT"], 1);
+        assert_eq!(summary.channels["/events"], 1);
+        assert_eq!(summary.messages, 5);
+
+        let bytes = std::fs::read(&path).expect("read back");
+        let mcap_summary = mcap::Summary::read(&bytes)
+            .expect("readable")
+            .expect("has a summary");
+        let topics: Vec<&str> = mcap_summary
+            .channels
+            .values()
+            .map(|c| c.topic.as_str())
+            .collect();
+        for (topic, _) in STATIC_TOPICS {
+            assert!(topics.contains(&topic), "{topic} missing");
+        }
+        let events: Vec<Value> = mcap::MessageStream::new(&bytes)
+            .expect("stream")
+            .map(|m| m.expect("message"))
+            .filter(|m| m.channel.topic == "/events")
+            .map(|m| serde_json::from_slice(&m.data).expect("json"))
+            .collect();
+        assert_eq!(events[0]["message"], "something happened");
+        assert_eq!(events[0]["level"], 3);
+    }
+}

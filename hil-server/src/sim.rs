@@ -1,0 +1,345 @@
+//! The simulated world on its own clock: vehicle, sensor suite and ground target, stepped one IMU period
+//! at a time, with the perturbations sim control applies (holds, displacement, reset, wind, target).
+//!
+//! Simulated time is `steps × period_us` in whole microseconds, so every HIL_SENSOR's `time_usec` is
+//! exact; physics runs in substeps of at most [`PHYSICS_MAX_STEP_S`] within each period. All physics and
+//! sensor models are vehicle-model's: this module only schedules them.
+
+use nalgebra::{UnitQuaternion, Vector3};
+use vehicle_model::environment::WindConfig;
+use vehicle_model::sensors::{SensorFrame, SensorSuite};
+use vehicle_model::target::GroundTarget;
+use vehicle_model::vehicle::{Hold, Vehicle};
+use vehicle_model::{Environment, MotorCommands, RigidBodyState, Truth};
+
+use crate::config::{Config, TargetKind, TargetSetup};
+
+/// Longest physics substep, s (1 kHz RK4).
+pub const PHYSICS_MAX_STEP_S: f64 = 0.001;
+
+/// What one IMU period produced.
+#[derive(Debug, Clone, Copy)]
+pub struct Step {
+    /// Simulated time at the end of the period, µs (HIL_SENSOR's `time_usec`).
+    pub time_usec: u64,
+    /// Ground truth at that time.
+    pub truth: Truth,
+    /// The sensor samples due at that time.
+    pub sensors: SensorFrame,
+    /// The state jumped since the previous step (fresh clock, reset, teleport): HIL_SENSOR's reset bit.
+    pub reset: bool,
+    /// A timed hold ended at this step.
+    pub hold_released: bool,
+}
+
+/// The world the firmware flies in.
+pub struct Simulation {
+    vehicle: Vehicle,
+    sensors: SensorSuite,
+    target: GroundTarget,
+    target_setup: TargetSetup,
+    wind: WindConfig,
+    period_us: u64,
+    steps: u64,
+    hold_until_usec: Option<u64>,
+    paused: bool,
+    jumped: bool,
+}
+
+impl Simulation {
+    /// The world of `config` at time 0: vehicle landed at the origin, target at its path's start.
+    pub fn new(config: &Config) -> Simulation {
+        let period_us = config.imu_period_us();
+        let rate_hz = 1e6 / period_us as f64;
+        let mut target = GroundTarget::new(config.target.path.clone());
+        if config.target.running {
+            target.start(0.0);
+        }
+        Simulation {
+            vehicle: Vehicle::new(
+                config.airframe.clone(),
+                config.environment.clone(),
+                config.seed,
+            ),
+            sensors: SensorSuite::new(&config.airframe.sensors, rate_hz, config.seed),
+            target,
+            target_setup: config.target.clone(),
+            wind: config.environment.wind,
+            period_us,
+            steps: 0,
+            hold_until_usec: None,
+            paused: false,
+            jumped: true,
+        }
+    }
+
+    /// IMU period, µs.
+    pub fn period_us(&self) -> u64 {
+        self.period_us
+    }
+
+    /// Simulated time, µs.
+    pub fn time_usec(&self) -> u64 {
+        self.steps * self.period_us
+    }
+
+    /// Simulated time, s.
+    pub fn time_s(&self) -> f64 {
+        self.vehicle.time_s()
+    }
+
+    /// Ground truth now.
+    pub fn truth(&self) -> Truth {
+        self.vehicle.truth()
+    }
+
+    /// Gravity, home, field and the current wind.
+    pub fn environment(&self) -> &Environment {
+        self.vehicle.environment()
+    }
+
+    /// The mark's position now, NED, m.
+    pub fn target_position_ned_m(&self) -> Vector3<f64> {
+        self.target.position_ned_m(self.vehicle.time_s())
+    }
+
+    /// Advances one IMU period with `commands` held, then samples the sensors.
+    pub fn step(&mut self, commands: &MotorCommands) -> Step {
+        self.vehicle
+            .advance(self.period_us as f64 * 1e-6, commands, PHYSICS_MAX_STEP_S);
+        self.steps += 1;
+        let time_usec = self.time_usec();
+        let hold_released = self.hold_until_usec.is_some_and(|until| time_usec >= until);
+        if hold_released {
+            self.release();
+        }
+        let truth = self.vehicle.truth();
+        let sensors = self
+            .sensors
+            .sample(&truth, self.vehicle.environment(), &self.target);
+        Step {
+            time_usec,
+            truth,
+            sensors,
+            reset: std::mem::take(&mut self.jumped),
+            hold_released,
+        }
+    }
+
+    /// A fresh clock: everything back to time 0 as in [`Simulation::new`] (the firmware restarted).
+    pub fn restart(&mut self) {
+        self.vehicle.reset();
+        self.vehicle.set_wind(self.wind);
+        self.sensors.reset();
+        self.target = GroundTarget::new(self.target_setup.path.clone());
+        if self.target_setup.running {
+            self.target.start(0.0);
+        }
+        self.steps = 0;
+        self.hold_until_usec = None;
+        self.paused = false;
+        self.jumped = true;
+    }
+
+    /// True while paused (the server then stops stepping).
+    pub fn is_paused(&self) -> bool {
+        self.paused
+    }
+
+    /// Pauses or resumes.
+    pub fn set_paused(&mut self, paused: bool) {
+        self.paused = paused;
+    }
+
+    /// Holds the vehicle where it is, rotated by roll/pitch/yaw offsets (rad) from its current attitude,
+    /// for `duration_s` (0 = until released). The paper's manual perturbation: a hand tilting the vehicle.
+    pub fn hold_attitude(&mut self, offsets_rad: [f64; 3], duration_s: f64) {
+        let truth = self.vehicle.truth();
+        let (roll, pitch, yaw) = truth.euler_rad();
+        let att = UnitQuaternion::from_euler_angles(
+            roll + offsets_rad[0],
+            pitch + offsets_rad[1],
+            yaw + offsets_rad[2],
+        );
+        self.hold(truth.state.pos_ned_m, att, duration_s);
+    }
+
+    /// Moves the vehicle by `delta_ned_m`, keeping attitude; with `duration_s > 0` holds it there that
+    /// long, otherwise lets it go at once (a teleport keeping its velocity). Refused below the floor.
+    pub fn displace(&mut self, delta_ned_m: Vector3<f64>, duration_s: f64) -> Result<(), String> {
+        let truth = self.vehicle.truth();
+        let pos = truth.state.pos_ned_m + delta_ned_m;
+        if pos.z > 0.0 {
+            return Err(format!(
+                "would put the vehicle {:.2} m below the floor",
+                pos.z
+            ));
+        }
+        if duration_s > 0.0 {
+            self.hold(pos, truth.state.att_frd_to_ned, duration_s);
+        } else {
+            self.release();
+            self.vehicle.set_state(RigidBodyState {
+                pos_ned_m: pos,
+                ..truth.state
+            });
+            self.jumped = true;
+        }
+        Ok(())
+    }
+
+    fn hold(
+        &mut self,
+        pos_ned_m: Vector3<f64>,
+        att_frd_to_ned: UnitQuaternion<f64>,
+        duration_s: f64,
+    ) {
+        self.vehicle.set_hold(Some(Hold {
+            pos_ned_m,
+            att_frd_to_ned,
+        }));
+        self.hold_until_usec =
+            (duration_s > 0.0).then(|| self.time_usec() + (duration_s * 1e6).round() as u64);
+        self.jumped = true;
+    }
+
+    /// Ends any hold; true if there was one.
+    pub fn release(&mut self) -> bool {
+        self.hold_until_usec = None;
+        let held = self.vehicle.hold().is_some();
+        self.vehicle.set_hold(None);
+        held
+    }
+
+    /// The vehicle back to landed at the origin, at rest; the clock and the firmware's session go on.
+    pub fn reset_vehicle(&mut self) {
+        self.release();
+        self.vehicle.set_state(RigidBodyState::default());
+        self.jumped = true;
+    }
+
+    /// Sets the wind (also kept across fresh clocks).
+    pub fn set_wind(&mut self, wind: WindConfig) {
+        self.wind = wind;
+        self.vehicle.set_wind(wind);
+    }
+
+    /// The wind last set.
+    pub fn wind(&self) -> WindConfig {
+        self.wind
+    }
+
+    /// Starts or stops the target, optionally switching to a path of `kind` from where it stands and
+    /// changing its speed (m/s).
+    pub fn set_target(&mut self, running: bool, kind: Option<TargetKind>, speed_m_s: Option<f64>) {
+        let now = self.vehicle.time_s();
+        let current = self.target.path().speed_m_s();
+        let speed = speed_m_s.unwrap_or(if current == 0.0 {
+            self.target_setup.speed_m_s
+        } else {
+            current
+        });
+        if let Some(kind) = kind {
+            let here: [f64; 3] = self.target.position_ned_m(now).into();
+            self.target
+                .set_path(self.target_setup.path(kind, here, speed), now);
+        } else if speed_m_s.is_some() {
+            self.target.set_speed_m_s(speed, now);
+        }
+        if running {
+            self.target.start(now);
+        } else {
+            self.target.stop(now);
+        }
+    }
+
+    /// True while the target drives.
+    pub fn target_running(&self) -> bool {
+        self.target.is_running()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_support::iris_config;
+    use vehicle_model::target::TargetPath;
+
+    fn sim() -> Simulation {
+        Simulation::new(&iris_config())
+    }
+
+    #[test]
+    fn time_advances_by_whole_periods() {
+        let mut sim = sim();
+        assert_eq!(sim.time_usec(), 0);
+        let first = sim.step(&[0.0; 4]);
+        assert_eq!(first.time_usec, 4000);
+        assert!(
+            first.reset,
+            "the first step after creation carries the reset bit"
+        );
+        let second = sim.step(&[0.0; 4]);
+        assert_eq!(second.time_usec, 8000);
+        assert!(!second.reset);
+        assert!((second.truth.time_s - 0.008).abs() < 1e-12);
+        assert_eq!(second.sensors.imu.time_s, second.truth.time_s);
+    }
+
+    #[test]
+    fn restart_is_a_fresh_clock() {
+        let mut sim = sim();
+        for _ in 0..10 {
+            sim.step(&[0.6; 4]);
+        }
+        sim.restart();
+        assert_eq!(sim.time_usec(), 0);
+        assert_eq!(sim.truth().state, RigidBodyState::default());
+        assert!(sim.step(&[0.0; 4]).reset);
+    }
+
+    #[test]
+    fn timed_attitude_hold_releases_itself() {
+        let mut sim = sim();
+        sim.hold_attitude([0.2, 0.0, 0.0], 0.01);
+        let (roll, _, _) = sim.truth().euler_rad();
+        assert!((roll - 0.2).abs() < 1e-9);
+        let released: Vec<bool> = (0..4).map(|_| sim.step(&[0.0; 4]).hold_released).collect();
+        assert_eq!(released, [false, false, true, false]);
+        assert!(!sim.release(), "nothing left to release");
+    }
+
+    #[test]
+    fn displacement_teleports_or_holds_and_refuses_the_floor() {
+        let mut sim = sim();
+        sim.displace(Vector3::new(1.0, 2.0, -3.0), 0.0)
+            .expect("above the floor");
+        assert_eq!(sim.truth().state.pos_ned_m, Vector3::new(1.0, 2.0, -3.0));
+        assert!(sim.displace(Vector3::new(0.0, 0.0, 5.0), 0.0).is_err());
+        sim.displace(Vector3::new(0.0, 0.0, 1.0), 1.0)
+            .expect("still above");
+        sim.step(&[0.0; 4]);
+        assert_eq!(sim.truth().state.pos_ned_m, Vector3::new(1.0, 2.0, -2.0));
+        sim.reset_vehicle();
+        assert_eq!(sim.truth().state.pos_ned_m, Vector3::zeros());
+        assert!(sim.time_usec() > 0, "reset keeps the clock");
+    }
+
+    #[test]
+    fn target_commands_start_switch_and_stop() {
+        let mut sim = sim();
+        assert!(!sim.target_running());
+        sim.set_target(true, Some(TargetKind::Line), Some(1.0));
+        assert!(sim.target_running());
+        for _ in 0..250 {
+            sim.step(&[0.0; 4]);
+        }
+        let moved = sim.target_position_ned_m();
+        assert!((moved.x - 1.0).abs() < 1e-6, "{moved}");
+        sim.set_target(false, None, None);
+        assert!(!sim.target_running());
+        sim.step(&[0.0; 4]);
+        assert_eq!(sim.target_position_ned_m(), moved);
+        assert!(matches!(sim.target.path(), TargetPath::Line { .. }));
+    }
+}

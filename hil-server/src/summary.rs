@@ -1,0 +1,159 @@
+//! What a run came to: returned by [`crate::run`] and printed by the binary at exit.
+
+use std::fmt;
+
+use protocol::stats::LinkStatsSnapshot;
+use serde::Serialize;
+
+use crate::clock::JitterSnapshot;
+use crate::record::RecordSummary;
+
+/// Faults counted during a run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct Faults {
+    /// Lockstep answers that did not come within the answer timeout (each followed by a resend).
+    pub answer_timeouts: u64,
+    /// Answers to an older HIL_SENSOR than the one awaited (ignored).
+    pub stale_answers: u64,
+    /// Second answers to a HIL_SENSOR already answered (ignored).
+    pub duplicate_answers: u64,
+    /// Answers carrying a `time_usec` the server never sent (ignored).
+    pub unexpected_answers: u64,
+    /// Times the firmware was lost: disconnected, or silent for a second.
+    pub firmware_lost: u64,
+    /// Firmware reconnections (each a reset vehicle and a fresh clock).
+    pub reconnects: u64,
+    /// Times the real-time clock fell more than a second behind and was re-anchored.
+    pub clock_slips: u64,
+    /// Sim-control commands refused (DENIED, UNSUPPORTED, COMMAND_LONG_ONLY).
+    pub refused_commands: u64,
+    /// CRC failures on all links.
+    pub crc_errors: u64,
+    /// Frames missing from sequence numbers on all links.
+    pub seq_lost: u64,
+    /// Non-finite or out-of-range motor values clamped.
+    pub clamped_controls: u64,
+    /// Frames the links could not deliver (no peer yet, queue full, write failed); not in [`Faults::total`],
+    /// since a listener with nobody connected yet drops every frame by design.
+    pub frames_unsent: u64,
+}
+
+impl Faults {
+    /// Sum of the fault counters (all but `frames_unsent`).
+    pub fn total(&self) -> u64 {
+        self.answer_timeouts
+            + self.stale_answers
+            + self.duplicate_answers
+            + self.unexpected_answers
+            + self.firmware_lost
+            + self.reconnects
+            + self.clock_slips
+            + self.refused_commands
+            + self.crc_errors
+            + self.seq_lost
+            + self.clamped_controls
+    }
+}
+
+/// One link's traffic.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LinkSummary {
+    /// `firmware`, `gcs0`, `gcs1`, …
+    pub name: String,
+    /// The address it was opened with.
+    pub address: String,
+    /// Frames the server received on it.
+    pub frames_in: u64,
+    /// Frames the server queued on it.
+    pub frames_out: u64,
+    /// The link's own counters.
+    pub stats: LinkStatsSnapshot,
+}
+
+/// The exit summary.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    /// Simulated time over all clocks of the run (a fresh clock after a reconnect adds on), s.
+    pub sim_time_s: f64,
+    /// Wall time of the run, s.
+    pub wall_time_s: f64,
+    /// IMU periods simulated.
+    pub cycles: u64,
+    /// Lockstep answers applied.
+    pub lockstep_answers: u64,
+    /// Faults.
+    pub faults: Faults,
+    /// Lateness of paced HIL_SENSOR sends.
+    pub jitter: JitterSnapshot,
+    /// Per-link traffic, the firmware link first.
+    pub links: Vec<LinkSummary>,
+    /// The recording, when there was one.
+    pub record: Option<RecordSummary>,
+}
+
+impl fmt::Display for Summary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "simulated {:.3} s in {:.3} s wall ({:.2}× real time), {} cycles, {} lockstep answers",
+            self.sim_time_s,
+            self.wall_time_s,
+            if self.wall_time_s > 0.0 {
+                self.sim_time_s / self.wall_time_s
+            } else {
+                0.0
+            },
+            self.cycles,
+            self.lockstep_answers
+        )?;
+        for link in &self.links {
+            writeln!(
+                f,
+                "{:<9} {:<28} frames in {:>8}, out {:>8}",
+                link.name, link.address, link.frames_in, link.frames_out
+            )?;
+        }
+        let x = &self.faults;
+        writeln!(
+            f,
+            "faults: {} (answer timeouts {}, stale {}, duplicate {}, unexpected {}, firmware lost {}, \
+             reconnects {}, clock slips {}, refused commands {}, CRC errors {}, seq lost {}, clamped {}); \
+             {} frames not delivered (no peer yet, or queue full)",
+            x.total(),
+            x.answer_timeouts,
+            x.stale_answers,
+            x.duplicate_answers,
+            x.unexpected_answers,
+            x.firmware_lost,
+            x.reconnects,
+            x.clock_slips,
+            x.refused_commands,
+            x.crc_errors,
+            x.seq_lost,
+            x.clamped_controls,
+            x.frames_unsent
+        )?;
+        if self.jitter.samples > 0 {
+            writeln!(
+                f,
+                "send jitter over {} paced sends: p50 {} µs, p99 {} µs, max {} µs",
+                self.jitter.samples, self.jitter.p50_us, self.jitter.p99_us, self.jitter.max_us
+            )?;
+        }
+        if let Some(record) = &self.record {
+            write!(
+                f,
+                "recorded {} messages on {} channels to {} ({} bytes)",
+                record.messages,
+                record.channels.len(),
+                record.path.display(),
+                record.bytes
+            )?;
+            if let Some(error) = &record.error {
+                write!(f, " — recording FAILED: {error}")?;
+            }
+            writeln!(f)?;
+        }
+        Ok(())
+    }
+}

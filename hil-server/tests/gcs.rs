@@ -1,0 +1,103 @@
+//! A ground station on UDP (it listens, the server sends to it, as QGroundControl on 14550): it sees the
+//! routed firmware heartbeat, the simulator's heartbeat and truth, reaches the firmware through the
+//! server, and gets a COMMAND_ACK for valid and invalid sim-control commands.
+
+mod common;
+
+use common::{Peer, iris_config, start};
+use hil_server::Speed;
+use mavlink::dialects::common::{MavCmd, MavMessage, MavResult, MavType};
+use protocol::address::Address;
+use protocol::link::{Link, LinkOptions};
+
+async fn open(address: &str) -> Link {
+    let address: Address = address.parse().expect("valid address");
+    Link::open(&address, &LinkOptions::default())
+        .await
+        .expect("link opens")
+}
+
+#[tokio::test]
+async fn ground_station_over_udp() {
+    let mut config = iris_config();
+    config.speed = Speed::Factor(4.0);
+    let mut gcs = Peer::gcs(open("udpin:127.0.0.1:0").await);
+    let gcs_port = gcs.link.local_addr().expect("bound").port();
+    let to_gcs = open(&format!("udpout:127.0.0.1:{gcs_port}")).await;
+    let (server_end, firmware_end) = Link::pair();
+    let server = start(config, server_end, vec![to_gcs]);
+    let mut firmware = Peer::firmware(firmware_end);
+    firmware.heartbeat();
+
+    // The firmware's heartbeat (component 1), the simulator's (component 51) and truth from 51; no HIL
+    // traffic (it stays on the firmware link).
+    let (mut firmware_heartbeat, mut sim_heartbeat, mut truth, mut truth_pos) =
+        (false, false, false, false);
+    while !(firmware_heartbeat && sim_heartbeat && truth && truth_pos) {
+        gcs.next(|f| {
+            match (&f.message, f.header.component_id) {
+                (Some(MavMessage::HEARTBEAT(hb)), 1) => {
+                    assert_eq!(hb.mavtype, MavType::MAV_TYPE_QUADROTOR);
+                    firmware_heartbeat = true;
+                }
+                (Some(MavMessage::HEARTBEAT(hb)), 51) => {
+                    assert_eq!(hb.mavtype, MavType::MAV_TYPE_GENERIC);
+                    assert_eq!(hb.mavlink_version, 3);
+                    sim_heartbeat = true;
+                }
+                (Some(MavMessage::HIL_STATE_QUATERNION(_)), 51) => truth = true,
+                (Some(MavMessage::DEBUG_VECT(v)), 51) if v.name.to_str() == Ok("truth_pos") => {
+                    truth_pos = true
+                }
+                (Some(MavMessage::HIL_SENSOR(_) | MavMessage::HIL_ACTUATOR_CONTROLS(_)), _) => {
+                    panic!("HIL traffic leaked to a ground station")
+                }
+                _ => {}
+            }
+            Some(())
+        })
+        .await;
+    }
+    // Traffic for the autopilot reaches the firmware.
+    gcs.command(
+        1,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0],
+    );
+    let arm = firmware
+        .next(|f| match &f.message {
+            Some(MavMessage::COMMAND_LONG(c)) => {
+                Some((c.command, f.header.system_id, f.header.component_id))
+            }
+            _ => None,
+        })
+        .await;
+    assert_eq!(arm, (MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 255, 190));
+
+    // A valid sim command is accepted.
+    gcs.command(51, MavCmd::MAV_CMD_WAYPOINT_USER_1, [2.0, 0.0, 0.0, 0.5]);
+    let ack = gcs.next_ack().await;
+    assert_eq!(ack.command, MavCmd::MAV_CMD_WAYPOINT_USER_1);
+    assert_eq!(ack.result, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!((ack.target_system, ack.target_component), (255, 190));
+
+    // An invalid parameter is denied, with a STATUSTEXT naming it.
+    gcs.command(51, MavCmd::MAV_CMD_USER_1, [10.0, 0.0, 0.0, -1.0]);
+    let ack = gcs.next_ack().await;
+    assert_eq!(ack.command, MavCmd::MAV_CMD_USER_1);
+    assert_eq!(ack.result, MavResult::MAV_RESULT_DENIED);
+    let reason = gcs.statustext_containing("param4").await;
+    assert!(reason.contains("HOLD_ATTITUDE"), "{reason}");
+
+    // A command the simulator does not know is unsupported.
+    gcs.command(51, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 4]);
+    let ack = gcs.next_ack().await;
+    assert_eq!(ack.command, MavCmd::MAV_CMD_NAV_TAKEOFF);
+    assert_eq!(ack.result, MavResult::MAV_RESULT_UNSUPPORTED);
+    gcs.statustext_containing("not a simulator command").await;
+
+    let summary = server.stop().await;
+    assert_eq!(summary.faults.refused_commands, 2);
+    assert!(summary.links[1].frames_out > 0);
+    assert!(summary.links[1].frames_in >= 4);
+}

@@ -1,0 +1,155 @@
+//! A recorded run read back with the `mcap` crate: every channel present, every count matching the
+//! summary, the decoded and Foxglove-schema channels readable as JSON.
+
+mod common;
+
+use std::collections::BTreeMap;
+
+use common::{Peer, iris_config, px4_steps, start};
+use hil_server::Speed;
+use mavlink::dialects::common::{MavCmd, MavResult};
+use protocol::link::Link;
+use serde_json::Value;
+
+const PERIOD_US: u64 = 4000;
+
+const STATIC_TOPICS: [&str; 12] = [
+    "/truth",
+    "/truth/state",
+    "/target",
+    "/sensors/imu",
+    "/sensors/mag",
+    "/sensors/baro",
+    "/sensors/range",
+    "/sensors/camera",
+    "/sensors/gps",
+    "/motors",
+    "/events",
+    "/sim_control",
+];
+
+#[tokio::test]
+async fn recording_has_every_channel_and_matches_the_summary() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("run.mcap");
+    let mut config = iris_config();
+    config.speed = Speed::Max;
+    config.record = Some(path.clone());
+    let (server_end, firmware_end) = Link::pair();
+    let (gcs_server_end, gcs_end) = Link::pair();
+    let server = start(config, server_end, vec![gcs_server_end]);
+    let mut firmware = Peer::firmware(firmware_end);
+    let mut gcs = Peer::gcs(gcs_end);
+
+    firmware.heartbeat();
+    firmware.command(
+        0,
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [115.0, 5000.0, 0.0, 0.0],
+    );
+    let first = firmware.next_sensor().await.time_usec;
+    let mut last = px4_steps(&mut firmware, first, PERIOD_US, 100).await;
+    gcs.command(51, MavCmd::MAV_CMD_WAYPOINT_USER_1, [1.0, 0.0, 0.0, 0.0]);
+    assert_eq!(gcs.next_ack().await.result, MavResult::MAV_RESULT_ACCEPTED);
+    gcs.command(51, MavCmd::MAV_CMD_USER_5, [3.0, 0.0, 0.0, 0.0]);
+    assert_eq!(gcs.next_ack().await.result, MavResult::MAV_RESULT_DENIED);
+    last = px4_steps(&mut firmware, last, PERIOD_US, 50).await;
+    assert!(last > first);
+    let summary = server.stop().await;
+    let record = summary.record.clone().expect("recorded");
+    assert_eq!(record.error, None);
+    assert_eq!(record.path, path);
+
+    let bytes = std::fs::read(&path).expect("read the recording");
+    assert_eq!(record.bytes, bytes.len() as u64);
+    let mcap_summary = mcap::Summary::read(&bytes)
+        .expect("valid MCAP")
+        .expect("finished file has a summary");
+    let topics: Vec<String> = mcap_summary
+        .channels
+        .values()
+        .map(|c| c.topic.clone())
+        .collect();
+    for topic in STATIC_TOPICS.iter().map(|t| t.to_string()).chain(
+        ["firmware", "gcs0"]
+            .iter()
+            .flat_map(|l| [format!("/link/{l}/rx"), format!("/link/{l}/tx")]),
+    ) {
+        assert!(topics.contains(&topic), "{topic} missing from {topics:?}");
+    }
+    let chunks = mcap_summary.chunk_indexes.len();
+    assert!(chunks >= 1);
+    assert!(
+        mcap_summary
+            .chunk_indexes
+            .iter()
+            .all(|c| c.compression == "zstd"),
+        "zstd chunks"
+    );
+    let schemas: Vec<&str> = mcap_summary
+        .schemas
+        .values()
+        .map(|s| s.name.as_str())
+        .collect();
+    assert!(
+        schemas.contains(&"foxglove.PoseInFrame") && schemas.contains(&"foxglove.Log"),
+        "{schemas:?}"
+    );
+
+    let mut counts: BTreeMap<String, u64> = BTreeMap::new();
+    let mut samples: BTreeMap<String, Value> = BTreeMap::new();
+    for message in mcap::MessageStream::new(&bytes).expect("message stream") {
+        let message = message.expect("message");
+        let topic = message.channel.topic.clone();
+        *counts.entry(topic.clone()).or_default() += 1;
+        if message.channel.message_encoding == "json" && !samples.contains_key(&topic) {
+            samples.insert(topic, serde_json::from_slice(&message.data).expect("JSON"));
+        }
+    }
+    // Every channel's count is the summary's (channels with no message count 0 in the summary).
+    for (topic, count) in &record.channels {
+        assert_eq!(counts.get(topic).copied().unwrap_or(0), *count, "{topic}");
+    }
+    assert_eq!(counts.values().sum::<u64>(), record.messages);
+
+    let firmware_link = &summary.links[0];
+    let gcs_link = &summary.links[1];
+    assert_eq!(counts["/link/firmware/tx"], firmware_link.frames_out);
+    assert_eq!(counts["/link/firmware/rx"], firmware_link.frames_in);
+    assert_eq!(counts["/link/gcs0/tx"], gcs_link.frames_out);
+    assert_eq!(counts["/link/gcs0/rx"], gcs_link.frames_in);
+    assert_eq!(counts["/truth"], summary.cycles);
+    assert_eq!(counts["/sensors/imu"], summary.cycles);
+    assert_eq!(
+        counts["/motors"],
+        counts["/mavlink/firmware/rx/HIL_ACTUATOR_CONTROLS"]
+    );
+    assert_eq!(
+        counts["/mavlink/firmware/tx/HIL_SENSOR"],
+        summary.cycles + summary.faults.answer_timeouts
+    );
+    assert_eq!(
+        counts["/sim_control"], 3,
+        "the firmware's interval request and two GCS commands"
+    );
+    let decoded_tx: u64 = counts
+        .iter()
+        .filter(|(t, _)| t.starts_with("/mavlink/firmware/tx/"))
+        .map(|(_, c)| c)
+        .sum();
+    assert_eq!(
+        decoded_tx, firmware_link.frames_out,
+        "every frame the server sent decodes"
+    );
+    assert!(counts.contains_key("/mavlink/firmware/tx/HIL_STATE_QUATERNION"));
+
+    let sensor = &samples["/mavlink/firmware/tx/HIL_SENSOR"];
+    assert_eq!(sensor["message"]["type"], "HIL_SENSOR");
+    assert_eq!(sensor["header"]["component_id"], 51);
+    let pose = &samples["/truth"];
+    assert_eq!(pose["frame_id"], "ned");
+    assert!(pose["pose"]["orientation"]["w"].is_number());
+    assert!(samples["/events"]["message"].is_string());
+    assert_eq!(samples["/sim_control"]["link"], "firmware");
+    assert!(samples["/motors"]["verdict"].is_string());
+}

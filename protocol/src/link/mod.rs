@@ -1,0 +1,409 @@
+//! Links: one async API over UDP, TCP, serial and an in-process pair.
+//!
+//! [`Link::open`] starts the link's tasks on the current tokio runtime and returns at once (a `tcpout` link
+//! keeps trying to connect in the background, like PX4). Received frames and peer events come out of
+//! [`Link::recv`]; frames go in through a [`LinkSender`], which only queues and never blocks. Dropping the
+//! [`Link`] stops its tasks and closes its sockets.
+//!
+//! - [`udp`]: `udpin` answers every peer that has spoken to it; `udpout` sends to one host.
+//! - [`tcp`]: `tcpin` accepts clients (a new one after the old one drops); `tcpout` retries until connected.
+//! - [`serial`]: a serial device through `serialport`, with an optional line-rate model (baud/10 bytes/s).
+//! - [`Link::pair`]: two links joined in process, frames parsed exactly as from a wire.
+
+pub mod serial;
+pub mod tcp;
+pub mod udp;
+
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex};
+
+use thiserror::Error;
+use tokio::sync::mpsc;
+
+use crate::address::Address;
+use crate::frame::{Frame, FrameParser};
+use crate::stats::LinkStats;
+
+/// Frames a [`LinkSender`] queues before [`LinkSender::send`] reports [`LinkError::QueueFull`].
+pub const SEND_QUEUE_FRAMES: usize = 1024;
+
+/// Events a link buffers for [`Link::recv`] before its readers wait (TCP and serial) or drop (UDP).
+pub const EVENT_QUEUE_LEN: usize = 4096;
+
+/// How a link is opened.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LinkOptions {
+    /// Serial only: limit what is written to baud/10 bytes per second (8N1), so a pty behaves like the line.
+    pub bandwidth_model: bool,
+    /// Allow `udpin`/`tcpin` to bind an address other than loopback (off: the bench stays on this machine).
+    pub allow_non_loopback: bool,
+}
+
+/// What a link reports.
+#[derive(Debug, Clone, PartialEq)]
+#[allow(
+    clippy::large_enum_variant,
+    reason = "frames are nearly every event; boxing would allocate per frame"
+)]
+pub enum LinkEvent {
+    /// A frame arrived (already counted in the link's statistics).
+    Frame(Frame),
+    /// A peer connected: a TCP client or server, a UDP peer's first datagram, a serial device (re)opened.
+    Connected {
+        /// The peer: socket address or device path.
+        peer: String,
+    },
+    /// A peer went away: a TCP connection closed or a serial device failed.
+    Disconnected {
+        /// The peer: socket address or device path.
+        peer: String,
+    },
+}
+
+/// Why a link could not be opened or a frame not queued. Every message names the address, port or path.
+#[derive(Debug, Error)]
+pub enum LinkError {
+    /// The port is taken by another socket.
+    #[error(
+        "port {port} in use ({address}): is another simulator, PX4 instance or ground station running?"
+    )]
+    PortInUse {
+        /// The link address.
+        address: String,
+        /// The port that is taken.
+        port: u16,
+    },
+    /// A listener would bind a non-loopback address without [`LinkOptions::allow_non_loopback`].
+    #[error(
+        "refusing to bind {address}: not a loopback address (use 127.0.0.1, ::1 or localhost, or allow \
+         non-loopback binds explicitly)"
+    )]
+    NonLoopbackBind {
+        /// The link address.
+        address: String,
+    },
+    /// The host name did not resolve.
+    #[error("cannot resolve the host of {address}: {source}")]
+    Resolve {
+        /// The link address.
+        address: String,
+        /// The resolver's error.
+        source: std::io::Error,
+    },
+    /// Another socket error while binding or setting up.
+    #[error("cannot open {address}: {source}")]
+    Socket {
+        /// The link address.
+        address: String,
+        /// The socket error.
+        source: std::io::Error,
+    },
+    /// The serial device does not exist.
+    #[error(
+        "serial device {path} not found (is the board plugged in? on Windows use e.g. serial:COM3:921600)"
+    )]
+    SerialNotFound {
+        /// The device path.
+        path: String,
+    },
+    /// The serial device is locked by another program.
+    #[error(
+        "serial device {path} is busy: is a ground station (QGroundControl, MAVProxy) holding it?"
+    )]
+    SerialBusy {
+        /// The device path.
+        path: String,
+    },
+    /// No permission to open the serial device.
+    #[error("no permission to open serial device {path} (on Linux, join the `dialout` group)")]
+    SerialPermission {
+        /// The device path.
+        path: String,
+    },
+    /// Another error while opening or configuring the serial device.
+    #[error("cannot open serial device {path}: {source}")]
+    Serial {
+        /// The device path.
+        path: String,
+        /// The driver's error.
+        source: serialport::Error,
+    },
+    /// The send queue is full: the link cannot keep up (a serial line at its baud rate, a stalled peer).
+    #[error(
+        "send queue of {address} is full ({SEND_QUEUE_FRAMES} frames): the link cannot keep up"
+    )]
+    QueueFull {
+        /// The link address.
+        address: String,
+    },
+    /// The link has shut down.
+    #[error("link {address} is closed")]
+    Closed {
+        /// The link address.
+        address: String,
+    },
+}
+
+/// An open link. Dropping it stops its tasks.
+#[derive(Debug)]
+pub struct Link {
+    address: Address,
+    events: mpsc::Receiver<LinkEvent>,
+    sender: LinkSender,
+    local_addr: Option<SocketAddr>,
+}
+
+/// The sending half of a link: `Clone + Send`, queues frames and never blocks.
+#[derive(Debug, Clone)]
+pub struct LinkSender {
+    address: Arc<str>,
+    stats: Arc<LinkStats>,
+    path: SendPath,
+}
+
+#[derive(Debug, Clone)]
+enum SendPath {
+    /// Raw frame bytes for the link's writer task or thread.
+    Queue(mpsc::Sender<Vec<u8>>),
+    /// The other end of an in-process pair.
+    Pair(Arc<PairEnd>),
+}
+
+/// Where an in-process link's frames arrive: the receiving link's parser and event queue.
+#[derive(Debug)]
+struct PairEnd {
+    parser: Mutex<FrameParser>,
+    events: mpsc::Sender<LinkEvent>,
+}
+
+impl LinkSender {
+    /// Queues a frame's raw bytes for sending. Counted in `frames_out` once written; when the queue is full
+    /// the frame is dropped, counted in `frames_unsent` and [`LinkError::QueueFull`] returned.
+    pub fn send(&self, frame: &Frame) -> Result<(), LinkError> {
+        match &self.path {
+            SendPath::Queue(queue) => match queue.try_send(frame.raw.clone()) {
+                Ok(()) => Ok(()),
+                Err(mpsc::error::TrySendError::Full(_)) => {
+                    self.stats.add_frame_unsent();
+                    Err(LinkError::QueueFull {
+                        address: self.address.to_string(),
+                    })
+                }
+                Err(mpsc::error::TrySendError::Closed(_)) => {
+                    self.stats.add_frame_unsent();
+                    Err(self.closed())
+                }
+            },
+            SendPath::Pair(end) => {
+                if end.events.is_closed() {
+                    self.stats.add_frame_unsent();
+                    return Err(self.closed());
+                }
+                if end.events.capacity() == 0 {
+                    self.stats.add_frame_unsent();
+                    return Err(LinkError::QueueFull {
+                        address: self.address.to_string(),
+                    });
+                }
+                let mut frames = Vec::with_capacity(1);
+                end.parser
+                    .lock()
+                    .unwrap_or_else(|poisoned| poisoned.into_inner())
+                    .push(&frame.raw, &mut frames);
+                self.stats.add_frame_out(frame.raw.len());
+                for frame in frames {
+                    // Capacity was checked above; a concurrent sender may still fill the queue first.
+                    if end.events.try_send(LinkEvent::Frame(frame)).is_err() {
+                        self.stats.add_frame_unsent();
+                    }
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// The counters of the link this sender belongs to.
+    pub fn stats(&self) -> Arc<LinkStats> {
+        self.stats.clone()
+    }
+
+    fn closed(&self) -> LinkError {
+        LinkError::Closed {
+            address: self.address.to_string(),
+        }
+    }
+}
+
+/// What every link kind's tasks share: the event queue and the counters.
+#[derive(Debug, Clone)]
+pub(crate) struct Plumbing {
+    pub(crate) events: mpsc::Sender<LinkEvent>,
+    pub(crate) stats: Arc<LinkStats>,
+}
+
+impl Plumbing {
+    /// Parses received bytes and forwards the frames; false once the link has been dropped.
+    pub(crate) async fn deliver(
+        &self,
+        parser: &mut FrameParser,
+        bytes: &[u8],
+        frames: &mut Vec<Frame>,
+    ) -> bool {
+        parser.push(bytes, frames);
+        for frame in frames.drain(..) {
+            if self.events.send(LinkEvent::Frame(frame)).await.is_err() {
+                return false;
+            }
+        }
+        true
+    }
+
+    /// Reports a peer event; false once the link has been dropped.
+    pub(crate) async fn event(&self, event: LinkEvent) -> bool {
+        self.events.send(event).await.is_ok()
+    }
+}
+
+impl Link {
+    /// Opens a link on the current tokio runtime. Listeners are bound (and their errors reported) before this
+    /// returns; `tcpout` connects in the background and reports [`LinkEvent::Connected`] when it succeeds.
+    pub async fn open(address: &Address, options: &LinkOptions) -> Result<Link, LinkError> {
+        match address {
+            Address::UdpIn { .. } | Address::UdpOut { .. } => udp::open(address, options).await,
+            Address::TcpIn { .. } | Address::TcpOut { .. } => tcp::open(address, options).await,
+            Address::Serial { path, baud } => serial::open(address, path, *baud, options),
+            Address::InProcess => Err(LinkError::Socket {
+                address: address.to_string(),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::InvalidInput,
+                    "in-process links are made with Link::pair",
+                ),
+            }),
+        }
+    }
+
+    /// Two links joined in process: a frame sent on one is parsed (and counted) by the other, with no socket.
+    /// Needs no runtime; each end's `recv` returns `None` once the other end and all its senders are dropped.
+    pub fn pair() -> (Link, Link) {
+        let (a_events_tx, a_events) = mpsc::channel(EVENT_QUEUE_LEN);
+        let (b_events_tx, b_events) = mpsc::channel(EVENT_QUEUE_LEN);
+        let a_stats = Arc::new(LinkStats::new());
+        let b_stats = Arc::new(LinkStats::new());
+        let end = |events, stats: &Arc<LinkStats>| {
+            Arc::new(PairEnd {
+                parser: Mutex::new(FrameParser::new(stats.clone())),
+                events,
+            })
+        };
+        let make = |events, own_stats: &Arc<LinkStats>, peer: Arc<PairEnd>| Link {
+            address: Address::InProcess,
+            events,
+            sender: LinkSender {
+                address: Address::InProcess.to_string().into(),
+                stats: own_stats.clone(),
+                path: SendPath::Pair(peer),
+            },
+            local_addr: None,
+        };
+        let to_b = end(b_events_tx, &b_stats);
+        let to_a = end(a_events_tx, &a_stats);
+        (
+            make(a_events, &a_stats, to_b),
+            make(b_events, &b_stats, to_a),
+        )
+    }
+
+    /// Assembles a link from its parts (used by each transport).
+    pub(crate) fn assemble(
+        address: &Address,
+        events: mpsc::Receiver<LinkEvent>,
+        queue: mpsc::Sender<Vec<u8>>,
+        stats: Arc<LinkStats>,
+        local_addr: Option<SocketAddr>,
+    ) -> Link {
+        Link {
+            address: address.clone(),
+            events,
+            sender: LinkSender {
+                address: address.to_string().into(),
+                stats,
+                path: SendPath::Queue(queue),
+            },
+            local_addr,
+        }
+    }
+
+    /// The next frame or peer event; `None` once the link is closed for good.
+    pub async fn recv(&mut self) -> Option<LinkEvent> {
+        self.events.recv().await
+    }
+
+    /// A sender for this link (clone it freely, move it to other tasks).
+    pub fn sender(&self) -> LinkSender {
+        self.sender.clone()
+    }
+
+    /// The link's counters.
+    pub fn stats(&self) -> Arc<LinkStats> {
+        self.sender.stats.clone()
+    }
+
+    /// The bound local address of `udpin`/`tcpin` (the resolved port when bound to port 0) and of `udpout`'s
+    /// socket; `None` for `tcpout`, serial and in-process links.
+    pub fn local_addr(&self) -> Option<SocketAddr> {
+        self.local_addr
+    }
+
+    /// The address this link was opened with.
+    pub fn address(&self) -> &Address {
+        &self.address
+    }
+}
+
+/// Resolves a network address's host and port to one socket address.
+pub(crate) async fn resolve(address: &Address) -> Result<SocketAddr, LinkError> {
+    let host = address.host().unwrap_or_default();
+    let port = address.port().unwrap_or_default();
+    let resolve_error = |source| LinkError::Resolve {
+        address: address.to_string(),
+        source,
+    };
+    let mut addrs = tokio::net::lookup_host((host, port))
+        .await
+        .map_err(resolve_error)?;
+    addrs.next().ok_or_else(|| {
+        resolve_error(std::io::Error::new(
+            std::io::ErrorKind::NotFound,
+            "no address for this host",
+        ))
+    })
+}
+
+/// Resolves a listener's address and refuses non-loopback binds unless allowed.
+pub(crate) async fn bind_target(
+    address: &Address,
+    options: &LinkOptions,
+) -> Result<SocketAddr, LinkError> {
+    let target = resolve(address).await?;
+    if !options.allow_non_loopback && !target.ip().is_loopback() {
+        return Err(LinkError::NonLoopbackBind {
+            address: address.to_string(),
+        });
+    }
+    Ok(target)
+}
+
+/// Maps a bind error to [`LinkError::PortInUse`] or [`LinkError::Socket`].
+pub(crate) fn bind_error(address: &Address, port: u16, source: std::io::Error) -> LinkError {
+    if source.kind() == std::io::ErrorKind::AddrInUse {
+        LinkError::PortInUse {
+            address: address.to_string(),
+            port,
+        }
+    } else {
+        LinkError::Socket {
+            address: address.to_string(),
+            source,
+        }
+    }
+}

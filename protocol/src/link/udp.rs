@@ -1,0 +1,137 @@
+//! UDP links. `udpin` binds and answers every peer that has sent it a datagram; `udpout` sends to one host
+//! from an ephemeral port and receives its answers. Each peer gets its own frame parser, so interleaved
+//! datagrams from several peers never corrupt each other.
+
+use std::collections::HashMap;
+use std::collections::hash_map::Entry;
+use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr};
+use std::sync::{Arc, Mutex};
+
+use tokio::net::UdpSocket;
+use tokio::sync::mpsc;
+
+use super::{
+    EVENT_QUEUE_LEN, Link, LinkError, LinkEvent, LinkOptions, Plumbing, SEND_QUEUE_FRAMES,
+};
+use crate::address::Address;
+use crate::frame::FrameParser;
+use crate::stats::LinkStats;
+
+/// Largest datagram read at once (well above any MAVLink frame batch a sender would put in one datagram).
+const MAX_DATAGRAM: usize = 65_536;
+
+/// Opens `udpin` or `udpout`.
+pub(super) async fn open(address: &Address, options: &LinkOptions) -> Result<Link, LinkError> {
+    let (bind_addr, peers) = match address {
+        Address::UdpIn { .. } => (super::bind_target(address, options).await?, Vec::new()),
+        _ => {
+            let target = super::resolve(address).await?;
+            let any_port = |ip: IpAddr| SocketAddr::new(ip, 0);
+            let local = match target.ip() {
+                ip if ip.is_loopback() => any_port(ip),
+                IpAddr::V4(_) => any_port(IpAddr::V4(Ipv4Addr::UNSPECIFIED)),
+                IpAddr::V6(_) => any_port(IpAddr::V6(Ipv6Addr::UNSPECIFIED)),
+            };
+            (local, vec![target])
+        }
+    };
+    let socket = UdpSocket::bind(bind_addr)
+        .await
+        .map_err(|e| super::bind_error(address, bind_addr.port(), e))?;
+    let local_addr = socket.local_addr().ok();
+    let socket = Arc::new(socket);
+    let stats = Arc::new(LinkStats::new());
+    let (events_tx, events) = mpsc::channel(EVENT_QUEUE_LEN);
+    let (queue_tx, queue) = mpsc::channel(SEND_QUEUE_FRAMES);
+    let plumbing = Plumbing {
+        events: events_tx,
+        stats: stats.clone(),
+    };
+    let peers = Arc::new(Mutex::new(peers));
+    tokio::spawn(read(socket.clone(), peers.clone(), plumbing.clone()));
+    tokio::spawn(write(socket, peers, queue, plumbing));
+    Ok(Link::assemble(address, events, queue_tx, stats, local_addr))
+}
+
+/// Receives datagrams, remembers who sent them and delivers their frames.
+async fn read(socket: Arc<UdpSocket>, peers: Arc<Mutex<Vec<SocketAddr>>>, plumbing: Plumbing) {
+    let mut buffer = vec![0; MAX_DATAGRAM];
+    let mut parsers: HashMap<SocketAddr, FrameParser> = HashMap::new();
+    let mut frames = Vec::new();
+    loop {
+        let received = tokio::select! {
+            _ = plumbing.events.closed() => return,
+            received = socket.recv_from(&mut buffer) => received,
+        };
+        let (len, peer) = match received {
+            Ok(received) => received,
+            // ICMP "port unreachable" from a peer that went away surfaces here on some systems: keep going.
+            Err(error) => {
+                tracing::debug!(%error, "udp receive error");
+                continue;
+            }
+        };
+        let parser = match parsers.entry(peer) {
+            Entry::Occupied(entry) => entry.into_mut(),
+            Entry::Vacant(entry) => {
+                {
+                    let mut known = peers.lock().unwrap_or_else(|p| p.into_inner());
+                    if !known.contains(&peer) {
+                        known.push(peer);
+                    }
+                }
+                if !plumbing
+                    .event(LinkEvent::Connected {
+                        peer: peer.to_string(),
+                    })
+                    .await
+                {
+                    return;
+                }
+                entry.insert(FrameParser::new(plumbing.stats.clone()))
+            }
+        };
+        if !plumbing.deliver(parser, &buffer[..len], &mut frames).await {
+            return;
+        }
+    }
+}
+
+/// Sends each queued frame to every known peer.
+async fn write(
+    socket: Arc<UdpSocket>,
+    peers: Arc<Mutex<Vec<SocketAddr>>>,
+    mut queue: mpsc::Receiver<Vec<u8>>,
+    plumbing: Plumbing,
+) {
+    let mut targets = Vec::new();
+    loop {
+        let bytes = tokio::select! {
+            _ = plumbing.events.closed() => return,
+            bytes = queue.recv() => match bytes {
+                Some(bytes) => bytes,
+                None => return,
+            },
+        };
+        targets.clear();
+        targets.extend(
+            peers
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .iter()
+                .copied(),
+        );
+        let mut sent = false;
+        for target in &targets {
+            match socket.send_to(&bytes, target).await {
+                Ok(_) => sent = true,
+                Err(error) => tracing::debug!(%error, %target, "udp send error"),
+            }
+        }
+        if sent {
+            plumbing.stats.add_frame_out(bytes.len());
+        } else {
+            plumbing.stats.add_frame_unsent();
+        }
+    }
+}

@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# Creates (or refreshes) the pinned Python venv at .venv/ in the repository root from scripts/requirements.txt.
+# Idempotent: does nothing when the venv already matches the requirements. Usage: scripts/python-env.sh
+set -euo pipefail
+
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+venv="$root/.venv"
+requirements="$root/scripts/requirements.txt"
+stamp="$venv/.requirements.sha256"
+python="${PYTHON:-python3}"
+
+want="$(sha256sum "$requirements" | cut -d' ' -f1)"
+if [[ -x "$venv/bin/python" && -f "$stamp" && "$(cat "$stamp")" == "$want" ]]; then
+    echo "python-env: $venv is up to date"
+    exit 0
+fi
+
+if ! "$python" -c 'import sys; sys.exit(sys.version_info < (3, 9))' 2>/dev/null; then
+    echo "python-env: need Python >= 3.9 as '$python' (set PYTHON=...)" >&2
+    exit 1
+fi
+if [[ ! -x "$venv/bin/python" ]]; then
+    echo "python-env: creating $venv"
+    "$python" -m venv "$venv" || {
+        echo "python-env: '$python -m venv' failed; on Debian/Ubuntu install python3-venv" >&2
+        exit 1
+    }
+fi
+"$venv/bin/python" -m pip install --quiet --disable-pip-version-check --upgrade pip
+"$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$requirements"
+echo "$want" > "$stamp"
+echo "python-env: installed $(grep -cvE '^\s*(#|$)' "$requirements") pinned packages into $venv"
