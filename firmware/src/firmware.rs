@@ -15,7 +15,7 @@ mod telemetry;
 use mavlink::MavHeader;
 use mavlink::dialects::common::{
     DISTANCE_SENSOR_DATA, HIL_GPS_DATA, HIL_SENSOR_DATA, HilSensorUpdatedFlags,
-    LANDING_TARGET_DATA, MavLandedState, MavMessage, MavSeverity,
+    LANDING_TARGET_DATA, MavLandedState, MavMessage, MavSeverity, VISION_POSITION_ESTIMATE_DATA,
 };
 use nalgebra::{UnitQuaternion, Vector3};
 use protocol::ids::{AUTOPILOT_COMPONENT_ID, SIM_SYSTEM_ID};
@@ -25,7 +25,7 @@ use vehicle_model::control::{
 };
 use vehicle_model::environment::STANDARD_GRAVITY_M_S2;
 use vehicle_model::estimate::{Estimator, EstimatorConfig};
-use vehicle_model::sensors::GpsSample;
+use vehicle_model::sensors::{GpsSample, MarkObservation};
 use vehicle_model::{Airframe, MotorCommands, ROTOR_COUNT};
 
 use crate::commander::{CommanderConfig, LandDetector};
@@ -139,7 +139,10 @@ struct Home {
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 struct Arrivals {
     range_s: Option<f64>,
+    /// A camera fix of either kind.
     mark_s: Option<f64>,
+    /// A LANDING_TARGET (preferred over VISION_POSITION_ESTIMATE).
+    landing_target_s: Option<f64>,
     gps: Option<GpsSample>,
 }
 
@@ -288,6 +291,9 @@ impl Firmware {
             MavMessage::LANDING_TARGET(data) if origin == Route::Sim => {
                 self.on_landing_target(data)
             }
+            MavMessage::VISION_POSITION_ESTIMATE(data) if origin == Route::Sim => {
+                self.on_vision_position(data);
+            }
             MavMessage::HIL_GPS(data) if origin == Route::Sim => self.on_gps(data),
             MavMessage::COMMAND_LONG(data)
                 if addressed(data.target_system, data.target_component) =>
@@ -434,8 +440,34 @@ impl Firmware {
             return;
         }
         let mark = mapping::read_landing_target(data);
-        self.estimator.on_mark(data.time_usec as f64 * 1e-6, &mark);
+        self.estimator
+            .on_mark(mapping::time_s(data.time_usec), &mark);
         self.arrivals.mark_s = Some(self.now_s());
+        self.arrivals.landing_target_s = Some(self.now_s());
+    }
+
+    /// VISION_POSITION_ESTIMATE (the vehicle relative to the mark, as external vision) is fused only from a
+    /// simulator that sends no LANDING_TARGET: both describe the same camera frame. Its attitude fields are
+    /// not used (the estimator has its own).
+    fn on_vision_position(&mut self, data: &VISION_POSITION_ESTIMATE_DATA) {
+        let now = self.now_s();
+        let landing_targets = self
+            .arrivals
+            .landing_target_s
+            .is_some_and(|t| now - t <= self.config.aiding_timeout_s);
+        if self.clock.time_usec.is_none() || landing_targets {
+            return;
+        }
+        let rel_pos_ned_m = -Vector3::new(f64::from(data.x), f64::from(data.y), f64::from(data.z));
+        let mark = MarkObservation {
+            angle_x_rad: f64::NAN,
+            angle_y_rad: f64::NAN,
+            distance_m: rel_pos_ned_m.norm(),
+            rel_pos_ned_m,
+            pixel: (f64::NAN, f64::NAN),
+        };
+        self.estimator.on_mark(mapping::time_s(data.usec), &mark);
+        self.arrivals.mark_s = Some(now);
     }
 
     fn on_gps(&mut self, data: &HIL_GPS_DATA) {

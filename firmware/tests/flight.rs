@@ -337,8 +337,9 @@ fn takeoff_with_nan_climbs_to_the_default_height_and_holds() {
     assert_eq!(bench.firmware.landed(), Landed::InAir);
     bench.run(3.0);
     let (horizontal, vertical) = bench.hold_error(10.0, 0.0, 0.0, 1.5);
+    // The paper's bounds: hover within 10 cm, altitude within 5 cm.
     assert!(horizontal < 0.1, "hover error {horizontal:.3} m");
-    assert!(vertical < 0.1, "height error {vertical:.3} m");
+    assert!(vertical < 0.05, "height error {vertical:.3} m");
     assert_eq!(
         bench.last_heartbeat().custom_mode,
         FlightMode::Position.custom_mode()
@@ -639,20 +640,4 @@ fn every_mode_change_is_acknowledged_and_shown_in_the_heartbeat() {
     assert_eq!(offboard, MavResult::MAV_RESULT_DENIED);
     assert!(bench.said("not flown here"));
     assert!(bench.run_until(20.0, Bench::landed_and_disarmed));
-}
-
-#[test]
-fn debug_trace() {
-    let mut bench = Bench::new(2);
-    bench.arm_when_ready();
-    bench.takeoff(f32::NAN);
-    for i in 0..(5.0 * IMU_RATE_HZ) as usize {
-        bench.step();
-        if i % 10 == 0 {
-            let nav = bench.firmware.nav_state();
-            let t = bench.vehicle.truth();
-            println!("t={:.2} truth=({:.3},{:.3},{:.3}) est=({:.3},{:.3},{:.3}) v=({:.3},{:.3}) estv=({:.3},{:.3}) rp=({:.2},{:.2}) est_rp=({:.2},{:.2}) {:?} sp=({:.3},{:.3})", bench.time_s(), t.state.pos_ned_m.x, t.state.pos_ned_m.y, t.state.pos_ned_m.z, nav.pos_ned_m.x, nav.pos_ned_m.y, nav.pos_ned_m.z, t.state.vel_ned_m_s.x, t.state.vel_ned_m_s.y, nav.vel_ned_m_s.x, nav.vel_ned_m_s.y, t.euler_rad().0.to_degrees(), t.euler_rad().1.to_degrees(), nav.att_frd_to_ned.euler_angles().0.to_degrees(), nav.att_frd_to_ned.euler_angles().1.to_degrees(), bench.firmware.mode(), bench.firmware.setpoint().pos_ned_m.x, bench.firmware.setpoint().pos_ned_m.y);
-        }
-    }
-    println!("{:?}", bench.statustexts);
 }

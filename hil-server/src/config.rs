@@ -17,6 +17,7 @@ use protocol::address::Address;
 use serde::{Deserialize, Deserializer};
 use vehicle_model::airframe::AirframeError;
 use vehicle_model::environment::WindConfig;
+use vehicle_model::sensors::SensorConfig;
 use vehicle_model::target::TargetPath;
 use vehicle_model::{Airframe, Environment};
 
@@ -252,6 +253,12 @@ pub struct Options {
     #[serde(default)]
     pub target_running: bool,
 
+    /// Ideal sensors: zero every noise, bias and vibration term of the airframe's `[sensors]`
+    /// (quantisation, latency, rates and limits stay)
+    #[arg(long)]
+    #[serde(default)]
+    pub no_noise: bool,
+
     /// Full target path (config files only, `[target-path]` table): overrides `target` and its geometry.
     #[arg(skip)]
     pub target_path: Option<TargetPath>,
@@ -265,6 +272,7 @@ macro_rules! first_given {
             bind_any: $flags.bind_any || $file.bind_any,
             allow_overbudget: $flags.allow_overbudget || $file.allow_overbudget,
             target_running: $flags.target_running || $file.target_running,
+            no_noise: $flags.no_noise || $file.no_noise,
             // A path kind given as a flag replaces the file's full path.
             target_path: if $flags.target.is_some() { None } else { $flags.target_path.or($file.target_path) },
         }
@@ -586,7 +594,10 @@ impl Settings {
                 }
             }
         };
-        let airframe = Airframe::load(&airframe_path)?;
+        let mut airframe = Airframe::load(&airframe_path)?;
+        if options.no_noise {
+            without_noise(&mut airframe.sensors);
+        }
         let mut config = Config::new(airframe);
         config.mode = options.mode.unwrap_or_default();
         config.speed = options.speed.unwrap_or_default();
@@ -675,6 +686,26 @@ impl Settings {
         }
         Ok(self)
     }
+}
+
+/// Zeroes every random term of a sensor suite: white noise, bias walks, turn-on biases, vibration.
+pub fn without_noise(sensors: &mut SensorConfig) {
+    let imu = &mut sensors.imu;
+    imu.gyro_noise_density_rad_s_sqrt_hz = 0.0;
+    imu.gyro_bias_random_walk_rad_s2_sqrt_hz = 0.0;
+    imu.gyro_turn_on_bias_sigma_rad_s = 0.0;
+    imu.accel_noise_density_m_s2_sqrt_hz = 0.0;
+    imu.accel_bias_random_walk_m_s3_sqrt_hz = 0.0;
+    imu.accel_turn_on_bias_sigma_m_s2 = 0.0;
+    imu.vibration_amplitude_frd_m_s2 = [0.0; 3];
+    sensors.mag.noise_sigma_gauss = 0.0;
+    sensors.baro.noise_sigma_pa = 0.0;
+    sensors.rangefinder.noise_sigma_m = 0.0;
+    sensors.camera.centroid_noise_px = 0.0;
+    let gps = &mut sensors.gps;
+    gps.horizontal_noise_sigma_m = 0.0;
+    gps.vertical_noise_sigma_m = 0.0;
+    gps.velocity_noise_sigma_m_s = 0.0;
 }
 
 fn target_setup(options: &Options) -> Result<TargetSetup, ConfigError> {
@@ -810,6 +841,21 @@ mod tests {
             .to_string();
         assert!(err.contains("target-radius-m"), "{err}");
         assert!(Cli::try_parse_from(["hil-server", "--speed", "fast"]).is_err());
+    }
+
+    #[test]
+    fn no_noise_gives_ideal_sensors_that_read_the_truth() {
+        let s = settings(&["--no-noise"]).expect("valid");
+        let mut sim = crate::sim::Simulation::new(&s.config);
+        let step = sim.step(&[0.0; 4]);
+        let gravity = s.config.environment.gravity_m_s2;
+        let truth_accel = step.truth.specific_force_frd_m_s2(gravity);
+        assert!((step.sensors.imu.accel_frd_m_s2 - truth_accel).norm() < 1e-9);
+        assert!(step.sensors.imu.gyro_frd_rad_s.norm() < 1e-12);
+        assert_ne!(
+            settings(&[]).expect("valid").config.airframe.sensors,
+            s.config.airframe.sensors
+        );
     }
 
     #[test]

@@ -179,6 +179,7 @@ impl Firmware {
         self.armed = true;
         self.landed = Landed::OnGround;
         self.cascade.reset();
+        self.position_was_ok = self.position_ok();
         let mode = self.mode;
         self.enter_mode(mode);
         self.say(Route::Gcs, MavSeverity::MAV_SEVERITY_INFO, "armed");

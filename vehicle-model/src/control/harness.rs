@@ -22,7 +22,7 @@ pub(crate) const DT_S: f64 = 1.0 / RATE_HZ;
 /// Largest physics substep, s.
 const PHYSICS_STEP_S: f64 = 0.001;
 
-/// Light gusts: 0.3 m/s mean from the south-west plus 0.3 m/s σ gusts.
+/// Light gusts: a 0.28 m/s mean wind from the south-west plus 0.3 m/s σ gusts (2 s correlation).
 pub(crate) const LIGHT_GUSTS: WindConfig = WindConfig {
     mean_ned_m_s: Vector3::new(0.2, 0.2, 0.0),
     gust_sigma_m_s: 0.3,
