@@ -410,19 +410,25 @@ impl Firmware {
             .filter(|&g| g > 0.0 && g <= MAX_DT_S)
             .unwrap_or(DEFAULT_DT_S);
         let nav = self.estimator.nav_state();
-        self.motors = if !nav_is_finite(&nav) {
-            self.on_non_finite_estimate();
-            [0.0; ROTOR_COUNT]
-        } else if self.armed {
-            self.check_aiding();
-            self.control(&nav, dt_s)
-        } else {
-            [0.0; ROTOR_COUNT]
-        };
+        self.motors = self.cycle(&nav, dt_s);
         let controls =
             mapping::hil_actuator_controls(data.time_usec, &self.motors, self.armed, true);
         self.send(Route::Sim, controls);
         self.stream_telemetry();
+    }
+
+    /// The motor commands of one cycle: zeros when disarmed or when the estimate is not finite (which
+    /// disarms), else the commander and the cascade.
+    fn cycle(&mut self, nav: &NavState, dt_s: f64) -> MotorCommands {
+        if !nav_is_finite(nav) {
+            self.on_non_finite_estimate();
+            return [0.0; ROTOR_COUNT];
+        }
+        if !self.armed {
+            return [0.0; ROTOR_COUNT];
+        }
+        self.check_aiding();
+        self.control(nav, dt_s)
     }
 
     fn on_distance_sensor(&mut self, data: &DISTANCE_SENSOR_DATA) {

@@ -51,8 +51,10 @@ struct Bench {
     wall_s: f64,
     /// Send DISTANCE_SENSOR (false: the rangefinder stalls).
     range_on: bool,
-    /// Send LANDING_TARGET (false: the camera stalls).
+    /// Send the camera's messages (false: the camera stalls).
     camera_on: bool,
+    /// Send LANDING_TARGET besides VISION_POSITION_ESTIMATE.
+    landing_target_on: bool,
     /// Every STATUSTEXT the firmware sent, in order.
     statustexts: Vec<String>,
     /// Every message the firmware sent toward the ground station since the last [`Bench::take_gcs`].
@@ -74,6 +76,7 @@ impl Bench {
             wall_s: 0.0,
             range_on: true,
             camera_on: true,
+            landing_target_on: true,
             statustexts: Vec::new(),
             gcs: Vec::new(),
         }
@@ -156,7 +159,14 @@ impl Bench {
         if let Some(camera) = frame.camera.filter(|_| self.camera_on)
             && let Some(mark) = camera.mark
         {
-            let message = mapping::landing_target(mapping::time_usec(camera.capture_time_s), &mark);
+            // Both camera messages, as hil-server sends them.
+            let capture_usec = mapping::time_usec(camera.capture_time_s);
+            if self.landing_target_on {
+                let message = mapping::landing_target(capture_usec, &mark);
+                self.deliver(Route::Sim, &SIM, &message);
+            }
+            let yaw = truth.euler_rad().2;
+            let message = mapping::vision_position_estimate(capture_usec, &mark, yaw);
             self.deliver(Route::Sim, &SIM, &message);
         }
         self.vehicle.advance(DT_S, &self.motors, PHYSICS_STEP_S);
@@ -640,4 +650,19 @@ fn every_mode_change_is_acknowledged_and_shown_in_the_heartbeat() {
     assert_eq!(offboard, MavResult::MAV_RESULT_DENIED);
     assert!(bench.said("not flown here"));
     assert!(bench.run_until(20.0, Bench::landed_and_disarmed));
+}
+
+#[test]
+fn vision_position_estimate_alone_gives_the_position() {
+    let mut bench = Bench::new(13);
+    bench.landing_target_on = false;
+    bench.arm_when_ready();
+    assert_eq!(bench.takeoff(f32::NAN), MavResult::MAV_RESULT_ACCEPTED);
+    assert!(bench.run_until(15.0, |b| b.firmware.mode() == FlightMode::Position));
+    bench.run(3.0);
+    let (horizontal, vertical) = bench.hold_error(5.0, 0.0, 0.0, 1.5);
+    assert!(
+        horizontal < 0.1 && vertical < 0.05,
+        "error {horizontal:.3} m / {vertical:.3} m"
+    );
 }

@@ -202,3 +202,25 @@ async fn firmware_asks_for_hil_state_quaternion_and_cannot_use_sim_control() {
     let summary = server.stop().await;
     assert_eq!(summary.faults.refused_commands, 1);
 }
+
+#[tokio::test]
+async fn silence_is_reported_as_firmware_lost_and_absence_with_a_hint() {
+    let mut config = iris_config();
+    config.speed = Speed::Max;
+    config.firmware_wait = Duration::from_millis(10);
+    let (server_end, firmware_end) = Link::pair();
+    let (gcs_server_end, gcs_end) = Link::pair();
+    let server = start(config, server_end, vec![gcs_server_end]);
+    let mut firmware = Peer::firmware(firmware_end);
+    let mut gcs = Peer::gcs(gcs_end);
+
+    let hint = gcs.statustext_containing("no firmware after").await;
+    assert!(hint.contains("hil-firmware --sim"), "{hint}");
+
+    let first = firmware.next_sensor().await.time_usec;
+    px4_steps(&mut firmware, first, PERIOD_US, 5).await;
+    let lost = gcs.statustext_containing("firmware lost").await;
+    assert!(lost.contains("nothing received"), "{lost}");
+    let summary = server.stop().await;
+    assert_eq!(summary.faults.firmware_lost, 1);
+}

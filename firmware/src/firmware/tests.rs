@@ -627,7 +627,7 @@ fn simulator_reset_disarms_and_restarts_the_estimator() {
 }
 
 #[test]
-fn non_finite_estimate_disarms_with_a_statustext_and_zero_outputs() {
+fn non_finite_sensor_data_never_reaches_the_motors() {
     let mut fw = firmware();
     let (_, time) = run(&mut fw, 0, 3.5);
     let (result, _) = ask(
@@ -656,10 +656,24 @@ fn non_finite_estimate_disarms_with_a_statustext_and_zero_outputs() {
         .unwrap();
     assert_eq!(controls.clamped, 0);
     assert!(controls.motors.iter().all(|u| (0.0..=1.0).contains(u)));
+    assert!(nav_is_finite(&fw.nav_state()));
+}
+
+#[test]
+fn non_finite_estimate_disarms_with_a_statustext_and_zero_outputs() {
+    let mut fw = firmware();
+    run(&mut fw, 0, 3.5);
+    let (result, _) = ask(
+        &mut fw,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    let mut nav = fw.nav_state();
+    nav.vel_ned_m_s.z = f64::NAN;
+    assert_eq!(fw.cycle(&nav, 0.004), [0.0; 4]);
     assert!(!fw.armed(), "a non-finite estimate disarms");
-    assert_eq!(statustexts(&out), ["estimate not finite: disarmed"]);
-    assert_eq!(controls.motors, [0.0; 4]);
-    assert!(nav_is_finite(&fw.nav_state()), "the estimator starts over");
+    assert_eq!(statustexts(&fw.out), ["estimate not finite: disarmed"]);
 }
 
 #[test]
