@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Creates (or refreshes) the pinned Python venv at .venv/ in the repository root from scripts/requirements.txt.
 # Idempotent: does nothing when the venv already matches the requirements. Usage: scripts/python-env.sh
+# The requirements are installed without their declared dependencies: the file pins the complete set.
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -27,6 +28,16 @@ if [[ ! -x "$venv/bin/python" ]]; then
     }
 fi
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check --upgrade pip
-"$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$requirements"
+# --no-deps: requirements.txt is the complete, pinned set (MAVProxy's declared GUI dependencies stay out).
+"$venv/bin/python" -m pip install --quiet --disable-pip-version-check --no-deps -r "$requirements"
+# What the tests use must import and run, or the venv is not marked up to date.
+"$venv/bin/python" -c 'import pymavlink.mavutil, mcap.reader, zstandard, serial' || {
+    echo "python-env: an installed package does not import (see above)" >&2
+    exit 1
+}
+"$venv/bin/mavproxy.py" --version >/dev/null || {
+    echo "python-env: mavproxy.py does not run (see above)" >&2
+    exit 1
+}
 echo "$want" > "$stamp"
 echo "python-env: installed $(grep -cvE '^\s*(#|$)' "$requirements") pinned packages into $venv"

@@ -1,1 +1,29 @@
-//! Benchmarks of the bench; see BENCHMARKS.md.
+//! # benchmarks
+//!
+//! The bench measured against its peers and its physical limits; BENCHMARKS.md at the repository root has
+//! the figures and `scripts/bench.sh` regenerates them. Nothing here is a test: no timing is asserted.
+//!
+//! - `benches/physics.rs`, `benches/codec.rs`: divan micro-benchmarks (one RK4 step of the full model, the
+//!   HIL_SENSOR codec).
+//! - The `hil-bench-loops` binary (`src/main.rs`): the end-to-end loop modes — raw ping-pong floor,
+//!   lockstep over UDP/TCP with the reference or the [`echo`] firmware, the in-process link, real time,
+//!   serial budget, recording cost, peak memory. Each prints one JSON object per result on stdout.
+//!
+//! Library modules (shared by the binary and the benches):
+//! - [`frames`]: typical samples and frames (what one lockstep cycle carries).
+//! - [`stats`]: medians, percentiles and spreads.
+//! - [`procfs`]: CPU time and peak RSS of a process from `/proc`.
+//! - [`spawn`]: child processes pinned with `taskset`, free loopback ports.
+//! - [`pingpong`]: the raw socket ping-pong floor.
+//! - [`echo`]: the minimal echo firmware (answers every HIL_SENSOR at once; records arrival intervals).
+//! - [`gcs`]: a blocking UDP ground station for the cross-process runs (arm, take off, watch sim time).
+//! - [`inprocess`]: server, reference firmware and ground station in one process over `Link::pair()`.
+
+pub mod echo;
+pub mod frames;
+pub mod gcs;
+pub mod inprocess;
+pub mod pingpong;
+pub mod procfs;
+pub mod spawn;
+pub mod stats;

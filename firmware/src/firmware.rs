@@ -14,8 +14,8 @@ mod telemetry;
 
 use mavlink::MavHeader;
 use mavlink::dialects::common::{
-    DISTANCE_SENSOR_DATA, HIL_GPS_DATA, HIL_SENSOR_DATA, HilSensorUpdatedFlags,
-    LANDING_TARGET_DATA, MavLandedState, MavMessage, MavSeverity, VISION_POSITION_ESTIMATE_DATA,
+    DISTANCE_SENSOR_DATA, HIL_GPS_DATA, HIL_SENSOR_DATA, LANDING_TARGET_DATA, MavLandedState,
+    MavMessage, MavSeverity, VISION_POSITION_ESTIMATE_DATA,
 };
 use nalgebra::{UnitQuaternion, Vector3};
 use protocol::ids::{AUTOPILOT_COMPONENT_ID, SIM_SYSTEM_ID};
@@ -49,8 +49,8 @@ const MIN_TILT_COS: f64 = 0.5;
 const HOME_ALT_FILTER_GAIN: f64 = 0.1;
 /// A GPS fix older than this (simulated time) is not used, s.
 const GPS_TIMEOUT_S: f64 = 1.0;
-/// Without HIL_SENSOR for this long (wall clock), heartbeats go out on the wall clock, s.
-const IDLE_HEARTBEAT_AFTER_S: f64 = 1.0;
+/// Longest wall-clock gap between heartbeats (and, without HIL_SENSOR, between SYS_STATUS), s.
+const WALL_HEARTBEAT_PERIOD_S: f64 = 1.0;
 
 /// Where an outgoing message goes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -153,8 +153,8 @@ struct Clock {
     time_usec: Option<u64>,
     /// Wall time of its arrival, s.
     sensor_wall_s: Option<f64>,
-    /// Wall time of the latest wall-clock heartbeat, s.
-    idle_heartbeat_wall_s: Option<f64>,
+    /// Wall time of the latest heartbeat, s.
+    heartbeat_wall_s: Option<f64>,
     /// The current sensor stall has been handled.
     stall_reported: bool,
 }
@@ -329,9 +329,10 @@ impl Firmware {
         std::mem::take(&mut self.out)
     }
 
-    /// The wall-clock tick (call it every 100 ms or so, and once at start): heartbeats and SYS_STATUS at 1 Hz
-    /// while no HIL_SENSOR flows (so the vehicle speaks first and stays visible), and the sensor-stall failsafe
-    /// when armed without HIL_SENSOR for [`CommanderConfig::sensor_timeout_wall_s`].
+    /// The wall-clock tick (call it every 100 ms or so, and once at start): a heartbeat whenever none went
+    /// out for a wall-clock second (so the vehicle speaks first and stays visible however slow the
+    /// simulation), SYS_STATUS with it while no HIL_SENSOR flows, and the sensor-stall failsafe when armed
+    /// without HIL_SENSOR for [`CommanderConfig::sensor_timeout_wall_s`].
     pub fn idle(&mut self, wall_s: f64) -> Vec<Outgoing> {
         let since_sensor_s = self.clock.sensor_wall_s.map(|t| wall_s - t);
         if self.armed
@@ -342,17 +343,20 @@ impl Firmware {
             let gap = since_sensor_s.unwrap_or_default();
             self.trigger_failsafe(&format!("no HIL_SENSOR for {gap:.1} s"));
         }
-        let flowing = since_sensor_s.is_some_and(|gap| gap < IDLE_HEARTBEAT_AFTER_S);
+        // The heartbeat follows the simulated clock, but never lapses on the wall clock (a slow or stopped
+        // simulation must not make ground stations lose the vehicle).
         let heartbeat_due = self
             .clock
-            .idle_heartbeat_wall_s
-            .is_none_or(|t| wall_s - t >= IDLE_HEARTBEAT_AFTER_S);
-        if !flowing && heartbeat_due {
-            self.clock.idle_heartbeat_wall_s = Some(wall_s);
+            .heartbeat_wall_s
+            .is_none_or(|t| wall_s - t >= WALL_HEARTBEAT_PERIOD_S);
+        if heartbeat_due {
+            self.clock.heartbeat_wall_s = Some(wall_s);
             let heartbeat = self.heartbeat();
             self.send(Route::All, heartbeat);
-            let sys_status = self.sys_status(false);
-            self.send(Route::Gcs, sys_status);
+            if !since_sensor_s.is_some_and(|gap| gap < WALL_HEARTBEAT_PERIOD_S) {
+                let sys_status = self.sys_status(false);
+                self.send(Route::Gcs, sys_status);
+            }
         }
         std::mem::take(&mut self.out)
     }
@@ -381,12 +385,12 @@ impl Firmware {
         if sensor_id != 0 {
             return; // Only the primary IMU drives the loop; this firmware does not fuse secondary IMUs.
         }
+        // The `fields_updated` reset bit (a teleport, the vehicle put back on the floor) is ignored, as PX4
+        // does: the estimator sees the jump in its measurements and flying goes on, which is what the
+        // simulator's held perturbations test. Only a clock that runs backwards is a new simulation.
         let previous_usec = self.clock.time_usec;
-        let reset = data
-            .fields_updated
-            .contains(HilSensorUpdatedFlags::HIL_SENSOR_UPDATED_RESET);
-        if reset || previous_usec.is_some_and(|p| data.time_usec < p) {
-            self.on_simulation_reset();
+        if previous_usec.is_some_and(|p| data.time_usec < p) {
+            self.on_clock_restart();
         }
         let sim_gap_s = previous_usec.map(|p| data.time_usec.saturating_sub(p) as f64 * 1e-6);
         let wall_gap_s = self.clock.sensor_wall_s.map(|t| wall_s - t);
@@ -414,7 +418,7 @@ impl Firmware {
         let controls =
             mapping::hil_actuator_controls(data.time_usec, &self.motors, self.armed, true);
         self.send(Route::Sim, controls);
-        self.stream_telemetry();
+        self.stream_telemetry(wall_s);
     }
 
     /// The motor commands of one cycle: zeros when disarmed or when the estimate is not finite (which
@@ -504,12 +508,12 @@ impl Firmware {
         self.home.alt_amsl_m = Some(alt);
     }
 
-    /// The simulator reset the vehicle (HIL_SENSOR reset bit, or its clock went back): start over.
-    fn on_simulation_reset(&mut self) {
+    /// The simulator's clock went back (a new simulation): start over.
+    fn on_clock_restart(&mut self) {
         if self.armed {
             self.disarm(
                 MavSeverity::MAV_SEVERITY_WARNING,
-                "simulator reset: disarmed",
+                "simulator clock restarted: disarmed",
             );
         }
         self.estimator.reset();

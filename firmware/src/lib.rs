@@ -22,7 +22,52 @@
 //!
 //! Identity: system 1 (shared with the simulator, as PX4 SITL does), component 1 (MAV_COMP_ID_AUTOPILOT1),
 //! HEARTBEAT type MAV_TYPE_QUADROTOR with autopilot MAV_AUTOPILOT_PX4 so that QGroundControl, MAVSDK and
-//! MAVProxy decode the flight mode in PX4's layout and fly it as they fly PX4.
+//! MAVProxy decode the flight mode in PX4's layout and fly it as they fly PX4. `base_mode` carries the
+//! custom-mode flag, HIL_ENABLED, PX4's stabilize/guided/auto flags for the mode and SAFETY_ARMED;
+//! `system_status` is STANDBY disarmed, ACTIVE armed, CRITICAL during a failsafe.
+//!
+//! ## On the HIL link
+//! In: HIL_SENSOR (`id` 0 drives the loop; `fields_updated` says which groups are fresh; the reset bit is
+//! ignored as PX4 does), DISTANCE_SENSOR, LANDING_TARGET (or VISION_POSITION_ESTIMATE from a simulator
+//! that sends no LANDING_TARGET), HIL_GPS (home altitude, GLOBAL_POSITION_INT). Ground truth is never read.
+//! Out: exactly one HIL_ACTUATOR_CONTROLS per primary HIL_SENSOR, echoing its `time_usec`, flags LOCKSTEP,
+//! mode 1 (+128 armed), motors 0..3 in the airframe's output order, zeros while disarmed, always in [0, 1].
+//!
+//! ## Toward the ground station (rates on the simulated clock; MAV_CMD_SET_MESSAGE_INTERVAL changes them)
+//! HEARTBEAT 1 Hz on every link (and at least once per wall-clock second), SYS_STATUS 1 Hz (sensor present /
+//! enabled / health bits, pre-arm bit 1<<28, battery unknown), EXTENDED_SYS_STATE 1 Hz, ATTITUDE 50 Hz,
+//! LOCAL_POSITION_NED 50 Hz (estimator frame: horizontally relative to the mark, z above the floor),
+//! ATTITUDE_TARGET 50 Hz while flying, POSITION_TARGET_LOCAL_NED 25 Hz while armed, GLOBAL_POSITION_INT 5 Hz
+//! with a GPS fix, HOME_POSITION 0.5 Hz once known, STATUSTEXT on events.
+//!
+//! ## Commands (one COMMAND_ACK each from component 1, in the same call; refusals with a STATUSTEXT reason)
+//! - MAV_CMD_COMPONENT_ARM_DISARM (400): arming is TEMPORARILY_REJECTED until HIL_SENSOR flows, the attitude
+//!   is aligned, a height and a home altitude are known and the estimator's level calibration at rest
+//!   succeeds; DENIED in land mode. Disarm in flight only with param2 = 21196.
+//! - MAV_CMD_NAV_TAKEOFF (22): param7 an AMSL altitude as PX4 reads it; NaN → the default height (1.5 m);
+//!   below home + the minimum height (0.5 m) → the minimum height, with a STATUSTEXT; capped at 3.5 m (the
+//!   rangefinder's range). Accepted while disarmed (the climb starts on arming). After the climb the
+//!   vehicle holds in position mode (altitude mode while the mark is not in view).
+//! - MAV_CMD_NAV_LAND (21): descends at 0.5 m/s and disarms on touchdown.
+//! - MAV_CMD_DO_SET_MODE (176) and SET_MODE: PX4 custom modes, see [`mode`]; position and track need the
+//!   mark in view (TEMPORARILY_REJECTED until then), other PX4 modes are DENIED.
+//! - MAV_CMD_REQUEST_MESSAGE (512): AUTOPILOT_VERSION (148), HOME_POSITION (242), any streamed message;
+//!   MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES (520); MAV_CMD_SET_MESSAGE_INTERVAL (511) for the streams above.
+//! - Anything else: UNSUPPORTED (with a debug-severity STATUSTEXT). PING and TIMESYNC are answered; other
+//!   systems' heartbeats are ignored.
+//!
+//! Setpoints: SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED = the estimator's mark frame) sets the
+//! position (and velocity / acceleration feedforward, yaw) in position mode and the height in altitude
+//! mode. SET_ATTITUDE_TARGET sets roll, pitch and yaw (body rates as feedforward) in attitude mode; its
+//! thrust is not used: the vertical loop holds the altitude, its thrust divided by the commanded tilt's
+//! cosine.
+//!
+//! ## Failsafes
+//! Armed without HIL_SENSOR for 0.5 s of wall clock (`--sensor-timeout-s`; in lockstep the simulated clock
+//! stops too, so the wall clock is watched) → land; no DISTANCE_SENSOR, or no camera fix in position or
+//! track mode, for 0.5 s of simulated time while flying → land; each with a STATUSTEXT, then disarm on
+//! touchdown (on the floor: disarm at once). A non-finite estimate disarms at once with a STATUSTEXT. Mode
+//! changes other than land are refused during a failsafe landing.
 
 pub mod commander;
 pub mod firmware;

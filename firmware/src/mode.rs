@@ -28,6 +28,14 @@ const SUB_AUTO_LAND: u8 = 6;
 /// PX4 AUTO sub mode FOLLOW_TARGET.
 const SUB_AUTO_FOLLOW_TARGET: u8 = 8;
 
+/// PX4's (main, sub) mode pair in a HEARTBEAT or SET_MODE `custom_mode` (`main << 16 | sub << 24`).
+pub fn px4_main_sub(custom_mode: u32) -> (u8, u8) {
+    (
+        ((custom_mode >> 16) & 0xff) as u8,
+        ((custom_mode >> 24) & 0xff) as u8,
+    )
+}
+
 /// The firmware's flight modes (see the module docs for the PX4 encoding).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FlightMode {
@@ -88,13 +96,6 @@ impl FlightMode {
         }
     }
 
-    /// The mode a HEARTBEAT-style `custom_mode` names (inverse of [`FlightMode::custom_mode`]).
-    pub fn from_custom_mode(custom_mode: u32) -> Option<FlightMode> {
-        let main = ((custom_mode >> 16) & 0xff) as u8;
-        let sub = ((custom_mode >> 24) & 0xff) as u8;
-        FlightMode::from_px4(main, sub)
-    }
-
     /// Whether the mode flies on the camera's horizontal position estimate.
     pub fn needs_position(self) -> bool {
         matches!(self, FlightMode::Position | FlightMode::Track)
@@ -135,8 +136,8 @@ mod tests {
     #[test]
     fn custom_mode_round_trips() {
         for mode in FlightMode::ALL {
-            assert_eq!(FlightMode::from_custom_mode(mode.custom_mode()), Some(mode));
-            let (main, sub) = mode.px4_main_sub();
+            let (main, sub) = px4_main_sub(mode.custom_mode());
+            assert_eq!((main, sub), mode.px4_main_sub());
             assert_eq!(FlightMode::from_px4(main, sub), Some(mode));
         }
     }

@@ -666,3 +666,41 @@ fn vision_position_estimate_alone_gives_the_position() {
         "error {horizontal:.3} m / {vertical:.3} m"
     );
 }
+
+#[test]
+fn debug_trace() {
+    let mut bench = Bench::airborne(0);
+    bench.set_mode(FlightMode::Attitude);
+    let yaw0 = bench.firmware.nav_state().att_frd_to_ned.euler_angles().2;
+    let steps: [[f64; 3]; 9] = [[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [-4.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 4.0, 0.0], [0.0, -4.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 15.0], [0.0, 0.0, 0.0]];
+    for [r, p, y] in steps {
+        let q = UnitQuaternion::from_euler_angles(r.to_radians(), p.to_radians(), yaw0 + y.to_radians());
+        let command = MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+            q: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
+            target_system: 1,
+            target_component: 1,
+            ..SET_ATTITUDE_TARGET_DATA::DEFAULT
+        });
+        bench.deliver(Route::Gcs, &GCS, &command);
+        let mut worst_truth = [0.0f64; 3];
+        let mut worst_est = [0.0f64; 3];
+        let mut worst_est_truth = [0.0f64; 3];
+        for i in 0..500 {
+            bench.step();
+            if i < 250 { continue; }
+            let t = bench.vehicle.truth().state.att_frd_to_ned;
+            let e = bench.firmware.nav_state().att_frd_to_ned;
+            let (tr, tp, ty) = t.euler_angles();
+            let (er, ep, ey) = e.euler_angles();
+            let c = [r.to_radians(), p.to_radians(), yaw0 + y.to_radians()];
+            let tv = [tr, tp, ty];
+            let ev = [er, ep, ey];
+            for k in 0..3 {
+                worst_truth[k] = worst_truth[k].max((tv[k] - c[k]).abs().to_degrees());
+                worst_est[k] = worst_est[k].max((ev[k] - c[k]).abs().to_degrees());
+                worst_est_truth[k] = worst_est_truth[k].max((ev[k] - tv[k]).abs().to_degrees());
+            }
+        }
+        println!("step {r},{p},{y}: truth-cmd {:.2?} est-cmd {:.2?} est-truth {:.2?}", worst_truth, worst_est, worst_est_truth);
+    }
+}

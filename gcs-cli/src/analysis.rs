@@ -292,17 +292,25 @@ pub fn over_mark(
         unit: "m".to_string(),
         ..north.clone()
     };
+    let mut distance = Panel {
+        title: "distance from the mark".to_string(),
+        unit: "cm".to_string(),
+        ..north.clone()
+    };
     let mut errors = Vec::new();
     for (t, p) in history.truth_pos_ned_m.window(plot_from_s, window[1]) {
         let Some(mark) = nearest(&history.target_pos_ned_m, *t) else {
             continue;
         };
+        let error_cm = (p[0] - mark[0]).hypot(p[1] - mark[1]) * 100.0;
         north.actual.push((*t, p[0]));
         north.reference.push((*t, mark[0]));
         east.actual.push((*t, p[1]));
         east.reference.push((*t, mark[1]));
+        distance.actual.push((*t, error_cm));
+        distance.reference.push((*t, 0.0));
         if *t >= window[0] {
-            errors.push((p[0] - mark[0]).hypot(p[1] - mark[1]) * 100.0);
+            errors.push(error_cm);
         }
     }
     let (title, quantity) = if name == "track" {
@@ -319,7 +327,7 @@ pub fn over_mark(
         figure: Figure {
             name: name.to_string(),
             title: title.to_string(),
-            panels: vec![north, east],
+            panels: vec![north, east, distance],
         },
         notes: Vec::new(),
     }

@@ -34,6 +34,8 @@ pub struct BenchOptions {
     pub firmware: Option<Address>,
     /// Seed of the simulator's random processes.
     pub seed: u64,
+    /// Simulated seconds per wall second (`max`: as fast as the firmware answers in lockstep).
+    pub speed: String,
     /// Report directory.
     pub out: PathBuf,
     /// Airframe file (simulator, firmware and judge).
@@ -251,7 +253,7 @@ pub async fn run(options: BenchOptions) -> anyhow::Result<Summary> {
         // HITL: the board keeps its own clock, so the bench runs in real time.
         server_args.extend(["--mode".to_string(), "realtime".to_string()]);
     } else {
-        server_args.extend(["--speed".to_string(), "max".to_string()]);
+        server_args.extend(["--speed".to_string(), options.speed.clone()]);
     }
     let children = Arc::new(Mutex::new(Children::default()));
     let lock = || children.lock().unwrap_or_else(|p| p.into_inner());

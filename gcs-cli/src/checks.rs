@@ -2,7 +2,8 @@
 //! through sim control, and the firmware's motor outputs (SERVO_OUTPUT_RAW) and attitude setpoint
 //! (ATTITUDE_TARGET) are judged with [`crate::judge`].
 //!
-//! The vehicle first takes off and hovers over the mark; the simulator then holds it there, level. If the
+//! The vehicle first takes off and hovers over the mark; the simulator then holds it there, level, and the
+//! firmware is switched to the check's mode ([`CheckKind::mode`]). If the
 //! firmware cannot fly (a broken one flips on take-off), the simulator resets the vehicle, lifts it to the
 //! take-off height over the mark and holds it there while the firmware arms and takes off — so the checks
 //! still run and show *which* motor or axis is wrong. Each perturbation, with the vehicle held throughout:
@@ -16,9 +17,10 @@ use serde::Serialize;
 
 use crate::flight::Flight;
 use crate::judge::{Axis, CheckRow, Geometry, Observation, Perturbation, judge};
+use crate::mode::Mode;
 use crate::progress::StepBar;
 use crate::report::CheckOutcome;
-use crate::telemetry::{History, Series, mean};
+use crate::telemetry::{Euler, History, Series, mean};
 
 /// How long each perturbation is held, simulated s.
 pub const HOLD_S: f64 = 2.0;
@@ -100,6 +102,17 @@ impl CheckKind {
         }
     }
 
+    /// The flight mode the check runs in: attitude mode for the attitude check (so only the attitude loop
+    /// answers, as in the paper's manual flight), altitude mode for the altitude check, position mode for the
+    /// position check.
+    pub fn mode(self) -> Mode {
+        match self {
+            CheckKind::Attitude => Mode::Attitude,
+            CheckKind::Altitude => Mode::Altitude,
+            CheckKind::Position => Mode::Position,
+        }
+    }
+
     /// Simulated seconds the check takes when all goes well (for the progress bar).
     pub fn planned_s(self) -> f64 {
         SETTLE_S + self.perturbations().len() as f64 * (BASELINE_S + HOLD_S + RECOVERY_S)
@@ -177,11 +190,16 @@ pub fn observe(history: &History, baseline: [f64; 2], response: [f64; 2]) -> Obs
 
 /// Runs one check and judges it. Errors (a refused command, a stalled simulator) become notes and failing
 /// rows; the check goes on with the next perturbation.
-pub async fn run(flight: &Flight, geometry: &Geometry, kind: CheckKind, bar: &StepBar) -> CheckOutcome {
+pub async fn run(
+    flight: &Flight,
+    geometry: &Geometry,
+    kind: CheckKind,
+    bar: &StepBar,
+) -> CheckOutcome {
     let mut rows = Vec::new();
     let mut notes = Vec::new();
     bar.message("taking off, then held over the mark");
-    match hold_in_hover(flight).await {
+    match hold_in_hover(flight, kind.mode()).await {
         Ok(mut n) => notes.append(&mut n),
         Err(e) => {
             notes.push(format!("could not hold the vehicle in hover: {e:#}"));
@@ -201,6 +219,12 @@ pub async fn run(flight: &Flight, geometry: &Geometry, kind: CheckKind, bar: &St
             }
         }
     }
+    // Back to position mode over the mark before letting go, so a working firmware simply hovers on.
+    if kind.mode() != Mode::Position
+        && let Err(e) = flight.set_mode(Mode::Position).await
+    {
+        notes.push(format!("back to position mode: {e:#}"));
+    }
     if let Err(e) = flight.session().sim(SimCommand::Release).await {
         notes.push(format!("releasing the vehicle: {e:#}"));
     }
@@ -219,9 +243,10 @@ fn not_measured(geometry: &Geometry, perturbation: &Perturbation) -> Vec<CheckRo
         .collect()
 }
 
-/// Flies to a hover over the mark and has the simulator hold the vehicle there, level. If the firmware cannot
-/// fly, lifts the reset vehicle to the take-off height over the mark and lets the firmware take off held.
-async fn hold_in_hover(flight: &Flight) -> anyhow::Result<Vec<String>> {
+/// Flies to a hover over the mark and has the simulator hold the vehicle there, level, then switches to
+/// `mode` (attitude mode with a level setpoint at the present heading). If the firmware cannot fly, lifts the
+/// reset vehicle to the take-off height over the mark and lets the firmware take off held.
+async fn hold_in_hover(flight: &Flight, mode: Mode) -> anyhow::Result<Vec<String>> {
     let session = flight.session();
     let notes = match flight.hover_over_mark().await {
         Ok(notes) => {
@@ -244,6 +269,16 @@ async fn hold_in_hover(flight: &Flight) -> anyhow::Result<Vec<String>> {
             notes
         }
     };
+    if flight.mode() != Some(mode.custom_mode()) {
+        flight.set_mode(mode).await?;
+    }
+    if mode == Mode::Attitude {
+        let yaw_rad = session.with(|t| t.attitude.map_or(0.0, |a| a.yaw_rad));
+        flight.attitude(Euler {
+            yaw_rad,
+            ..Euler::default()
+        })?;
+    }
     session.sleep_sim(SETTLE_S).await?;
     Ok(notes)
 }
@@ -283,7 +318,7 @@ async fn perturb(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::telemetry::{AttitudeTarget, Euler};
+    use crate::telemetry::AttitudeTarget;
 
     #[test]
     fn perturbations_cover_both_signs_of_each_axis() {
@@ -323,9 +358,10 @@ mod tests {
             north_m: 0.3,
             east_m: 0.0,
         };
-        assert!(
-            matches!(sim_command(&p), SimCommand::Displace { north_m, up_m, .. } if north_m == 0.3 && up_m == 0.0)
-        );
+        assert!(matches!(
+            sim_command(&p, -1.0),
+            SimCommand::Displace { north_m, up_m, hold_s, .. } if north_m == -0.3 && up_m == 0.0 && hold_s > 0.0
+        ));
     }
 
     #[test]

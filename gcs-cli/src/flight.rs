@@ -109,9 +109,14 @@ impl Flight {
     async fn command_takeoff(&self) -> anyhow::Result<()> {
         let mut params = [0.0; 7];
         params[3..].fill(f32::NAN);
-        let result = self.firmware_command(MavCmd::MAV_CMD_NAV_TAKEOFF, params).await?;
+        let result = self
+            .firmware_command(MavCmd::MAV_CMD_NAV_TAKEOFF, params)
+            .await?;
         if result != MavResult::MAV_RESULT_ACCEPTED {
-            bail!("the firmware refused to take off: {result:?}{}", self.last_status());
+            bail!(
+                "the firmware refused to take off: {result:?}{}",
+                self.last_status()
+            );
         }
         Ok(())
     }
@@ -127,8 +132,7 @@ impl Flight {
         self.command_takeoff().await?;
         let done = |t: &Telemetry| {
             !Self::taking_off(t)
-                && t
-                    .truth_altitude_m()
+                && t.truth_altitude_m()
                     .is_some_and(|a| (a - TAKEOFF_HEIGHT_M).abs() < HEIGHT_TOLERANCE_M)
         };
         if !self.session.wait_sim(done, TAKEOFF_TIMEOUT_S).await? {
@@ -201,7 +205,9 @@ impl Flight {
 
     /// `Some(explanation)` when the HEARTBEAT shows the firmware disarmed.
     pub fn not_armed(&self) -> Option<String> {
-        let armed = self.session.with(|t| t.firmware.as_ref().is_some_and(|f| f.armed));
+        let armed = self
+            .session
+            .with(|t| t.firmware.as_ref().is_some_and(|f| f.armed));
         (!armed).then(|| format!("the firmware is disarmed{}", self.last_status()))
     }
 

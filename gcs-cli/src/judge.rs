@@ -6,9 +6,12 @@
 //! mixer `A` (rows: thrust `1`, roll torque `−y`, pitch torque `x`, yaw torque `±1` by spin). The firmware, seeing
 //! the vehicle held away from its setpoint, must ask for the wrench that brings it back:
 //!
-//! - held rolled/pitched/yawed by `+θ` → torque `−θ` about that axis: the motors move along `A⁻¹·(−e_axis)`,
-//!   judged on the *differential* part of the change (the collective part removed, since tilting also asks for
-//!   a little more thrust);
+//! - held rolled/pitched/yawed by `+θ` → torque `−θ` about that axis: the motors move along `A⁻¹·(−e_axis)`.
+//!   Each motor is judged on its *axis part*: the observed wrench change `A·Δu` is split into thrust, roll,
+//!   pitch and yaw, and the motor's share of the torque about the perturbed axis is kept. The collective part
+//!   (tilting also asks for a little more thrust) and cross-axis reactions (a yaw estimate disturbed by the
+//!   tilt) are left out; a motor order or spin direction the firmware gets wrong still shows, because the
+//!   torque the motors actually produce about that axis then vanishes or has the wrong sign;
 //! - held low (high) → more (less) thrust: every motor rises (falls), and so does the thrust setpoint;
 //! - held displaced horizontally by `d` → the attitude setpoint tilts to accelerate along `−d` (north → nose up
 //!   to fly back south, east → roll left to fly back west, rotated by the heading).
@@ -182,9 +185,9 @@ pub struct CheckRow {
     pub signal: String,
     /// Expected direction of change.
     pub expected: Direction,
-    /// Observed change of the judged quantity (differential part for attitude checks), or `None` if unseen.
+    /// Observed change of the judged quantity (the axis part for attitude checks), or `None` if unseen.
     pub observed: Option<f64>,
-    /// Raw observed change where the judged value is a differential part (attitude checks).
+    /// Raw observed change where the judged value is an axis part (attitude checks).
     pub observed_raw: Option<f64>,
     /// Unit of `observed`.
     pub unit: String,
@@ -198,6 +201,7 @@ pub struct CheckRow {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Geometry {
     labels: [String; ROTOR_COUNT],
+    mixer: Matrix4<f64>,
     inverse: Matrix4<f64>,
 }
 
@@ -227,7 +231,11 @@ impl Geometry {
             return Err(singular());
         }
         let inverse = mixer.try_inverse().ok_or_else(singular)?;
-        Ok(Geometry { labels, inverse })
+        Ok(Geometry {
+            labels,
+            mixer,
+            inverse,
+        })
     }
 
     /// Label of output `i` (0-based), e.g. `M1 front-right CCW`.
@@ -245,11 +253,13 @@ impl Geometry {
         self.column(0)
     }
 
-    /// The change without its collective (thrust) part: `A⁻¹·[0, τ]` of the observed wrench `[U, τ] = A·Δu`.
-    pub fn differential(&self, delta: &[f64; ROTOR_COUNT]) -> [f64; ROTOR_COUNT] {
-        let thrust: f64 = delta.iter().sum();
-        let collective = self.collective_pattern();
-        std::array::from_fn(|i| delta[i] - collective[i] * thrust)
+    /// The part of a motor change that torques about `axis`: `A⁻¹·e_axis · (A·Δu)_axis`.
+    pub fn axis_part(&self, axis: Axis, delta: &[f64; ROTOR_COUNT]) -> [f64; ROTOR_COUNT] {
+        let row = axis.mixer_row();
+        let torque: f64 = (0..ROTOR_COUNT)
+            .map(|i| self.mixer[(row, i)] * delta[i])
+            .sum();
+        self.torque_pattern(axis).map(|p| p * torque)
     }
 
     /// Expected motor directions for a perturbation (empty for horizontal displacements, judged on setpoints).
@@ -333,27 +343,23 @@ pub fn judge(
     let description = perturbation.describe();
     let mut rows = Vec::new();
     if let Some(expected) = geometry.expected_motors(perturbation) {
-        let differential = matches!(perturbation, Perturbation::Attitude { .. });
-        let judged = observation.motors_delta.map(|raw| {
-            if differential {
-                geometry.differential(&raw)
-            } else {
-                raw
-            }
+        let axis = match *perturbation {
+            Perturbation::Attitude { axis, .. } => Some(axis),
+            _ => None,
+        };
+        let judged = observation.motors_delta.map(|raw| match axis {
+            Some(axis) => geometry.axis_part(axis, &raw),
+            None => raw,
         });
         let signals: Vec<Signal> = (0..ROTOR_COUNT)
             .map(|i| Signal {
                 name: geometry.label(i).to_string(),
                 expected: expected[i],
                 observed: judged.map(|d| d[i]),
-                observed_raw: if differential {
-                    observation.motors_delta.map(|d| d[i])
-                } else {
-                    None
-                },
+                observed_raw: axis.and(observation.motors_delta.map(|d| d[i])),
                 minimum: MIN_MOTOR_CHANGE,
-                unit: if differential {
-                    "command (differential)"
+                unit: if axis.is_some() {
+                    "command (axis part)"
                 } else {
                     "command"
                 },
@@ -427,7 +433,7 @@ fn judge_group(perturbation: &str, signals: &[Signal]) -> Vec<CheckRow> {
             let reason = match s.observed {
                 None => Some(s.missing.to_string()),
                 Some(v) if !v.is_finite() => Some("observed change is not a number".to_string()),
-                Some(v) => verdict(s.expected, v, s.minimum, largest_response),
+                Some(v) => verdict(s, v, largest_response),
             };
             CheckRow {
                 perturbation: perturbation.to_string(),
@@ -443,14 +449,19 @@ fn judge_group(perturbation: &str, signals: &[Signal]) -> Vec<CheckRow> {
         .collect()
 }
 
-fn verdict(expected: Direction, value: f64, minimum: f64, largest_response: f64) -> Option<String> {
-    match expected {
+fn verdict(signal: &Signal, value: f64, largest_response: f64) -> Option<String> {
+    let minimum = signal.minimum;
+    match signal.expected {
         Direction::Up if value >= minimum => None,
         Direction::Down if value <= -minimum => None,
-        Direction::Up | Direction::Down => Some(if value.abs() < minimum {
-            format!("changed by less than {minimum}")
-        } else {
-            "moved the wrong way".to_string()
+        Direction::Up | Direction::Down if value.abs() >= minimum => {
+            Some("moved the wrong way".to_string())
+        }
+        Direction::Up | Direction::Down => Some(match signal.observed_raw {
+            Some(raw) if raw.abs() >= minimum => format!(
+                "moved ({raw:+.3}) but gives no torque about this axis: motor order, spin or mixer wrong?"
+            ),
+            _ => format!("changed by less than {minimum}"),
         }),
         Direction::Steady => {
             let allowed = (STEADY_FRACTION * largest_response).max(minimum);
@@ -564,12 +575,23 @@ mod tests {
     }
 
     #[test]
-    fn differential_removes_collective() {
+    fn axis_part_keeps_only_that_axis() {
         let g = Geometry::from_airframe(&iris_x()).unwrap();
-        let d = g.differential(&[0.05, 0.05, 0.05, 0.05]);
+        // Pure collective: no torque about any axis.
+        let d = g.axis_part(Axis::Pitch, &[0.05, 0.05, 0.05, 0.05]);
         assert!(d.iter().all(|v| v.abs() < 1e-12));
-        let d = g.differential(&[0.0, 0.1, 0.0, 0.1]);
-        assert!((d[RL] - 0.05).abs() < 1e-12 && (d[FR] + 0.05).abs() < 1e-12);
+        // Rear pair up: nose-up pitch torque plus collective; the pitch part is rear up, front down.
+        let d = g.axis_part(Axis::Pitch, &[0.0, 0.1, 0.0, 0.1]);
+        assert!(
+            (d[RL] - 0.05).abs() < 1e-9 && (d[FR] + 0.05).abs() < 1e-9,
+            "{d:?}"
+        );
+        // A yaw reaction on top of a roll response leaves the roll part unchanged.
+        let roll = g.torque_pattern(Axis::Roll);
+        let yaw = g.torque_pattern(Axis::Yaw);
+        let mixed: [f64; 4] = std::array::from_fn(|i| roll[i] + 0.8 * yaw[i]);
+        let d = g.axis_part(Axis::Roll, &mixed);
+        assert!((0..4).all(|i| (d[i] - roll[i]).abs() < 1e-9));
     }
 
     /// The response a correct firmware gives: motors along the expected pattern plus some collective.
@@ -657,6 +679,23 @@ mod tests {
                     .any(|r| r.reason.as_deref() == Some("moved the wrong way"))
             );
         }
+    }
+
+    #[test]
+    fn motors_that_move_without_torque_are_called_out() {
+        let g = Geometry::from_airframe(&iris_x()).unwrap();
+        // Outputs 0 and 1 swapped: the firmware's pitch correction lands on the wrong rotors.
+        let p = hold(Axis::Pitch, 10.0);
+        let mut obs = good_response(&g, &p);
+        let mut m = obs.motors_delta.unwrap();
+        m.swap(FR, RL);
+        obs.motors_delta = Some(m);
+        let rows = judge(&g, &p, &obs);
+        assert!(rows.iter().all(|r| !r.pass), "{rows:#?}");
+        assert!(
+            rows[0].reason.as_deref().unwrap().contains("motor order"),
+            "{rows:#?}"
+        );
     }
 
     #[test]

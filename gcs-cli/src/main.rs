@@ -70,6 +70,10 @@ enum Command {
         /// Seed of the simulator's noise and gusts.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Simulated seconds per wall second, or `max` (lockstep: as fast as the firmware answers). With PX4
+        /// SITL export PX4_SIM_SPEED_FACTOR with the same value. Ignored for serial (HITL runs in real time).
+        #[arg(long, value_name = "X|max", default_value = "max")]
+        speed: String,
         /// Report directory.
         #[arg(long, value_name = "DIR", default_value = "report")]
         out: PathBuf,
@@ -82,19 +86,28 @@ enum Command {
 /// A check or all of them.
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum CheckChoice {
+    /// Pitch ±, roll ±, yaw ± (attitude mode) → each motor's command.
     Attitude,
+    /// Held low / high (altitude mode) → all four motors and the thrust setpoint.
     Altitude,
+    /// Displaced ±north, ±east (position mode) → the attitude setpoint.
     Position,
+    /// All three.
     All,
 }
 
 /// An experiment or all of them.
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum ExperimentChoice {
+    /// Attitude hold and steps (bounds 2° roll/pitch, 5° yaw).
     Attitude,
+    /// Altitude hold after the switch from attitude mode (bound 5 cm).
     Altitude,
+    /// Hovering over the mark (bound 10 cm).
     Hover,
+    /// Tracking the mark moving at 0.3 m/s (bound 10 cm).
     Track,
+    /// All four.
     All,
 }
 
@@ -147,12 +160,14 @@ async fn dispatch(command: Command) -> anyhow::Result<bool> {
         Command::Bench {
             firmware,
             seed,
+            speed,
             out,
             airframe,
         } => {
             let options = BenchOptions {
                 firmware,
                 seed,
+                speed,
                 out,
                 airframe,
                 plan: Plan::everything(),

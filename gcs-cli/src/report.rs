@@ -184,7 +184,8 @@ impl Summary {
                 "Each perturbation is applied by sim control while the firmware hovers; the change of each motor \
                  command (SERVO_OUTPUT_RAW, mean during the hold minus before) or of the setpoint \
                  (ATTITUDE_TARGET) is judged against the direction the airframe's geometry requires. Attitude \
-                 rows judge the differential part of the motor change (its collective part removed)."
+                 rows judge each motor's share of the torque about the perturbed axis (its axis part; the raw \
+                 change is shown beside it)."
             );
         }
         for check in &self.checks {
@@ -257,7 +258,7 @@ fn verdict(pass: bool) -> &'static str {
     if pass { "PASS" } else { "FAIL" }
 }
 
-/// The observed column: the judged change with its unit (and the raw change where a differential is judged).
+/// The observed column: the judged change with its unit (and the raw change where an axis part is judged).
 pub fn observed_text(row: &CheckRow) -> String {
     let Some(v) = row.observed else {
         return "—".to_string();
@@ -358,7 +359,7 @@ mod tests {
             expected: Direction::Down,
             observed: Some(if pass { -0.03 } else { 0.03 }),
             observed_raw: Some(-0.02),
-            unit: "command (differential)".to_string(),
+            unit: "command (axis part)".to_string(),
             pass,
             reason: (!pass).then(|| "moved the wrong way".to_string()),
         }

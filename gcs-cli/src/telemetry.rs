@@ -490,7 +490,10 @@ pub(crate) mod tests {
         assert!(t.status_texts.is_empty());
         t.apply(&header(51), &statustext(3, 1, "end"), now);
         t.apply(&header(1), &statustext(0, 0, "single"), now);
-        assert_eq!(t.status_texts, [format!("sim: {first}end"), "single".to_string()]);
+        assert_eq!(
+            t.status_texts,
+            [format!("sim: {first}end"), "single".to_string()]
+        );
     }
 
     #[test]

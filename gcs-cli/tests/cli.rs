@@ -43,13 +43,23 @@ fn silence_is_an_error_naming_the_address_and_the_causes() {
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("no HEARTBEAT on udpin:127.0.0.1:0"), "{err}");
-    assert!(err.contains("wrong port") && err.contains("not started"), "{err}");
+    assert!(
+        err.contains("wrong port") && err.contains("not started"),
+        "{err}"
+    );
 }
 
 #[test]
 fn a_missing_airframe_is_named() {
     let out = hil_gcs()
-        .args(["check", "all", "--airframe", "no/such/airframe.toml", "--link", "udpin:127.0.0.1:0"])
+        .args([
+            "check",
+            "all",
+            "--airframe",
+            "no/such/airframe.toml",
+            "--link",
+            "udpin:127.0.0.1:0",
+        ])
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));

@@ -2,7 +2,8 @@
 //!
 //! An 8N1 line carries baud/10 bytes per second in each direction. The bench sends HIL_SENSOR at the IMU
 //! rate, DISTANCE_SENSOR at the rangefinder rate, LANDING_TARGET and VISION_POSITION_ESTIMATE at the
-//! camera rate, HIL_GPS when enabled and HEARTBEAT at 1 Hz; the firmware answers with
+//! camera rate, HIL_GPS when enabled and HEARTBEAT (every cycle until the firmware first answers, so
+//! counted at the IMU rate); the firmware answers with
 //! HIL_ACTUATOR_CONTROLS, counted here at the IMU rate. Frame sizes are the MAVLink 2 worst case
 //! (full payload with extensions, 12 bytes of framing). Either direction above [`LIMIT_FRACTION`] of the
 //! line is refused (or, with `--allow-overbudget`, only warned about).
@@ -77,7 +78,11 @@ impl LinkBudget {
         let imu_hz = f64::from(config.imu_rate_hz);
         let mut outbound = vec![
             BudgetItem::new("HIL_SENSOR", imu_hz, HIL_SENSOR_DATA::ENCODED_LEN),
-            BudgetItem::new("HEARTBEAT", 1.0, HEARTBEAT_DATA::ENCODED_LEN),
+            BudgetItem::new(
+                "HEARTBEAT (until answered)",
+                imu_hz,
+                HEARTBEAT_DATA::ENCODED_LEN,
+            ),
             BudgetItem::new(
                 "DISTANCE_SENSOR",
                 sensors.rangefinder.rate_hz,
@@ -168,7 +173,7 @@ impl fmt::Display for LinkBudget {
             for item in items {
                 write!(
                     f,
-                    "\n    {:<25} {:>7.1} Hz × {:>3} B = {:>7.0} B/s",
+                    "\n    {:<26} {:>7.1} Hz × {:>3} B = {:>7.0} B/s",
                     item.message,
                     item.rate_hz,
                     item.frame_bytes,

@@ -81,11 +81,6 @@ impl Pacer {
         }
     }
 
-    /// The speed this pacer runs at.
-    pub fn speed(&self) -> Speed {
-        self.speed
-    }
-
     /// Moves the anchor: `sim_us` is due at `now`.
     pub fn reanchor(&mut self, now: Instant, sim_us: u64) {
         self.anchor_wall = now;

@@ -349,9 +349,11 @@ Examples:
   The link-budget check refuses rates that need more than 80 % of the line; --allow-overbudget
   warns instead.
 
-  The reference firmware over UDP loopback, recorded:
+  The reference firmware over UDP loopback, as fast as it answers, recorded:
       hil-server --firmware udpin:127.0.0.1:14560 --speed max --record run.mcap
-      hil-firmware --sim udpout:127.0.0.1:14560
+      hil-firmware --airframe fixtures/airframes/iris-x.toml --sim udpout:127.0.0.1:14560
+  (without --sim it connects to tcpin:127.0.0.1:4560 as PX4 does; `--gcs none` there sends its
+  telemetry through the simulator, which routes it to the ground stations)
 
   A scenario file (same keys as the flags):
       hil-server --config fixtures/scenarios/moving-target.toml

@@ -64,8 +64,6 @@ pub enum Level {
     Info = 2,
     /// Something the user should look at.
     Warning = 3,
-    /// A failure.
-    Error = 4,
 }
 
 /// One HIL_ACTUATOR_CONTROLS as received, with the server's verdict.

@@ -333,10 +333,6 @@ impl Server {
                 tracing::warn!("{text}");
                 MavSeverity::MAV_SEVERITY_WARNING
             }
-            Level::Error => {
-                tracing::error!("{text}");
-                MavSeverity::MAV_SEVERITY_ERROR
-            }
         };
         if let Some(recorder) = &self.recorder {
             recorder.event(self.log_ns(), level, &text);

@@ -152,7 +152,8 @@ impl Simulation {
     }
 
     /// Holds the vehicle where it is, rotated by roll/pitch/yaw offsets (rad) from its current attitude,
-    /// for `duration_s` (0 = until released). The paper's manual perturbation: a hand tilting the vehicle.
+    /// for `duration_s` (0 = until released). The paper's manual perturbation: a hand tilting the vehicle,
+    /// which the firmware is meant to feel, so no HIL_SENSOR reset bit.
     pub fn hold_attitude(&mut self, offsets_rad: [f64; 3], duration_s: f64) {
         let truth = self.vehicle.truth();
         let (roll, pitch, yaw) = truth.euler_rad();
@@ -166,6 +167,7 @@ impl Simulation {
 
     /// Moves the vehicle by `delta_ned_m`, keeping attitude; with `duration_s > 0` holds it there that
     /// long, otherwise lets it go at once (a teleport keeping its velocity). Refused below the floor.
+    /// A jump in position: the next HIL_SENSOR carries the reset bit.
     pub fn displace(&mut self, delta_ned_m: Vector3<f64>, duration_s: f64) -> Result<(), String> {
         let truth = self.vehicle.truth();
         let pos = truth.state.pos_ned_m + delta_ned_m;
@@ -183,8 +185,8 @@ impl Simulation {
                 pos_ned_m: pos,
                 ..truth.state
             });
-            self.jumped = true;
         }
+        self.jumped = true;
         Ok(())
     }
 
@@ -200,7 +202,6 @@ impl Simulation {
         }));
         self.hold_until_usec =
             (duration_s > 0.0).then(|| self.time_usec() + (duration_s * 1e6).round() as u64);
-        self.jumped = true;
     }
 
     /// Ends any hold; true if there was one.
@@ -252,11 +253,6 @@ impl Simulation {
             self.target.stop(now);
         }
     }
-
-    /// True while the target drives.
-    pub fn target_running(&self) -> bool {
-        self.target.is_running()
-    }
 }
 
 #[cfg(test)]
@@ -304,8 +300,15 @@ mod tests {
         sim.hold_attitude([0.2, 0.0, 0.0], 0.01);
         let (roll, _, _) = sim.truth().euler_rad();
         assert!((roll - 0.2).abs() < 1e-9);
-        let released: Vec<bool> = (0..4).map(|_| sim.step(&[0.0; 4]).hold_released).collect();
+        sim.step(&[0.0; 4]);
+        sim.hold_attitude([0.2, 0.0, 0.0], 0.01);
+        let steps: Vec<Step> = (0..4).map(|_| sim.step(&[0.0; 4])).collect();
+        let released: Vec<bool> = steps.iter().map(|s| s.hold_released).collect();
         assert_eq!(released, [false, false, true, false]);
+        assert!(
+            steps.iter().all(|s| !s.reset),
+            "a hand tilting the vehicle is no reset"
+        );
         assert!(!sim.release(), "nothing left to release");
     }
 
@@ -315,11 +318,17 @@ mod tests {
         sim.displace(Vector3::new(1.0, 2.0, -3.0), 0.0)
             .expect("above the floor");
         assert_eq!(sim.truth().state.pos_ned_m, Vector3::new(1.0, 2.0, -3.0));
+        assert!(sim.step(&[0.0; 4]).reset, "a teleport sets the reset bit");
         assert!(sim.displace(Vector3::new(0.0, 0.0, 5.0), 0.0).is_err());
+        let before = sim.truth().state.pos_ned_m;
         sim.displace(Vector3::new(0.0, 0.0, 1.0), 1.0)
             .expect("still above");
         sim.step(&[0.0; 4]);
-        assert_eq!(sim.truth().state.pos_ned_m, Vector3::new(1.0, 2.0, -2.0));
+        assert_eq!(
+            sim.truth().state.pos_ned_m,
+            before + Vector3::new(0.0, 0.0, 1.0),
+            "held there"
+        );
         sim.reset_vehicle();
         assert_eq!(sim.truth().state.pos_ned_m, Vector3::zeros());
         assert!(sim.time_usec() > 0, "reset keeps the clock");
@@ -328,16 +337,16 @@ mod tests {
     #[test]
     fn target_commands_start_switch_and_stop() {
         let mut sim = sim();
-        assert!(!sim.target_running());
+        assert!(!sim.target.is_running());
         sim.set_target(true, Some(TargetKind::Line), Some(1.0));
-        assert!(sim.target_running());
+        assert!(sim.target.is_running());
         for _ in 0..250 {
             sim.step(&[0.0; 4]);
         }
         let moved = sim.target_position_ned_m();
         assert!((moved.x - 1.0).abs() < 1e-6, "{moved}");
         sim.set_target(false, None, None);
-        assert!(!sim.target_running());
+        assert!(!sim.target.is_running());
         sim.step(&[0.0; 4]);
         assert_eq!(sim.target_position_ned_m(), moved);
         assert!(matches!(sim.target.path(), TargetPath::Line { .. }));

@@ -22,7 +22,7 @@ async fn freewheels_until_the_first_answer_with_a_heartbeat_every_cycle() {
     let mut firmware = Peer::firmware(firmware_end);
 
     // Nobody answers, yet HIL_SENSOR keeps coming, one period apart, each after a HEARTBEAT from 51.
-    let mut heartbeats = 0;
+    let mut heartbeat_since_sensor = false;
     let mut times = Vec::new();
     while times.len() < 10 {
         let LinkEvent::Frame(frame) = firmware.event().await else {
@@ -35,14 +35,14 @@ async fn freewheels_until_the_first_answer_with_a_heartbeat_every_cycle() {
         match &frame.message {
             Some(MavMessage::HEARTBEAT(hb)) => {
                 assert_eq!(hb.mavlink_version, 3);
-                heartbeats += 1;
+                heartbeat_since_sensor = true;
             }
             Some(MavMessage::HIL_SENSOR(sensor)) => {
-                assert_eq!(
-                    heartbeats,
-                    times.len() + 1,
+                assert!(
+                    heartbeat_since_sensor,
                     "a HEARTBEAT before every freewheel HIL_SENSOR"
                 );
+                heartbeat_since_sensor = false;
                 if times.is_empty() {
                     assert_ne!(
                         sensor.fields_updated.bits() & FIELDS_RESET,

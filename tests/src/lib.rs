@@ -3,12 +3,18 @@
 //! Helpers for the cross-process tests in `tests/tests/`: locating the workspace's binaries, picking free
 //! loopback ports, and running child processes that are killed (by PID) when the test lets go of them.
 //!
-//! The binaries are built by `cargo build --workspace --bins` (the README's test command does it first).
+//! The binaries are built by `cargo build --workspace --bins` (the README's test command does it first); the
+//! Python tools live in the pinned venv `.venv/` that `scripts/python-env.sh` creates (the README's test
+//! command runs it first).
+
+pub mod gcs;
+pub mod proxy;
 
 use std::fs::File;
 use std::net::{TcpListener, UdpSocket};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 /// The workspace root (where `fixtures/` lives).
@@ -41,6 +47,49 @@ pub fn binary(name: &str) -> PathBuf {
     path
 }
 
+/// The pinned venv's Python interpreter (`.venv/bin/python` in the workspace root).
+pub fn venv_python() -> PathBuf {
+    let path = workspace_root().join(".venv/bin/python");
+    assert!(
+        path.exists(),
+        "{} is missing: run scripts/python-env.sh (scripts/test.sh does) to create the pinned Python venv",
+        path.display()
+    );
+    path
+}
+
+/// A program installed in the pinned venv (`.venv/bin/NAME`, e.g. `mavproxy.py`).
+pub fn venv_program(name: &str) -> PathBuf {
+    let path = venv_python().with_file_name(name);
+    assert!(
+        path.exists(),
+        "{} is missing: run scripts/python-env.sh (scripts/test.sh does) to install the pinned tools",
+        path.display()
+    );
+    path
+}
+
+/// A script of `tests/python/`.
+pub fn python_script(name: &str) -> PathBuf {
+    workspace_root().join("tests/python").join(name)
+}
+
+/// Whether `program` is found on `PATH`.
+pub fn on_path(program: &str) -> bool {
+    std::env::var_os("PATH").is_some_and(|paths| {
+        std::env::split_paths(&paths).any(|dir| dir.join(program).is_file())
+    })
+}
+
+/// Holds the other flights of this test binary off while the guard lives: a test that flies the bench (server,
+/// firmware, tools) takes it first, so that parallel test threads do not share two cores between several
+/// simulations.
+pub fn one_flight_at_a_time() -> MutexGuard<'static, ()> {
+    static FLIGHT: Mutex<()> = Mutex::new(());
+    // A test that panicked while flying has ended its processes (they are dropped); the next one may fly.
+    FLIGHT.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
 /// A UDP port on 127.0.0.1 that was free a moment ago.
 pub fn free_udp_port() -> u16 {
     UdpSocket::bind("127.0.0.1:0")
@@ -68,10 +117,16 @@ pub struct Process {
 impl Process {
     /// Starts workspace binary `name` with `args`, logging into `log_dir`.
     pub fn start(name: &str, args: &[String], log_dir: &Path) -> Process {
+        let mut command = Command::new(binary(name));
+        command.args(args);
+        Process::spawn(name, command, log_dir)
+    }
+
+    /// Starts `command` (any program: a Python tool, socat, …) under the label `name`, logging into `log_dir`.
+    pub fn spawn(name: &str, mut command: Command, log_dir: &Path) -> Process {
         let stdout_path = log_dir.join(format!("{name}-{}.stdout", unique_suffix()));
         let stderr_path = stdout_path.with_extension("stderr");
-        let child = Command::new(binary(name))
-            .args(args)
+        let child = command
             .stdin(Stdio::null())
             .stdout(File::create(&stdout_path).expect("create stdout log"))
             .stderr(File::create(&stderr_path).expect("create stderr log"))
@@ -154,4 +209,151 @@ fn unique_suffix() -> String {
     use std::sync::atomic::{AtomicU32, Ordering};
     static NEXT: AtomicU32 = AtomicU32::new(0);
     format!("{}-{}", std::process::id(), NEXT.fetch_add(1, Ordering::Relaxed))
+}
+
+/// One link's line of the server's exit summary.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LinkCounts {
+    /// `firmware`, `gcs0`, …
+    pub name: String,
+    /// Frames the server received on it.
+    pub frames_in: u64,
+    /// Frames the server sent on it.
+    pub frames_out: u64,
+}
+
+/// What `hil-server` printed to stdout at exit (its summary), parsed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServerSummary {
+    /// Simulated seconds over all clocks of the run.
+    pub sim_time_s: f64,
+    /// IMU periods simulated.
+    pub cycles: u64,
+    /// Per-link frame counts, the firmware link first.
+    pub links: Vec<LinkCounts>,
+    /// Named fault counters (`CRC errors`, `seq lost`, `answer timeouts`, …).
+    pub faults: Vec<(String, u64)>,
+    /// Messages and channels recorded, when the run was recorded.
+    pub recorded: Option<(u64, u64)>,
+}
+
+impl ServerSummary {
+    /// Parses the exit summary; `None` when `stdout` holds none (the server did not finish).
+    pub fn parse(stdout: &str) -> Option<ServerSummary> {
+        let number = |word: &str| word.trim_end_matches(',').parse::<u64>().ok();
+        let mut summary: Option<ServerSummary> = None;
+        for line in stdout.lines() {
+            let words: Vec<&str> = line.split_whitespace().collect();
+            if let ["simulated", sim, "s", ..] = words.as_slice() {
+                let cycles = words
+                    .iter()
+                    .position(|w| w.starts_with("cycles"))
+                    .and_then(|i| number(words[i - 1]))?;
+                summary = Some(ServerSummary {
+                    sim_time_s: sim.parse().ok()?,
+                    cycles,
+                    links: Vec::new(),
+                    faults: Vec::new(),
+                    recorded: None,
+                });
+                continue;
+            }
+            let Some(summary) = summary.as_mut() else {
+                continue;
+            };
+            match words.as_slice() {
+                [name, _address, "frames", "in", frames_in, "out", frames_out] => {
+                    summary.links.push(LinkCounts {
+                        name: (*name).to_string(),
+                        frames_in: number(frames_in)?,
+                        frames_out: number(frames_out)?,
+                    });
+                }
+                ["faults:", ..] => {
+                    let inner = line.split_once('(')?.1.split_once(')')?.0;
+                    for item in inner.split(", ") {
+                        let (name, count) = item.rsplit_once(' ')?;
+                        summary.faults.push((name.to_string(), number(count)?));
+                    }
+                }
+                ["recorded", messages, "messages", "on", channels, "channels", ..] => {
+                    summary.recorded = Some((number(messages)?, number(channels)?));
+                }
+                _ => {}
+            }
+        }
+        summary
+    }
+
+    /// The counts of link `name` (panics when the summary has no such link).
+    pub fn link(&self, name: &str) -> &LinkCounts {
+        self.links
+            .iter()
+            .find(|l| l.name == name)
+            .unwrap_or_else(|| panic!("no link {name} in the server's summary: {self:?}"))
+    }
+
+    /// The fault counter `name`, e.g. `"CRC errors"` (panics when the summary has no such counter).
+    pub fn fault(&self, name: &str) -> u64 {
+        self.faults
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, count)| *count)
+            .unwrap_or_else(|| panic!("no fault counter `{name}` in the server's summary: {self:?}"))
+    }
+}
+
+
+/// Runs `tests/python/SCRIPT` with the pinned venv's Python and `args` to its end, giving up (panicking with
+/// its output) after the wall-clock `limit`; returns the finished process for its output.
+pub fn run_python(script: &str, args: &[String], log_dir: &Path, limit: Duration) -> Process {
+    let mut command = Command::new(venv_python());
+    command.arg(python_script(script)).args(args);
+    let label = script.trim_end_matches(".py");
+    let mut process = Process::spawn(label, command, log_dir);
+    match process.wait_timeout(limit) {
+        Some(status) => assert!(status.success(), "{script} failed: {status}\n{}", process.logs()),
+        None => panic!("{script} still running after {limit:?}\n{}", process.logs()),
+    }
+    process
+}
+
+/// The JSON text of the last `RESULT {…}` line a tests/python script printed.
+pub fn result_line(stdout: &str) -> Option<&str> {
+    stdout.lines().rev().find_map(|line| line.strip_prefix("RESULT "))
+}
+
+/// Stops `hil-server` with SIGINT (it finishes its recording and prints its summary), waits up to `limit`
+/// for it to exit successfully, and returns the parsed summary.
+pub fn stop_server(server: &mut Process, limit: Duration) -> ServerSummary {
+    server.signal("INT");
+    let status = server
+        .wait_timeout(limit)
+        .unwrap_or_else(|| panic!("hil-server still running {limit:?} after SIGINT\n{}", server.logs()));
+    assert!(status.success(), "hil-server exited with {status}\n{}", server.logs());
+    ServerSummary::parse(&server.stdout())
+        .unwrap_or_else(|| panic!("no exit summary from hil-server\n{}", server.logs()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_server_summary_parses() {
+        let text = "simulated 9.620 s in 2.434 s wall (3.95× real time), 2405 cycles, 1408 lockstep answers\n\
+            firmware  udpin:127.0.0.1:53746        frames in     1995, out     3512\n\
+            gcs0      udpout:127.0.0.1:53747       frames in        7, out     2545\n\
+            faults: 3 (answer timeouts 1, stale 0, CRC errors 2, seq lost 0); 2039 frames not delivered\n\
+            recorded 28930 messages on 41 channels to run.mcap (1517718 bytes)\n";
+        let summary = ServerSummary::parse(text).expect("parses");
+        assert_eq!(summary.cycles, 2405);
+        assert!((summary.sim_time_s - 9.62).abs() < 1e-9);
+        assert_eq!(summary.link("firmware").frames_in, 1995);
+        assert_eq!(summary.link("gcs0").frames_out, 2545);
+        assert_eq!(summary.fault("CRC errors"), 2);
+        assert_eq!(summary.fault("answer timeouts"), 1);
+        assert_eq!(summary.recorded, Some((28930, 41)));
+        assert_eq!(ServerSummary::parse("hil-server: port in use\n"), None);
+    }
 }

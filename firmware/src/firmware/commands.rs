@@ -14,7 +14,7 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 use super::{AttitudeCommand, Firmware, Landed, Route};
 use crate::messages;
-use crate::mode::FlightMode;
+use crate::mode::{self, FlightMode};
 
 /// MAV_CMD_COMPONENT_ARM_DISARM param2 that forces a disarm in flight (PX4's magic number).
 const FORCE_MAGIC: f32 = 21196.0;
@@ -271,9 +271,12 @@ impl Firmware {
     /// SET_MODE (deprecated, still sent by older tools): the same as MAV_CMD_DO_SET_MODE, acknowledged so.
     #[allow(deprecated)]
     pub(super) fn on_set_mode(&mut self, origin: Route, from: &MavHeader, data: &SET_MODE_DATA) {
-        let main = ((data.custom_mode >> 16) & 0xff) as f32;
-        let sub = ((data.custom_mode >> 24) & 0xff) as f32;
-        let outcome = self.set_px4_mode(f32::from(data.base_mode.bits()), main, sub);
+        let (main, sub) = mode::px4_main_sub(data.custom_mode);
+        let outcome = self.set_px4_mode(
+            f32::from(data.base_mode.bits()),
+            f32::from(main),
+            f32::from(sub),
+        );
         self.acknowledge(origin, from, MavCmd::MAV_CMD_DO_SET_MODE, outcome);
     }
 

@@ -108,14 +108,15 @@ impl Streams {
 }
 
 impl Firmware {
-    /// The messages due at the current simulated time.
-    pub(super) fn stream_telemetry(&mut self) {
+    /// The messages due at the current simulated time (`wall_s`: now on the wall clock).
+    pub(super) fn stream_telemetry(&mut self, wall_s: f64) {
         let now_us = self.clock.time_usec.unwrap_or(0);
         for stream in Stream::ALL {
             if !self.streams.rates[stream as usize].due(now_us) {
                 continue;
             }
             let route = if stream == Stream::Heartbeat {
+                self.clock.heartbeat_wall_s = Some(wall_s);
                 Route::All
             } else {
                 Route::Gcs

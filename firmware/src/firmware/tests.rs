@@ -196,9 +196,14 @@ fn speaks_first_with_a_px4_quadrotor_heartbeat_on_every_link() {
     // Wall-clock heartbeats at 1 Hz while no sensor data flows.
     assert!(heartbeats(&fw.idle(0.5)).is_empty());
     assert_eq!(heartbeats(&fw.idle(1.0)).len(), 1);
-    // Once HIL_SENSOR flows, heartbeats follow the simulated clock instead.
-    run(&mut fw, 2_000_000, 0.1);
-    assert!(heartbeats(&fw.idle(3.05)).is_empty());
+    // Once HIL_SENSOR flows, heartbeats follow the simulated clock (the first at once)...
+    let (out, _) = run(&mut fw, 2_000_000, 0.1);
+    assert_eq!(heartbeats(&out).len(), 1);
+    assert!(heartbeats(&fw.idle(2.5)).is_empty());
+    // ... but a simulation slower than real time never lets them lapse a wall-clock second.
+    let beats = heartbeats(&fw.idle(3.05));
+    assert_eq!(beats.len(), 1);
+    assert_eq!(beats[0].0, Route::All);
 }
 
 #[test]
@@ -588,7 +593,7 @@ fn ping_and_timesync_are_answered_and_gcs_heartbeats_ignored() {
 }
 
 #[test]
-fn simulator_reset_disarms_and_restarts_the_estimator() {
+fn reset_bit_is_ignored_and_a_clock_restart_starts_over() {
     let mut fw = firmware();
     let (_, time) = run(&mut fw, 0, 3.5);
     let (result, _) = ask(
@@ -597,6 +602,7 @@ fn simulator_reset_disarms_and_restarts_the_estimator() {
         [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
     );
     assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    // A teleport sets the reset bit: PX4 flies on, and so does this firmware.
     let MavMessage::HIL_SENSOR(mut data) = hil_sensor(time, 0) else {
         unreachable!()
     };
@@ -608,12 +614,17 @@ fn simulator_reset_disarms_and_restarts_the_estimator() {
         &MavMessage::HIL_SENSOR(data),
         mapping::time_s(time),
     );
-    assert!(!fw.armed());
-    assert!(
-        statustexts(&out)
-            .iter()
-            .any(|t| t == "simulator reset: disarmed")
+    assert!(fw.armed());
+    assert!(statustexts(&out).is_empty());
+    // A clock that runs backwards is a new simulation.
+    let out = fw.handle(
+        Route::Sim,
+        &SIM,
+        &hil_sensor(PERIOD_USEC, 0),
+        mapping::time_s(time) + 0.004,
     );
+    assert!(!fw.armed());
+    assert_eq!(statustexts(&out), ["simulator clock restarted: disarmed"]);
     let (result, _) = ask(
         &mut fw,
         MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
@@ -622,7 +633,7 @@ fn simulator_reset_disarms_and_restarts_the_estimator() {
     assert_eq!(
         result,
         MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
-        "the estimator aligns again"
+        "the estimator starts over"
     );
 }
 

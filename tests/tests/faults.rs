@@ -1,0 +1,881 @@
+//! Fault tolerance end to end (issue 7): `hil-server` and `hil-firmware` as child processes, faults put in
+//! between them, and what the server, the ground station and the recording make of it.
+//!
+//! - the firmware killed mid-flight and restarted, over UDP and over TCP;
+//! - 5 % loss, duplication and reordering both ways on UDP (lockstep neither deadlocks nor double-steps);
+//! - garbage bytes, truncated and corrupted frames on the UDP firmware link, the UDP ground-station link
+//!   and the TCP firmware link;
+//! - non-finite and out-of-range actuator values from a scripted firmware;
+//! - SIGINT and SIGKILL while recording.
+//!
+//! Every check is a count or a bound; wall-clock limits only decide when to give up. Each test prints its
+//! counts (frames checked, faults injected, frames lost). Run `cargo build --workspace --bins` first.
+
+use std::collections::BTreeMap;
+use std::net::UdpSocket;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use end_to_end::gcs::{AUTOPILOT, Gcs, SIMULATOR, TruthSample};
+use end_to_end::proxy::{DirectionStats, Faults, TcpRelay, UdpProxy};
+use end_to_end::{Process, fixture, free_tcp_port, free_udp_port};
+use mavlink::dialects::common::{
+    HIL_ACTUATOR_CONTROLS_DATA, HilActuatorControlsFlags, MavMessage, MavModeFlag,
+};
+use protocol::frame::{Frame, FrameEncoder};
+use protocol::link::{Link, LinkEvent, LinkOptions};
+use protocol::mapping::{self, HeartbeatKind};
+use protocol::Address;
+use tempfile::TempDir;
+
+/// The firmware's take-off height with param7 = NaN (its MIS_TAKEOFF_ALT), m.
+const TAKEOFF_HEIGHT_M: f64 = 1.5;
+/// Truth altitude that counts as "take-off height reached".
+const REACHED_M: f64 = TAKEOFF_HEIGHT_M - 0.2;
+/// Band a hover must stay in while faults are injected ("altitude holds").
+const HOVER_BAND_M: (f64, f64) = (TAKEOFF_HEIGHT_M - 0.5, TAKEOFF_HEIGHT_M + 0.5);
+/// IMU period at the server's default 250 Hz, µs.
+const IMU_PERIOD_US: u64 = 4000;
+/// Truth samples the ground station gets per simulated second (DEBUG_VECT at 50 Hz).
+const TRUTH_HZ: usize = 50;
+
+/// Give-up limits (wall clock): never a pass/fail criterion.
+const STARTUP_LIMIT: Duration = Duration::from_secs(20);
+const FLIGHT_LIMIT: Duration = Duration::from_secs(60);
+const EXIT_LIMIT: Duration = Duration::from_secs(20);
+
+// ---- running the bench --------------------------------------------------------------------------------
+
+/// A server, its ground station and the temporary directory with logs and recording.
+struct Bench {
+    dir: TempDir,
+    server: Process,
+    gcs: Gcs,
+    record: PathBuf,
+}
+
+impl Bench {
+    /// Starts `hil-server --firmware <firmware> --gcs udpout:…` (recording) with `extra` flags, and a ground
+    /// station on its GCS port.
+    async fn start(firmware: &str, extra: &[&str]) -> Bench {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let gcs_port = free_udp_port();
+        let gcs = Gcs::listen(gcs_port).await;
+        let record = dir.path().join("run.mcap");
+        let mut args = strings(&[
+            "--firmware",
+            firmware,
+            "--gcs",
+            &format!("udpout:127.0.0.1:{gcs_port}"),
+            "--record",
+            &record.display().to_string(),
+        ]);
+        args.extend(strings(extra));
+        let server = Process::start("hil-server", &args, dir.path());
+        Bench {
+            dir,
+            server,
+            gcs,
+            record,
+        }
+    }
+
+    /// Starts the reference firmware on simulator link `sim`, its ground-station traffic through the server.
+    fn firmware(&self, sim: &str) -> Process {
+        let airframe = fixture("airframes/iris-x.toml").display().to_string();
+        let args = strings(&["--airframe", &airframe, "--sim", sim, "--gcs", "none"]);
+        Process::start("hil-firmware", &args, self.dir.path())
+    }
+
+    /// Waits for the heartbeats of the simulator and the firmware.
+    async fn wait_heartbeats(&mut self) {
+        let seen = self
+            .gcs
+            .wait_heartbeats(&[SIMULATOR, AUTOPILOT], STARTUP_LIMIT)
+            .await;
+        assert!(
+            seen,
+            "heartbeats seen: {:?}\n{}",
+            self.gcs.telemetry().heartbeats,
+            self.server.logs()
+        );
+    }
+
+    /// Arms, takes off and waits for the take-off height in the truth samples from index `from` on.
+    async fn fly(&mut self, from: usize) -> TruthSample {
+        let attempts = self
+            .gcs
+            .arm(FLIGHT_LIMIT)
+            .await
+            .unwrap_or_else(|e| panic!("{e}\n{}", self.server.logs()));
+        self.gcs
+            .take_off(FLIGHT_LIMIT)
+            .await
+            .unwrap_or_else(|e| panic!("{e}\n{}", self.server.logs()));
+        let reached = self.gcs.wait_altitude(from, REACHED_M, FLIGHT_LIMIT).await;
+        let last = self.gcs.telemetry().truth.last().copied();
+        let reached = reached.unwrap_or_else(|| {
+            panic!(
+                "take-off height not reached; last truth {last:?}\n{}",
+                self.server.logs()
+            )
+        });
+        println!(
+            "  armed after {attempts} attempt(s); {REACHED_M} m reached at simulated t = {:.2} s",
+            reached.time_usec as f64 * 1e-6
+        );
+        reached
+    }
+
+    /// Collects `seconds` of simulated truth from now on and checks the hover stayed in its band.
+    async fn hold(&mut self, seconds: usize) -> usize {
+        let from = self.gcs.telemetry().truth.len();
+        let samples = self
+            .gcs
+            .collect_truth(from, seconds * TRUTH_HZ, FLIGHT_LIMIT)
+            .await;
+        assert!(
+            samples.len() >= seconds * TRUTH_HZ,
+            "only {} truth samples in the window\n{}",
+            samples.len(),
+            self.server.logs()
+        );
+        let (low, high) = HOVER_BAND_M;
+        let outside: Vec<_> = samples
+            .iter()
+            .filter(|s| !(low..=high).contains(&s.altitude_m()))
+            .collect();
+        assert!(
+            outside.is_empty(),
+            "{} of {} truth samples outside {low}..{high} m, first {:?}",
+            outside.len(),
+            samples.len(),
+            outside.first()
+        );
+        samples.len()
+    }
+
+    /// SIGINT, wait for the exit, parse the summary.
+    fn stop(&mut self) -> ServerSummary {
+        self.server.signal("INT");
+        let status = self.server.wait_timeout(EXIT_LIMIT);
+        let logs = self.server.logs();
+        assert!(
+            status.is_some_and(|s| s.success()),
+            "server exit {status:?}\n{logs}"
+        );
+        assert!(!logs.contains("panicked"), "{logs}");
+        let summary = ServerSummary::parse(&self.server.stdout())
+            .unwrap_or_else(|| panic!("no summary\n{logs}"));
+        println!("  server summary: {summary:?}");
+        summary
+    }
+}
+
+fn strings(args: &[&str]) -> Vec<String> {
+    args.iter().map(|s| s.to_string()).collect()
+}
+
+fn wall_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .expect("clock after 1970")
+}
+
+fn file_len(path: &Path) -> u64 {
+    std::fs::metadata(path).map_or(0, |m| m.len())
+}
+
+// ---- the server's exit summary ------------------------------------------------------------------------
+
+/// What `hil-server` printed on stdout at exit (hil-server/src/summary.rs).
+#[derive(Debug, Default)]
+struct ServerSummary {
+    sim_time_s: f64,
+    cycles: u64,
+    lockstep_answers: u64,
+    answer_timeouts: u64,
+    stale: u64,
+    duplicate: u64,
+    unexpected: u64,
+    firmware_lost: u64,
+    reconnects: u64,
+    crc_errors: u64,
+    seq_lost: u64,
+    clamped: u64,
+    /// Per link: (frames in, frames out).
+    links: BTreeMap<String, (u64, u64)>,
+    /// Messages recorded, channels.
+    recorded: Option<(u64, u64)>,
+}
+
+impl ServerSummary {
+    fn parse(text: &str) -> Option<ServerSummary> {
+        let mut s = ServerSummary {
+            sim_time_s: number_after(text, "simulated ")?,
+            cycles: number_before(text, " cycles,")? as u64,
+            lockstep_answers: number_before(text, " lockstep answers")? as u64,
+            ..ServerSummary::default()
+        };
+        let count = |label: &str| number_after(text, label).map(|v| v as u64);
+        s.answer_timeouts = count("answer timeouts ")?;
+        s.stale = count("stale ")?;
+        s.duplicate = count("duplicate ")?;
+        s.unexpected = count("unexpected ")?;
+        s.firmware_lost = count("firmware lost ")?;
+        s.reconnects = count("reconnects ")?;
+        s.crc_errors = count("CRC errors ")?;
+        s.seq_lost = count("seq lost ")?;
+        s.clamped = count("clamped ")?;
+        for line in text.lines() {
+            let name = line.split_whitespace().next().unwrap_or_default();
+            if (name == "firmware" || name.starts_with("gcs")) && line.contains("frames in") {
+                let frames_in = number_after(line, "frames in ")? as u64;
+                let frames_out = number_after(line, "out ")? as u64;
+                s.links.insert(name.to_owned(), (frames_in, frames_out));
+            }
+        }
+        if text.contains("recorded ") {
+            s.recorded = Some((
+                number_after(text, "recorded ")? as u64,
+                number_after(text, " messages on ")? as u64,
+            ));
+        }
+        Some(s)
+    }
+
+    fn link(&self, name: &str) -> (u64, u64) {
+        self.links.get(name).copied().unwrap_or_default()
+    }
+}
+
+/// The number right after `label` (spaces skipped).
+fn number_after(text: &str, label: &str) -> Option<f64> {
+    let rest = text[text.find(label)? + label.len()..].trim_start();
+    let end = rest
+        .find(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .unwrap_or(rest.len());
+    rest[..end].parse().ok()
+}
+
+/// The number right before `label`.
+fn number_before(text: &str, label: &str) -> Option<f64> {
+    let head = &text[..text.find(label)?];
+    let start = head
+        .rfind(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .map_or(0, |i| i + 1);
+    head[start..].parse().ok()
+}
+
+// ---- reading the recording ----------------------------------------------------------------------------
+
+/// What a (possibly cut-off) recording holds, read with `mcap::MessageStream` up to its first error.
+#[derive(Debug, Default)]
+struct Recording {
+    messages: u64,
+    per_topic: BTreeMap<String, u64>,
+    /// Publish time (wall ns since the epoch) and log time (simulated ns) of the last message read.
+    last_publish_ns: u64,
+    last_log_ns: u64,
+    /// The first error, if the stream did not read to its end.
+    error: Option<String>,
+    /// JSON payloads of `/events` and `/motors`.
+    events: Vec<String>,
+    motors: Vec<String>,
+}
+
+fn read_recording(path: &Path) -> Recording {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut recording = Recording::default();
+    let stream = match mcap::MessageStream::new(&bytes) {
+        Ok(stream) => stream,
+        Err(e) => {
+            recording.error = Some(e.to_string());
+            return recording;
+        }
+    };
+    for message in stream {
+        let message = match message {
+            Ok(message) => message,
+            Err(e) => {
+                recording.error = Some(e.to_string());
+                break;
+            }
+        };
+        recording.messages += 1;
+        let topic = message.channel.topic.clone();
+        *recording.per_topic.entry(topic.clone()).or_default() += 1;
+        recording.last_publish_ns = recording.last_publish_ns.max(message.publish_time);
+        recording.last_log_ns = recording.last_log_ns.max(message.log_time);
+        let text = || String::from_utf8_lossy(&message.data).into_owned();
+        match topic.as_str() {
+            "/events" => recording.events.push(text()),
+            "/motors" => recording.motors.push(text()),
+            _ => {}
+        }
+    }
+    recording
+}
+
+// ---- 1. firmware killed mid-flight ----------------------------------------------------------------------
+
+/// Kills the flying firmware, checks the server reports it and records on, restarts the firmware on the
+/// same server address and flies again.
+async fn firmware_killed_mid_flight(tcp: bool) {
+    let (server_addr, firmware_addr, loss_text) = if tcp {
+        let port = free_tcp_port();
+        (
+            format!("tcpin:127.0.0.1:{port}"),
+            format!("tcpout:127.0.0.1:{port}"),
+            "firmware disconnected",
+        )
+    } else {
+        let port = free_udp_port();
+        (
+            format!("udpin:127.0.0.1:{port}"),
+            format!("udpout:127.0.0.1:{port}"),
+            "firmware lost",
+        )
+    };
+    println!("firmware killed mid-flight on {server_addr}");
+    let mut bench = Bench::start(&server_addr, &["--speed", "max"]).await;
+    let mut firmware = bench.firmware(&firmware_addr);
+    bench.wait_heartbeats().await;
+    bench.fly(0).await;
+
+    let texts = bench.gcs.telemetry().texts.len();
+    firmware.signal("KILL");
+    assert!(firmware.wait_timeout(EXIT_LIMIT).is_some(), "SIGKILL");
+    let killed_at_truth = bench.gcs.telemetry().truth.len();
+    let report = bench
+        .gcs
+        .wait_text(loss_text, texts, STARTUP_LIMIT)
+        .await
+        .unwrap_or_else(|| {
+            panic!(
+                "no '{loss_text}' STATUSTEXT; texts {:?}\n{}",
+                &bench.gcs.telemetry().texts[texts..],
+                bench.server.logs()
+            )
+        });
+    println!("  GCS got: {report}");
+    assert!(bench.server.is_running(), "{}", bench.server.logs());
+    assert!(
+        bench.server.stderr().contains(loss_text),
+        "server log does not name the loss\n{}",
+        bench.server.logs()
+    );
+
+    // The recording goes on without a firmware: wait for the next flush to make the file grow.
+    let size = file_len(&bench.record);
+    let grew = bench
+        .gcs
+        .pump_until(STARTUP_LIMIT, |_| file_len(&bench.record) > size)
+        .await;
+    assert!(grew, "recording stopped growing at {size} bytes");
+    let grown = file_len(&bench.record);
+
+    let texts = bench.gcs.telemetry().texts.len();
+    let _firmware = bench.firmware(&firmware_addr);
+    let reconnected = bench
+        .gcs
+        .wait_text("firmware reconnected", texts, STARTUP_LIMIT)
+        .await
+        .unwrap_or_else(|| panic!("no reconnect report\n{}", bench.server.logs()));
+    println!("  GCS got: {reconnected}");
+    let from = bench.gcs.telemetry().truth.len();
+    let again = bench.fly(from).await;
+    assert!(bench.server.is_running());
+
+    let summary = bench.stop();
+    assert_eq!(summary.firmware_lost, 1, "{summary:?}");
+    assert_eq!(summary.reconnects, 1, "{summary:?}");
+    let (recorded, _) = summary.recorded.expect("recording summary");
+    let recording = read_recording(&bench.record);
+    assert_eq!(recording.error, None);
+    assert_eq!(recording.messages, recorded);
+    for needle in [loss_text, "firmware reconnected"] {
+        assert!(
+            recording.events.iter().any(|e| e.contains(needle)),
+            "/events lacks '{needle}'"
+        );
+    }
+    println!(
+        "  counts: {} GCS frames checked, {} truth samples ({} before the kill, flew again to {:.2} m), \
+         faults injected 1 (SIGKILL), firmware lost {}, reconnects {}; recording {} → {} bytes while no \
+         firmware, {} messages recorded",
+        bench.gcs.telemetry().frames,
+        bench.gcs.telemetry().truth.len(),
+        killed_at_truth,
+        again.altitude_m(),
+        summary.firmware_lost,
+        summary.reconnects,
+        size,
+        grown,
+        recording.messages
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn firmware_killed_mid_flight_over_udp_reconnects_and_flies_again() {
+    firmware_killed_mid_flight(false).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn firmware_killed_mid_flight_over_tcp_reconnects_and_flies_again() {
+    firmware_killed_mid_flight(true).await;
+}
+
+// ---- 2. loss, duplication and reordering ------------------------------------------------------------------
+
+/// One `/motors` record: the answer's `time_usec` and the server's verdict.
+fn motor_verdicts(recording: &Recording) -> Vec<(u64, String)> {
+    recording
+        .motors
+        .iter()
+        .map(|json| {
+            let time = number_after(json, "\"time_usec\":").expect("time_usec") as u64;
+            let verdict = json
+                .split("\"verdict\":\"")
+                .nth(1)
+                .and_then(|rest| rest.split('"').next())
+                .expect("verdict")
+                .to_owned();
+            (time, verdict)
+        })
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn lockstep_survives_loss_duplication_and_reordering() {
+    let faults = Faults {
+        loss: 0.05,
+        duplicate: 0.05,
+        reorder: 0.05,
+        ..Faults::default()
+    };
+    let server_port = free_udp_port();
+    let proxy = UdpProxy::start(server_port, faults, 2024);
+    println!("5 % loss, duplication, reordering both ways on udpin:127.0.0.1:{server_port}");
+    let mut bench = Bench::start(
+        &format!("udpin:127.0.0.1:{server_port}"),
+        &["--speed", "max", "--answer-timeout-ms", "100"],
+    )
+    .await;
+    let _firmware = bench.firmware(&format!("udpout:127.0.0.1:{}", proxy.port()));
+    bench.wait_heartbeats().await;
+    bench.fly(0).await;
+    bench.hold(2).await;
+    let injected = proxy.stats();
+    let summary = bench.stop();
+    println!("  {injected}");
+    let (up, down) = (injected.to_upstream, injected.to_client);
+    for (name, d) in [("to server", up), ("to firmware", down)] {
+        assert!(
+            d.dropped > 0 && d.duplicated > 0 && d.reordered > 0,
+            "{name}: {d}"
+        );
+    }
+
+    // Lockstep timeouts come only from lost datagrams (an answer or its HIL_SENSOR, or a resend).
+    assert!(summary.answer_timeouts > 0, "{summary:?}");
+    assert!(
+        summary.answer_timeouts <= up.dropped + down.dropped,
+        "{} timeouts but only {} datagrams dropped",
+        summary.answer_timeouts,
+        up.dropped + down.dropped
+    );
+    // Extra answers come from duplicated answers, duplicated HIL_SENSORs (answered twice) and resends.
+    let extra = summary.duplicate + summary.stale;
+    assert!(extra > 0, "{summary:?}");
+    assert!(
+        extra <= up.duplicated + down.duplicated + summary.answer_timeouts,
+        "{extra} duplicate/stale answers from {} + {} duplicates and {} resends",
+        up.duplicated,
+        down.duplicated,
+        summary.answer_timeouts
+    );
+    assert_eq!(summary.unexpected, 0, "{summary:?}");
+
+    // No step counted twice: the applied answers answer consecutive HIL_SENSORs, one IMU period apart, and
+    // every cycle is either freewheel (before the first answer) or one applied answer.
+    let recording = read_recording(&bench.record);
+    assert_eq!(recording.error, None);
+    let verdicts = motor_verdicts(&recording);
+    let applied: Vec<u64> = verdicts
+        .iter()
+        .filter(|(_, v)| v == "applied")
+        .map(|(t, _)| *t)
+        .collect();
+    assert_eq!(applied.len() as u64, summary.lockstep_answers);
+    let first = *applied.first().expect("applied answers");
+    for (i, t) in applied.iter().enumerate() {
+        assert_eq!(
+            *t,
+            first + i as u64 * IMU_PERIOD_US,
+            "applied answer {i} out of step"
+        );
+    }
+    let count = |verdict: &str| verdicts.iter().filter(|(_, v)| v == verdict).count() as u64;
+    assert_eq!(count("duplicate"), summary.duplicate);
+    assert_eq!(count("stale"), summary.stale);
+    let freewheel = first / IMU_PERIOD_US;
+    let stepped = freewheel + summary.lockstep_answers;
+    assert!(
+        summary.cycles == stepped || summary.cycles + 1 == stepped,
+        "{} cycles, {freewheel} freewheel + {} answers",
+        summary.cycles,
+        summary.lockstep_answers
+    );
+    let expected_s = summary.cycles as f64 * IMU_PERIOD_US as f64 * 1e-6;
+    assert!(
+        (summary.sim_time_s - expected_s).abs() <= IMU_PERIOD_US as f64 * 1e-6,
+        "simulated {} s for {} cycles",
+        summary.sim_time_s,
+        summary.cycles
+    );
+    // Truth on the (clean) GCS link moves forward only.
+    let truth = &bench.gcs.telemetry().truth;
+    assert!(truth.windows(2).all(|w| w[0].time_usec < w[1].time_usec));
+
+    let (fw_in, fw_out) = summary.link("firmware");
+    println!(
+        "  counts: {} frames checked by the server from the firmware ({} sent to it), {} faults injected; \
+         frames lost: {} dropped by the proxy, server saw seq lost {}; answer timeouts {}, duplicate {}, \
+         stale {}, unexpected {}; {} cycles = {freewheel} freewheel + {} applied answers, simulated {:.3} s",
+        fw_in,
+        fw_out,
+        up.injected() + down.injected(),
+        up.dropped + down.dropped,
+        summary.seq_lost,
+        summary.answer_timeouts,
+        summary.duplicate,
+        summary.stale,
+        summary.unexpected,
+        summary.cycles,
+        summary.lockstep_answers,
+        summary.sim_time_s
+    );
+}
+
+// ---- 3. garbage, truncated and corrupted frames --------------------------------------------------------
+
+/// Garbage ahead of 5 % of the frames each way, truncated copies ahead of 5 %, corrupted copies ahead of 5 %.
+const GARBAGE: Faults = Faults {
+    loss: 0.0,
+    duplicate: 0.0,
+    reorder: 0.0,
+    garbage: 0.05,
+    truncate: 0.05,
+    corrupt: 0.05,
+};
+
+/// Sends `rounds` GCS heartbeats to the server's ground-station socket from a socket of its own, each
+/// after its garbage (all three kinds, every round), paced by `interval`. Returns what was injected.
+fn spray_gcs_link(target: std::net::SocketAddr, rounds: u32, interval: Duration) -> DirectionStats {
+    let socket = UdpSocket::bind("127.0.0.1:0").expect("bind");
+    let mut encoder = FrameEncoder::new(end_to_end::gcs::GCS_SYSTEM_ID, 191);
+    let faults = Faults {
+        garbage: 1.0,
+        truncate: 1.0,
+        corrupt: 1.0,
+        ..Faults::default()
+    };
+    let mut stats = DirectionStats::default();
+    for round in 0..rounds {
+        let frame = encoder.encode(&mapping::heartbeat(HeartbeatKind::GroundStation));
+        let injected = end_to_end::proxy::precede_with_faults(
+            &frame.raw,
+            &faults,
+            u64::from(round),
+            |bytes| {
+                let _ = socket.send_to(bytes, target);
+            },
+        );
+        stats.frames += 1;
+        stats.garbage += injected.garbage;
+        stats.garbage_bytes += injected.garbage_bytes;
+        stats.truncated += injected.truncated;
+        stats.corrupted += injected.corrupted;
+        let _ = socket.send_to(&frame.raw, target);
+        std::thread::sleep(interval);
+    }
+    stats
+}
+
+/// The fault injector between the firmware and the server.
+enum Injector {
+    Udp(UdpProxy),
+    Tcp(TcpRelay),
+}
+
+impl Injector {
+    fn port(&self) -> u16 {
+        match self {
+            Injector::Udp(p) => p.port(),
+            Injector::Tcp(r) => r.port(),
+        }
+    }
+
+    fn set_faults(&self, faults: Faults) {
+        match self {
+            Injector::Udp(p) => p.set_faults(faults),
+            Injector::Tcp(r) => r.set_faults(faults),
+        }
+    }
+
+    fn stats(&self) -> end_to_end::proxy::ProxyStats {
+        match self {
+            Injector::Udp(p) => p.stats(),
+            Injector::Tcp(r) => r.stats(),
+        }
+    }
+}
+
+/// Takes off cleanly, then hovers for a few simulated seconds with garbage on the firmware link (both
+/// ways) and, over UDP, on the ground-station link; checks the hover held and the server counted it.
+async fn garbage_on_every_link(tcp: bool) {
+    let (kind, port) = if tcp {
+        ("tcp", free_tcp_port())
+    } else {
+        ("udp", free_udp_port())
+    };
+    let injector = if tcp {
+        Injector::Tcp(TcpRelay::start(port, Faults::default(), 7))
+    } else {
+        Injector::Udp(UdpProxy::start(port, Faults::default(), 7))
+    };
+    println!("garbage on the {kind} firmware link{}", if tcp { "" } else { " and the UDP GCS link" });
+    let mut bench = Bench::start(
+        &format!("{kind}in:127.0.0.1:{port}"),
+        &["--speed", "max", "--answer-timeout-ms", "100"],
+    )
+    .await;
+    let _firmware = bench.firmware(&format!("{kind}out:127.0.0.1:{}", injector.port()));
+    bench.wait_heartbeats().await;
+    bench.fly(0).await;
+
+    injector.set_faults(GARBAGE);
+    let spray = (!tcp).then(|| {
+        let target = *bench.gcs.peers().first().expect("the server's GCS socket");
+        std::thread::spawn(move || spray_gcs_link(target, 100, Duration::from_millis(20)))
+    });
+    let held = bench.hold(6).await;
+    injector.set_faults(Faults::default());
+    let sprayed = spray.map(|s| s.join().expect("spray thread"));
+    // Two more rounds of statistics, so the firmware link's CRC count is the final one.
+    let rounds = bench.gcs.telemetry().named.get("fw_crc_err").map_or(0, |v| v.1);
+    let fresh = bench
+        .gcs
+        .pump_until(STARTUP_LIMIT, |t| {
+            t.named.get("fw_crc_err").is_some_and(|v| v.1 >= rounds + 2)
+        })
+        .await;
+    assert!(fresh, "no fw_crc_err statistics");
+    let firmware_crc = bench.gcs.telemetry().named["fw_crc_err"].0 as u64;
+    let summary = bench.stop();
+    let injected = injector.stats();
+    println!("  {injected}");
+    if let Some(sprayed) = &sprayed {
+        println!("  GCS link: {sprayed}");
+    }
+
+    let up = injected.to_upstream;
+    assert!(up.garbage > 0 && up.truncated > 0 && up.corrupted > 0, "{up}");
+    assert!(firmware_crc > 0, "firmware link CRC errors {firmware_crc}");
+    let gcs_crc = summary.crc_errors - firmware_crc;
+    if let Some(sprayed) = &sprayed {
+        assert!(sprayed.corrupted > 0);
+        assert!(gcs_crc > 0, "GCS link CRC errors {gcs_crc}; {summary:?}");
+    }
+    let (fw_in, _) = summary.link("firmware");
+    let (gcs_in, _) = summary.link("gcs0");
+    println!(
+        "  counts: {held} truth samples in the band under garbage, {} GCS frames checked; server got {fw_in} \
+         firmware frames and {gcs_in} GCS frames; faults injected {} towards the server ({} garbage bursts, \
+         {} truncated, {} corrupted) + {} towards the firmware + {} on the GCS link; CRC errors: firmware \
+         link {firmware_crc}, GCS link {gcs_crc}; frames lost: {} answer timeouts, seq lost {}",
+        bench.gcs.telemetry().frames,
+        up.injected(),
+        up.garbage,
+        up.truncated,
+        up.corrupted,
+        injected.to_client.injected(),
+        sprayed.map_or(0, |s| s.injected()),
+        summary.answer_timeouts,
+        summary.seq_lost
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn garbage_on_udp_firmware_and_gcs_links_is_counted_and_flight_holds() {
+    garbage_on_every_link(false).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn garbage_on_tcp_firmware_link_is_counted_and_flight_holds() {
+    garbage_on_every_link(true).await;
+}
+
+// ---- 4. non-finite and out-of-range actuator values ----------------------------------------------------
+
+/// Motor values a broken firmware might send, one pattern per answer in turn.
+const BAD_PATTERNS: [[f32; 4]; 4] = [
+    [f32::NAN, f32::INFINITY, -3.0, 7.0],
+    [f32::NEG_INFINITY, 0.5, 1.5, -0.25],
+    [0.6, 0.6, 0.6, 0.6],
+    [7.0, f32::NAN, 0.0, 1.0],
+];
+
+/// What the server must count as clamped: non-finite or outside [0, 1].
+fn out_of_range(value: f32) -> bool {
+    !(0.0..=1.0).contains(&value)
+}
+
+/// A scripted "firmware": answers every HIL_SENSOR with the next bad pattern until `answers` are sent.
+/// Returns the answers sent and the bad values in them.
+async fn scripted_firmware(server_port: u16, answers: u64) -> (u64, u64) {
+    let address: Address = format!("udpout:127.0.0.1:{server_port}").parse().expect("address");
+    let mut link = Link::open(&address, &LinkOptions::default())
+        .await
+        .expect("scripted firmware link");
+    let sender = link.sender();
+    let mut encoder = FrameEncoder::new(1, 1);
+    // Speak first, so the server knows the peer.
+    let hello = encoder.encode(&mapping::heartbeat(HeartbeatKind::Quadrotor { armed: true }));
+    sender.send(&hello).expect("send");
+    let (mut sent, mut bad) = (0, 0);
+    while sent < answers {
+        let event = tokio::time::timeout(STARTUP_LIMIT, link.recv())
+            .await
+            .expect("HIL_SENSOR from the server")
+            .expect("link open");
+        let LinkEvent::Frame(Frame {
+            message: Some(MavMessage::HIL_SENSOR(sensor)),
+            ..
+        }) = event
+        else {
+            continue;
+        };
+        let pattern = BAD_PATTERNS[sent as usize % BAD_PATTERNS.len()];
+        let mut controls = [0.0; 16];
+        controls[..4].copy_from_slice(&pattern);
+        bad += pattern.iter().filter(|v| out_of_range(**v)).count() as u64;
+        let answer = MavMessage::HIL_ACTUATOR_CONTROLS(HIL_ACTUATOR_CONTROLS_DATA {
+            time_usec: sensor.time_usec,
+            controls,
+            mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+                | MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
+            flags: HilActuatorControlsFlags::HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP,
+        });
+        sender.send(&encoder.encode(&answer)).expect("send");
+        sent += 1;
+    }
+    (sent, bad)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn non_finite_and_out_of_range_actuators_are_clamped_and_counted() {
+    let port = free_udp_port();
+    println!("NaN, ±inf, -3, 7 … from a scripted firmware on udpin:127.0.0.1:{port}");
+    let mut bench = Bench::start(&format!("udpin:127.0.0.1:{port}"), &["--speed", "max"]).await;
+    let answers = 2000;
+    let firmware = tokio::spawn(scripted_firmware(port, answers));
+    let done = bench
+        .gcs
+        .pump_until(FLIGHT_LIMIT, |_| firmware.is_finished())
+        .await;
+    assert!(done, "scripted firmware did not finish\n{}", bench.server.logs());
+    let (sent, bad) = firmware.await.expect("scripted firmware");
+    // The statistics of the last second, then stop.
+    bench.gcs.pump_for(Duration::from_millis(1500)).await;
+    let summary = bench.stop();
+    let (fw_in, _) = summary.link("firmware");
+    // Loopback lost nothing (else the exact count below would not apply): every answer and the heartbeat.
+    assert_eq!(fw_in, sent + 1, "{summary:?}");
+    assert_eq!(summary.clamped, bad, "{summary:?}");
+    let t = bench.gcs.telemetry();
+    assert!(t.named.get("clamped").is_some_and(|v| v.0 > 0.0), "{:?}", t.named);
+    assert!(t.truth_messages_checked > 0);
+    assert_eq!(t.truth_messages_non_finite, 0);
+    assert!(t.servo_messages > 0);
+    assert_eq!(t.servo_out_of_range, 0);
+    println!(
+        "  counts: {sent} answers with {bad} bad motor values injected, server clamped {}; {} truth messages \
+         checked finite, {} SERVO_OUTPUT_RAW in 1000..2000 µs; frames lost {}",
+        summary.clamped,
+        t.truth_messages_checked,
+        t.servo_messages,
+        sent + 1 - fw_in
+    );
+}
+
+// ---- 5. SIGINT and SIGKILL while recording ----------------------------------------------------------
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigint_while_recording_leaves_a_complete_mcap() {
+    let port = free_udp_port();
+    let mut bench = Bench::start(&format!("udpin:127.0.0.1:{port}"), &["--speed", "max"]).await;
+    let _firmware = bench.firmware(&format!("udpout:127.0.0.1:{port}"));
+    bench.wait_heartbeats().await;
+    bench.fly(0).await;
+    let summary = bench.stop();
+    let (messages, channels) = summary.recorded.expect("recording summary");
+
+    let bytes = std::fs::read(&bench.record).expect("read the recording");
+    let mcap_summary = mcap::Summary::read(&bytes)
+        .expect("summary readable")
+        .expect("a finished file has a summary");
+    let stats = mcap_summary.stats.expect("statistics record");
+    assert_eq!(stats.message_count, messages);
+    assert_eq!(mcap_summary.channels.len() as u64, channels);
+    let recording = read_recording(&bench.record);
+    assert_eq!(recording.error, None, "streams to its end");
+    assert_eq!(recording.messages, messages);
+    for (id, count) in &stats.channel_message_counts {
+        let topic = &mcap_summary.channels[id].topic;
+        assert_eq!(
+            recording.per_topic.get(topic).copied().unwrap_or(0),
+            *count,
+            "{topic}"
+        );
+    }
+    println!(
+        "SIGINT: {} messages on {} channels read back, {} bytes; matches the server's summary",
+        recording.messages,
+        channels,
+        bytes.len()
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigkill_while_recording_loses_at_most_the_last_second() {
+    let port = free_udp_port();
+    let mut bench = Bench::start(&format!("udpin:127.0.0.1:{port}"), &["--speed", "1"]).await;
+    let _firmware = bench.firmware(&format!("udpout:127.0.0.1:{port}"));
+    bench.wait_heartbeats().await;
+    // A few flushes' worth of recording.
+    bench.gcs.pump_for(Duration::from_secs(4)).await;
+    let last_truth = bench.gcs.telemetry().truth.last().copied().expect("truth");
+    let killed_ns = wall_ns();
+    bench.server.signal("KILL");
+    assert!(bench.server.wait_timeout(EXIT_LIMIT).is_some());
+
+    let recording = read_recording(&bench.record);
+    assert!(recording.messages > 0, "{recording:?}");
+    let lost_wall_s = killed_ns.saturating_sub(recording.last_publish_ns) as f64 * 1e-9;
+    let lost_sim_s =
+        (last_truth.time_usec * 1000).saturating_sub(recording.last_log_ns) as f64 * 1e-9;
+    println!(
+        "SIGKILL: {} messages on {} topics read back before '{}'; the last one written {lost_wall_s:.3} s \
+         (wall) before the kill, {lost_sim_s:.3} s (simulated) before the last truth the GCS saw",
+        recording.messages,
+        recording.per_topic.len(),
+        recording.error.as_deref().unwrap_or("the end")
+    );
+    // Chunks are flushed every wall second; allow half a second for the last flush itself on a busy machine.
+    assert!(lost_wall_s <= 1.5, "{lost_wall_s} s lost");
+    assert!(lost_sim_s <= 1.5, "{lost_sim_s} s lost");
+    assert!(recording.per_topic.contains_key("/truth"));
+}

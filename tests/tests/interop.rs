@@ -1,0 +1,449 @@
+//! Interop with MAVLink tools nobody here wrote, each a child process against a loopback flight (hil-server
+//! and the reference firmware over UDP, lockstep): pymavlink's `mavutil` as a ground station, MAVProxy
+//! headless relaying the ground-station stream, and the Python `mcap` library reading a recording.
+//!
+//! The tools come from the pinned venv (`.venv/`, made by scripts/python-env.sh); the Python side lives in
+//! tests/python/ and prints one `RESULT {json}` line that these tests parse and assert on. Time is the
+//! simulated time the simulator stamps on its truth messages; wall-clock limits only decide when to give up.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+
+use end_to_end::{
+    Process, ServerSummary, fixture, free_udp_port, one_flight_at_a_time, result_line, run_python,
+    stop_server, venv_program,
+};
+use serde_json::Value;
+
+/// Simulated seconds of flight the pymavlink test watches after the take-off.
+const FLIGHT_S: f64 = 20.0;
+/// Roll the simulator holds the vehicle at during the perturbation, degrees.
+const HOLD_ROLL_DEG: f64 = 10.0;
+/// Wall-clock limit for the server to finish after SIGINT.
+const SERVER_STOP_LIMIT: Duration = Duration::from_secs(20);
+
+/// MAVProxy's default modules less `terrain` and `adsb`, which import numpy/PIL (not in the lean venv;
+/// terrain would also download elevation tiles).
+const MAVPROXY_MODULES: &str = "log,signing,wp,rally,fence,ftp,param,relay,tuneopt,arm,mode,calibration,\
+                                rc,auxopt,misc,cmdlong,battery,output,layout";
+
+/// hil-server and the reference firmware flying each other over UDP loopback.
+struct Loopback {
+    server: Process,
+    /// Held so that the firmware is killed (by PID) when the test ends.
+    _firmware: Process,
+}
+
+impl Loopback {
+    /// Starts the server (GCS link `udpout:127.0.0.1:gcs_port`, `--speed speed`, plus `extra` flags) and the
+    /// firmware, which sends its ground-station traffic through the server (`--gcs none`).
+    fn start(dir: &Path, gcs_port: u16, speed: &str, extra: &[String]) -> Loopback {
+        let firmware_port = free_udp_port();
+        let airframe = fixture("airframes/iris-x.toml").display().to_string();
+        let mut server_args = strings(&[
+            "--airframe",
+            &airframe,
+            "--firmware",
+            &format!("udpin:127.0.0.1:{firmware_port}"),
+            "--gcs",
+            &format!("udpout:127.0.0.1:{gcs_port}"),
+            "--speed",
+            speed,
+        ]);
+        server_args.extend_from_slice(extra);
+        let server = Process::start("hil-server", &server_args, dir);
+        // The firmware's wall-clock HIL_SENSOR failsafe (default 0.5 s) also fires when the firmware itself
+        // was descheduled on a loaded machine (see the report of issue 7); lockstep needs no such guard here.
+        let firmware = Process::start(
+            "hil-firmware",
+            &strings(&[
+                "--airframe",
+                &airframe,
+                "--sim",
+                &format!("udpout:127.0.0.1:{firmware_port}"),
+                "--gcs",
+                "none",
+                "--sensor-timeout-s",
+                "3",
+            ]),
+            dir,
+        );
+        Loopback {
+            server,
+            _firmware: firmware,
+        }
+    }
+
+    /// Stops the server with SIGINT and returns its exit summary.
+    fn stop(&mut self) -> ServerSummary {
+        let summary = stop_server(&mut self.server, SERVER_STOP_LIMIT);
+        println!("hil-server exit summary:\n{}", self.server.stdout().trim_end());
+        summary
+    }
+}
+
+fn strings(args: &[&str]) -> Vec<String> {
+    args.iter().map(|s| (*s).to_string()).collect()
+}
+
+/// The `RESULT` JSON a tests/python script printed.
+fn result(process: &Process) -> Value {
+    let stdout = process.stdout();
+    let line = result_line(&stdout)
+        .unwrap_or_else(|| panic!("no RESULT line from the script\n{}", process.logs()));
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("RESULT is not JSON ({e}): {line}"))
+}
+
+/// A number of the JSON at `pointer` (e.g. `/hold/samples`), panicking with the whole result otherwise.
+fn number(value: &Value, pointer: &str) -> f64 {
+    value
+        .pointer(pointer)
+        .and_then(Value::as_f64)
+        .unwrap_or_else(|| panic!("no number at {pointer} in {value:#}"))
+}
+
+/// How many messages `key` (`TYPE/component`) the script counted (0 when none came).
+fn count(value: &Value, key: &str) -> u64 {
+    value["counts"][key].as_u64().unwrap_or(0)
+}
+
+/// The script's own verdict: it ran to its end without giving up and saw no broken frame.
+fn assert_clean(value: &Value, process: &Process) {
+    assert!(
+        value["error"].is_null(),
+        "the script gave up: {}\n{}",
+        value["error"],
+        process.logs()
+    );
+    assert!(number(value, "/frames") > 0.0, "no frames: {value:#}");
+    assert_eq!(
+        number(value, "/receive_errors"),
+        0.0,
+        "pymavlink receive errors (bad CRC, prefix or length): {value:#}"
+    );
+    assert_eq!(number(value, "/bad_data"), 0.0, "BAD_DATA frames: {value:#}");
+}
+
+fn print_counts(tool: &str, value: &Value) {
+    println!(
+        "{tool}: {} frames checked ({} bytes), {} receive errors, {} BAD_DATA, sequence gaps by component {}, \
+         {:.1} s simulated",
+        value["frames"],
+        value["bytes"],
+        value["receive_errors"],
+        value["bad_data"],
+        value["seq_lost_by_component"],
+        number(value, "/observed_sim_s")
+    );
+    println!("{tool}: messages by type/component: {}", value["counts"]);
+}
+
+#[test]
+fn pymavlink_watches_and_commands_a_loopback_flight() {
+    let _flight = one_flight_at_a_time();
+    let dir = tempfile::tempdir().expect("temp dir");
+    let gcs_port = free_udp_port();
+    let mut bench = Loopback::start(dir.path(), gcs_port, "2", &[]);
+    let gcs = run_python(
+        "gcs.py",
+        &strings(&[
+            "flight",
+            "--port",
+            &gcs_port.to_string(),
+            "--flight-s",
+            &FLIGHT_S.to_string(),
+            "--hold-roll-deg",
+            &HOLD_ROLL_DEG.to_string(),
+            "--hold-s",
+            "1",
+            "--give-up-s",
+            "150",
+        ]),
+        dir.path(),
+        Duration::from_secs(180),
+    );
+    let summary = bench.stop();
+    let r = result(&gcs);
+    print_counts("pymavlink", &r);
+    println!(
+        "pymavlink: arm after {} attempt(s), hold: max |roll| {:.1}° over {} samples, last 2 s: max |roll| \
+         {:.2}°, min height {:.2} m",
+        r["arm_tries"],
+        number(&r, "/hold/max_abs_roll_deg"),
+        r["hold"]["samples"],
+        number(&r, "/last_2s/max_abs_roll_deg"),
+        number(&r, "/last_2s/min_height_m")
+    );
+    assert_clean(&r, &gcs);
+
+    // Identity: the firmware is a quadrotor autopilot on component 1, the simulator a component 51 that no
+    // ground station mistakes for an autopilot.
+    assert_eq!(number(&r, "/heartbeats/1/type"), 2.0, "MAV_TYPE_QUADROTOR");
+    assert_ne!(number(&r, "/heartbeats/1/autopilot"), 8.0, "a real autopilot");
+    assert_eq!(
+        number(&r, "/heartbeats/51/autopilot"),
+        8.0,
+        "MAV_AUTOPILOT_INVALID"
+    );
+    for component in ["1", "51"] {
+        assert_eq!(
+            number(&r, &format!("/heartbeats/{component}/mavlink_version")),
+            3.0
+        );
+    }
+
+    // Over at least FLIGHT_S simulated seconds of flight: heartbeats at 1 Hz from both, the firmware's
+    // attitude and position, the simulator's truth.
+    let observed_s = number(&r, "/observed_sim_s");
+    assert!(number(&r, "/flight_sim_s") >= FLIGHT_S, "{r:#}");
+    let per_s = |key: &str| count(&r, key) as f64 / observed_s;
+    for key in ["HEARTBEAT/1", "HEARTBEAT/51"] {
+        assert!(
+            count(&r, key) as f64 >= FLIGHT_S,
+            "{key}: {} in {observed_s:.1} s",
+            count(&r, key)
+        );
+    }
+    for key in [
+        "ATTITUDE/1",
+        "LOCAL_POSITION_NED/1",
+        "HIL_STATE_QUATERNION/51",
+        "DEBUG_VECT/51",
+    ] {
+        assert!(
+            per_s(key) >= 10.0,
+            "{key}: {} in {observed_s:.1} s",
+            count(&r, key)
+        );
+    }
+
+    // Commands from pymavlink take effect: armed (and the heartbeat says so), took off, and the simulator
+    // held the vehicle rolled, which it recovered from.
+    assert_eq!(number(&r, "/arm_result"), 0.0, "arm ACCEPTED");
+    assert_eq!(r["armed_heartbeat"], Value::Bool(true));
+    assert_eq!(number(&r, "/takeoff_result"), 0.0, "take-off ACCEPTED");
+    assert!(
+        -number(&r, "/hover_before_hold/pos_ned_m/2") > 1.0,
+        "climbed: {r:#}"
+    );
+    assert_eq!(number(&r, "/hold_result"), 0.0, "HOLD_ATTITUDE ACCEPTED");
+    assert!(number(&r, "/hold/samples") > 0.0, "{r:#}");
+    let held = number(&r, "/hold/max_abs_roll_deg");
+    assert!(
+        held > 0.5 * HOLD_ROLL_DEG && held < 1.5 * HOLD_ROLL_DEG,
+        "held at {held:.1}° for a {HOLD_ROLL_DEG}° hold"
+    );
+    assert!(number(&r, "/last_2s/samples") > 0.0, "{r:#}");
+    assert!(
+        number(&r, "/last_2s/max_abs_roll_deg") < 0.5 * HOLD_ROLL_DEG,
+        "recovered: {r:#}"
+    );
+    assert!(
+        number(&r, "/last_2s/min_height_m") > 1.0,
+        "still flying: {r:#}"
+    );
+
+    // The server saw the same clean traffic.
+    assert_eq!(summary.fault("CRC errors"), 0);
+    assert!(summary.link("gcs0").frames_in > 0);
+}
+
+#[test]
+fn mavproxy_relays_the_ground_station_stream() {
+    let _flight = one_flight_at_a_time();
+    let dir = tempfile::tempdir().expect("temp dir");
+    let gcs_port = free_udp_port();
+    let listener_port = free_udp_port();
+    let mut bench = Loopback::start(dir.path(), gcs_port, "2", &[]);
+
+    let mut mavproxy = Command::new(venv_program("mavproxy.py"));
+    mavproxy
+        .args([
+            &format!("--master=udpin:127.0.0.1:{gcs_port}"),
+            &format!("--out=udpout:127.0.0.1:{listener_port}"),
+            "--daemon",
+            "--non-interactive",
+            "--no-state",
+            &format!("--default-modules={MAVPROXY_MODULES}"),
+        ])
+        .current_dir(dir.path())
+        .env("HOME", dir.path());
+    let mut mavproxy = Process::spawn("mavproxy", mavproxy, dir.path());
+
+    // The listener sits behind MAVProxy and also sends one sim-control command back through it.
+    let listener = run_python(
+        "gcs.py",
+        &strings(&[
+            "listen",
+            "--port",
+            &listener_port.to_string(),
+            "--sim-s",
+            "5",
+            "--wind",
+            "--give-up-s",
+            "60",
+        ]),
+        dir.path(),
+        Duration::from_secs(90),
+    );
+    assert!(
+        mavproxy.is_running(),
+        "MAVProxy exited early\n{}",
+        mavproxy.logs()
+    );
+    drop(mavproxy);
+    let summary = bench.stop();
+    let r = result(&listener);
+    print_counts("pymavlink behind MAVProxy", &r);
+    assert_clean(&r, &listener);
+
+    for key in [
+        "HEARTBEAT/1",
+        "HEARTBEAT/51",
+        "ATTITUDE/1",
+        "HIL_STATE_QUATERNION/51",
+    ] {
+        assert!(count(&r, key) > 0, "{key} not relayed: {r:#}");
+    }
+    assert_eq!(number(&r, "/heartbeats/1/type"), 2.0, "MAV_TYPE_QUADROTOR");
+    assert_eq!(
+        number(&r, "/wind_result"),
+        0.0,
+        "WIND through MAVProxy ACCEPTED"
+    );
+    assert!(number(&r, "/observed_sim_s") >= 5.0);
+    assert_eq!(summary.fault("CRC errors"), 0);
+}
+
+/// The topics every recording has, whatever happened in the run (one firmware and one GCS link here).
+const STATIC_TOPICS: [&str; 16] = [
+    "/truth",
+    "/truth/state",
+    "/target",
+    "/sensors/imu",
+    "/sensors/mag",
+    "/sensors/baro",
+    "/sensors/range",
+    "/sensors/camera",
+    "/sensors/gps",
+    "/motors",
+    "/events",
+    "/sim_control",
+    "/link/firmware/rx",
+    "/link/firmware/tx",
+    "/link/gcs0/rx",
+    "/link/gcs0/tx",
+];
+
+#[test]
+fn python_mcap_reads_the_recording_with_the_servers_counts() {
+    let _flight = one_flight_at_a_time();
+    let dir = tempfile::tempdir().expect("temp dir");
+    let record = dir.path().join("run.mcap");
+    let gcs_port = free_udp_port();
+    let mut bench = Loopback::start(
+        dir.path(),
+        gcs_port,
+        "4",
+        &strings(&["--record", &record.display().to_string()]),
+    );
+    // A ground station that speaks (heartbeats, one sim-control command) so every kind of channel fills.
+    let gcs = run_python(
+        "gcs.py",
+        &strings(&[
+            "listen",
+            "--port",
+            &gcs_port.to_string(),
+            "--sim-s",
+            "5",
+            "--wind",
+            "--give-up-s",
+            "60",
+        ]),
+        dir.path(),
+        Duration::from_secs(90),
+    );
+    let summary = bench.stop();
+    let (messages, channels) = summary
+        .recorded
+        .unwrap_or_else(|| panic!("no recording in the summary: {summary:?}"));
+    assert_eq!(number(&result(&gcs), "/wind_result"), 0.0);
+
+    let reader = run_python(
+        "mcap_check.py",
+        &[record.display().to_string()],
+        dir.path(),
+        Duration::from_secs(60),
+    );
+    let r = result(&reader);
+    let counts = r["counts"].as_object().expect("counts");
+    let topics: Vec<&str> = r["channels"]
+        .as_array()
+        .expect("channels")
+        .iter()
+        .map(|c| c["topic"].as_str().expect("topic"))
+        .collect();
+    let n = |topic: &str| counts.get(topic).and_then(Value::as_u64).unwrap_or(0);
+    println!(
+        "mcap: {} messages read on {} channels (server: {messages} messages on {channels} channels), \
+         problems {}",
+        r["messages"],
+        topics.len(),
+        r["problems"]
+    );
+    for topic in &topics {
+        println!("mcap:   {topic:<45} {:>7}", n(topic));
+    }
+
+    // Every message is well formed, numbered without a gap and in time order per channel.
+    assert_eq!(r["problems"], serde_json::json!({}), "{:#}", r["examples"]);
+    assert_eq!(r["profile"], "hil-bench");
+
+    // Every channel listed, the totals as the server's summary says.
+    assert_eq!(topics.len() as u64, channels, "channels: {topics:?}");
+    for topic in STATIC_TOPICS {
+        assert!(topics.contains(&topic), "{topic} missing: {topics:?}");
+    }
+    assert_eq!(number(&r, "/messages") as u64, messages);
+    assert_eq!(number(&r, "/statistics/message_count") as u64, messages);
+    assert_eq!(number(&r, "/statistics/channel_count") as u64, channels);
+    for (topic, stat) in r["statistics"]["channel_message_counts"]
+        .as_object()
+        .expect("statistics")
+    {
+        assert_eq!(
+            stat.as_u64(),
+            Some(n(topic)),
+            "{topic}: statistics vs messages read"
+        );
+    }
+
+    // Per channel: raw frames as the server counted them per link, one truth, target and IMU sample per
+    // simulated cycle, and the decoded topics adding up to no more than the raw frames of their link.
+    for link in ["firmware", "gcs0"] {
+        let counts = summary.link(link);
+        assert_eq!(n(&format!("/link/{link}/rx")), counts.frames_in, "{link} rx");
+        assert_eq!(n(&format!("/link/{link}/tx")), counts.frames_out, "{link} tx");
+        for direction in ["rx", "tx"] {
+            let prefix = format!("/mavlink/{link}/{direction}/");
+            let decoded: u64 = topics
+                .iter()
+                .filter(|t| t.starts_with(&prefix))
+                .map(|t| n(t))
+                .sum();
+            let raw = n(&format!("/link/{link}/{direction}"));
+            assert!(
+                decoded > 0 && decoded <= raw,
+                "{prefix}*: {decoded} decoded of {raw} frames"
+            );
+        }
+    }
+    for topic in ["/truth", "/truth/state", "/target", "/sensors/imu"] {
+        assert_eq!(n(topic), summary.cycles, "{topic} vs cycles");
+    }
+    assert!(n("/sim_control") >= 1, "the WIND command");
+    assert!(n("/mavlink/gcs0/rx/COMMAND_LONG") >= n("/sim_control"));
+    assert!(n("/events") >= 1);
+    assert!(n("/motors") > 0);
+}
