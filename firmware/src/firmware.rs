@@ -183,7 +183,6 @@ pub struct Firmware {
     home: Home,
     /// The latest attitude setpoint the cascade flew (None while not flying).
     attitude_setpoint: Option<AttitudeSetpoint>,
-    motors: MotorCommands,
     clock: Clock,
     arrivals: Arrivals,
     streams: Streams,
@@ -227,7 +226,6 @@ impl Firmware {
                 lat_lon_deg: None,
             },
             attitude_setpoint: None,
-            motors: [0.0; ROTOR_COUNT],
             clock: Clock::default(),
             arrivals: Arrivals::default(),
             streams: Streams::default(),
@@ -264,11 +262,6 @@ impl Firmware {
     /// The position setpoint in force (estimator frame: horizontally relative to the mark).
     pub fn setpoint(&self) -> &PositionSetpoint {
         &self.setpoint
-    }
-
-    /// The motor commands of the latest cycle, output order.
-    pub fn motors(&self) -> &MotorCommands {
-        &self.motors
     }
 
     /// Takes one received message (`header` is its sender, `origin` the link it came on, `wall_s` a monotonic
@@ -414,9 +407,8 @@ impl Firmware {
             .filter(|&g| g > 0.0 && g <= MAX_DT_S)
             .unwrap_or(DEFAULT_DT_S);
         let nav = self.estimator.nav_state();
-        self.motors = self.cycle(&nav, dt_s);
-        let controls =
-            mapping::hil_actuator_controls(data.time_usec, &self.motors, self.armed, true);
+        let motors = self.cycle(&nav, dt_s);
+        let controls = mapping::hil_actuator_controls(data.time_usec, &motors, self.armed, true);
         self.send(Route::Sim, controls);
         self.stream_telemetry(wall_s);
     }

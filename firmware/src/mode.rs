@@ -101,11 +101,6 @@ impl FlightMode {
         matches!(self, FlightMode::Position | FlightMode::Track)
     }
 
-    /// Whether PX4 counts the mode as an AUTO mode (sets MAV_MODE_FLAG_AUTO_ENABLED).
-    pub fn is_auto(self) -> bool {
-        self.px4_main_sub().0 == MAIN_AUTO
-    }
-
     /// Short name for STATUSTEXT and logs.
     pub fn name(self) -> &'static str {
         match self {

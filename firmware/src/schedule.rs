@@ -23,11 +23,6 @@ impl Rate {
         }
     }
 
-    /// The interval in force, µs; `None` while stopped.
-    pub fn interval_us(&self) -> Option<u64> {
-        self.interval_us
-    }
-
     /// Applies a MAV_CMD_SET_MESSAGE_INTERVAL request: `interval_us` > 0 sets it, 0 restores the default,
     /// −1 stops the stream. Returns `false` for values MAVLink does not define (below −1).
     pub fn set_interval(&mut self, interval_us: f32) -> bool {
@@ -89,10 +84,9 @@ mod tests {
         assert!(rate.set_interval(-1.0));
         assert_eq!(count_due(&mut rate, 4_000, 1_000), 0);
         assert!(rate.set_interval(100_000.0));
-        assert_eq!(rate.interval_us(), Some(100_000));
         assert_eq!(count_due(&mut rate, 4_000, 250), 10);
         assert!(rate.set_interval(0.0));
-        assert_eq!(rate.interval_us(), Some(1_000_000));
+        assert_eq!(count_due(&mut rate, 4_000, 1_000), 4, "back to 1 Hz");
         assert!(!rate.set_interval(-5.0));
         assert!(!rate.set_interval(f32::NAN));
     }

@@ -337,7 +337,7 @@ impl Telemetry {
     /// A STATUSTEXT (chunks with the same non-zero `id` are joined; a chunk shorter than 50 bytes ends it).
     fn status_chunk(&mut self, prefix: &str, component: u8, m: &STATUSTEXT_DATA) {
         let piece = text(&m.text);
-        let last = m.text.iter().any(|&b| b == 0);
+        let last = m.text.contains(&0);
         if m.id == 0 {
             self.status(format!("{prefix}{piece}"));
             return;

@@ -76,9 +76,8 @@ pub fn python_script(name: &str) -> PathBuf {
 
 /// Whether `program` is found on `PATH`.
 pub fn on_path(program: &str) -> bool {
-    std::env::var_os("PATH").is_some_and(|paths| {
-        std::env::split_paths(&paths).any(|dir| dir.join(program).is_file())
-    })
+    std::env::var_os("PATH")
+        .is_some_and(|paths| std::env::split_paths(&paths).any(|dir| dir.join(program).is_file()))
 }
 
 /// Holds the other flights of this test binary off while the guard lives: a test that flies the bench (server,
@@ -87,7 +86,9 @@ pub fn on_path(program: &str) -> bool {
 pub fn one_flight_at_a_time() -> MutexGuard<'static, ()> {
     static FLIGHT: Mutex<()> = Mutex::new(());
     // A test that panicked while flying has ended its processes (they are dropped); the next one may fly.
-    FLIGHT.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    FLIGHT
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
 /// A UDP port on 127.0.0.1 that was free a moment ago.
@@ -208,7 +209,11 @@ impl Drop for Process {
 fn unique_suffix() -> String {
     use std::sync::atomic::{AtomicU32, Ordering};
     static NEXT: AtomicU32 = AtomicU32::new(0);
-    format!("{}-{}", std::process::id(), NEXT.fetch_add(1, Ordering::Relaxed))
+    format!(
+        "{}-{}",
+        std::process::id(),
+        NEXT.fetch_add(1, Ordering::Relaxed)
+    )
 }
 
 /// One link's line of the server's exit summary.
@@ -276,7 +281,15 @@ impl ServerSummary {
                         summary.faults.push((name.to_string(), number(count)?));
                     }
                 }
-                ["recorded", messages, "messages", "on", channels, "channels", ..] => {
+                [
+                    "recorded",
+                    messages,
+                    "messages",
+                    "on",
+                    channels,
+                    "channels",
+                    ..,
+                ] => {
                     summary.recorded = Some((number(messages)?, number(channels)?));
                 }
                 _ => {}
@@ -299,10 +312,11 @@ impl ServerSummary {
             .iter()
             .find(|(n, _)| n == name)
             .map(|(_, count)| *count)
-            .unwrap_or_else(|| panic!("no fault counter `{name}` in the server's summary: {self:?}"))
+            .unwrap_or_else(|| {
+                panic!("no fault counter `{name}` in the server's summary: {self:?}")
+            })
     }
 }
-
 
 /// Runs `tests/python/SCRIPT` with the pinned venv's Python and `args` to its end, giving up (panicking with
 /// its output) after the wall-clock `limit`; returns the finished process for its output.
@@ -312,7 +326,11 @@ pub fn run_python(script: &str, args: &[String], log_dir: &Path, limit: Duration
     let label = script.trim_end_matches(".py");
     let mut process = Process::spawn(label, command, log_dir);
     match process.wait_timeout(limit) {
-        Some(status) => assert!(status.success(), "{script} failed: {status}\n{}", process.logs()),
+        Some(status) => assert!(
+            status.success(),
+            "{script} failed: {status}\n{}",
+            process.logs()
+        ),
         None => panic!("{script} still running after {limit:?}\n{}", process.logs()),
     }
     process
@@ -320,17 +338,27 @@ pub fn run_python(script: &str, args: &[String], log_dir: &Path, limit: Duration
 
 /// The JSON text of the last `RESULT {…}` line a tests/python script printed.
 pub fn result_line(stdout: &str) -> Option<&str> {
-    stdout.lines().rev().find_map(|line| line.strip_prefix("RESULT "))
+    stdout
+        .lines()
+        .rev()
+        .find_map(|line| line.strip_prefix("RESULT "))
 }
 
 /// Stops `hil-server` with SIGINT (it finishes its recording and prints its summary), waits up to `limit`
 /// for it to exit successfully, and returns the parsed summary.
 pub fn stop_server(server: &mut Process, limit: Duration) -> ServerSummary {
     server.signal("INT");
-    let status = server
-        .wait_timeout(limit)
-        .unwrap_or_else(|| panic!("hil-server still running {limit:?} after SIGINT\n{}", server.logs()));
-    assert!(status.success(), "hil-server exited with {status}\n{}", server.logs());
+    let status = server.wait_timeout(limit).unwrap_or_else(|| {
+        panic!(
+            "hil-server still running {limit:?} after SIGINT\n{}",
+            server.logs()
+        )
+    });
+    assert!(
+        status.success(),
+        "hil-server exited with {status}\n{}",
+        server.logs()
+    );
     ServerSummary::parse(&server.stdout())
         .unwrap_or_else(|| panic!("no exit summary from hil-server\n{}", server.logs()))
 }

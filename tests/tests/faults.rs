@@ -733,24 +733,32 @@ fn out_of_range(value: f32) -> bool {
     !(0.0..=1.0).contains(&value)
 }
 
-/// A scripted "firmware": answers every HIL_SENSOR with the next bad pattern until `answers` are sent.
-/// Returns the answers sent and the bad values in them.
-async fn scripted_firmware(server_port: u16, answers: u64) -> (u64, u64) {
+/// A scripted "firmware": answers every HIL_SENSOR with the next bad pattern until `answers` are sent,
+/// then waits for the HIL_SENSOR after its last answer (the proof that answer arrived: dropping a link
+/// discards what it has queued). Returns the answers sent and the bad values in them.
+async fn scripted_firmware(server_port: u16, answers: u64) -> Result<(u64, u64), String> {
     let address: Address = format!("udpout:127.0.0.1:{server_port}").parse().expect("address");
     let mut link = Link::open(&address, &LinkOptions::default())
         .await
         .expect("scripted firmware link");
     let sender = link.sender();
     let mut encoder = FrameEncoder::new(1, 1);
-    // Speak first, so the server knows the peer.
     let hello = encoder.encode(&mapping::heartbeat(HeartbeatKind::Quadrotor { armed: true }));
-    sender.send(&hello).expect("send");
+    let deadline = tokio::time::Instant::now() + FLIGHT_LIMIT;
     let (mut sent, mut bad) = (0, 0);
-    while sent < answers {
-        let event = tokio::time::timeout(STARTUP_LIMIT, link.recv())
-            .await
-            .expect("HIL_SENSOR from the server")
-            .expect("link open");
+    let mut last_answered = None;
+    loop {
+        if tokio::time::Instant::now() > deadline {
+            return Err(format!("no HIL_SENSOR after {sent} answers"));
+        }
+        // Speak until the server answers, so it knows the peer (it may not be listening yet).
+        if sent == 0 {
+            sender.send(&hello).map_err(|e| e.to_string())?;
+        }
+        let Ok(event) = tokio::time::timeout(Duration::from_millis(250), link.recv()).await else {
+            continue;
+        };
+        let event = event.ok_or("link closed")?;
         let LinkEvent::Frame(Frame {
             message: Some(MavMessage::HIL_SENSOR(sensor)),
             ..
@@ -758,6 +766,12 @@ async fn scripted_firmware(server_port: u16, answers: u64) -> (u64, u64) {
         else {
             continue;
         };
+        if sent == answers {
+            if last_answered.is_some_and(|t| sensor.time_usec > t) {
+                return Ok((sent, bad));
+            }
+            continue;
+        }
         let pattern = BAD_PATTERNS[sent as usize % BAD_PATTERNS.len()];
         let mut controls = [0.0; 16];
         controls[..4].copy_from_slice(&pattern);
@@ -769,10 +783,12 @@ async fn scripted_firmware(server_port: u16, answers: u64) -> (u64, u64) {
                 | MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
             flags: HilActuatorControlsFlags::HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP,
         });
-        sender.send(&encoder.encode(&answer)).expect("send");
+        sender
+            .send(&encoder.encode(&answer))
+            .map_err(|e| e.to_string())?;
         sent += 1;
+        last_answered = Some(sensor.time_usec);
     }
-    (sent, bad)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -787,14 +803,24 @@ async fn non_finite_and_out_of_range_actuators_are_clamped_and_counted() {
         .pump_until(FLIGHT_LIMIT, |_| firmware.is_finished())
         .await;
     assert!(done, "scripted firmware did not finish\n{}", bench.server.logs());
-    let (sent, bad) = firmware.await.expect("scripted firmware");
+    let (sent, bad) = firmware
+        .await
+        .expect("scripted firmware")
+        .unwrap_or_else(|e| panic!("{e}\n{}", bench.server.logs()));
     // The statistics of the last second, then stop.
     bench.gcs.pump_for(Duration::from_millis(1500)).await;
     let summary = bench.stop();
     let (fw_in, _) = summary.link("firmware");
-    // Loopback lost nothing (else the exact count below would not apply): every answer and the heartbeat.
-    assert_eq!(fw_in, sent + 1, "{summary:?}");
+    // Loopback loses nothing: every bad value sent was counted, and each answer's count is in /motors.
+    let recording = read_recording(&bench.record);
     assert_eq!(summary.clamped, bad, "{summary:?}");
+    let recorded: u64 = recording
+        .motors
+        .iter()
+        .map(|json| number_after(json, "\"clamped\":").expect("clamped") as u64)
+        .sum();
+    assert_eq!(recording.motors.len() as u64, sent);
+    assert_eq!(recorded, bad);
     let t = bench.gcs.telemetry();
     assert!(t.named.get("clamped").is_some_and(|v| v.0 > 0.0), "{:?}", t.named);
     assert!(t.truth_messages_checked > 0);
@@ -803,11 +829,12 @@ async fn non_finite_and_out_of_range_actuators_are_clamped_and_counted() {
     assert_eq!(t.servo_out_of_range, 0);
     println!(
         "  counts: {sent} answers with {bad} bad motor values injected, server clamped {}; {} truth messages \
-         checked finite, {} SERVO_OUTPUT_RAW in 1000..2000 µs; frames lost {}",
+         checked finite, {} SERVO_OUTPUT_RAW in 1000..2000 µs; server got {fw_in} firmware frames \
+         (answers and heartbeats), {} answers recorded in /motors",
         summary.clamped,
         t.truth_messages_checked,
         t.servo_messages,
-        sent + 1 - fw_in
+        recording.motors.len()
     );
 }
 

@@ -18,6 +18,8 @@ use serde_json::Value;
 
 /// Simulated seconds of flight the pymavlink test watches after the take-off.
 const FLIGHT_S: f64 = 20.0;
+/// Simulated seconds per wall second of the pymavlink and MAVProxy flights.
+const SPEED: f64 = 2.0;
 /// Roll the simulator holds the vehicle at during the perturbation, degrees.
 const HOLD_ROLL_DEG: f64 = 10.0;
 /// Wall-clock limit for the server to finish after SIGINT.
@@ -78,7 +80,10 @@ impl Loopback {
     /// Stops the server with SIGINT and returns its exit summary.
     fn stop(&mut self) -> ServerSummary {
         let summary = stop_server(&mut self.server, SERVER_STOP_LIMIT);
-        println!("hil-server exit summary:\n{}", self.server.stdout().trim_end());
+        println!(
+            "hil-server exit summary:\n{}",
+            self.server.stdout().trim_end()
+        );
         summary
     }
 }
@@ -122,7 +127,11 @@ fn assert_clean(value: &Value, process: &Process) {
         0.0,
         "pymavlink receive errors (bad CRC, prefix or length): {value:#}"
     );
-    assert_eq!(number(value, "/bad_data"), 0.0, "BAD_DATA frames: {value:#}");
+    assert_eq!(
+        number(value, "/bad_data"),
+        0.0,
+        "BAD_DATA frames: {value:#}"
+    );
 }
 
 fn print_counts(tool: &str, value: &Value) {
@@ -144,7 +153,7 @@ fn pymavlink_watches_and_commands_a_loopback_flight() {
     let _flight = one_flight_at_a_time();
     let dir = tempfile::tempdir().expect("temp dir");
     let gcs_port = free_udp_port();
-    let mut bench = Loopback::start(dir.path(), gcs_port, "2", &[]);
+    let mut bench = Loopback::start(dir.path(), gcs_port, &SPEED.to_string(), &[]);
     let gcs = run_python(
         "gcs.py",
         &strings(&[
@@ -180,7 +189,11 @@ fn pymavlink_watches_and_commands_a_loopback_flight() {
     // Identity: the firmware is a quadrotor autopilot on component 1, the simulator a component 51 that no
     // ground station mistakes for an autopilot.
     assert_eq!(number(&r, "/heartbeats/1/type"), 2.0, "MAV_TYPE_QUADROTOR");
-    assert_ne!(number(&r, "/heartbeats/1/autopilot"), 8.0, "a real autopilot");
+    assert_ne!(
+        number(&r, "/heartbeats/1/autopilot"),
+        8.0,
+        "a real autopilot"
+    );
     assert_eq!(
         number(&r, "/heartbeats/51/autopilot"),
         8.0,
@@ -198,9 +211,15 @@ fn pymavlink_watches_and_commands_a_loopback_flight() {
     let observed_s = number(&r, "/observed_sim_s");
     assert!(number(&r, "/flight_sim_s") >= FLIGHT_S, "{r:#}");
     let per_s = |key: &str| count(&r, key) as f64 / observed_s;
-    for key in ["HEARTBEAT/1", "HEARTBEAT/51"] {
+    // The firmware's heartbeat is on the simulated clock, the simulator's on the wall clock (1 Hz each); the
+    // run cannot be faster than --speed, so it lasts at least FLIGHT_S / SPEED wall seconds.
+    let heartbeats = [
+        ("HEARTBEAT/1", FLIGHT_S),
+        ("HEARTBEAT/51", FLIGHT_S / SPEED),
+    ];
+    for (key, at_least) in heartbeats {
         assert!(
-            count(&r, key) as f64 >= FLIGHT_S,
+            count(&r, key) as f64 >= at_least,
             "{key}: {} in {observed_s:.1} s",
             count(&r, key)
         );
@@ -255,7 +274,7 @@ fn mavproxy_relays_the_ground_station_stream() {
     let dir = tempfile::tempdir().expect("temp dir");
     let gcs_port = free_udp_port();
     let listener_port = free_udp_port();
-    let mut bench = Loopback::start(dir.path(), gcs_port, "2", &[]);
+    let mut bench = Loopback::start(dir.path(), gcs_port, &SPEED.to_string(), &[]);
 
     let mut mavproxy = Command::new(venv_program("mavproxy.py"));
     mavproxy
@@ -423,8 +442,16 @@ fn python_mcap_reads_the_recording_with_the_servers_counts() {
     // simulated cycle, and the decoded topics adding up to no more than the raw frames of their link.
     for link in ["firmware", "gcs0"] {
         let counts = summary.link(link);
-        assert_eq!(n(&format!("/link/{link}/rx")), counts.frames_in, "{link} rx");
-        assert_eq!(n(&format!("/link/{link}/tx")), counts.frames_out, "{link} tx");
+        assert_eq!(
+            n(&format!("/link/{link}/rx")),
+            counts.frames_in,
+            "{link} rx"
+        );
+        assert_eq!(
+            n(&format!("/link/{link}/tx")),
+            counts.frames_out,
+            "{link} tx"
+        );
         for direction in ["rx", "tx"] {
             let prefix = format!("/mavlink/{link}/{direction}/");
             let decoded: u64 = topics
@@ -445,5 +472,11 @@ fn python_mcap_reads_the_recording_with_the_servers_counts() {
     assert!(n("/sim_control") >= 1, "the WIND command");
     assert!(n("/mavlink/gcs0/rx/COMMAND_LONG") >= n("/sim_control"));
     assert!(n("/events") >= 1);
+    // One /motors record per HIL_ACTUATOR_CONTROLS received, at least one HIL_SENSOR per cycle (resends add).
     assert!(n("/motors") > 0);
+    assert_eq!(
+        n("/motors"),
+        n("/mavlink/firmware/rx/HIL_ACTUATOR_CONTROLS")
+    );
+    assert!(n("/mavlink/firmware/tx/HIL_SENSOR") >= summary.cycles);
 }

@@ -120,16 +120,10 @@ fn realtime_hil_over_a_pty_pair_hovers_within_the_papers_bounds() {
         Duration::from_secs(150),
     );
     let summary = stop_server(&mut server, Duration::from_secs(20));
-    println!(
-        "hil-server exit summary:\n{}",
-        server.stdout().trim_end()
-    );
-    if let Some(budget) = server
-        .stderr()
-        .lines()
-        .find(|l| l.contains("serial link budget"))
-    {
-        println!("{budget}");
+    println!("hil-server exit summary:\n{}", server.stdout().trim_end());
+    let stderr = server.stderr();
+    if let Some((_, budget)) = stderr.split_once("serial link budget") {
+        println!("serial link budget{}", budget.lines().next().unwrap_or(""));
     }
 
     let stdout = gcs.stdout();
@@ -172,13 +166,22 @@ fn realtime_hil_over_a_pty_pair_hovers_within_the_papers_bounds() {
         0.0,
         "position mode"
     );
-    assert!(number(h, "/max_altitude_error_m") < MAX_ALTITUDE_ERROR_M, "{h:#}");
+    assert!(
+        number(h, "/max_altitude_error_m") < MAX_ALTITUDE_ERROR_M,
+        "{h:#}"
+    );
     assert!(
         number(h, "/max_horizontal_error_m") < MAX_HORIZONTAL_ERROR_M,
         "{h:#}"
     );
-    assert!(number(h, "/max_roll_error_deg") < MAX_TILT_ERROR_DEG, "{h:#}");
-    assert!(number(h, "/max_pitch_error_deg") < MAX_TILT_ERROR_DEG, "{h:#}");
+    assert!(
+        number(h, "/max_roll_error_deg") < MAX_TILT_ERROR_DEG,
+        "{h:#}"
+    );
+    assert!(
+        number(h, "/max_pitch_error_deg") < MAX_TILT_ERROR_DEG,
+        "{h:#}"
+    );
     assert!(number(h, "/max_yaw_error_deg") < MAX_YAW_ERROR_DEG, "{h:#}");
 
     // The serial line itself: nothing broken arrived at either end of the UDP side, nor at the server's
