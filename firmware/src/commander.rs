@@ -43,7 +43,7 @@ impl Default for CommanderConfig {
             touchdown_speed_m_s: 0.15,
             touchdown_time_s: 1.0,
             liftoff_margin_m: 0.2,
-            sensor_timeout_wall_s: 0.5,
+            sensor_timeout_wall_s: 2.0,
             aiding_timeout_s: 0.5,
         }
     }

@@ -63,7 +63,7 @@
 //! cosine.
 //!
 //! ## Failsafes
-//! Armed without HIL_SENSOR for 0.5 s of wall clock (`--sensor-timeout-s`; in lockstep the simulated clock
+//! Armed without HIL_SENSOR for 2 s of wall clock (`--sensor-timeout-s`; in lockstep the simulated clock
 //! stops too, so the wall clock is watched) → land; no DISTANCE_SENSOR, or no camera fix in position or
 //! track mode, for 0.5 s of simulated time while flying → land; each with a STATUSTEXT, then disarm on
 //! touchdown (on the floor: disarm at once). A non-finite estimate disarms at once with a STATUSTEXT. Mode

@@ -49,6 +49,10 @@ struct Cli {
     /// Failsafe: land when armed without HIL_SENSOR for this long (wall clock), s.
     #[arg(long, value_name = "S", default_value_t = CommanderConfig::default().sensor_timeout_wall_s)]
     sensor_timeout_s: f64,
+    /// Serial links: limit throughput to baud/10 bytes per second as the real line does (a pty pair
+    /// ignores the baud rate).
+    #[arg(long)]
+    bandwidth_model: bool,
 }
 
 fn load_gains(path: &Path) -> anyhow::Result<Gains> {
@@ -80,7 +84,10 @@ async fn main() -> anyhow::Result<()> {
     config.commander.sensor_timeout_wall_s = cli.sensor_timeout_s;
     let firmware = Firmware::new(&airframe, &gains, &config);
 
-    let options = LinkOptions::default();
+    let options = LinkOptions {
+        bandwidth_model: cli.bandwidth_model,
+        ..LinkOptions::default()
+    };
     let sim = Link::open(&cli.sim, &options)
         .await
         .with_context(|| format!("opening the simulator link {}", cli.sim))?;

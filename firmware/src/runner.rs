@@ -87,9 +87,11 @@ pub async fn run(
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     tokio::pin!(shutdown);
     loop {
+        // Biased: sensors already waiting in the socket are handled before the wall-clock tick, so a
+        // descheduled firmware does not mistake its own stall for a silent simulator.
         tokio::select! {
+            biased;
             () = &mut shutdown => return Ok(()),
-            _ = tick.tick() => dispatch(firmware.idle(wall_s()), &mut sim_out, &mut gcs_out),
             event = sim.recv() => match event {
                 Some(LinkEvent::Frame(frame)) => {
                     if let Some(message) = &frame.message {
@@ -103,6 +105,7 @@ pub async fn run(
                     return Err(RunError::SimulatorClosed { address: sim.address().to_string() });
                 }
             },
+            _ = tick.tick() => dispatch(firmware.idle(wall_s()), &mut sim_out, &mut gcs_out),
             event = recv_optional(&mut gcs) => match event {
                 Some(LinkEvent::Frame(frame)) => {
                     if let Some(message) = &frame.message {

@@ -201,6 +201,12 @@ pub struct Options {
     #[serde(default)]
     pub bind_any: bool,
 
+    /// Serial links: limit throughput to baud/10 bytes per second as the real line does (a pty pair
+    /// ignores the baud rate)
+    #[arg(long)]
+    #[serde(default)]
+    pub bandwidth_model: bool,
+
     /// On a serial firmware link, warn instead of refusing when the configured rates need more than
     /// 80 % of the line
     #[arg(long)]
@@ -271,6 +277,7 @@ macro_rules! first_given {
             gcs: if $flags.gcs.is_empty() { $file.gcs } else { $flags.gcs },
             bind_any: $flags.bind_any || $file.bind_any,
             allow_overbudget: $flags.allow_overbudget || $file.allow_overbudget,
+            bandwidth_model: $flags.bandwidth_model || $file.bandwidth_model,
             target_running: $flags.target_running || $file.target_running,
             no_noise: $flags.no_noise || $file.no_noise,
             // A path kind given as a flag replaces the file's full path.
@@ -475,6 +482,8 @@ pub struct Settings {
     pub bind_any: bool,
     /// Over-budget serial rates only warn.
     pub allow_overbudget: bool,
+    /// Serial links are limited to baud/10 bytes per second.
+    pub bandwidth_model: bool,
 }
 
 /// Why the settings are unusable. Every message names the file or the key.
@@ -664,6 +673,7 @@ impl Settings {
             },
             bind_any: options.bind_any,
             allow_overbudget: options.allow_overbudget,
+            bandwidth_model: options.bandwidth_model,
         })
         .and_then(Settings::check_listeners)
     }

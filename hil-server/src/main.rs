@@ -54,7 +54,7 @@ async fn serve(cli: Cli) -> Result<Summary> {
         }
     }
     let options = LinkOptions {
-        bandwidth_model: false,
+        bandwidth_model: settings.bandwidth_model,
         allow_non_loopback: settings.bind_any,
     };
     let firmware = Link::open(&settings.firmware, &options)

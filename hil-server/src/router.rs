@@ -1,6 +1,7 @@
 //! Where each received frame goes.
 //!
-//! - From the firmware: HIL_ACTUATOR_CONTROLS drives the simulation; a SET_MESSAGE_INTERVAL for
+//! - From the firmware: HIL_ACTUATOR_CONTROLS drives the simulation and also goes to every GCS link (so
+//!   the firmware's sequence numbers arrive without gaps, as on a board's USB link); a SET_MESSAGE_INTERVAL for
 //!   HIL_STATE_QUATERNION (PX4 sends it broadcast) is the simulator's; any other COMMAND_LONG addressed to
 //!   component 51 is a sim-control attempt from the wrong side (refused); other HIL traffic stays on the
 //!   firmware link; everything else (telemetry, unknown message ids too) goes to every GCS link.

@@ -818,7 +818,12 @@ impl Server {
             }
         }
         match router::from_firmware(frame) {
-            FromFirmware::Actuators(data) => self.on_actuators(now, &data),
+            FromFirmware::Actuators(data) => {
+                self.on_actuators(now, &data);
+                // Ground stations see it as they would on a board's USB link, and the firmware's
+                // sequence numbers reach them without the gaps a filtered stream would show.
+                self.forward_to_gcs(frame);
+            }
             FromFirmware::StateInterval(command) => {
                 let outcome = match control::state_interval(&command) {
                     Ok(interval) => {
