@@ -22,7 +22,14 @@ fn hil_sensor_encode(bencher: divan::Bencher) {
     let mut encoder = FrameEncoder::new(SIM_SYSTEM_ID, SIM_COMPONENT_ID);
     let (imu, mag, baro) = (frames::imu(1.0), frames::mag(1.0), frames::baro(1.0));
     bencher.bench_local(|| {
-        let message = mapping::hil_sensor(black_box(1_000_000), &imu, Some(&mag), Some(&baro), 0, false);
+        let message = mapping::hil_sensor(
+            black_box(1_000_000),
+            &imu,
+            Some(&mag),
+            Some(&baro),
+            0,
+            false,
+        );
         encoder.encode(&message)
     });
 }
@@ -46,19 +53,8 @@ fn hil_sensor_decode(bencher: divan::Bencher) {
 /// Encode then decode one HIL_SENSOR (the pymavlink comparison: `hil_sensor_encode().pack()` + `parse_char`).
 #[divan::bench]
 fn hil_sensor_round_trip(bencher: divan::Bencher) {
-    let mut encoder = FrameEncoder::new(SIM_SYSTEM_ID, SIM_COMPONENT_ID);
-    let mut parser = FrameParser::new(Arc::new(LinkStats::new()));
-    let mut out = Vec::with_capacity(1);
-    let (imu, mag, baro) = (frames::imu(1.0), frames::mag(1.0), frames::baro(1.0));
-    bencher.bench_local(|| {
-        let message = mapping::hil_sensor(black_box(1_000_000), &imu, Some(&mag), Some(&baro), 0, false);
-        let frame = encoder.encode(&message);
-        parser.push(&frame.raw, &mut out);
-        match out.pop().and_then(|f| f.message) {
-            Some(MavMessage::HIL_SENSOR(data)) => mapping::read_hil_sensor(&data),
-            _ => unreachable!("a HIL_SENSOR frame"),
-        }
-    });
+    let mut codec = frames::RoundTrip::new();
+    bencher.bench_local(|| codec.run(black_box(1_000_000)));
 }
 
 /// HIL_ACTUATOR_CONTROLS decode as the server reads the answer.

@@ -5,9 +5,8 @@
 use std::hint::black_box;
 use std::path::Path;
 
-use nalgebra::{UnitQuaternion, Vector3};
-use vehicle_model::environment::{STANDARD_GRAVITY_M_S2, WindConfig};
-use vehicle_model::{Airframe, Environment, RigidBodyState, Vehicle};
+use benchmarks::frames;
+use vehicle_model::{Airframe, Environment, Vehicle};
 
 fn main() {
     divan::main();
@@ -18,31 +17,10 @@ fn airframe() -> Airframe {
     Airframe::load(&path).expect("fixtures/airframes/iris-x.toml loads")
 }
 
-/// A vehicle in forward flight at 10 m, tilted and turning, in a gusty wind: every term of the model active.
-fn flying() -> (Vehicle, [f64; 4]) {
-    let airframe = airframe();
-    let hover = airframe.hover_command(STANDARD_GRAVITY_M_S2);
-    let hover_speed = airframe.hover_speed_rad_s(STANDARD_GRAVITY_M_S2);
-    let mut vehicle = Vehicle::new(airframe, Environment::default(), 1);
-    vehicle.set_wind(WindConfig {
-        mean_ned_m_s: Vector3::new(2.0, -1.0, 0.0),
-        gust_sigma_m_s: 0.5,
-        ..WindConfig::CALM
-    });
-    vehicle.set_state(RigidBodyState {
-        pos_ned_m: Vector3::new(0.0, 0.0, -10.0),
-        vel_ned_m_s: Vector3::new(3.0, 0.5, -0.2),
-        att_frd_to_ned: UnitQuaternion::from_euler_angles(0.05, -0.1, 0.3),
-        rate_frd_rad_s: Vector3::new(0.1, -0.05, 0.2),
-        rotor_speed_rad_s: [hover_speed; 4],
-    });
-    (vehicle, [hover + 0.01, hover - 0.01, hover + 0.005, hover - 0.005])
-}
-
 /// One 1 ms RK4 step, flying.
 #[divan::bench]
 fn rk4_step_flying(bencher: divan::Bencher) {
-    let (mut vehicle, commands) = flying();
+    let (mut vehicle, commands) = frames::flying_vehicle(airframe());
     bencher.bench_local(|| vehicle.step(black_box(0.001), black_box(&commands)));
 }
 
@@ -57,6 +35,6 @@ fn rk4_step_on_ground(bencher: divan::Bencher) {
 /// One 4 ms IMU period at 250 Hz: four 1 ms RK4 substeps, flying.
 #[divan::bench]
 fn imu_period_250hz_flying(bencher: divan::Bencher) {
-    let (mut vehicle, commands) = flying();
+    let (mut vehicle, commands) = frames::flying_vehicle(airframe());
     bencher.bench_local(|| vehicle.advance(black_box(0.004), black_box(&commands), 0.001));
 }

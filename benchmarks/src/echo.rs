@@ -148,7 +148,8 @@ pub fn run(options: &EchoOptions, mut report: impl FnMut(ProbeResult)) -> Result
                 continue;
             }
             heard_sensor = true;
-            let answer = mapping::hil_actuator_controls(sensor.time_usec, &options.commands, true, true);
+            let answer =
+                mapping::hil_actuator_controls(sensor.time_usec, &options.commands, true, true);
             socket.send(&encoder.encode(&answer).raw)?;
             if let Some(window) = options.probe
                 && !reported

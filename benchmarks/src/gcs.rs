@@ -23,7 +23,7 @@ const GCS_SYSTEM_ID: u8 = 255;
 /// Its component id (MAV_COMP_ID_MISSIONPLANNER).
 const GCS_COMPONENT_ID: u8 = 190;
 /// Wall time to wait for one COMMAND_ACK before resending.
-const ACK_TIMEOUT: Duration = Duration::from_millis(500);
+const ACK_TIMEOUT: Duration = Duration::from_millis(1000);
 /// True altitude above which the vehicle counts as airborne, m.
 const AIRBORNE_M: f64 = 1.0;
 
@@ -205,7 +205,8 @@ impl Gcs {
         }
     }
 
-    /// Sends COMMAND_LONG to the firmware and returns its COMMAND_ACK result (resent after 0.5 s, 4 tries).
+    /// Sends COMMAND_LONG to the firmware and returns its COMMAND_ACK result (resent after 1 s, 8 tries: a
+    /// loaded machine may starve either process for a while).
     pub fn command(&self, command: MavCmd, params: [f32; 7]) -> Result<MavResult> {
         let message = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
             param1: params[0],
@@ -220,7 +221,7 @@ impl Gcs {
             target_component: AUTOPILOT_COMPONENT_ID,
             confirmation: 0,
         });
-        for _ in 0..4 {
+        for _ in 0..8 {
             lock(&self.shared.seen).acks.clear();
             self.send(&mapping::heartbeat(HeartbeatKind::GroundStation))?;
             self.send(&message)?;
@@ -232,7 +233,7 @@ impl Gcs {
                 }
             }
         }
-        bail!("no COMMAND_ACK for {command:?} after 4 tries")
+        bail!("no COMMAND_ACK for {command:?} after 8 tries")
     }
 
     /// The bench's opening: waits for both heartbeats, arms (retrying while the estimator settles) and
@@ -245,7 +246,10 @@ impl Gcs {
             bail!("no HEARTBEAT from both the firmware and the simulator");
         }
         loop {
-            match self.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])? {
+            match self.command(
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            )? {
                 MavResult::MAV_RESULT_ACCEPTED => break,
                 MavResult::MAV_RESULT_TEMPORARILY_REJECTED if !left().is_zero() => {
                     std::thread::sleep(Duration::from_millis(20));

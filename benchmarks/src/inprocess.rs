@@ -95,22 +95,34 @@ async fn flight(options: &FlightOptions) -> Result<FlightResult> {
     config.imu_rate_hz = options.imu_hz;
     config.seed = options.seed;
     config.record = options.record.clone();
-    let firmware = Firmware::new(&options.airframe, &Gains::default(), &FirmwareConfig::default());
+    let firmware = Firmware::new(
+        &options.airframe,
+        &Gains::default(),
+        &FirmwareConfig::default(),
+    );
 
     // Tapped: server ⇄ (pair) ⇄ relay ⇄ (pair) ⇄ firmware, the relay counting each direction.
     let (server_fw, firmware_end) = Link::pair();
     let (firmware_link, tap) = if options.tap {
         let (relay_end, firmware_link) = Link::pair();
-        (firmware_link, Some(tokio::spawn(relay_both(firmware_end, relay_end))))
+        (
+            firmware_link,
+            Some(tokio::spawn(relay_both(firmware_end, relay_end))),
+        )
     } else {
         (firmware_end, None)
     };
     let (server_gcs, gcs_end) = Link::pair();
     let (stop_server, server_stop) = tokio::sync::oneshot::channel::<()>();
     let (stop_firmware, firmware_stop) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(hil_server::run(config, server_fw, vec![server_gcs], async move {
-        let _ = server_stop.await;
-    }));
+    let server = tokio::spawn(hil_server::run(
+        config,
+        server_fw,
+        vec![server_gcs],
+        async move {
+            let _ = server_stop.await;
+        },
+    ));
     let firmware_task = tokio::spawn(firmware::run(firmware, firmware_link, None, async move {
         let _ = firmware_stop.await;
     }));
@@ -124,7 +136,10 @@ async fn flight(options: &FlightOptions) -> Result<FlightResult> {
         }
         let (sim1, wall1) = gcs.sim_clock().context("no simulated time")?;
         let wall_us = wall1.duration_since(wall0).as_secs_f64() * 1e6;
-        Ok(((sim1 - sim0) as f64 / wall_us.max(1.0), gcs.seen().altitude_m))
+        Ok((
+            (sim1 - sim0) as f64 / wall_us.max(1.0),
+            gcs.seen().altitude_m,
+        ))
     })
     .await?;
     let _ = stop_server.send(());
@@ -159,10 +174,10 @@ async fn relay_both(mut a: Link, mut b: Link) -> (Tapped, Tapped) {
     let (to_b, to_a) = (b.sender(), a.sender());
     let (mut ab, mut ba) = (Tapped::new(), Tapped::new());
     let count = |counts: &mut Tapped, frame: &protocol::Frame| {
-        let name = frame
-            .message
-            .as_ref()
-            .map_or_else(|| format!("id {}", frame.msg_id), |m| m.message_name().to_string());
+        let name = frame.message.as_ref().map_or_else(
+            || format!("id {}", frame.msg_id),
+            |m| m.message_name().to_string(),
+        );
         *counts.entry(name).or_default() += frame.raw.len() as u64;
     };
     loop {
@@ -184,7 +199,11 @@ async fn relay_both(mut a: Link, mut b: Link) -> (Tapped, Tapped) {
 
 /// Measured wall time of `flights` run `parallel` at a time (each on its own current-thread runtime): the
 /// aggregate simulated seconds per wall second of a seed sweep.
-pub fn sweep(template: &FlightOptions, seeds: &[u64], parallel: usize) -> Result<(Vec<FlightResult>, f64)> {
+pub fn sweep(
+    template: &FlightOptions,
+    seeds: &[u64],
+    parallel: usize,
+) -> Result<(Vec<FlightResult>, f64)> {
     let start = Instant::now();
     let mut results = Vec::new();
     for chunk in seeds.chunks(parallel.max(1)) {

@@ -65,6 +65,15 @@ enum FirmwareKind {
     Echo,
 }
 
+/// A hot path for profiling.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum HotPath {
+    /// HIL_SENSOR encode + decode (benches/codec.rs `hil_sensor_round_trip`).
+    Codec,
+    /// One 1 ms RK4 step, flying (benches/physics.rs `rk4_step_flying`).
+    Physics,
+}
+
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Raw ping-pong floor: round trips per second of a HIL_SENSOR-sized request and an answer of
@@ -167,6 +176,16 @@ enum Command {
         #[arg(long, default_value_t = 600.0)]
         sim_seconds: f64,
     },
+    /// A hot path repeated `iterations` times with nothing else around it, for `valgrind --tool=callgrind`
+    /// or `perf record` (prints the iterations per second, unpinned).
+    Hot {
+        /// Which path.
+        #[arg(long, value_enum)]
+        path: HotPath,
+        /// Repetitions.
+        #[arg(long, default_value_t = 100_000)]
+        iterations: u64,
+    },
     /// (internal) The answering side of the floor.
     Pong {
         /// Socket kind.
@@ -207,8 +226,7 @@ enum Command {
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
-    std::fs::create_dir_all(&cli.out)
-        .with_context(|| format!("creating {}", cli.out.display()))?;
+    std::fs::create_dir_all(&cli.out).with_context(|| format!("creating {}", cli.out.display()))?;
     let ctx = Ctx {
         airframe: std::path::absolute(&cli.airframe)?,
         out: std::path::absolute(&cli.out)?,
@@ -262,6 +280,7 @@ fn main() -> Result<()> {
         } => ctx.realtime(imu_hz, seconds, placement)?,
         Command::Budget { baud, sim_seconds } => budget(&ctx, baud, sim_seconds)?,
         Command::Memory { sim_seconds } => ctx.memory(sim_seconds)?,
+        Command::Hot { path, iterations } => hot(&ctx, path, iterations)?,
         Command::Pong { socket } => {
             pingpong::pong(socket, |port| println!("{port}"))?;
             return Ok(());
@@ -371,11 +390,19 @@ impl Ctx {
         let (port, listen, connect) = match socket {
             SocketKind::Udp => {
                 let p = spawn::free_udp_port()?;
-                (p, format!("udpin:127.0.0.1:{p}"), format!("udpout:127.0.0.1:{p}"))
+                (
+                    p,
+                    format!("udpin:127.0.0.1:{p}"),
+                    format!("udpout:127.0.0.1:{p}"),
+                )
             }
             SocketKind::Tcp => {
                 let p = spawn::free_tcp_port()?;
-                (p, format!("tcpin:127.0.0.1:{p}"), format!("tcpout:127.0.0.1:{p}"))
+                (
+                    p,
+                    format!("tcpin:127.0.0.1:{p}"),
+                    format!("tcpout:127.0.0.1:{p}"),
+                )
             }
         };
         let (server_cores, firmware_cores) = placement.cores();
@@ -467,7 +494,14 @@ impl Ctx {
             extra.extend(["--record".into(), record.display().to_string()]);
         }
         let gcs_port = gcs.port().context("the ground station has no port")?;
-        let processes = self.start(&tag, run.socket, run.firmware, run.placement, &extra, gcs_port)?;
+        let processes = self.start(
+            &tag,
+            run.socket,
+            run.firmware,
+            run.placement,
+            &extra,
+            gcs_port,
+        )?;
         let measured = (|| -> Result<LoopSample> {
             match run.firmware {
                 FirmwareKind::Reference => gcs
@@ -483,11 +517,17 @@ impl Ctx {
             let now_usec = gcs.sim_clock().map_or(0, |(t, _)| t);
             gcs.wait_sim(now_usec + 2_000_000, Duration::from_secs(30));
             let (server_pid, firmware_pid) = (processes.server.id(), processes.firmware.id());
-            let cpu0 = (procfs::cpu_time_s(server_pid), procfs::cpu_time_s(firmware_pid));
+            let cpu0 = (
+                procfs::cpu_time_s(server_pid),
+                procfs::cpu_time_s(firmware_pid),
+            );
             let t0 = Instant::now();
             let rtf = gcs.real_time_factor(Duration::from_secs_f64(run.seconds))?;
             let wall = t0.elapsed().as_secs_f64();
-            let cpu1 = (procfs::cpu_time_s(server_pid), procfs::cpu_time_s(firmware_pid));
+            let cpu1 = (
+                procfs::cpu_time_s(server_pid),
+                procfs::cpu_time_s(firmware_pid),
+            );
             let percent = |a: Option<f64>, b: Option<f64>| match (a, b) {
                 (Some(a), Some(b)) => 100.0 * (b - a) / wall,
                 _ => f64::NAN,
@@ -506,7 +546,10 @@ impl Ctx {
         })();
         let summary = processes.stop()?;
         let mut sample = measured.with_context(|| {
-            format!("{tag} (logs in {}); server summary:\n{summary}", self.out.display())
+            format!(
+                "{tag} (logs in {}); server summary:\n{summary}",
+                self.out.display()
+            )
         })?;
         if run.record {
             sample.record_bytes = std::fs::metadata(&record).ok().map(|m| m.len());
@@ -578,7 +621,10 @@ impl Ctx {
         let deadline = Instant::now() + Duration::from_secs_f64(seconds + 30.0);
         while std::fs::metadata(&probe_path).map_or(0, |m| m.len()) == 0 {
             if Instant::now() > deadline {
-                bail!("{tag}: the probe never reported (see {})", self.out.display());
+                bail!(
+                    "{tag}: the probe never reported (see {})",
+                    self.out.display()
+                );
             }
             std::thread::sleep(Duration::from_millis(50));
         }
@@ -968,12 +1014,42 @@ fn budget(ctx: &Ctx, baud: u32, sim_seconds: f64) -> Result<Value> {
     }))
 }
 
+/// Runs a hot path `iterations` times.
+fn hot(ctx: &Ctx, path: HotPath, iterations: u64) -> Result<Value> {
+    let start = Instant::now();
+    match path {
+        HotPath::Codec => {
+            let mut codec = frames::RoundTrip::new();
+            for i in 0..iterations {
+                std::hint::black_box(codec.run(i));
+            }
+        }
+        HotPath::Physics => {
+            let (mut vehicle, commands) = frames::flying_vehicle(load_airframe(ctx)?);
+            for _ in 0..iterations {
+                vehicle.step(std::hint::black_box(0.001), &commands);
+            }
+            std::hint::black_box(vehicle.truth());
+        }
+    }
+    let rate = iterations as f64 / start.elapsed().as_secs_f64();
+    Ok(
+        json!({"figure": "hot", "path": format!("{path:?}"), "iterations": iterations, "per_s": rate}),
+    )
+}
+
 /// `send jitter over N paced sends: p50 A µs, p99 B µs, max C µs` from the server's summary.
 fn parse_jitter(summary: &str) -> Option<Value> {
-    let line = summary.lines().find(|l| l.starts_with("send jitter over"))?;
+    let line = summary
+        .lines()
+        .find(|l| l.starts_with("send jitter over"))?;
     let number_after = |key: &str| -> Option<f64> {
         let rest = &line[line.find(key)? + key.len()..];
-        rest.split_whitespace().next()?.trim_end_matches(',').parse().ok()
+        rest.split_whitespace()
+            .next()?
+            .trim_end_matches(',')
+            .parse()
+            .ok()
     };
     Some(json!({
         "samples": number_after("over ")?,
@@ -987,7 +1063,10 @@ fn parse_jitter(summary: &str) -> Option<Value> {
 fn parse_count(summary: &str, name: &str) -> Option<u64> {
     let key = format!("{name} ");
     let rest = &summary[summary.find(&key)? + key.len()..];
-    rest.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
+    rest.split(|c: char| !c.is_ascii_digit())
+        .next()?
+        .parse()
+        .ok()
 }
 
 #[cfg(test)]

@@ -81,7 +81,12 @@ pub struct PingResult {
 }
 
 /// The requesting side: `warmup` of round trips, then `duration` measured, against `127.0.0.1:port`.
-pub fn ping(kind: SocketKind, port: u16, warmup: Duration, duration: Duration) -> Result<PingResult> {
+pub fn ping(
+    kind: SocketKind,
+    port: u16,
+    warmup: Duration,
+    duration: Duration,
+) -> Result<PingResult> {
     let (request, answer) = frames::cycle_sizes();
     let payload = vec![0xA5_u8; request];
     let peer = SocketAddr::from(([127, 0, 0, 1], port));

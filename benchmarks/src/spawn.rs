@@ -36,9 +36,8 @@ pub fn spawn(
         None => Command::new(program),
     };
     command.args(args).stdin(Stdio::null());
-    command.stderr(
-        File::create(log).with_context(|| format!("creating log file {}", log.display()))?,
-    );
+    command
+        .stderr(File::create(log).with_context(|| format!("creating log file {}", log.display()))?);
     match stdout {
         Some(path) => {
             command.stdout(

@@ -144,6 +144,8 @@ pub fn wrap_deg(angle: f64) -> f64 {
 /// One constant attitude setpoint held over `[from_s, to_s)`, judged from `judged_from_s` (after settling).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AttitudeSegment {
+    /// A step (judged as `<axis>_step_error_*`) rather than the long hold (`<axis>_error_*`).
+    pub step: bool,
     /// Start, simulated s.
     pub from_s: f64,
     /// Start of the judged part, simulated s.
@@ -154,14 +156,17 @@ pub struct AttitudeSegment {
     pub reference: Euler,
 }
 
-/// Attitude hold and steps: truth attitude against the commanded one, judged after each segment settled.
+/// Attitude hold and steps: truth attitude against the commanded one, judged after each segment settled; the
+/// hold gives `<axis>_error_{max,rms}`, the steps `<axis>_step_error_{max,rms}` (same bounds).
 pub fn attitude(history: &History, segments: &[AttitudeSegment]) -> ExperimentOutcome {
     let axes = [
         ("roll", ROLL_PITCH_BOUND_DEG),
         ("pitch", ROLL_PITCH_BOUND_DEG),
         ("yaw", YAW_BOUND_DEG),
     ];
-    let mut errors: [Vec<f64>; 3] = Default::default();
+    // Errors per axis: [hold, steps].
+    let mut errors: [[Vec<f64>; 2]; 3] = Default::default();
+    let mut windows: [Option<[f64; 2]>; 2] = [None, None];
     let mut panels: Vec<Panel> = axes
         .iter()
         .map(|(axis, _)| Panel {
@@ -171,6 +176,10 @@ pub fn attitude(history: &History, segments: &[AttitudeSegment]) -> ExperimentOu
         })
         .collect();
     for segment in segments {
+        let kind = usize::from(segment.step);
+        let judged = [segment.judged_from_s, segment.to_s];
+        windows[kind] =
+            Some(windows[kind].map_or(judged, |w| [w[0].min(judged[0]), w[1].max(judged[1])]));
         let reference = segment.reference.degrees();
         for (i, panel) in panels.iter_mut().enumerate() {
             panel.reference.push((segment.from_s, reference[i]));
@@ -183,20 +192,29 @@ pub fn attitude(history: &History, segments: &[AttitudeSegment]) -> ExperimentOu
                 let error = wrap_deg(actual[i] - reference[i]);
                 panels[i].actual.push((*t, reference[i] + error));
                 if *t >= segment.judged_from_s {
-                    errors[i].push(error);
+                    errors[i][kind].push(error);
                 }
             }
         }
     }
-    let window = span(segments.iter().map(|s| [s.judged_from_s, s.to_s]));
+    let hold_window = windows[0].unwrap_or([0.0, 0.0]);
     for panel in &mut panels {
-        panel.judged_s = Some(window);
+        panel.judged_s = Some(hold_window);
     }
-    let metrics = axes
-        .iter()
-        .zip(&errors)
-        .flat_map(|((axis, bound), e)| error_metrics("attitude", axis, e, *bound, "deg", window))
-        .collect();
+    let mut metrics: Vec<Metric> = Vec::new();
+    for (kind, window) in windows.iter().enumerate() {
+        let Some(window) = window else { continue };
+        for ((axis, bound), e) in axes.iter().zip(&errors) {
+            let quantity = if kind == 0 {
+                axis.to_string()
+            } else {
+                format!("{axis}_step")
+            };
+            metrics.extend(error_metrics(
+                "attitude", &quantity, &e[kind], *bound, "deg", *window,
+            ));
+        }
+    }
     ExperimentOutcome {
         name: "attitude".to_string(),
         metrics,
@@ -340,12 +358,6 @@ fn nearest(series: &Series<[f64; 3]>, t: f64) -> Option<[f64; 3]> {
         .or_else(|| series.all().first().map(|(_, v)| *v))
 }
 
-fn span(windows: impl Iterator<Item = [f64; 2]>) -> [f64; 2] {
-    windows
-        .reduce(|a, b| [a[0].min(b[0]), a[1].max(b[1])])
-        .unwrap_or([0.0, 0.0])
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -394,6 +406,7 @@ mod tests {
             h.truth_attitude.push(t, euler_deg(0.0, pitch, -179.0));
         }
         let seg = AttitudeSegment {
+            step: false,
             from_s: 0.0,
             judged_from_s: 0.5,
             to_s: 10.0,
@@ -411,6 +424,20 @@ mod tests {
             ..seg
         };
         assert!(!attitude(&h, &[seg_bad]).pass());
+        let step = AttitudeSegment {
+            step: true,
+            from_s: 5.0,
+            judged_from_s: 6.0,
+            ..seg
+        };
+        let hold = AttitudeSegment { to_s: 5.0, ..seg };
+        let out = attitude(&h, &[hold, step]);
+        assert_eq!(out.metrics.len(), 12);
+        assert!(
+            out.metrics
+                .iter()
+                .any(|m| m.metric == "pitch_step_error_max")
+        );
     }
 
     #[test]

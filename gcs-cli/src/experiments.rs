@@ -100,6 +100,9 @@ impl ExperimentKind {
                 ("roll", ROLL_PITCH_BOUND_DEG, "deg"),
                 ("pitch", ROLL_PITCH_BOUND_DEG, "deg"),
                 ("yaw", YAW_BOUND_DEG, "deg"),
+                ("roll_step", ROLL_PITCH_BOUND_DEG, "deg"),
+                ("pitch_step", ROLL_PITCH_BOUND_DEG, "deg"),
+                ("yaw_step", YAW_BOUND_DEG, "deg"),
             ],
             ExperimentKind::Altitude => &[("altitude", ALTITUDE_BOUND_CM, "cm")],
             ExperimentKind::Hover => &[("hover", POSITION_BOUND_CM, "cm")],
@@ -206,6 +209,7 @@ async fn attitude(flight: &Flight, bar: &StepBar) -> anyhow::Result<ExperimentOu
     let from = session.current_sim_time().await?;
     let to = session.sleep_sim(SETTLE_S + MEASURE_S).await?;
     segments.push(AttitudeSegment {
+        step: false,
         from_s: from,
         judged_from_s: from + SETTLE_S,
         to_s: to,
@@ -224,6 +228,7 @@ async fn attitude(flight: &Flight, bar: &StepBar) -> anyhow::Result<ExperimentOu
         let from = session.current_sim_time().await?;
         let to = session.sleep_sim(STEP_S).await?;
         segments.push(AttitudeSegment {
+            step: true,
             from_s: from,
             judged_from_s: from + STEP_SETTLE_S,
             to_s: to,
@@ -283,7 +288,7 @@ mod tests {
     fn a_failed_experiment_has_failing_metrics_with_bounds() {
         let e = anyhow::anyhow!("take-off failed");
         let out = ExperimentKind::Attitude.failed(&e);
-        assert_eq!(out.metrics.len(), 6);
+        assert_eq!(out.metrics.len(), 12);
         assert!(!out.pass());
         assert_eq!(out.metrics[4].metric, "yaw_error_max");
         assert_eq!(out.metrics[4].bound, analysis::YAW_BOUND_DEG);

@@ -17,7 +17,14 @@ const DEFAULT_LINK: &str = "udpin:127.0.0.1:14550";
 
 /// Ground station of the HIL bench: monitor, the paper's checks and experiments, the one-command bench.
 #[derive(Debug, Parser)]
-#[command(name = "hil-gcs", version, about)]
+#[command(
+    name = "hil-gcs",
+    version,
+    about,
+    after_help = "Exit status: 0 when every check and experiment passed, 1 when one failed, 2 on an error.\n\
+                  Reports (check, experiment, bench): DIR/summary.md, DIR/summary.json, figures as PNG and SVG; \
+                  the bench adds run.mcap and the children's logs."
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -220,7 +220,7 @@ fn motor_lines(motors: Option<[f64; 4]>) -> Vec<String> {
 
 fn link_line(s: &LinkStatsSnapshot) -> String {
     format!(
-        "Link  in {} fr/{}  out {} fr  crc {}  skip {} B  lost {}  unknown {}",
+        "Link  in {} fr/{}  out {} fr  crc {}  skip {} B  seq gaps {}  unknown {}",
         s.frames_in,
         bytes_text(s.bytes_in),
         s.frames_out,

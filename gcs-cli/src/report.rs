@@ -181,9 +181,10 @@ impl Summary {
             let _ = writeln!(s, "\n## HIL checks\n");
             let _ = writeln!(
                 s,
-                "Each perturbation is applied by sim control while the firmware hovers; the change of each motor \
-                 command (SERVO_OUTPUT_RAW, mean during the hold minus before) or of the setpoint \
-                 (ATTITUDE_TARGET) is judged against the direction the airframe's geometry requires. Attitude \
+                "The simulator holds the vehicle at hover over the mark and applies each perturbation by sim \
+                 control; the change of each motor command (SERVO_OUTPUT_RAW, mean during the perturbation minus \
+                 before) or of the setpoint (ATTITUDE_TARGET) is judged against the direction the airframe's \
+                 geometry requires. Attitude \
                  rows judge each motor's share of the torque about the perturbed axis (its axis part; the raw \
                  change is shown beside it)."
             );

@@ -58,9 +58,9 @@ pub fn diagnose_silence(address: &Address, telemetry: &Telemetry, waited: Durati
                 "frames arrived, but no HEARTBEAT from component 1 or 51"
             };
             let serial = if matches!(address, Address::Serial { .. }) {
-                " or a ground station (QGroundControl, MAVProxy) already holding the serial port"
+                ", or a ground station (QGroundControl, MAVProxy) already holding the serial port"
             } else {
-                " or another ground station already bound to this port"
+                ", or another ground station already bound to this port"
             };
             format!(
                 "no HEARTBEAT on {address} within {waited:.0} s ({any}). Likely causes: wrong port (hil-server's \
@@ -166,11 +166,6 @@ impl Session {
             encoder: Mutex::new(FrameEncoder::new(GCS_SYSTEM_ID, GCS_COMPONENT_ID)),
             tasks: vec![reader, heartbeat],
         }
-    }
-
-    /// The link's address.
-    pub fn address(&self) -> &Address {
-        &self.address
     }
 
     /// The bound local address (for `udpin` on port 0: the port to tell the simulator).
