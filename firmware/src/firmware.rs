@@ -395,6 +395,7 @@ impl Firmware {
         }
         self.clock.stall_reported = false;
 
+        self.estimator.set_airborne(self.landed != Landed::OnGround);
         self.estimator.on_imu(&imu);
         if let Some(mag) = &mag {
             self.estimator.on_mag(mag);

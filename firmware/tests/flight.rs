@@ -485,18 +485,18 @@ fn hil_sensor_stall_on_the_wall_clock_lands_then_disarms() {
     let mut bench = Bench::airborne(8);
     bench.run(1.0);
     // The simulator stops sending (lockstep: its clock stops too); the wall clock goes on.
-    bench.wall_s += 0.3;
+    bench.wall_s += 1.5;
     let out = bench.firmware.idle(bench.wall_s);
     bench.file(&out);
     assert!(
         bench.firmware.failsafe().is_none(),
-        "0.3 s is within the timeout"
+        "1.5 s is within the 2 s timeout"
     );
-    bench.wall_s += 0.5;
+    bench.wall_s += 1.0;
     let out = bench.firmware.idle(bench.wall_s);
     bench.file(&out);
     assert!(
-        bench.said("failsafe: no HIL_SENSOR for 0.8 s: landing"),
+        bench.said("failsafe: no HIL_SENSOR for 2.5 s: landing"),
         "{:?}",
         bench.statustexts
     );

@@ -3,7 +3,9 @@
 //! [`Vehicle::step`] is one fixed RK4 step (allocation-free): the gusts advance once, then the rigid body
 //! is integrated with the wind held for the step, rotors on their exact first-order solution, ground
 //! contact as described in [`crate::dynamics`]. [`Vehicle::advance`] splits a longer interval into equal
-//! substeps. A [`Hold`] is a hand holding the vehicle: pose fixed, at rest, rotors still running.
+//! substeps. A [`Hold`] is a hand holding the vehicle: pose fixed, at rest, rotors still running. The hand
+//! takes [`HAND_MOVE_S`] to carry the vehicle into a new hold, at constant velocity and body rate, so the
+//! gyro and the accelerometer see the motion as they would in the paper's manual perturbations.
 
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -22,6 +24,16 @@ pub struct Hold {
     pub att_frd_to_ned: UnitQuaternion<f64>,
 }
 
+/// Time the hand takes to carry the vehicle into a new hold, s.
+pub const HAND_MOVE_S: f64 = 0.25;
+
+/// The hand's move into a hold: from this pose, starting at this time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct HandMove {
+    from: Hold,
+    start_s: f64,
+}
+
 /// The stepped plant.
 #[derive(Debug, Clone)]
 pub struct Vehicle {
@@ -31,6 +43,7 @@ pub struct Vehicle {
     state: RigidBodyState,
     time_s: f64,
     hold: Option<Hold>,
+    hand: Option<HandMove>,
     wind_ned_m_s: Vector3<f64>,
     accel_ned_m_s2: Vector3<f64>,
     ang_accel_frd_rad_s2: Vector3<f64>,
@@ -48,6 +61,7 @@ impl Vehicle {
             state: RigidBodyState::default(),
             time_s: 0.0,
             hold: None,
+            hand: None,
             wind_ned_m_s,
             accel_ned_m_s2: Vector3::zeros(),
             ang_accel_frd_rad_s2: Vector3::zeros(),
@@ -66,8 +80,7 @@ impl Vehicle {
         self.wind_ned_m_s = self.gusts.update(&self.environment.wind, dt_s);
         self.state = match self.hold {
             Some(hold) => {
-                let mut held = held_state(&hold, &self.state);
-                held.rotor_speed_rad_s = std::array::from_fn(|i| {
+                let rotor_speed_rad_s = std::array::from_fn(|i| {
                     rotor::speed_after(
                         &self.airframe.motor,
                         self.state.rotor_speed_rad_s[i],
@@ -75,7 +88,7 @@ impl Vehicle {
                         dt_s,
                     )
                 });
-                held
+                held_state(&hold, self.hand.as_ref(), self.time_s + dt_s, rotor_speed_rad_s)
             }
             None => dynamics::step_with_contact(
                 &self.airframe,
@@ -159,7 +172,12 @@ impl Vehicle {
             }
         });
         self.state = match self.hold {
-            Some(hold) => held_state(&hold, &state),
+            Some(hold) => held_state(
+                &hold,
+                self.hand.as_ref(),
+                self.time_s,
+                state.rotor_speed_rad_s,
+            ),
             None => state,
         };
         self.refresh_truth();
@@ -178,14 +196,34 @@ impl Vehicle {
 
     /// Holds the vehicle at a pose (`Some`) or releases it (`None`); released, it continues at rest from the
     /// held pose. The hold's z is clamped to the floor.
+    /// The hand carries it from its current pose into the hold in [`HAND_MOVE_S`].
     pub fn set_hold(&mut self, hold: Option<Hold>) {
+        let here = Hold {
+            pos_ned_m: self.state.pos_ned_m,
+            att_frd_to_ned: self.state.att_frd_to_ned,
+        };
         self.hold = hold.map(|h| Hold {
             pos_ned_m: Vector3::new(h.pos_ned_m.x, h.pos_ned_m.y, h.pos_ned_m.z.min(0.0)),
             ..h
         });
-        if let Some(hold) = self.hold {
-            self.state = held_state(&hold, &self.state);
-        }
+        self.hand = self.hold.map(|_| HandMove {
+            from: here,
+            start_s: self.time_s,
+        });
+        self.state = match self.hold {
+            Some(hold) => held_state(
+                &hold,
+                self.hand.as_ref(),
+                self.time_s,
+                self.state.rotor_speed_rad_s,
+            ),
+            // Released: at rest where the hand let go.
+            None => RigidBodyState {
+                vel_ned_m_s: Vector3::zeros(),
+                rate_frd_rad_s: Vector3::zeros(),
+                ..self.state
+            },
+        };
         self.refresh_truth();
     }
 
@@ -220,14 +258,38 @@ impl Vehicle {
     }
 }
 
-/// The state pinned to a hold: its pose, at rest, rotor speeds from `state`.
-fn held_state(hold: &Hold, state: &RigidBodyState) -> RigidBodyState {
-    RigidBodyState {
+/// The state in the hand at `time_s`: on its way into the hold (constant velocity and body rate) during
+/// the move, then at the hold's pose at rest; rotors at the given speeds.
+fn held_state(
+    hold: &Hold,
+    hand: Option<&HandMove>,
+    time_s: f64,
+    rotor_speed_rad_s: [f64; crate::ROTOR_COUNT],
+) -> RigidBodyState {
+    let at_rest = RigidBodyState {
         pos_ned_m: hold.pos_ned_m,
         vel_ned_m_s: Vector3::zeros(),
         att_frd_to_ned: hold.att_frd_to_ned,
         rate_frd_rad_s: Vector3::zeros(),
-        rotor_speed_rad_s: state.rotor_speed_rad_s,
+        rotor_speed_rad_s,
+    };
+    let Some(hand) = hand else {
+        return at_rest;
+    };
+    let fraction = (time_s - hand.start_s) / HAND_MOVE_S;
+    if !(0.0..1.0).contains(&fraction) {
+        return at_rest;
+    }
+    let displacement_ned_m = hold.pos_ned_m - hand.from.pos_ned_m;
+    // Body-frame rotation from the start pose to the hold: turned through at a constant body rate.
+    let turn_frd = (hand.from.att_frd_to_ned.inverse() * hold.att_frd_to_ned).scaled_axis();
+    RigidBodyState {
+        pos_ned_m: hand.from.pos_ned_m + displacement_ned_m * fraction,
+        vel_ned_m_s: displacement_ned_m / HAND_MOVE_S,
+        att_frd_to_ned: hand.from.att_frd_to_ned
+            * UnitQuaternion::from_scaled_axis(turn_frd * fraction),
+        rate_frd_rad_s: turn_frd / HAND_MOVE_S,
+        rotor_speed_rad_s,
     }
 }
 
@@ -499,8 +561,16 @@ mod tests {
             pos_ned_m: Vector3::new(1.0, 2.0, -3.0),
             att_frd_to_ned: UnitQuaternion::from_euler_angles(0.2, -0.1, 1.0),
         };
+        let start = vehicle.truth().state.att_frd_to_ned;
         vehicle.set_hold(Some(hold));
         assert_eq!(vehicle.hold(), Some(hold));
+        // The hand's move: integrating the body rate it shows reaches the held attitude.
+        let mut integrated = start;
+        for _ in 0..(HAND_MOVE_S / DT).round() as usize {
+            integrated *= UnitQuaternion::from_scaled_axis(vehicle.truth().state.rate_frd_rad_s * DT);
+            vehicle.step(DT, &[1.0, 0.2, 0.2, 1.0]);
+        }
+        assert!(integrated.angle_to(&hold.att_frd_to_ned) < 1e-9);
         vehicle.advance(0.5, &[1.0, 0.2, 0.2, 1.0], DT);
         let t = vehicle.truth();
         assert_eq!(t.state.pos_ned_m, hold.pos_ned_m);
@@ -527,6 +597,7 @@ mod tests {
             pos_ned_m: Vector3::new(0.0, 0.0, 2.0),
             ..hold
         }));
+        vehicle.advance(2.0 * HAND_MOVE_S, &[0.0; ROTOR_COUNT], DT);
         assert_eq!(vehicle.truth().state.pos_ned_m.z, 0.0);
     }
 

@@ -32,6 +32,8 @@ pub(crate) struct AttitudeFilter {
     last_mag_s: Option<f64>,
     /// True once a magnetometer sample has set the heading.
     heading_aligned: bool,
+    /// Airborne: the accelerometer's tilt correction uses the airborne gains.
+    airborne: bool,
 }
 
 impl AttitudeFilter {
@@ -45,6 +47,27 @@ impl AttitudeFilter {
             last_imu_s: None,
             last_mag_s: None,
             heading_aligned: false,
+            airborne: false,
+        }
+    }
+
+    /// Switches between the resting and the airborne tilt gains.
+    pub fn set_airborne(&mut self, airborne: bool) {
+        self.airborne = airborne;
+    }
+
+    /// Tilt correction and gyro-bias gains in force, rad/s and rad/s² per rad.
+    fn tilt_gains(&self) -> (f64, f64) {
+        if self.airborne {
+            (
+                self.config.airborne_tilt_gain_per_s,
+                self.config.airborne_gyro_bias_gain_per_s2,
+            )
+        } else {
+            (
+                self.config.tilt_gain_per_s,
+                self.config.gyro_bias_gain_per_s2,
+            )
         }
     }
 
@@ -94,8 +117,9 @@ impl AttitudeFilter {
         if let Some(measured_up) = self.accel_filtered_ned_m_s2.try_normalize(1e-6) {
             let error_ned = measured_up.cross(&-Vector3::z()) * weight;
             let error = self.att_frd_to_ned.inverse_transform_vector(&error_ned);
-            correction = error * (self.config.tilt_gain_per_s * self.boost(imu.time_s));
-            self.gyro_bias_rad_s -= error * (self.config.gyro_bias_gain_per_s2 * dt);
+            let (tilt_gain, bias_gain) = self.tilt_gains();
+            correction = error * (tilt_gain * self.boost(imu.time_s));
+            self.gyro_bias_rad_s -= error * (bias_gain * dt);
         }
         let rate = imu.gyro_frd_rad_s - self.gyro_bias_rad_s + correction;
         self.att_frd_to_ned *= UnitQuaternion::from_scaled_axis(rate * dt);

@@ -43,6 +43,12 @@ pub struct EstimatorConfig {
     pub heading_gain_per_s: f64,
     /// Gyro-bias learning gain, rad/s² per rad of tilt or heading error.
     pub gyro_bias_gain_per_s2: f64,
+    /// Tilt correction gain while airborne ([`Estimator::set_airborne`]), rad/s per rad. A multirotor's
+    /// accelerometer sees the thrust direction, not "up", whenever it accelerates, so in the air the gyro is
+    /// trusted for seconds and the accelerometer only trims slow drift.
+    pub airborne_tilt_gain_per_s: f64,
+    /// Gyro-bias learning gain while airborne, rad/s² per rad.
+    pub airborne_gyro_bias_gain_per_s2: f64,
     /// After the first IMU sample, the tilt and heading gains are ten times higher for this long, s.
     pub alignment_time_s: f64,
     /// The accelerometer's tilt correction fades out as |specific force| departs from g by this much, m/s².
@@ -74,6 +80,8 @@ impl Default for EstimatorConfig {
             tilt_gain_per_s: 0.5,
             heading_gain_per_s: 0.5,
             gyro_bias_gain_per_s2: 0.05,
+            airborne_tilt_gain_per_s: 0.05,
+            airborne_gyro_bias_gain_per_s2: 0.0005,
             alignment_time_s: 2.0,
             accel_gate_m_s2: 2.0,
             max_imu_interval_s: 0.1,
@@ -250,6 +258,12 @@ impl Estimator {
             self.attitude.level(self.still_gyro_rad_s);
         }
         ok
+    }
+
+    /// Tells the estimator whether the vehicle flies (true) or rests on the floor (false, the default):
+    /// airborne, the accelerometer's tilt correction uses the airborne gains.
+    pub fn set_airborne(&mut self, airborne: bool) {
+        self.attitude.set_airborne(airborne);
     }
 
     /// A magnetometer sample: heading correction (non-finite samples ignored).
@@ -535,6 +549,61 @@ mod tests {
                 "replay beats no replay"
             );
         }
+    }
+
+    /// A coordinated turn-free tilt: roll held at 4° while the vehicle accelerates sideways at g·tan 4°, so the
+    /// specific force stays along body z (what a multirotor's accelerometer sees). The resting gains pull the
+    /// estimate toward level; the airborne gains keep it on the gyro.
+    #[test]
+    fn airborne_gains_keep_a_sustained_tilt() {
+        let airframe = airframe_with_latency(0.04);
+        let environment = Environment::default();
+        let target = GroundTarget::new(TargetPath::default());
+        let hover = airframe.hover_speed_rad_s(environment.gravity_m_s2);
+        let roll = 4f64.to_radians();
+        let tilt_from_s = 5.0;
+        let truth_at = |t: f64| {
+            let tilted = t >= tilt_from_s;
+            // The roll ramps in over 0.25 s at a constant rate, so the gyro sees the rotation.
+            let ramp_s = 0.25;
+            let ramping = tilted && t < tilt_from_s + ramp_s;
+            let phi = roll * ((t - tilt_from_s) / ramp_s).clamp(0.0, 1.0);
+            let accel_east = environment.gravity_m_s2 * phi.tan();
+            Truth {
+                time_s: t,
+                state: RigidBodyState {
+                    pos_ned_m: Vector3::new(0.0, 0.0, if tilted { -1.5 } else { 0.0 }),
+                    att_frd_to_ned: UnitQuaternion::from_euler_angles(phi, 0.0, 0.0),
+                    rate_frd_rad_s: Vector3::new(if ramping { roll / ramp_s } else { 0.0 }, 0.0, 0.0),
+                    rotor_speed_rad_s: [if tilted { hover } else { 0.0 }; 4],
+                    ..RigidBodyState::default()
+                },
+                accel_ned_m_s2: Vector3::new(0.0, accel_east, 0.0),
+                ang_accel_frd_rad_s2: Vector3::zeros(),
+                wind_ned_m_s: Vector3::zeros(),
+                on_ground: !tilted,
+            }
+        };
+        let roll_error_deg = |airborne: bool| {
+            let mut suite = SensorSuite::new(&airframe.sensors, RATE_HZ, 3);
+            let mut estimator = Estimator::new(&airframe, &EstimatorConfig::default());
+            let mut calibrated = false;
+            for i in 0..(7.0 * RATE_HZ) as usize {
+                let truth = truth_at(i as f64 / RATE_HZ);
+                if truth.time_s >= tilt_from_s - 0.1 && !calibrated {
+                    calibrated = estimator.calibrate_level();
+                    assert!(calibrated, "level calibration at rest");
+                }
+                estimator.set_airborne(airborne && !truth.on_ground);
+                feed(&mut estimator, &suite.sample(&truth, &environment, &target));
+            }
+            let (estimated_roll, _, _) = estimator.nav_state().att_frd_to_ned.euler_angles();
+            (estimated_roll - roll).abs().to_degrees()
+        };
+        let (airborne, resting) = (roll_error_deg(true), roll_error_deg(false));
+        println!("roll error after 2 s at 4°: airborne gains {airborne:.2}°, resting gains {resting:.2}°");
+        assert!(airborne < 0.5, "airborne gains: {airborne:.2}°");
+        assert!(resting > 2.0 * airborne, "resting gains drift more: {resting:.2}°");
     }
 
     #[test]
