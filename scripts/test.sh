@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Runs every test of the bench on a fresh machine: installs what the tests need (socat, a pinned Python venv
-# with pymavlink, MAVProxy and mcap), builds the binaries the cross-process tests start, then runs the suite.
+# with pymavlink, MAVProxy and mcap), checks formatting and clippy, builds the binaries the cross-process tests
+# start, then runs the suite.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -16,5 +17,7 @@ fi
 
 scripts/python-env.sh
 
+cargo fmt --all -- --check
+cargo clippy --workspace --all-targets --quiet -- -D warnings
 cargo build --workspace --bins
 cargo test --workspace --no-fail-fast "$@"

@@ -23,8 +23,9 @@ use crate::session::Session;
 
 /// Wall-clock time allowed for the children to start and both heartbeats to arrive.
 const STARTUP_TIMEOUT: Duration = Duration::from_secs(15);
-/// Wall-clock time a child gets to exit after SIGTERM before it is killed.
-const STOP_GRACE: Duration = Duration::from_secs(5);
+/// Wall-clock time a child gets to exit after SIGTERM before it is killed: the server drains its recording
+/// queue and writes the MCAP summary first, which takes seconds on a loaded machine.
+const STOP_GRACE: Duration = Duration::from_secs(60);
 
 /// What `hil-gcs bench` was asked for.
 #[derive(Debug, Clone, PartialEq)]
@@ -40,6 +41,10 @@ pub struct BenchOptions {
     pub out: PathBuf,
     /// Airframe file (simulator, firmware and judge).
     pub airframe: PathBuf,
+    /// Airframe file for the reference firmware only, when it is to differ from `airframe`.
+    pub firmware_airframe: Option<PathBuf>,
+    /// Gust standard deviation per axis for the simulator, m/s.
+    pub gust_sigma_m_s: f64,
     /// What to run.
     pub plan: Plan,
 }
@@ -246,6 +251,8 @@ pub async fn run(options: BenchOptions) -> anyhow::Result<Summary> {
         format!("udpout:127.0.0.1:{gcs_port}"),
         "--seed".to_string(),
         options.seed.to_string(),
+        "--gust-sigma".to_string(),
+        options.gust_sigma_m_s.to_string(),
         "--record".to_string(),
         recording.display().to_string(),
     ];
@@ -270,9 +277,10 @@ pub async fn run(options: BenchOptions) -> anyhow::Result<Summary> {
             }
             other => other.to_string(),
         };
+        let firmware_airframe = options.firmware_airframe.as_deref().unwrap_or(&airframe);
         let args = [
             "--airframe".to_string(),
-            airframe.display().to_string(),
+            firmware_airframe.display().to_string(),
             "--sim".to_string(),
             sim,
             "--gcs".to_string(),

@@ -21,6 +21,9 @@ use crate::telemetry::{Euler, History};
 pub const MEASURE_S: f64 = 20.0;
 /// Settling before the judged window (after a mode switch or the target's start), simulated s.
 pub const SETTLE_S: f64 = 5.0;
+/// Settling before the hover is judged, simulated s: after the checks' held perturbations the position
+/// integrators take about ten seconds to unwind.
+pub const HOVER_SETTLE_S: f64 = 15.0;
 /// Settling of the tracking loop after the target starts, simulated s.
 pub const TRACK_SETTLE_S: f64 = 10.0;
 /// The paper's target speed, m/s.
@@ -85,7 +88,7 @@ impl ExperimentKind {
     /// Simulated seconds the experiment takes when all goes well (for the progress bar).
     pub fn planned_s(self) -> f64 {
         match self {
-            ExperimentKind::Hover => SETTLE_S + MEASURE_S,
+            ExperimentKind::Hover => HOVER_SETTLE_S + MEASURE_S,
             ExperimentKind::Track => TRACK_SETTLE_S + MEASURE_S,
             ExperimentKind::Attitude => SETTLE_S + MEASURE_S + STEPS_DEG.len() as f64 * STEP_S,
             ExperimentKind::Altitude => MANUAL_S + SETTLE_S + MEASURE_S,
@@ -145,11 +148,11 @@ async fn hover(flight: &Flight, bar: &StepBar) -> anyhow::Result<ExperimentOutco
     bar.message("back over the mark");
     let notes = flight.hover_over_mark().await?;
     bar.message("settling");
-    let start = session.sleep_sim(SETTLE_S).await?;
+    let start = session.sleep_sim(HOVER_SETTLE_S).await?;
     bar.message("hovering");
     let end = session.sleep_sim(MEASURE_S).await?;
     let mut outcome = history_of(flight, |h| {
-        analysis::over_mark(h, "hover", [start, end], start - SETTLE_S)
+        analysis::over_mark(h, "hover", [start, end], start - HOVER_SETTLE_S)
     });
     outcome.notes.extend(notes);
     Ok(outcome)

@@ -87,6 +87,13 @@ enum Command {
         /// Airframe file for the simulator, the firmware and the judge.
         #[arg(long, value_name = "FILE", default_value = DEFAULT_AIRFRAME)]
         airframe: PathBuf,
+        /// A different airframe file for the reference firmware only (a deliberately wrong one — motors
+        /// swapped, an axis mirrored — shows the checks failing).
+        #[arg(long, value_name = "FILE")]
+        firmware_airframe: Option<PathBuf>,
+        /// Gust standard deviation per axis, m/s (light gusts by default; 0 for still air).
+        #[arg(long, value_name = "M_S", default_value_t = 0.3)]
+        gust_sigma: f64,
     },
 }
 
@@ -170,6 +177,8 @@ async fn dispatch(command: Command) -> anyhow::Result<bool> {
             speed,
             out,
             airframe,
+            firmware_airframe,
+            gust_sigma,
         } => {
             let options = BenchOptions {
                 firmware,
@@ -177,6 +186,8 @@ async fn dispatch(command: Command) -> anyhow::Result<bool> {
                 speed,
                 out,
                 airframe,
+                firmware_airframe,
+                gust_sigma_m_s: gust_sigma,
                 plan: Plan::everything(),
             };
             bench::run(options).await.map(|summary| summary.pass)

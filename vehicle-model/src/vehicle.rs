@@ -88,7 +88,12 @@ impl Vehicle {
                         dt_s,
                     )
                 });
-                held_state(&hold, self.hand.as_ref(), self.time_s + dt_s, rotor_speed_rad_s)
+                held_state(
+                    &hold,
+                    self.hand.as_ref(),
+                    self.time_s + dt_s,
+                    rotor_speed_rad_s,
+                )
             }
             None => dynamics::step_with_contact(
                 &self.airframe,
@@ -567,7 +572,8 @@ mod tests {
         // The hand's move: integrating the body rate it shows reaches the held attitude.
         let mut integrated = start;
         for _ in 0..(HAND_MOVE_S / DT).round() as usize {
-            integrated *= UnitQuaternion::from_scaled_axis(vehicle.truth().state.rate_frd_rad_s * DT);
+            integrated *=
+                UnitQuaternion::from_scaled_axis(vehicle.truth().state.rate_frd_rad_s * DT);
             vehicle.step(DT, &[1.0, 0.2, 0.2, 1.0]);
         }
         assert!(integrated.angle_to(&hold.att_frd_to_ned) < 1e-9);

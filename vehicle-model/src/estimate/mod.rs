@@ -574,7 +574,11 @@ mod tests {
                 state: RigidBodyState {
                     pos_ned_m: Vector3::new(0.0, 0.0, if tilted { -1.5 } else { 0.0 }),
                     att_frd_to_ned: UnitQuaternion::from_euler_angles(phi, 0.0, 0.0),
-                    rate_frd_rad_s: Vector3::new(if ramping { roll / ramp_s } else { 0.0 }, 0.0, 0.0),
+                    rate_frd_rad_s: Vector3::new(
+                        if ramping { roll / ramp_s } else { 0.0 },
+                        0.0,
+                        0.0,
+                    ),
                     rotor_speed_rad_s: [if tilted { hover } else { 0.0 }; 4],
                     ..RigidBodyState::default()
                 },
@@ -601,9 +605,14 @@ mod tests {
             (estimated_roll - roll).abs().to_degrees()
         };
         let (airborne, resting) = (roll_error_deg(true), roll_error_deg(false));
-        println!("roll error after 2 s at 4°: airborne gains {airborne:.2}°, resting gains {resting:.2}°");
+        println!(
+            "roll error after 2 s at 4°: airborne gains {airborne:.2}°, resting gains {resting:.2}°"
+        );
         assert!(airborne < 0.5, "airborne gains: {airborne:.2}°");
-        assert!(resting > 2.0 * airborne, "resting gains drift more: {resting:.2}°");
+        assert!(
+            resting > 2.0 * airborne,
+            "resting gains drift more: {resting:.2}°"
+        );
     }
 
     #[test]

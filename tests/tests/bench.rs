@@ -1,0 +1,142 @@
+//! `hil-gcs bench`, the main job, end to end: the simulator and the reference firmware over UDP loopback
+//! (sensor noise, vibration, camera latency and light gusts on), every check and experiment, the report.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+
+use end_to_end::{Process, binary, fixture, one_flight_at_a_time};
+use serde_json::Value;
+
+/// Seeds flown by the sweep (issue: the paper's bounds for 20 different seeds).
+const SEEDS: std::ops::RangeInclusive<u64> = 1..=20;
+/// Give-up limit for one bench run (wall clock).
+const BENCH_LIMIT: Duration = Duration::from_secs(240);
+
+/// Runs `hil-gcs bench` with `args` into `out`; its exit code and its summary.json.
+fn bench(out: &Path, args: &[&str]) -> (i32, Value) {
+    let mut command = Command::new(binary("hil-gcs"));
+    command
+        .arg("bench")
+        .arg("--out")
+        .arg(out)
+        .arg("--airframe")
+        .arg(fixture("airframes/iris-x.toml"))
+        .args(args);
+    let mut process = Process::spawn("hil-gcs", command, out.parent().expect("out has a parent"));
+    let status = process
+        .wait_timeout(BENCH_LIMIT)
+        .unwrap_or_else(|| panic!("hil-gcs bench did not finish\n{}", process.logs()));
+    let json = std::fs::read_to_string(out.join("summary.json"))
+        .unwrap_or_else(|e| panic!("no summary.json ({e})\n{}", process.logs()));
+    let summary: Value = serde_json::from_str(&json).expect("summary.json is JSON");
+    (status.code().unwrap_or(-1), summary)
+}
+
+fn experiment_value(summary: &Value, metric: &str) -> f64 {
+    summary["experiments"]
+        .as_array()
+        .expect("experiments array")
+        .iter()
+        .find(|e| e["metric"] == metric)
+        .unwrap_or_else(|| panic!("metric {metric} missing"))["value"]
+        .as_f64()
+        .expect("numeric value")
+}
+
+#[test]
+fn bench_passes_for_twenty_seeds_within_the_papers_bounds() {
+    let _flight = one_flight_at_a_time();
+    let dir = tempfile::tempdir().expect("temp dir");
+    let columns = [
+        "roll_step_error_max",
+        "pitch_step_error_max",
+        "yaw_step_error_max",
+        "altitude_error_max",
+        "hover_error_max",
+        "track_error_max",
+    ];
+    println!("seed  {}", columns.join("  "));
+    for seed in SEEDS {
+        let out = dir.path().join(format!("seed-{seed}"));
+        let (code, summary) = bench(&out, &["--seed", &seed.to_string()]);
+        let values: Vec<String> = columns
+            .iter()
+            .map(|m| format!("{:.3}", experiment_value(&summary, m)))
+            .collect();
+        println!("{seed:>4}  {}", values.join("  "));
+        assert_eq!(code, 0, "seed {seed}: bench failed: {summary:#}");
+        assert_eq!(summary["pass"], true, "seed {seed}");
+        for check in summary["checks"].as_array().expect("checks") {
+            assert_eq!(check["pass"], true, "seed {seed}: check {}", check["name"]);
+        }
+        for experiment in summary["experiments"].as_array().expect("experiments") {
+            let (value, bound) = (experiment["value"].as_f64(), experiment["bound"].as_f64());
+            assert!(
+                experiment["pass"] == true && value.zip(bound).is_some_and(|(v, b)| v < b),
+                "seed {seed}: {experiment}"
+            );
+        }
+        if seed == *SEEDS.start() {
+            report_opens(&out, &summary);
+        }
+    }
+}
+
+/// The report's files: the markdown embeds the plots, the PNGs and SVGs are real images, the recording was
+/// read back by the bench.
+fn report_opens(out: &Path, summary: &Value) {
+    let markdown = std::fs::read_to_string(out.join("summary.md")).expect("summary.md");
+    for name in ["hover", "track", "attitude", "altitude"] {
+        let png = std::fs::read(out.join(format!("{name}.png"))).expect("png written");
+        assert!(png.starts_with(b"\x89PNG\r\n\x1a\n"), "{name}.png is a PNG");
+        let svg = std::fs::read_to_string(out.join(format!("{name}.svg"))).expect("svg written");
+        assert!(svg.contains("<svg") && svg.contains("</svg>"), "{name}.svg");
+        assert!(
+            markdown.contains(&format!("{name}.png")),
+            "summary.md embeds {name}.png"
+        );
+    }
+    let recording = &summary["recording"];
+    assert!(recording["error"].is_null(), "recording: {recording}");
+    assert!(
+        recording["messages"].as_u64().unwrap_or(0) > 10_000,
+        "{recording}"
+    );
+    assert!(out.join("run.mcap").metadata().expect("run.mcap").len() > 0);
+}
+
+#[test]
+fn checks_fail_against_a_firmware_with_its_motors_swapped() {
+    let _flight = one_flight_at_a_time();
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("broken");
+    let broken = fixture("airframes/broken/iris-x-motors-swapped.toml");
+    let (code, summary) = bench(
+        &out,
+        &["--firmware-airframe", broken.to_str().expect("utf-8 path")],
+    );
+    assert_eq!(code, 1, "the verdict is a failure: {summary:#}");
+    assert_eq!(summary["pass"], false);
+    let check = |name: &str| {
+        summary["checks"]
+            .as_array()
+            .expect("checks")
+            .iter()
+            .find(|c| c["name"] == name)
+            .unwrap_or_else(|| panic!("check {name} missing"))
+            .clone()
+    };
+    let attitude = check("attitude");
+    assert_eq!(attitude["pass"], false, "{attitude:#}");
+    let failed_rows = attitude["rows"]
+        .as_array()
+        .expect("rows")
+        .iter()
+        .filter(|r| r["pass"] == false)
+        .count();
+    println!("attitude check against swapped motors: {failed_rows} rows FAIL");
+    assert!(failed_rows > 0);
+    let markdown = std::fs::read_to_string(out.join("summary.md")).expect("summary.md");
+    assert!(markdown.contains("FAIL"), "the table shows the failures");
+}
