@@ -32,7 +32,7 @@ const HELD_S: f64 = 3600.0;
 pub const BASELINE_S: f64 = 1.0;
 /// Part of the hold left out of the observation (the response building up), simulated s.
 pub const RESPONSE_DELAY_S: f64 = 0.3;
-/// Held level after each perturbation, before the next baseline, simulated s.
+/// After each perturbation: flying free (held level when the firmware cannot fly) before the next hold, simulated s.
 pub const RECOVERY_S: f64 = 3.0;
 /// Attitude offset of the attitude checks (well inside the rangefinder's 15° cone), degrees.
 pub const TILT_DEG: f64 = 8.0;
@@ -199,8 +199,11 @@ pub async fn run(
     let mut rows = Vec::new();
     let mut notes = Vec::new();
     bar.message("taking off, then held over the mark");
-    match hold_in_hover(flight, kind.mode()).await {
-        Ok(mut n) => notes.append(&mut n),
+    let flies = match hold_in_hover(flight, kind.mode()).await {
+        Ok((mut n, flies)) => {
+            notes.append(&mut n);
+            flies
+        }
         Err(e) => {
             notes.push(format!("could not hold the vehicle in hover: {e:#}"));
             for perturbation in kind.perturbations() {
@@ -208,10 +211,10 @@ pub async fn run(
             }
             return CheckOutcome::new(kind.name(), rows, notes);
         }
-    }
+    };
     for perturbation in kind.perturbations() {
         bar.message(&perturbation.describe());
-        match perturb(flight, geometry, &perturbation, &mut notes).await {
+        match perturb(flight, geometry, &perturbation, flies, &mut notes).await {
             Ok(mut judged) => rows.append(&mut judged),
             Err(e) => {
                 notes.push(format!("{}: {e:#}", perturbation.describe()));
@@ -245,13 +248,14 @@ fn not_measured(geometry: &Geometry, perturbation: &Perturbation) -> Vec<CheckRo
 
 /// Flies to a hover over the mark and has the simulator hold the vehicle there, level, then switches to
 /// `mode` (attitude mode with a level setpoint at the present heading). If the firmware cannot fly, lifts the
-/// reset vehicle to the take-off height over the mark and lets the firmware take off held.
-async fn hold_in_hover(flight: &Flight, mode: Mode) -> anyhow::Result<Vec<String>> {
+/// reset vehicle to the take-off height over the mark and lets the firmware take off held. Also says
+/// whether the vehicle flies (hovered on its own).
+async fn hold_in_hover(flight: &Flight, mode: Mode) -> anyhow::Result<(Vec<String>, bool)> {
     let session = flight.session();
-    let notes = match flight.hover_over_mark().await {
+    let (notes, flies) = match flight.hover_over_mark().await {
         Ok(notes) => {
             session.sim(displace(0.0, 0.0, 0.0)).await?;
-            notes
+            (notes, true)
         }
         Err(e) => {
             let mut notes = vec![format!(
@@ -266,7 +270,7 @@ async fn hold_in_hover(flight: &Flight, mode: Mode) -> anyhow::Result<Vec<String
                 .sim(displace(-north, -east, crate::flight::TAKEOFF_HEIGHT_M))
                 .await?;
             notes.extend(flight.takeoff_held().await?);
-            notes
+            (notes, false)
         }
     };
     if flight.mode() != Some(mode.custom_mode()) {
@@ -280,13 +284,14 @@ async fn hold_in_hover(flight: &Flight, mode: Mode) -> anyhow::Result<Vec<String
         })?;
     }
     session.sleep_sim(SETTLE_S).await?;
-    Ok(notes)
+    Ok((notes, flies))
 }
 
 async fn perturb(
     flight: &Flight,
     geometry: &Geometry,
     perturbation: &Perturbation,
+    flies: bool,
     notes: &mut Vec<String>,
 ) -> anyhow::Result<Vec<CheckRow>> {
     let session = flight.session();
@@ -307,7 +312,16 @@ async fn perturb(
             )
         })
     });
-    session.sleep_sim(RECOVERY_S).await?;
+    if flies {
+        // Let go while the firmware recovers, as the paper's hand does: held, its integrators would stay
+        // wound up from this perturbation and saturate the motors for the next one. Then hold it again.
+        session.sim(SimCommand::Release).await?;
+        session.sleep_sim(RECOVERY_S).await?;
+        session.sim(displace(0.0, 0.0, 0.0)).await?;
+        session.sleep_sim(SETTLE_S).await?;
+    } else {
+        session.sleep_sim(RECOVERY_S).await?;
+    }
     Ok(judge(
         geometry,
         perturbation,

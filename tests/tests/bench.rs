@@ -33,6 +33,7 @@ fn bench(out: &Path, args: &[&str]) -> (i32, Value) {
     (status.code().unwrap_or(-1), summary)
 }
 
+/// A metric's value (NaN when the experiment could not measure it).
 fn experiment_value(summary: &Value, metric: &str) -> f64 {
     summary["experiments"]
         .as_array()
@@ -41,7 +42,29 @@ fn experiment_value(summary: &Value, metric: &str) -> f64 {
         .find(|e| e["metric"] == metric)
         .unwrap_or_else(|| panic!("metric {metric} missing"))["value"]
         .as_f64()
-        .expect("numeric value")
+        .unwrap_or(f64::NAN)
+}
+
+/// The failed checks' failing rows and the failed experiments, for assertion messages.
+fn failures(summary: &Value) -> String {
+    let mut lines = Vec::new();
+    for check in summary["checks"].as_array().into_iter().flatten() {
+        for row in check["rows"].as_array().into_iter().flatten() {
+            if row["pass"] != true {
+                lines.push(format!("check {}: {row}", check["name"]));
+            }
+        }
+        for note in check["notes"].as_array().into_iter().flatten() {
+            lines.push(format!("check {} note: {note}", check["name"]));
+        }
+    }
+    for experiment in summary["experiments"].as_array().into_iter().flatten() {
+        if experiment["pass"] != true {
+            lines.push(format!("experiment: {experiment}"));
+        }
+    }
+    lines.push(format!("recording: {}", summary["recording"]));
+    lines.join("\n")
 }
 
 #[test]
@@ -65,7 +88,12 @@ fn bench_passes_for_twenty_seeds_within_the_papers_bounds() {
             .map(|m| format!("{:.3}", experiment_value(&summary, m)))
             .collect();
         println!("{seed:>4}  {}", values.join("  "));
-        assert_eq!(code, 0, "seed {seed}: bench failed: {summary:#}");
+        assert_eq!(
+            code,
+            0,
+            "seed {seed}: bench failed:\n{}",
+            failures(&summary)
+        );
         assert_eq!(summary["pass"], true, "seed {seed}");
         for check in summary["checks"].as_array().expect("checks") {
             assert_eq!(check["pass"], true, "seed {seed}: check {}", check["name"]);
