@@ -29,7 +29,6 @@ use vehicle_model::sensors::{GpsSample, MarkObservation};
 use vehicle_model::{Airframe, MotorCommands, ROTOR_COUNT};
 
 use crate::commander::{CommanderConfig, LandDetector};
-use crate::messages;
 use crate::mode::FlightMode;
 
 use self::telemetry::Streams;
@@ -367,7 +366,7 @@ impl Firmware {
     fn say(&mut self, route: Route, severity: MavSeverity, text: &str) {
         tracing::info!(severity = ?severity, "{text}");
         self.statustext_chunk_id = self.statustext_chunk_id.wrapping_add(1).max(1);
-        for message in messages::statustext(severity, text, self.statustext_chunk_id) {
+        for message in protocol::mapping::statustext(severity, text, self.statustext_chunk_id) {
             self.send(route, message);
         }
     }

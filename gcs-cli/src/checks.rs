@@ -32,7 +32,7 @@ const HELD_S: f64 = 3600.0;
 pub const BASELINE_S: f64 = 1.0;
 /// Part of the hold left out of the observation (the response building up), simulated s.
 pub const RESPONSE_DELAY_S: f64 = 0.3;
-/// After each perturbation: flying free (held level when the firmware cannot fly) before the next hold, simulated s.
+/// Held level after each perturbation, before the vehicle is let go (or, when it cannot fly, the next baseline), simulated s.
 pub const RECOVERY_S: f64 = 3.0;
 /// Attitude offset of the attitude checks (well inside the rangefinder's 15° cone), degrees.
 pub const TILT_DEG: f64 = 8.0;
@@ -214,7 +214,11 @@ pub async fn run(
     };
     for perturbation in kind.perturbations() {
         bar.message(&perturbation.describe());
-        match perturb(flight, geometry, &perturbation, flies, &mut notes).await {
+        // The motor checks let go between perturbations (a wound-up integrator saturates the motors and
+        // masks the next response); the position check reads the attitude setpoint, which the held
+        // vehicle's position integrator only strengthens, and stays held throughout.
+        let fly_between = (flies && kind != CheckKind::Position).then_some(kind.mode());
+        match perturb(flight, geometry, &perturbation, fly_between, &mut notes).await {
             Ok(mut judged) => rows.append(&mut judged),
             Err(e) => {
                 notes.push(format!("{}: {e:#}", perturbation.describe()));
@@ -291,7 +295,7 @@ async fn perturb(
     flight: &Flight,
     geometry: &Geometry,
     perturbation: &Perturbation,
-    flies: bool,
+    fly_between: Option<Mode>,
     notes: &mut Vec<String>,
 ) -> anyhow::Result<Vec<CheckRow>> {
     let session = flight.session();
@@ -312,15 +316,13 @@ async fn perturb(
             )
         })
     });
-    if flies {
-        // Let go while the firmware recovers, as the paper's hand does: held, its integrators would stay
-        // wound up from this perturbation and saturate the motors for the next one. Then hold it again.
+    session.sleep_sim(RECOVERY_S).await?;
+    if let Some(mode) = fly_between {
+        // Let go, as the paper's hand does: held, the firmware's integrators would stay wound up from this
+        // perturbation and saturate the motors for the next one. It flies back over the mark in position
+        // mode, then it is held again in the check's mode.
         session.sim(SimCommand::Release).await?;
-        session.sleep_sim(RECOVERY_S).await?;
-        session.sim(displace(0.0, 0.0, 0.0)).await?;
-        session.sleep_sim(SETTLE_S).await?;
-    } else {
-        session.sleep_sim(RECOVERY_S).await?;
+        hold_in_hover(flight, mode).await?;
     }
     Ok(judge(
         geometry,

@@ -21,9 +21,8 @@ use crate::telemetry::{Euler, History};
 pub const MEASURE_S: f64 = 20.0;
 /// Settling before the judged window (after a mode switch or the target's start), simulated s.
 pub const SETTLE_S: f64 = 5.0;
-/// Settling before the hover is judged, simulated s: after the checks' held perturbations the position
-/// integrators take about ten seconds to unwind.
-pub const HOVER_SETTLE_S: f64 = 15.0;
+/// Settling before the hover is judged, simulated s (after the climb to the take-off height).
+pub const HOVER_SETTLE_S: f64 = 10.0;
 /// Settling of the tracking loop after the target starts, simulated s.
 pub const TRACK_SETTLE_S: f64 = 10.0;
 /// The paper's target speed, m/s.

@@ -99,31 +99,33 @@ pub async fn execute(
         }
         true
     };
-    for &kind in &plan.checks {
+    // The flights first, the held perturbations after them: a hand-held vehicle winds the firmware's
+    // integrators up, which would spoil the first seconds of a flight that followed.
+    for &kind in &plan.experiments {
         let bar = StepBar::start(
             &multi,
             &session,
-            &format!("check {}", kind.name()),
+            &format!("experiment {}", kind.name()),
             kind.planned_s(),
         );
-        let outcome = checks::run(&flight, geometry, kind, &bar).await;
-        bar.finish(outcome.pass);
-        check_outcomes.push(outcome);
+        let outcome = experiments::run(&flight, kind, &bar).await;
+        bar.finish(outcome.pass());
+        experiment_outcomes.push(outcome);
         if !alive() {
             break;
         }
     }
     if alive() {
-        for &kind in &plan.experiments {
+        for &kind in &plan.checks {
             let bar = StepBar::start(
                 &multi,
                 &session,
-                &format!("experiment {}", kind.name()),
+                &format!("check {}", kind.name()),
                 kind.planned_s(),
             );
-            let outcome = experiments::run(&flight, kind, &bar).await;
-            bar.finish(outcome.pass());
-            experiment_outcomes.push(outcome);
+            let outcome = checks::run(&flight, geometry, kind, &bar).await;
+            bar.finish(outcome.pass);
+            check_outcomes.push(outcome);
             if !alive() {
                 break;
             }

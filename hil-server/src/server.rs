@@ -319,7 +319,7 @@ impl Server {
 
     fn statustext(&mut self, severity: MavSeverity, text: &str) -> Vec<MavMessage> {
         self.statustext_id = self.statustext_id.wrapping_add(1).max(1);
-        publish::statustext(severity, text, self.statustext_id)
+        protocol::mapping::statustext(severity, text, self.statustext_id)
     }
 
     /// Logs, records and tells the ground stations.
@@ -631,7 +631,9 @@ impl Server {
                 "applied"
             }
             Phase::Freewheel | Phase::Lockstep => {
-                if self.phase == Phase::Freewheel {
+                // An answer before any HIL_SENSOR of this clock (one sent before a restart, answered
+                // after it) cannot be matched: freewheel on until one of ours is answered.
+                if self.phase == Phase::Freewheel && self.last_sensor.is_some() {
                     self.phase = Phase::Lockstep;
                     self.pacer
                         .set_speed(self.config.speed, now, self.sim.time_usec());
@@ -865,7 +867,7 @@ impl Server {
         outcome: Outcome,
     ) {
         let (system, component) = sender(frame);
-        self.send_firmware(&publish::command_ack(
+        self.send_firmware(&protocol::mapping::command_ack(
             command.command,
             outcome.result,
             system,
@@ -925,7 +927,7 @@ impl Server {
         outcome: &Outcome,
     ) {
         let (system, component) = sender(frame);
-        self.send_gcs(&publish::command_ack(
+        self.send_gcs(&protocol::mapping::command_ack(
             command,
             outcome.result,
             system,

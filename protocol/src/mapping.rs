@@ -5,10 +5,11 @@
 //! type's limits (a NaN becomes 0), never wrap.
 
 use mavlink::dialects::common::{
-    DISTANCE_SENSOR_DATA, HEARTBEAT_DATA, HIL_ACTUATOR_CONTROLS_DATA, HIL_GPS_DATA,
-    HIL_OPTICAL_FLOW_DATA, HIL_SENSOR_DATA, HIL_STATE_QUATERNION_DATA, HilActuatorControlsFlags,
-    HilSensorUpdatedFlags, LANDING_TARGET_DATA, LandingTargetType, MavAutopilot, MavBool,
-    MavDistanceSensor, MavFrame, MavMessage, MavModeFlag, MavSensorOrientation, MavState, MavType,
+    COMMAND_ACK_DATA, DISTANCE_SENSOR_DATA, HEARTBEAT_DATA, HIL_ACTUATOR_CONTROLS_DATA,
+    HIL_GPS_DATA, HIL_OPTICAL_FLOW_DATA, HIL_SENSOR_DATA, HIL_STATE_QUATERNION_DATA,
+    HilActuatorControlsFlags, HilSensorUpdatedFlags, LANDING_TARGET_DATA, LandingTargetType,
+    MavAutopilot, MavBool, MavCmd, MavDistanceSensor, MavFrame, MavMessage, MavModeFlag, MavResult,
+    MavSensorOrientation, MavSeverity, MavState, MavType, STATUSTEXT_DATA,
     VISION_POSITION_ESTIMATE_DATA,
 };
 use nalgebra::Vector3;
@@ -555,12 +556,123 @@ pub fn heartbeat(kind: HeartbeatKind) -> MavMessage {
     })
 }
 
+/// Length of STATUSTEXT's text field, bytes.
+const STATUSTEXT_LEN: usize = 50;
+
+/// `text` as STATUSTEXT messages: one when it fits 50 bytes (id 0), else 50-byte chunks sharing `id`
+/// (≠ 0) with `chunk_seq` 0, 1, …; the last chunk is shorter than 50 bytes (an empty terminator when the
+/// text fills its chunks exactly), which is how receivers know the text is complete.
+pub fn statustext(severity: MavSeverity, text: &str, id: u16) -> Vec<MavMessage> {
+    let message = |bytes: &[u8], id: u16, chunk_seq: u8| {
+        let mut data = [0u8; STATUSTEXT_LEN];
+        data[..bytes.len()].copy_from_slice(bytes);
+        MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+            severity,
+            text: data.into(),
+            id,
+            chunk_seq,
+        })
+    };
+    let bytes = text.as_bytes();
+    if bytes.len() <= STATUSTEXT_LEN {
+        return vec![message(bytes, 0, 0)];
+    }
+    let id = id.max(1);
+    let mut chunks: Vec<&[u8]> = bytes.chunks(STATUSTEXT_LEN).collect();
+    if bytes.len().is_multiple_of(STATUSTEXT_LEN) {
+        chunks.push(&[]);
+    }
+    chunks
+        .into_iter()
+        .enumerate()
+        .map(|(seq, chunk)| message(chunk, id, seq.min(usize::from(u8::MAX)) as u8))
+        .collect()
+}
+
+/// COMMAND_ACK for `command` to its sender `(target_system, target_component)`.
+pub fn command_ack(
+    command: MavCmd,
+    result: MavResult,
+    target_system: u8,
+    target_component: u8,
+) -> MavMessage {
+    MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+        command,
+        result,
+        progress: 0,
+        result_param2: 0,
+        target_system,
+        target_component,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use nalgebra::UnitQuaternion;
     use vehicle_model::RigidBodyState;
 
     use super::*;
+
+    fn text_of(message: &MavMessage) -> (Vec<u8>, u16, u8) {
+        match message {
+            MavMessage::STATUSTEXT(d) => {
+                let bytes: [u8; 50] = d.text.into();
+                let len = bytes.iter().position(|&b| b == 0).unwrap_or(50);
+                (bytes[..len].to_vec(), d.id, d.chunk_seq)
+            }
+            other => panic!("not a STATUSTEXT: {other:?}"),
+        }
+    }
+
+    #[test]
+    fn short_statustext_is_one_message() {
+        let out = statustext(MavSeverity::MAV_SEVERITY_INFO, "hello", 7);
+        assert_eq!(out.len(), 1);
+        assert_eq!(text_of(&out[0]), (b"hello".to_vec(), 0, 0));
+    }
+
+    #[test]
+    fn long_statustext_is_chunked_and_reassembles() {
+        let text = format!("{}é{}", "a".repeat(49), "b".repeat(60));
+        let out = statustext(MavSeverity::MAV_SEVERITY_WARNING, &text, 3);
+        let parts: Vec<_> = out.iter().map(text_of).collect();
+        assert_eq!(parts.len(), 3);
+        assert!(parts.iter().all(|(_, id, _)| *id == 3));
+        assert_eq!(parts.iter().map(|p| p.2).collect::<Vec<_>>(), [0, 1, 2]);
+        assert!(parts[..2].iter().all(|p| p.0.len() == 50));
+        let joined: Vec<u8> = parts.iter().flat_map(|p| p.0.clone()).collect();
+        assert_eq!(String::from_utf8(joined).expect("utf-8"), text);
+
+        let exact = "x".repeat(100);
+        let out = statustext(MavSeverity::MAV_SEVERITY_WARNING, &exact, 4);
+        assert_eq!(
+            out.len(),
+            3,
+            "an empty chunk terminates a text that fills its chunks"
+        );
+        assert!(text_of(&out[2]).0.is_empty());
+        // A chunked text never uses id 0 (which means "not chunked").
+        assert!(
+            statustext(MavSeverity::MAV_SEVERITY_INFO, &exact, 0)
+                .iter()
+                .all(|m| text_of(m).1 == 1)
+        );
+    }
+
+    #[test]
+    fn command_ack_names_the_command_and_the_sender() {
+        let MavMessage::COMMAND_ACK(ack) = command_ack(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+            255,
+            190,
+        ) else {
+            panic!("not a COMMAND_ACK")
+        };
+        assert_eq!(ack.command, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM);
+        assert_eq!(ack.result, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+        assert_eq!((ack.target_system, ack.target_component), (255, 190));
+    }
     use crate::frame::Frame;
 
     fn imu() -> ImuSample {

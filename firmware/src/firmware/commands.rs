@@ -126,7 +126,12 @@ impl Firmware {
                 result
             }
         };
-        let ack = messages::command_ack(command, result, from.system_id as u8, from.component_id);
+        let ack = protocol::mapping::command_ack(
+            command,
+            result,
+            from.system_id as u8,
+            from.component_id,
+        );
         self.send(origin, ack);
     }
 

@@ -198,11 +198,13 @@ impl Estimator {
     }
 
     /// An IMU sample: attitude propagated and corrected, translation filters propagated. Samples with a
-    /// non-finite value are ignored (they never poison the state).
+    /// non-finite value are ignored (they never poison the state), and so are samples no newer than the
+    /// last one (a resent or duplicated HIL_SENSOR adds nothing; a new clock needs [`Estimator::reset`]).
     pub fn on_imu(&mut self, imu: &ImuSample) {
         if !(imu.time_s.is_finite()
             && all_finite(&imu.accel_frd_m_s2)
             && all_finite(&imu.gyro_frd_rad_s))
+            || self.last_imu_s.is_some_and(|last| imu.time_s <= last)
         {
             return;
         }
