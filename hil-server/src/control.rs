@@ -204,6 +204,7 @@ mod tests {
         });
         let outcome = execute(&mut sim, Mode::Lockstep, &hold);
         assert!(outcome.is_accepted(), "{outcome:?}");
+        crate::sim::tests::step_through_the_hand_move(&mut sim);
         assert!((sim.truth().euler_rad().0 - 10f64.to_radians()).abs() < 1e-9);
         let wind = long(SimCommand::Wind {
             north_m_s: 2.0,

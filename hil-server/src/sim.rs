@@ -256,7 +256,7 @@ impl Simulation {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::test_support::iris_config;
     use vehicle_model::target::TargetPath;
@@ -294,12 +294,22 @@ mod tests {
         assert!(sim.step(&[0.0; 4]).reset);
     }
 
+    /// Steps (motors off) until the hand has carried the vehicle into its hold: `HAND_MOVE_S` at the
+    /// fastest IMU rate (1 kHz), so at least that long.
+    pub(crate) fn step_through_the_hand_move(sim: &mut Simulation) {
+        for _ in 0..=(vehicle_model::vehicle::HAND_MOVE_S * 1000.0).ceil() as usize {
+            sim.step(&[0.0; 4]);
+        }
+    }
+
     #[test]
     fn timed_attitude_hold_releases_itself() {
         let mut sim = sim();
-        sim.hold_attitude([0.2, 0.0, 0.0], 0.01);
+        sim.hold_attitude([0.2, 0.0, 0.0], 0.0);
+        step_through_the_hand_move(&mut sim);
         let (roll, _, _) = sim.truth().euler_rad();
         assert!((roll - 0.2).abs() < 1e-9);
+        assert!(sim.release());
         sim.step(&[0.0; 4]);
         sim.hold_attitude([0.2, 0.0, 0.0], 0.01);
         let steps: Vec<Step> = (0..4).map(|_| sim.step(&[0.0; 4])).collect();
@@ -321,9 +331,9 @@ mod tests {
         assert!(sim.step(&[0.0; 4]).reset, "a teleport sets the reset bit");
         assert!(sim.displace(Vector3::new(0.0, 0.0, 5.0), 0.0).is_err());
         let before = sim.truth().state.pos_ned_m;
-        sim.displace(Vector3::new(0.0, 0.0, 1.0), 1.0)
+        sim.displace(Vector3::new(0.0, 0.0, 1.0), 2.0)
             .expect("still above");
-        sim.step(&[0.0; 4]);
+        step_through_the_hand_move(&mut sim);
         assert_eq!(
             sim.truth().state.pos_ned_m,
             before + Vector3::new(0.0, 0.0, 1.0),
