@@ -152,7 +152,12 @@ impl Gcs {
     }
 
     /// Waits for a STATUSTEXT containing `needle` among the texts from index `from` on; returns it.
-    pub async fn wait_text(&mut self, needle: &str, from: usize, limit: Duration) -> Option<String> {
+    pub async fn wait_text(
+        &mut self,
+        needle: &str,
+        from: usize,
+        limit: Duration,
+    ) -> Option<String> {
         let found = |t: &Telemetry| {
             t.texts
                 .iter()
@@ -371,7 +376,8 @@ impl Gcs {
                 } else {
                     let partial = self.partial_texts.entry(key).or_default();
                     partial.extend_from_slice(&bytes[..len]);
-                    (len < STATUSTEXT_LEN).then(|| self.partial_texts.remove(&key).unwrap_or_default())
+                    (len < STATUSTEXT_LEN)
+                        .then(|| self.partial_texts.remove(&key).unwrap_or_default())
                 };
                 if let Some(text) = text {
                     t.texts.push(String::from_utf8_lossy(&text).into_owned());

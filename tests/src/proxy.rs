@@ -202,7 +202,13 @@ impl Injector {
     }
 
     /// Garbage, truncated and corrupted copies ahead of `frame` (all kinds of link).
-    fn precede(&mut self, frame: &[u8], faults: &Faults, counters: &Counters, send: &mut impl FnMut(&[u8])) {
+    fn precede(
+        &mut self,
+        frame: &[u8],
+        faults: &Faults,
+        counters: &Counters,
+        send: &mut impl FnMut(&[u8]),
+    ) {
         if self.rng.random_bool(faults.garbage) {
             let len = self.rng.random_range(1..=48);
             let noise: Vec<u8> = (0..len)
@@ -235,7 +241,13 @@ impl Injector {
     }
 
     /// One UDP datagram through every fault.
-    fn datagram(&mut self, datagram: &[u8], faults: &Faults, counters: &Counters, send: &mut impl FnMut(&[u8])) {
+    fn datagram(
+        &mut self,
+        datagram: &[u8],
+        faults: &Faults,
+        counters: &Counters,
+        send: &mut impl FnMut(&[u8]),
+    ) {
         bump(&counters.frames, 1);
         self.precede(datagram, faults, counters, send);
         if self.rng.random_bool(faults.loss) {
@@ -311,21 +323,33 @@ impl UdpProxy {
                 client.clone(),
             );
             std::thread::spawn(move || {
-                pump_udp(&from, &shared, seed ^ SEED_TO_UPSTREAM, true, |peer, bytes| {
-                    *client.lock().unwrap_or_else(|p| p.into_inner()) = Some(peer);
-                    let _ = to.send_to(bytes, upstream);
-                })
+                pump_udp(
+                    &from,
+                    &shared,
+                    seed ^ SEED_TO_UPSTREAM,
+                    true,
+                    |peer, bytes| {
+                        *client.lock().unwrap_or_else(|p| p.into_inner()) = Some(peer);
+                        let _ = to.send_to(bytes, upstream);
+                    },
+                )
             })
         };
         let to_client = {
             let shared = shared.clone();
             std::thread::spawn(move || {
-                pump_udp(&upstream_side, &shared, seed ^ SEED_TO_CLIENT, false, |_, bytes| {
-                    let peer = *client.lock().unwrap_or_else(|p| p.into_inner());
-                    if let Some(peer) = peer {
-                        let _ = client_side.send_to(bytes, peer);
-                    }
-                })
+                pump_udp(
+                    &upstream_side,
+                    &shared,
+                    seed ^ SEED_TO_CLIENT,
+                    false,
+                    |_, bytes| {
+                        let peer = *client.lock().unwrap_or_else(|p| p.into_inner());
+                        if let Some(peer) = peer {
+                            let _ = client_side.send_to(bytes, peer);
+                        }
+                    },
+                )
             })
         };
         UdpProxy {
@@ -482,8 +506,12 @@ fn accept_clients(listener: &TcpListener, upstream_port: u16, shared: &Arc<Share
                 continue;
             };
             let shared = shared.clone();
-            let seed = seed ^ connection.rotate_left(32) ^ if up { SEED_TO_UPSTREAM } else { SEED_TO_CLIENT };
-            pumps.push(std::thread::spawn(move || pump_tcp(from, to, &shared, seed, up)));
+            let seed = seed
+                ^ connection.rotate_left(32)
+                ^ if up { SEED_TO_UPSTREAM } else { SEED_TO_CLIENT };
+            pumps.push(std::thread::spawn(move || {
+                pump_tcp(from, to, &shared, seed, up)
+            }));
         }
     }
     for pump in pumps {
@@ -579,9 +607,7 @@ mod tests {
             let mut injector = Injector::new(7);
             let mut sent = Vec::new();
             for _ in 0..1000 {
-                injector.datagram(&frame, &faults, &counters, &mut |b| {
-                    sent.push(b.to_vec())
-                });
+                injector.datagram(&frame, &faults, &counters, &mut |b| sent.push(b.to_vec()));
             }
             let held = u64::from(injector.held.is_some());
             (counters.snapshot(), sent, held)

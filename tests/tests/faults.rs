@@ -1,7 +1,8 @@
 //! Fault tolerance end to end (issue 7): `hil-server` and `hil-firmware` as child processes, faults put in
 //! between them, and what the server, the ground station and the recording make of it.
 //!
-//! - the firmware killed mid-flight and restarted, over UDP and over TCP;
+//! - the firmware killed mid-flight and restarted, over UDP and over TCP; a firmware whose first
+//!   HIL_ACTUATOR_CONTROLS comes before the first HIL_SENSOR of the server's fresh clock;
 //! - 5 % loss, duplication and reordering both ways on UDP (lockstep neither deadlocks nor double-steps);
 //! - garbage bytes, truncated and corrupted frames on the UDP firmware link, the UDP ground-station link
 //!   and the TCP firmware link;
@@ -22,10 +23,10 @@ use end_to_end::{Process, fixture, free_tcp_port, free_udp_port};
 use mavlink::dialects::common::{
     HIL_ACTUATOR_CONTROLS_DATA, HilActuatorControlsFlags, MavMessage, MavModeFlag,
 };
+use protocol::Address;
 use protocol::frame::{Frame, FrameEncoder};
 use protocol::link::{Link, LinkEvent, LinkOptions};
 use protocol::mapping::{self, HeartbeatKind};
-use protocol::Address;
 use tempfile::TempDir;
 
 /// The firmware's take-off height with param7 = NaN (its MIS_TAKEOFF_ALT), m.
@@ -46,10 +47,24 @@ const EXIT_LIMIT: Duration = Duration::from_secs(20);
 
 // ---- running the bench --------------------------------------------------------------------------------
 
+/// Truth over a window of simulated time while hovering.
+struct Window {
+    /// Samples asked for.
+    wanted: usize,
+    /// Samples that came (fewer if the run gave up).
+    samples: usize,
+    /// Samples outside [`HOVER_BAND_M`].
+    outside: usize,
+    /// The first of those.
+    first_outside: Option<TruthSample>,
+}
+
 /// A server, its ground station and the temporary directory with logs and recording.
 struct Bench {
     dir: TempDir,
     server: Process,
+    /// Every firmware started, the running one last.
+    firmware: Vec<Process>,
     gcs: Gcs,
     record: PathBuf,
 }
@@ -75,16 +90,40 @@ impl Bench {
         Bench {
             dir,
             server,
+            firmware: Vec::new(),
             gcs,
             record,
         }
     }
 
     /// Starts the reference firmware on simulator link `sim`, its ground-station traffic through the server.
-    fn firmware(&self, sim: &str) -> Process {
+    fn start_firmware(&mut self, sim: &str) {
         let airframe = fixture("airframes/iris-x.toml").display().to_string();
         let args = strings(&["--airframe", &airframe, "--sim", sim, "--gcs", "none"]);
-        Process::start("hil-firmware", &args, self.dir.path())
+        self.firmware
+            .push(Process::start("hil-firmware", &args, self.dir.path()));
+    }
+
+    /// SIGKILLs the running firmware and waits for it to be gone.
+    fn kill_firmware(&mut self) {
+        let firmware = self.firmware.last_mut().expect("a firmware");
+        firmware.signal("KILL");
+        assert!(firmware.wait_timeout(EXIT_LIMIT).is_some(), "SIGKILL");
+    }
+
+    /// The ends of the server's and the firmware's logs and the latest texts, for failure messages.
+    fn logs(&self) -> String {
+        let texts = &self.gcs.telemetry().texts;
+        let mut logs = format!(
+            "--- last STATUSTEXTs ---\n{}\n{}",
+            texts[texts.len().saturating_sub(10)..].join("\n"),
+            tail(&self.server.logs(), 40)
+        );
+        if let Some(firmware) = self.firmware.last() {
+            logs.push('\n');
+            logs.push_str(&tail(&firmware.logs(), 20));
+        }
+        logs
     }
 
     /// Waits for the heartbeats of the simulator and the firmware.
@@ -97,7 +136,7 @@ impl Bench {
             seen,
             "heartbeats seen: {:?}\n{}",
             self.gcs.telemetry().heartbeats,
-            self.server.logs()
+            self.logs()
         );
     }
 
@@ -116,7 +155,7 @@ impl Bench {
             .gcs
             .arm(FLIGHT_LIMIT)
             .await
-            .unwrap_or_else(|e| panic!("{e}\n{}", self.server.logs()));
+            .unwrap_or_else(|e| panic!("{e}\n{}", self.logs()));
         println!(
             "  armed after {attempts} attempt(s) at simulated t = {:.2} s",
             self.sim_s()
@@ -128,14 +167,14 @@ impl Bench {
         self.gcs
             .take_off(FLIGHT_LIMIT)
             .await
-            .unwrap_or_else(|e| panic!("{e}\n{}", self.server.logs()));
+            .unwrap_or_else(|e| panic!("{e}\n{}", self.logs()));
         let took_off = self.sim_s();
         let reached = self.gcs.wait_altitude(from, REACHED_M, FLIGHT_LIMIT).await;
         let last = self.gcs.telemetry().truth.last().copied();
         let reached = reached.unwrap_or_else(|| {
             panic!(
                 "take-off height not reached; last truth {last:?}\n{}",
-                self.server.logs()
+                self.logs()
             )
         });
         println!(
@@ -151,49 +190,63 @@ impl Bench {
         self.climb(from).await
     }
 
-    /// Collects `seconds` of simulated truth from now on and checks the hover stayed in its band.
-    async fn hold(&mut self, seconds: usize) -> usize {
+    /// Collects `seconds` of simulated truth from now on.
+    async fn hover_window(&mut self, seconds: usize) -> Window {
         let from = self.gcs.telemetry().truth.len();
         let samples = self
             .gcs
             .collect_truth(from, seconds * TRUTH_HZ, FLIGHT_LIMIT)
             .await;
-        assert!(
-            samples.len() >= seconds * TRUTH_HZ,
-            "only {} truth samples in the window\n{}",
-            samples.len(),
-            self.server.logs()
-        );
         let (low, high) = HOVER_BAND_M;
-        let outside: Vec<_> = samples
+        let outside: Vec<TruthSample> = samples
             .iter()
             .filter(|s| !(low..=high).contains(&s.altitude_m()))
+            .copied()
             .collect();
+        Window {
+            wanted: seconds * TRUTH_HZ,
+            samples: samples.len(),
+            outside: outside.len(),
+            first_outside: outside.first().copied(),
+        }
+    }
+
+    /// Checks the hover of `window` stayed in its band for the whole window.
+    fn assert_held(&self, window: &Window) {
         assert!(
-            outside.is_empty(),
-            "{} of {} truth samples outside {low}..{high} m, first {:?}",
-            outside.len(),
-            samples.len(),
-            outside.first()
+            window.samples >= window.wanted && window.outside == 0,
+            "hover did not hold: {} of {} samples (of {} wanted) outside {HOVER_BAND_M:?} m, first {:?}\n{}",
+            window.outside,
+            window.samples,
+            window.wanted,
+            window.first_outside,
+            self.logs()
         );
-        samples.len()
     }
 
     /// SIGINT, wait for the exit, parse the summary.
     fn stop(&mut self) -> ServerSummary {
         self.server.signal("INT");
         let status = self.server.wait_timeout(EXIT_LIMIT);
-        let logs = self.server.logs();
+        let logs = self.logs();
         assert!(
             status.is_some_and(|s| s.success()),
             "server exit {status:?}\n{logs}"
         );
-        assert!(!logs.contains("panicked"), "{logs}");
+        for process in std::iter::once(&self.server).chain(&self.firmware) {
+            assert!(!process.stderr().contains("panicked"), "{}", process.logs());
+        }
         let summary = ServerSummary::parse(&self.server.stdout())
             .unwrap_or_else(|| panic!("no summary\n{logs}"));
         println!("  server summary: {summary:?}");
         summary
     }
+}
+
+/// The last `lines` lines of `text`.
+fn tail(text: &str, lines: usize) -> String {
+    let all: Vec<&str> = text.lines().collect();
+    all[all.len().saturating_sub(lines)..].join("\n")
 }
 
 fn strings(args: &[&str]) -> Vec<String> {
@@ -304,9 +357,11 @@ struct Recording {
     last_log_ns: u64,
     /// The first error, if the stream did not read to its end.
     error: Option<String>,
-    /// JSON payloads of `/events` and `/motors`.
+    /// JSON payloads of `/events` and `/motors`, with their log times.
     events: Vec<String>,
-    motors: Vec<String>,
+    motors: Vec<(u64, String)>,
+    /// Log time and `time_s` (the current clock's simulated time) of each `/truth/state`: one per cycle.
+    truth: Vec<(u64, f64)>,
 }
 
 fn read_recording(path: &Path) -> Recording {
@@ -335,7 +390,11 @@ fn read_recording(path: &Path) -> Recording {
         let text = || String::from_utf8_lossy(&message.data).into_owned();
         match topic.as_str() {
             "/events" => recording.events.push(text()),
-            "/motors" => recording.motors.push(text()),
+            "/motors" => recording.motors.push((message.log_time, text())),
+            "/truth/state" => {
+                let time_s = number_after(&text(), "\"time_s\":").expect("time_s");
+                recording.truth.push((message.log_time, time_s));
+            }
             _ => {}
         }
     }
@@ -364,13 +423,12 @@ async fn firmware_killed_mid_flight(tcp: bool) {
     };
     println!("firmware killed mid-flight on {server_addr}");
     let mut bench = Bench::start(&server_addr, &["--speed", "max"]).await;
-    let mut firmware = bench.firmware(&firmware_addr);
+    bench.start_firmware(&firmware_addr);
     bench.wait_heartbeats().await;
     bench.fly(0).await;
 
     let texts = bench.gcs.telemetry().texts.len();
-    firmware.signal("KILL");
-    assert!(firmware.wait_timeout(EXIT_LIMIT).is_some(), "SIGKILL");
+    bench.kill_firmware();
     let killed_at_truth = bench.gcs.telemetry().truth.len();
     let report = bench
         .gcs
@@ -380,15 +438,15 @@ async fn firmware_killed_mid_flight(tcp: bool) {
             panic!(
                 "no '{loss_text}' STATUSTEXT; texts {:?}\n{}",
                 &bench.gcs.telemetry().texts[texts..],
-                bench.server.logs()
+                bench.logs()
             )
         });
     println!("  GCS got: {report}");
-    assert!(bench.server.is_running(), "{}", bench.server.logs());
+    assert!(bench.server.is_running(), "{}", bench.logs());
     assert!(
         bench.server.stderr().contains(loss_text),
         "server log does not name the loss\n{}",
-        bench.server.logs()
+        bench.logs()
     );
 
     // The recording goes on without a firmware: wait for the next flush to make the file grow.
@@ -401,12 +459,12 @@ async fn firmware_killed_mid_flight(tcp: bool) {
     let grown = file_len(&bench.record);
 
     let texts = bench.gcs.telemetry().texts.len();
-    let _firmware = bench.firmware(&firmware_addr);
+    bench.start_firmware(&firmware_addr);
     let reconnected = bench
         .gcs
         .wait_text("firmware reconnected", texts, STARTUP_LIMIT)
         .await
-        .unwrap_or_else(|| panic!("no reconnect report\n{}", bench.server.logs()));
+        .unwrap_or_else(|| panic!("no reconnect report\n{}", bench.logs()));
     println!("  GCS got: {reconnected}");
     let from = bench.gcs.telemetry().truth.len();
     let again = bench.fly(from).await;
@@ -453,12 +511,12 @@ async fn firmware_killed_mid_flight_over_tcp_reconnects_and_flies_again() {
 
 // ---- 2. loss, duplication and reordering ------------------------------------------------------------------
 
-/// One `/motors` record: the answer's `time_usec` and the server's verdict.
-fn motor_verdicts(recording: &Recording) -> Vec<(u64, String)> {
+/// One `/motors` record: its log time, the answer's `time_usec` and the server's verdict.
+fn motor_verdicts(recording: &Recording) -> Vec<(u64, u64, String)> {
     recording
         .motors
         .iter()
-        .map(|json| {
+        .map(|(log_ns, json)| {
             let time = number_after(json, "\"time_usec\":").expect("time_usec") as u64;
             let verdict = json
                 .split("\"verdict\":\"")
@@ -466,7 +524,7 @@ fn motor_verdicts(recording: &Recording) -> Vec<(u64, String)> {
                 .and_then(|rest| rest.split('"').next())
                 .expect("verdict")
                 .to_owned();
-            (time, verdict)
+            (*log_ns, time, verdict)
         })
         .collect()
 }
@@ -487,14 +545,15 @@ async fn lockstep_survives_loss_duplication_and_reordering() {
         &["--speed", "max", "--answer-timeout-ms", "100"],
     )
     .await;
-    let _firmware = bench.firmware(&format!("udpout:127.0.0.1:{}", proxy.port()));
+    bench.start_firmware(&format!("udpout:127.0.0.1:{}", proxy.port()));
     bench.wait_heartbeats().await;
     // Arming needs the vehicle at rest for a while, and the reference firmware's at-rest detection does
     // not survive repeated HIL_SENSORs (see the report): arm on a clean link, fly with the faults.
     bench.arm().await;
     proxy.set_faults(faults);
     bench.climb(0).await;
-    bench.hold(2).await;
+    let window = bench.hover_window(2).await;
+    bench.assert_held(&window);
     let injected = proxy.stats();
     let summary = bench.stop();
     println!("  {injected}");
@@ -526,31 +585,44 @@ async fn lockstep_survives_loss_duplication_and_reordering() {
     );
     assert_eq!(summary.unexpected, 0, "{summary:?}");
 
-    // No step counted twice: the applied answers answer consecutive HIL_SENSORs, one IMU period apart, and
-    // every cycle is either freewheel (before the first answer) or one applied answer.
+    // No step counted twice: every cycle is in /truth/state, each one IMU period after the one before on
+    // its clock (the firmware connecting restarts it once); the applied answers answer consecutive
+    // HIL_SENSORs; and every cycle is either freewheel (before the first applied answer) or one applied
+    // answer.
     let recording = read_recording(&bench.record);
-    eprintln!("DEBUGREC {}", bench.record.display());
-    let _ = std::fs::copy(&bench.record, "/tmp/lossy.mcap");
     assert_eq!(recording.error, None);
+    assert_eq!(recording.truth.len() as u64, summary.cycles);
+    let period_s = IMU_PERIOD_US as f64 * 1e-6;
+    let restarts = recording
+        .truth
+        .windows(2)
+        .filter(|w| (w[1].1 - w[0].1 - period_s).abs() > 1e-9)
+        .inspect(|w| assert!((w[1].1 - period_s).abs() < 1e-9, "clock jump {w:?}"))
+        .count();
+    assert!(restarts <= 1, "{restarts} clock restarts");
     let verdicts = motor_verdicts(&recording);
-    let applied: Vec<u64> = verdicts
+    let applied: Vec<(u64, u64)> = verdicts
         .iter()
-        .filter(|(_, v)| v == "applied")
-        .map(|(t, _)| *t)
+        .filter(|(_, _, v)| v == "applied")
+        .map(|(log_ns, t, _)| (*log_ns, *t))
         .collect();
     assert_eq!(applied.len() as u64, summary.lockstep_answers);
-    let first = *applied.first().expect("applied answers");
-    for (i, t) in applied.iter().enumerate() {
+    let (first_log_ns, first) = *applied.first().expect("applied answers");
+    for (i, (_, t)) in applied.iter().enumerate() {
         assert_eq!(
             *t,
             first + i as u64 * IMU_PERIOD_US,
             "applied answer {i} out of step"
         );
     }
-    let count = |verdict: &str| verdicts.iter().filter(|(_, v)| v == verdict).count() as u64;
+    let count = |verdict: &str| verdicts.iter().filter(|(_, _, v)| v == verdict).count() as u64;
     assert_eq!(count("duplicate"), summary.duplicate);
     assert_eq!(count("stale"), summary.stale);
-    let freewheel = first / IMU_PERIOD_US;
+    let freewheel = recording
+        .truth
+        .iter()
+        .filter(|(log_ns, _)| *log_ns <= first_log_ns)
+        .count() as u64;
     let stepped = freewheel + summary.lockstep_answers;
     assert!(
         summary.cycles == stepped || summary.cycles + 1 == stepped,
@@ -558,9 +630,9 @@ async fn lockstep_survives_loss_duplication_and_reordering() {
         summary.cycles,
         summary.lockstep_answers
     );
-    let expected_s = summary.cycles as f64 * IMU_PERIOD_US as f64 * 1e-6;
+    let expected_s = summary.cycles as f64 * period_s;
     assert!(
-        (summary.sim_time_s - expected_s).abs() <= IMU_PERIOD_US as f64 * 1e-6,
+        (summary.sim_time_s - expected_s).abs() <= period_s,
         "simulated {} s for {} cycles",
         summary.sim_time_s,
         summary.cycles
@@ -676,13 +748,16 @@ async fn garbage_on_every_link(tcp: bool) {
     } else {
         Injector::Udp(UdpProxy::start(port, Faults::default(), 7))
     };
-    println!("garbage on the {kind} firmware link{}", if tcp { "" } else { " and the UDP GCS link" });
+    println!(
+        "garbage on the {kind} firmware link{}",
+        if tcp { "" } else { " and the UDP GCS link" }
+    );
     let mut bench = Bench::start(
         &format!("{kind}in:127.0.0.1:{port}"),
         &["--speed", "max", "--answer-timeout-ms", "100"],
     )
     .await;
-    let _firmware = bench.firmware(&format!("{kind}out:127.0.0.1:{}", injector.port()));
+    bench.start_firmware(&format!("{kind}out:127.0.0.1:{}", injector.port()));
     bench.wait_heartbeats().await;
     bench.fly(0).await;
 
@@ -691,11 +766,16 @@ async fn garbage_on_every_link(tcp: bool) {
         let target = *bench.gcs.peers().first().expect("the server's GCS socket");
         std::thread::spawn(move || spray_gcs_link(target, 100, Duration::from_millis(20)))
     });
-    let held = bench.hold(6).await;
+    let window = bench.hover_window(6).await;
     injector.set_faults(Faults::default());
     let sprayed = spray.map(|s| s.join().expect("spray thread"));
     // Two more rounds of statistics, so the firmware link's CRC count is the final one.
-    let rounds = bench.gcs.telemetry().named.get("fw_crc_err").map_or(0, |v| v.1);
+    let rounds = bench
+        .gcs
+        .telemetry()
+        .named
+        .get("fw_crc_err")
+        .map_or(0, |v| v.1);
     let fresh = bench
         .gcs
         .pump_until(STARTUP_LIMIT, |t| {
@@ -712,20 +792,20 @@ async fn garbage_on_every_link(tcp: bool) {
     }
 
     let up = injected.to_upstream;
-    assert!(up.garbage > 0 && up.truncated > 0 && up.corrupted > 0, "{up}");
-    assert!(firmware_crc > 0, "firmware link CRC errors {firmware_crc}");
-    let gcs_crc = summary.crc_errors - firmware_crc;
-    if let Some(sprayed) = &sprayed {
-        assert!(sprayed.corrupted > 0);
-        assert!(gcs_crc > 0, "GCS link CRC errors {gcs_crc}; {summary:?}");
-    }
+    let gcs_crc = summary.crc_errors.saturating_sub(firmware_crc);
     let (fw_in, _) = summary.link("firmware");
     let (gcs_in, _) = summary.link("gcs0");
+    // Frames with an unknown id reaching the ground station: the firmware sends none, so each is a frame
+    // a parser made up from garbage and the server forwarded.
+    let invented = bench.gcs.link_stats().unknown_msg_ids;
     println!(
-        "  counts: {held} truth samples in the band under garbage, {} GCS frames checked; server got {fw_in} \
+        "  counts: {}/{} truth samples in the band under garbage, {} GCS frames checked; server got {fw_in} \
          firmware frames and {gcs_in} GCS frames; faults injected {} towards the server ({} garbage bursts, \
          {} truncated, {} corrupted) + {} towards the firmware + {} on the GCS link; CRC errors: firmware \
-         link {firmware_crc}, GCS link {gcs_crc}; frames lost: {} answer timeouts, seq lost {}",
+         link {firmware_crc}, GCS link {gcs_crc}; frames lost: {} answer timeouts, seq lost {}; {invented} \
+         made-up frames (unknown ids) forwarded to the GCS",
+        window.samples - window.outside,
+        window.samples,
         bench.gcs.telemetry().frames,
         up.injected(),
         up.garbage,
@@ -736,6 +816,16 @@ async fn garbage_on_every_link(tcp: bool) {
         summary.answer_timeouts,
         summary.seq_lost
     );
+    assert!(
+        up.garbage > 0 && up.truncated > 0 && up.corrupted > 0,
+        "{up}"
+    );
+    assert!(firmware_crc > 0, "firmware link CRC errors {firmware_crc}");
+    if let Some(sprayed) = &sprayed {
+        assert!(sprayed.corrupted > 0);
+        assert!(gcs_crc > 0, "GCS link CRC errors {gcs_crc}; {summary:?}");
+    }
+    bench.assert_held(&window);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -763,27 +853,57 @@ fn out_of_range(value: f32) -> bool {
     !(0.0..=1.0).contains(&value)
 }
 
-/// A scripted "firmware": answers every HIL_SENSOR with the next bad pattern until `answers` are sent,
-/// then waits for the HIL_SENSOR after its last answer (the proof that answer arrived: dropping a link
-/// discards what it has queued). Returns the answers sent and the bad values in them.
-async fn scripted_firmware(server_port: u16, answers: u64) -> Result<(u64, u64), String> {
-    let address: Address = format!("udpout:127.0.0.1:{server_port}").parse().expect("address");
+/// HIL_ACTUATOR_CONTROLS answering `time_usec` with `motors`, armed, in lockstep.
+fn answer(time_usec: u64, motors: [f32; 4]) -> MavMessage {
+    let mut controls = [0.0; 16];
+    controls[..4].copy_from_slice(&motors);
+    MavMessage::HIL_ACTUATOR_CONTROLS(HIL_ACTUATOR_CONTROLS_DATA {
+        time_usec,
+        controls,
+        mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            | MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
+        flags: HilActuatorControlsFlags::HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP,
+    })
+}
+
+/// A scripted "firmware" on `udpout:127.0.0.1:server_port`: answers every HIL_SENSOR with the next of
+/// `patterns` until `answers` are sent, then waits for the HIL_SENSOR after its last answer (the proof that
+/// answer arrived: dropping a link discards what it has queued). Until the first HIL_SENSOR it speaks first
+/// (the server may not be listening yet): a HEARTBEAT, or with `answer_first` a HIL_ACTUATOR_CONTROLS, as
+/// a restarted firmware still sending its outputs would. Returns the answers sent and the bad values in
+/// them, or why it gave up.
+async fn scripted_firmware(
+    server_port: u16,
+    answers: u64,
+    patterns: &[[f32; 4]],
+    answer_first: bool,
+) -> Result<(u64, u64), String> {
+    let address: Address = format!("udpout:127.0.0.1:{server_port}")
+        .parse()
+        .expect("address");
     let mut link = Link::open(&address, &LinkOptions::default())
         .await
         .expect("scripted firmware link");
     let sender = link.sender();
     let mut encoder = FrameEncoder::new(1, 1);
-    let hello = encoder.encode(&mapping::heartbeat(HeartbeatKind::Quadrotor { armed: true }));
-    let deadline = tokio::time::Instant::now() + FLIGHT_LIMIT;
+    let hello = if answer_first {
+        answer(0, [0.0; 4])
+    } else {
+        mapping::heartbeat(HeartbeatKind::Quadrotor { armed: true })
+    };
+    let deadline = tokio::time::Instant::now() + STARTUP_LIMIT;
     let (mut sent, mut bad) = (0, 0);
     let mut last_answered = None;
     loop {
         if tokio::time::Instant::now() > deadline {
-            return Err(format!("no HIL_SENSOR after {sent} answers"));
+            return Err(format!(
+                "no HIL_SENSOR for {STARTUP_LIMIT:?} after {sent} answers"
+            ));
         }
-        // Speak until the server answers, so it knows the peer (it may not be listening yet).
         if sent == 0 {
-            sender.send(&hello).map_err(|e| e.to_string())?;
+            sender
+                .send(&encoder.encode(&hello))
+                .map_err(|e| e.to_string())?;
         }
         let Ok(event) = tokio::time::timeout(Duration::from_millis(250), link.recv()).await else {
             continue;
@@ -802,19 +922,10 @@ async fn scripted_firmware(server_port: u16, answers: u64) -> Result<(u64, u64),
             }
             continue;
         }
-        let pattern = BAD_PATTERNS[sent as usize % BAD_PATTERNS.len()];
-        let mut controls = [0.0; 16];
-        controls[..4].copy_from_slice(&pattern);
+        let pattern = patterns[sent as usize % patterns.len()];
         bad += pattern.iter().filter(|v| out_of_range(**v)).count() as u64;
-        let answer = MavMessage::HIL_ACTUATOR_CONTROLS(HIL_ACTUATOR_CONTROLS_DATA {
-            time_usec: sensor.time_usec,
-            controls,
-            mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-                | MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
-            flags: HilActuatorControlsFlags::HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP,
-        });
         sender
-            .send(&encoder.encode(&answer))
+            .send(&encoder.encode(&answer(sensor.time_usec, pattern)))
             .map_err(|e| e.to_string())?;
         sent += 1;
         last_answered = Some(sensor.time_usec);
@@ -827,16 +938,16 @@ async fn non_finite_and_out_of_range_actuators_are_clamped_and_counted() {
     println!("NaN, ±inf, -3, 7 … from a scripted firmware on udpin:127.0.0.1:{port}");
     let mut bench = Bench::start(&format!("udpin:127.0.0.1:{port}"), &["--speed", "max"]).await;
     let answers = 2000;
-    let firmware = tokio::spawn(scripted_firmware(port, answers));
+    let firmware = tokio::spawn(scripted_firmware(port, answers, &BAD_PATTERNS, false));
     let done = bench
         .gcs
         .pump_until(FLIGHT_LIMIT, |_| firmware.is_finished())
         .await;
-    assert!(done, "scripted firmware did not finish\n{}", bench.server.logs());
+    assert!(done, "scripted firmware did not finish\n{}", bench.logs());
     let (sent, bad) = firmware
         .await
         .expect("scripted firmware")
-        .unwrap_or_else(|e| panic!("{e}\n{}", bench.server.logs()));
+        .unwrap_or_else(|e| panic!("{e}\n{}", bench.logs()));
     // The statistics of the last second, then stop.
     bench.gcs.pump_for(Duration::from_millis(1500)).await;
     let summary = bench.stop();
@@ -847,12 +958,16 @@ async fn non_finite_and_out_of_range_actuators_are_clamped_and_counted() {
     let recorded: u64 = recording
         .motors
         .iter()
-        .map(|json| number_after(json, "\"clamped\":").expect("clamped") as u64)
+        .map(|(_, json)| number_after(json, "\"clamped\":").expect("clamped") as u64)
         .sum();
     assert_eq!(recording.motors.len() as u64, sent);
     assert_eq!(recorded, bad);
     let t = bench.gcs.telemetry();
-    assert!(t.named.get("clamped").is_some_and(|v| v.0 > 0.0), "{:?}", t.named);
+    assert!(
+        t.named.get("clamped").is_some_and(|v| v.0 > 0.0),
+        "{:?}",
+        t.named
+    );
     assert!(t.truth_messages_checked > 0);
     assert_eq!(t.truth_messages_non_finite, 0);
     assert!(t.servo_messages > 0);
@@ -868,13 +983,49 @@ async fn non_finite_and_out_of_range_actuators_are_clamped_and_counted() {
     );
 }
 
+// ---- 1b. a firmware that answers before it was asked ----------------------------------------------------
+
+/// A firmware (re)starting while the server freewheels can have its first HIL_ACTUATOR_CONTROLS arrive
+/// before the first HIL_SENSOR of the fresh clock (here forced: the answer is its first datagram). Lockstep
+/// must go on (the answer is unexpected and ignored), not wait for ever.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn lockstep_goes_on_when_an_answer_precedes_the_first_sensor() {
+    let port = free_udp_port();
+    let mut bench = Bench::start(
+        &format!("udpin:127.0.0.1:{port}"),
+        &["--speed", "max", "--answer-timeout-ms", "100"],
+    )
+    .await;
+    let answers = 500;
+    let firmware = tokio::spawn(scripted_firmware(port, answers, &[[0.0; 4]], true));
+    let done = bench
+        .gcs
+        .pump_until(FLIGHT_LIMIT, |_| firmware.is_finished())
+        .await;
+    assert!(done, "scripted firmware did not finish\n{}", bench.logs());
+    let result = firmware.await.expect("scripted firmware");
+    let summary = bench.stop();
+    let (sent, _) = result.unwrap_or_else(|e| {
+        panic!(
+            "lockstep stalled: {e}; server summary {summary:?}\n{}",
+            bench.logs()
+        )
+    });
+    println!(
+        "answer first: {sent} HIL_SENSORs answered after a first answer nobody asked for; unexpected {}, \
+         lockstep answers {}",
+        summary.unexpected, summary.lockstep_answers
+    );
+    assert_eq!(summary.lockstep_answers, sent);
+}
+
 // ---- 5. SIGINT and SIGKILL while recording ----------------------------------------------------------
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigint_while_recording_leaves_a_complete_mcap() {
     let port = free_udp_port();
     let mut bench = Bench::start(&format!("udpin:127.0.0.1:{port}"), &["--speed", "max"]).await;
-    let _firmware = bench.firmware(&format!("udpout:127.0.0.1:{port}"));
+    bench.start_firmware(&format!("udpout:127.0.0.1:{port}"));
     bench.wait_heartbeats().await;
     bench.fly(0).await;
     let summary = bench.stop();
@@ -910,7 +1061,7 @@ async fn sigint_while_recording_leaves_a_complete_mcap() {
 async fn sigkill_while_recording_loses_at_most_the_last_second() {
     let port = free_udp_port();
     let mut bench = Bench::start(&format!("udpin:127.0.0.1:{port}"), &["--speed", "1"]).await;
-    let _firmware = bench.firmware(&format!("udpout:127.0.0.1:{port}"));
+    bench.start_firmware(&format!("udpout:127.0.0.1:{port}"));
     bench.wait_heartbeats().await;
     // A few flushes' worth of recording.
     bench.gcs.pump_for(Duration::from_secs(4)).await;
