@@ -69,7 +69,12 @@ note() { # step name → a load record, then the step's banner
     printf '{"figure":"load","step":"%s","uptime":"%s"}\n' "$1" "$(uptime | sed 's/^ *//')" >> "$results"
     echo "== $1 ($(uptime | sed 's/.*load average/load average/'))" >&2
 }
-run_loops() { "$loops" --out "$logs" "$@" >> "$results"; }
+run_loops() { # a failing mode is recorded and the run goes on
+    if ! "$loops" --out "$logs" "$@" >> "$results"; then
+        printf '{"figure":"error","args":"%s"}\n' "$*" >> "$results"
+        echo "bench.sh: FAILED: hil-bench-loops $* (see $logs)" >&2
+    fi
+}
 
 {
     printf '{"figure":"machine","nproc":%s,' "$(nproc)"

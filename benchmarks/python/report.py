@@ -66,6 +66,16 @@ def build(run: Path) -> str:
       f"given with it: other builds were running on this machine unless they read below 1.")
     w("")
 
+    errors = [r["args"] for r in by.get("error", [])]
+    errors += [f"lockstep {r['run']['socket']} {r['run']['firmware']} {r['run']['placement']}: {f}"
+               for r in by.get("lockstep", []) for f in r.get("failures", [])]
+    if errors:
+        w("**Failed in this run** (the figures below leave them out):")
+        w("")
+        for e in errors:
+            w(f"- `{e.splitlines()[0]}`")
+        w("")
+
     # 1. physics
     w("### 1. Physics: one RK4 step of the full model vs RotorPy `Multirotor.step()`")
     w("")

@@ -1,37 +1,41 @@
 //! A minimal ground station for the loop runs: folds what the simulator publishes (simulated time from
 //! DEBUG_VECT `truth_pos`, altitude, heartbeats, COMMAND_ACKs) and flies the bench's opening — arm (retried
-//! while TEMPORARILY_REJECTED), take off to the default height — then watches simulated time against the
-//! wall clock. The logic is blocking; frames come either from a UDP socket (cross-process runs) or from an
-//! in-process [`Link`] read by a tokio task.
+//! every 0.5 s of simulated time while TEMPORARILY_REJECTED), take off to the default height — then watches
+//! simulated time against the wall clock.
+//!
+//! It is a task on the caller's tokio runtime reading one [`Link`]: a `udpin` socket for the cross-process
+//! runs (`hil-server --gcs udpout:127.0.0.1:PORT`), or the ground-station end of a `Link::pair()` in
+//! process, where it shares the server's thread and costs no wake-up across threads.
 
-use std::net::{SocketAddr, UdpSocket};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use protocol::common::{COMMAND_LONG_DATA, MavCmd, MavMessage, MavResult};
-use protocol::frame::{Frame, FrameEncoder, FrameParser};
+use protocol::frame::{Frame, FrameEncoder};
 use protocol::ids::{AUTOPILOT_COMPONENT_ID, SIM_COMPONENT_ID, SIM_SYSTEM_ID};
-use protocol::link::{Link, LinkEvent, LinkSender};
+use protocol::link::{Link, LinkEvent, LinkOptions, LinkSender};
 use protocol::mapping::{self, HeartbeatKind};
-use protocol::stats::LinkStats;
+use tokio::sync::Notify;
+use tokio::task::JoinHandle;
 
 /// The ground station's system id (QGroundControl's).
 const GCS_SYSTEM_ID: u8 = 255;
 /// Its component id (MAV_COMP_ID_MISSIONPLANNER).
 const GCS_COMPONENT_ID: u8 = 190;
-/// Wall time to wait for one COMMAND_ACK before resending.
-const ACK_TIMEOUT: Duration = Duration::from_millis(1000);
+/// Wall time to wait for one COMMAND_ACK before resending (a loaded machine may starve a process).
+const ACK_TIMEOUT: Duration = Duration::from_secs(1);
+/// Sends of one command before giving up.
+const COMMAND_ATTEMPTS: u32 = 8;
+/// Simulated time between arming attempts while the estimator settles, µs.
+const ARM_RETRY_US: u64 = 500_000;
 /// True altitude above which the vehicle counts as airborne, m.
 const AIRBORNE_M: f64 = 1.0;
 
 /// What the ground station has seen.
 #[derive(Debug, Clone, Default)]
 pub struct Seen {
-    /// The simulator's address (UDP: where its datagrams come from).
-    pub server: Option<SocketAddr>,
     /// A HEARTBEAT from the firmware (component 1).
     pub firmware: bool,
     /// A HEARTBEAT from the simulator (component 51).
@@ -70,23 +74,22 @@ impl Seen {
     }
 }
 
-enum Out {
-    Udp(UdpSocket),
-    Link(LinkSender),
-}
-
+/// What the reader task and the waiters share.
+#[derive(Default)]
 struct Shared {
     seen: Mutex<Seen>,
-    stop: AtomicBool,
+    /// Wakes waiters after a frame, only while someone waits (no cost to the loop otherwise).
+    changed: Notify,
+    waiters: AtomicUsize,
 }
 
 /// A running ground station.
 pub struct Gcs {
     shared: Arc<Shared>,
-    out: Out,
+    sender: LinkSender,
     encoder: Mutex<FrameEncoder>,
     local_port: Option<u16>,
-    reader: Option<JoinHandle<()>>,
+    reader: JoinHandle<()>,
 }
 
 fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -95,74 +98,40 @@ fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {
 
 impl Gcs {
     /// Listens on a free loopback UDP port (give it to `hil-server --gcs udpout:127.0.0.1:PORT`).
-    pub fn udp() -> Result<Gcs> {
-        let socket = UdpSocket::bind("127.0.0.1:0")?;
-        socket.set_read_timeout(Some(Duration::from_millis(50)))?;
-        let local_port = socket.local_addr()?.port();
-        let shared = Arc::new(Shared {
-            seen: Mutex::new(Seen::default()),
-            stop: AtomicBool::new(false),
-        });
-        let reader = {
-            let socket = socket.try_clone()?;
-            let shared = shared.clone();
-            std::thread::Builder::new()
-                .name("bench-gcs".into())
-                .spawn(move || {
-                    let mut parser = FrameParser::new(Arc::new(LinkStats::new()));
-                    let mut frames = Vec::new();
-                    let mut buffer = vec![0; 65_536];
-                    while !shared.stop.load(Ordering::Relaxed) {
-                        let Ok((len, peer)) = socket.recv_from(&mut buffer) else {
-                            continue;
-                        };
-                        parser.push(&buffer[..len], &mut frames);
-                        let now = Instant::now();
-                        let mut seen = lock(&shared.seen);
-                        seen.server = Some(peer);
-                        for frame in frames.drain(..) {
-                            seen.apply(&frame, now);
-                        }
-                    }
-                })?
-        };
-        Ok(Gcs {
-            shared,
-            out: Out::Udp(socket),
-            encoder: Mutex::new(FrameEncoder::new(GCS_SYSTEM_ID, GCS_COMPONENT_ID)),
-            local_port: Some(local_port),
-            reader: Some(reader),
-        })
+    pub async fn udp() -> Result<Gcs> {
+        let address = "udpin:127.0.0.1:0".parse()?;
+        let link = Link::open(&address, &LinkOptions::default())
+            .await
+            .context("opening the ground station's udpin:127.0.0.1:0")?;
+        Ok(Gcs::over_link(link))
     }
 
-    /// Reads `link` (the ground-station end of an in-process pair) on the current tokio runtime.
+    /// Reads `link` on the current tokio runtime.
     pub fn over_link(mut link: Link) -> Gcs {
-        let shared = Arc::new(Shared {
-            seen: Mutex::new(Seen::default()),
-            stop: AtomicBool::new(false),
-        });
+        let shared = Arc::new(Shared::default());
         let sender = link.sender();
+        let local_port = link.local_addr().map(|a| a.port());
         let reader_shared = shared.clone();
-        tokio::spawn(async move {
+        let reader = tokio::spawn(async move {
             while let Some(event) = link.recv().await {
-                if reader_shared.stop.load(Ordering::Relaxed) {
-                    return;
-                }
                 if let LinkEvent::Frame(frame) = event {
                     lock(&reader_shared.seen).apply(&frame, Instant::now());
+                    if reader_shared.waiters.load(Ordering::Acquire) > 0 {
+                        reader_shared.changed.notify_waiters();
+                    }
                 }
             }
         });
         Gcs {
             shared,
-            out: Out::Link(sender),
+            sender,
             encoder: Mutex::new(FrameEncoder::new(GCS_SYSTEM_ID, GCS_COMPONENT_ID)),
-            local_port: None,
-            reader: None,
+            local_port,
+            reader,
         }
     }
 
-    /// The UDP port it listens on.
+    /// The UDP port it listens on (`None` in process).
     pub fn port(&self) -> Option<u16> {
         self.local_port
     }
@@ -179,35 +148,54 @@ impl Gcs {
 
     fn send(&self, message: &MavMessage) -> Result<()> {
         let frame = lock(&self.encoder).encode(message);
-        match &self.out {
-            Out::Udp(socket) => {
-                let Some(server) = lock(&self.shared.seen).server else {
-                    bail!("nothing heard from the simulator yet");
-                };
-                socket.send_to(&frame.raw, server)?;
-            }
-            Out::Link(sender) => sender.send(&frame)?,
-        }
+        self.sender.send(&frame)?;
         Ok(())
     }
 
-    /// Polls until `done` holds (true) or `timeout` passes (false).
-    pub fn wait(&self, timeout: Duration, done: impl Fn(&Seen) -> bool) -> bool {
+    /// Waits until `done` holds (true) or `timeout` of wall time passes (false), woken by every frame.
+    pub async fn wait(&self, timeout: Duration, done: impl Fn(&Seen) -> bool) -> bool {
+        let deadline = tokio::time::Instant::now() + timeout;
+        self.shared.waiters.fetch_add(1, Ordering::AcqRel);
+        let result = loop {
+            let notified = self.shared.changed.notified();
+            tokio::pin!(notified);
+            notified.as_mut().enable();
+            if done(&lock(&self.shared.seen)) {
+                break true;
+            }
+            tokio::select! {
+                () = &mut notified => {}
+                () = tokio::time::sleep_until(deadline) => break done(&lock(&self.shared.seen)),
+            }
+        };
+        self.shared.waiters.fetch_sub(1, Ordering::AcqRel);
+        result
+    }
+
+    /// Waits until simulated time reaches `sim_usec` (false after `timeout` of wall time). Polls every
+    /// millisecond instead of waking on every frame: the loop being measured is not interrupted (at 1000×
+    /// real time that overshoots by about a simulated second, which no figure depends on).
+    pub async fn wait_sim(&self, sim_usec: u64, timeout: Duration) -> bool {
         let deadline = Instant::now() + timeout;
         loop {
-            if done(&lock(&self.shared.seen)) {
+            if self.sim_clock().is_some_and(|(t, _)| t >= sim_usec) {
                 return true;
             }
             if Instant::now() >= deadline {
                 return false;
             }
-            std::thread::sleep(Duration::from_millis(2));
+            tokio::time::sleep(Duration::from_millis(1)).await;
         }
     }
 
-    /// Sends COMMAND_LONG to the firmware and returns its COMMAND_ACK result (resent after 1 s, 8 tries: a
-    /// loaded machine may starve either process for a while).
-    pub fn command(&self, command: MavCmd, params: [f32; 7]) -> Result<MavResult> {
+    /// Waits for `us` of simulated time from the latest seen.
+    async fn sleep_sim(&self, us: u64, timeout: Duration) -> bool {
+        let now = self.sim_clock().map_or(0, |(t, _)| t);
+        self.wait_sim(now + us, timeout).await
+    }
+
+    /// Sends COMMAND_LONG to the firmware and returns its COMMAND_ACK result (resent every second).
+    pub async fn command(&self, command: MavCmd, params: [f32; 7]) -> Result<MavResult> {
         let message = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
             param1: params[0],
             param2: params[1],
@@ -221,66 +209,64 @@ impl Gcs {
             target_component: AUTOPILOT_COMPONENT_ID,
             confirmation: 0,
         });
-        for _ in 0..8 {
+        let acked = |s: &Seen| s.acks.iter().find(|(c, _)| *c == command).map(|a| a.1);
+        for _ in 0..COMMAND_ATTEMPTS {
             lock(&self.shared.seen).acks.clear();
             self.send(&mapping::heartbeat(HeartbeatKind::GroundStation))?;
             self.send(&message)?;
-            let acked = self.wait(ACK_TIMEOUT, |s| s.acks.iter().any(|(c, _)| *c == command));
-            if acked {
-                let seen = lock(&self.shared.seen);
-                if let Some((_, result)) = seen.acks.iter().find(|(c, _)| *c == command) {
-                    return Ok(*result);
-                }
+            if self.wait(ACK_TIMEOUT, |s| acked(s).is_some()).await
+                && let Some(result) = acked(&lock(&self.shared.seen))
+            {
+                return Ok(result);
             }
         }
-        bail!("no COMMAND_ACK for {command:?} after 8 tries")
+        bail!("no COMMAND_ACK for {command:?} after {COMMAND_ATTEMPTS} tries")
     }
 
-    /// The bench's opening: waits for both heartbeats, arms (retrying while the estimator settles) and
-    /// takes off to the firmware's default height; returns once the vehicle is above 1 m. `timeout` is wall
-    /// time for the whole of it.
-    pub fn arm_and_take_off(&self, timeout: Duration) -> Result<()> {
+    /// The bench's opening: waits for both heartbeats, arms (retrying every 0.5 s of simulated time while
+    /// the estimator settles) and takes off to the firmware's default height; returns once the vehicle is
+    /// above 1 m. `timeout` is wall time for the whole of it.
+    pub async fn arm_and_take_off(&self, timeout: Duration) -> Result<()> {
         let deadline = Instant::now() + timeout;
         let left = || deadline.saturating_duration_since(Instant::now());
-        if !self.wait(left(), |s| s.firmware && s.simulator) {
+        if !self.wait(left(), |s| s.firmware && s.simulator).await {
             bail!("no HEARTBEAT from both the firmware and the simulator");
         }
         loop {
-            match self.command(
-                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-            )? {
+            let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+            match self
+                .command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm)
+                .await?
+            {
                 MavResult::MAV_RESULT_ACCEPTED => break,
                 MavResult::MAV_RESULT_TEMPORARILY_REJECTED if !left().is_zero() => {
-                    std::thread::sleep(Duration::from_millis(20));
+                    self.sleep_sim(ARM_RETRY_US, left()).await;
                 }
                 other => bail!("arming refused: {other:?}"),
             }
         }
         let mut takeoff = [0.0; 7];
         takeoff[3..].fill(f32::NAN);
-        let result = self.command(MavCmd::MAV_CMD_NAV_TAKEOFF, takeoff)?;
+        let result = self.command(MavCmd::MAV_CMD_NAV_TAKEOFF, takeoff).await?;
         if result != MavResult::MAV_RESULT_ACCEPTED {
             bail!("take-off refused: {result:?}");
         }
-        if !self.wait(left(), |s| s.altitude_m > AIRBORNE_M) {
-            bail!("the vehicle did not climb above {AIRBORNE_M} m");
+        if !self.wait(left(), |s| s.altitude_m > AIRBORNE_M).await {
+            bail!(
+                "the vehicle did not climb above {AIRBORNE_M} m (altitude {:.2} m)",
+                self.seen().altitude_m
+            );
         }
         Ok(())
     }
 
-    /// Waits until simulated time reaches `sim_usec` (false after `timeout` wall time).
-    pub fn wait_sim(&self, sim_usec: u64, timeout: Duration) -> bool {
-        self.wait(timeout, |s| s.sim_clock.is_some_and(|(t, _)| t >= sim_usec))
-    }
-
     /// Real-time factor over `window` of wall time from now: simulated µs advanced / wall µs, between the
     /// arrival instants of the first and last simulated time seen.
-    pub fn real_time_factor(&self, window: Duration) -> Result<f64> {
+    pub async fn real_time_factor(&self, window: Duration) -> Result<f64> {
         let Some((sim0, wall0)) = self.sim_clock() else {
             bail!("no simulated time seen yet");
         };
-        std::thread::sleep(window);
+        tokio::time::sleep(window).await;
         let Some((sim1, wall1)) = self.sim_clock() else {
             bail!("no simulated time seen");
         };
@@ -294,9 +280,6 @@ impl Gcs {
 
 impl Drop for Gcs {
     fn drop(&mut self) {
-        self.shared.stop.store(true, Ordering::Relaxed);
-        if let Some(reader) = self.reader.take() {
-            let _ = reader.join();
-        }
+        self.reader.abort();
     }
 }

@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use firmware::{Firmware, FirmwareConfig};
+use hil_server::summary::Faults;
 use hil_server::{Config, Speed, Summary};
 use mavlink::Message as _;
 use protocol::link::{Link, LinkEvent};
@@ -66,6 +67,8 @@ pub struct FlightResult {
     pub cycles: u64,
     /// Server faults (must be 0 for a valid figure).
     pub faults: u64,
+    /// The faults by kind.
+    pub fault_detail: Faults,
     /// True altitude at the end, m.
     pub altitude_m: f64,
     /// Recording size, bytes, when recorded.
@@ -128,10 +131,10 @@ async fn flight(options: &FlightOptions) -> Result<FlightResult> {
     }));
     let gcs = Gcs::over_link(gcs_end);
     let end_usec = (options.sim_s * 1e6) as u64;
-    let flown = tokio::task::spawn_blocking(move || -> Result<(f64, f64)> {
-        gcs.arm_and_take_off(Duration::from_secs(60))?;
+    let flown = async {
+        gcs.arm_and_take_off(Duration::from_secs(60)).await?;
         let (sim0, wall0) = gcs.sim_clock().context("no simulated time")?;
-        if !gcs.wait_sim(end_usec, Duration::from_secs(600)) {
+        if !gcs.wait_sim(end_usec, Duration::from_secs(600)).await {
             bail!("the flight did not reach {end_usec} µs of simulated time");
         }
         let (sim1, wall1) = gcs.sim_clock().context("no simulated time")?;
@@ -140,8 +143,8 @@ async fn flight(options: &FlightOptions) -> Result<FlightResult> {
             (sim1 - sim0) as f64 / wall_us.max(1.0),
             gcs.seen().altitude_m,
         ))
-    })
-    .await?;
+    }
+    .await;
     let _ = stop_server.send(());
     let summary: Summary = server.await??;
     let _ = stop_firmware.send(());
@@ -162,6 +165,7 @@ async fn flight(options: &FlightOptions) -> Result<FlightResult> {
         hover_rtf,
         cycles: summary.cycles,
         faults: summary.faults.total(),
+        fault_detail: summary.faults,
         altitude_m,
         record_bytes: summary.record.as_ref().map(|r| r.bytes),
         to_firmware,

@@ -255,10 +255,23 @@ fn main() -> Result<()> {
                 imu_hz,
                 record,
             };
-            let samples = (0..repeats)
-                .map(|i| ctx.lockstep_once(&run, i))
-                .collect::<Result<Vec<_>>>()?;
-            loop_summary(&run, &samples)
+            let mut samples = Vec::new();
+            let mut failures = Vec::new();
+            for i in 0..repeats {
+                match ctx.lockstep_once(&run, i) {
+                    Ok(sample) => samples.push(sample),
+                    Err(e) => {
+                        eprintln!("{e:#}");
+                        failures.push(format!("{e:#}"));
+                    }
+                }
+            }
+            if samples.is_empty() {
+                bail!("every repeat failed:\n{}", failures.join("\n"));
+            }
+            let mut summary = loop_summary(&run, &samples);
+            summary["failures"] = json!(failures);
+            summary
         }
         Command::Recording {
             placement,
@@ -368,6 +381,13 @@ impl Processes {
     }
 }
 
+/// A current-thread tokio runtime for the ground station of a cross-process run.
+fn runtime() -> Result<tokio::runtime::Runtime> {
+    Ok(tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?)
+}
+
 fn hover_command(airframe: &Path) -> Result<f64> {
     Ok(Airframe::load(airframe)?.hover_command(STANDARD_GRAVITY_M_S2))
 }
@@ -475,6 +495,10 @@ impl Ctx {
 
     /// One lockstep run: start, fly (reference) or warm up (echo), measure, stop.
     fn lockstep_once(&self, run: &LoopRun, index: usize) -> Result<LoopSample> {
+        runtime()?.block_on(self.lockstep_run(run, index))
+    }
+
+    async fn lockstep_run(&self, run: &LoopRun, index: usize) -> Result<LoopSample> {
         let tag = format!(
             "lockstep-{}-{}-{}{}-{index}",
             run.socket.name(),
@@ -482,7 +506,7 @@ impl Ctx {
             placement_name(run.placement),
             if run.record { "-record" } else { "" }
         );
-        let gcs = Gcs::udp()?;
+        let gcs = Gcs::udp().await?;
         let record = self.out.join(format!("{tag}.mcap"));
         let mut extra = vec![
             "--speed".to_string(),
@@ -502,27 +526,31 @@ impl Ctx {
             &extra,
             gcs_port,
         )?;
-        let measured = (|| -> Result<LoopSample> {
+        let measured = async {
             match run.firmware {
                 FirmwareKind::Reference => gcs
                     .arm_and_take_off(Duration::from_secs(60))
+                    .await
                     .with_context(|| format!("{tag}: flying the reference firmware"))?,
                 FirmwareKind::Echo => {
-                    if !gcs.wait_sim(1_000_000, Duration::from_secs(30)) {
+                    if !gcs.wait_sim(1_000_000, Duration::from_secs(30)).await {
                         bail!("{tag}: the echo loop did not reach 1 s of simulated time");
                     }
                 }
             }
             // Settle: 2 s of simulated time in the hover (or echo loop) before measuring.
             let now_usec = gcs.sim_clock().map_or(0, |(t, _)| t);
-            gcs.wait_sim(now_usec + 2_000_000, Duration::from_secs(30));
+            gcs.wait_sim(now_usec + 2_000_000, Duration::from_secs(30))
+                .await;
             let (server_pid, firmware_pid) = (processes.server.id(), processes.firmware.id());
             let cpu0 = (
                 procfs::cpu_time_s(server_pid),
                 procfs::cpu_time_s(firmware_pid),
             );
             let t0 = Instant::now();
-            let rtf = gcs.real_time_factor(Duration::from_secs_f64(run.seconds))?;
+            let rtf = gcs
+                .real_time_factor(Duration::from_secs_f64(run.seconds))
+                .await?;
             let wall = t0.elapsed().as_secs_f64();
             let cpu1 = (
                 procfs::cpu_time_s(server_pid),
@@ -543,7 +571,8 @@ impl Ctx {
                 load: procfs::load_average().unwrap_or([f64::NAN; 3]),
                 record_bytes: None,
             })
-        })();
+        }
+        .await;
         let summary = processes.stop()?;
         let mut sample = measured.with_context(|| {
             format!(
@@ -569,8 +598,9 @@ impl Ctx {
     /// Real time at `imu_hz` with the echo firmware as a probe of the arrival intervals.
     fn realtime(&self, imu_hz: u32, seconds: f64, placement: Placement) -> Result<Value> {
         let tag = format!("realtime-{imu_hz}hz");
-        let gcs = Gcs::udp()?;
-        let gcs_port = gcs.port().context("the ground station has no port")?;
+        // Someone must listen on the server's ground-station port; nothing flies here, so nobody reads.
+        let gcs = std::net::UdpSocket::bind("127.0.0.1:0")?;
+        let gcs_port = gcs.local_addr()?.port();
         let port = spawn::free_udp_port()?;
         let (server_cores, firmware_cores) = placement.cores();
         let summary_path = self.out.join(format!("{tag}.server.summary"));
@@ -660,8 +690,12 @@ impl Ctx {
 
     /// A bench-like flight (UDP, recording, reference firmware), peak RSS of both processes.
     fn memory(&self, sim_seconds: f64) -> Result<Value> {
+        runtime()?.block_on(self.memory_run(sim_seconds))
+    }
+
+    async fn memory_run(&self, sim_seconds: f64) -> Result<Value> {
         let tag = "memory";
-        let gcs = Gcs::udp()?;
+        let gcs = Gcs::udp().await?;
         let record = self.out.join("memory.mcap");
         let extra = [
             "--speed".to_string(),
@@ -678,10 +712,13 @@ impl Ctx {
             &extra,
             gcs_port,
         )?;
-        let measured = (|| -> Result<(f64, f64, f64)> {
-            gcs.arm_and_take_off(Duration::from_secs(60))?;
+        let measured = async {
+            gcs.arm_and_take_off(Duration::from_secs(60)).await?;
             let t0 = Instant::now();
-            if !gcs.wait_sim((sim_seconds * 1e6) as u64, Duration::from_secs(600)) {
+            if !gcs
+                .wait_sim((sim_seconds * 1e6) as u64, Duration::from_secs(600))
+                .await
+            {
                 bail!("{tag}: the flight did not reach {sim_seconds} s of simulated time");
             }
             let (s, f) = (processes.server.id(), processes.firmware.id());
@@ -690,7 +727,8 @@ impl Ctx {
                 procfs::peak_rss_mib(f).unwrap_or(f64::NAN),
                 t0.elapsed().as_secs_f64(),
             ))
-        })();
+        }
+        .await;
         let summary = processes.stop()?;
         let (server_mib, firmware_mib, wall) =
             measured.with_context(|| format!("server summary:\n{summary}"))?;

@@ -18,8 +18,6 @@ use mavlink::dialects::common::{
 use nalgebra::Vector3;
 use vehicle_model::MotorCommands;
 
-/// Bytes of text one STATUSTEXT carries.
-
 /// A DEBUG_VECT named `name` (≤ 10 bytes) carrying a vector.
 pub fn debug_vect(name: &str, time_usec: u64, v: &Vector3<f64>) -> MavMessage {
     MavMessage::DEBUG_VECT(DEBUG_VECT_DATA {
