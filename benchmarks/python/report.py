@@ -246,9 +246,10 @@ def build(run: Path) -> str:
                                            ("firmware → bench", s250["inbound"], m["from_firmware_bytes_per_s"])]:
             seen = set()
             for i in items:
-                seen.add(i["message"])
+                name = i["message"].split()[0]  # "HEARTBEAT (until answered)" → HEARTBEAT
+                seen.add(name)
                 w(f"| {direction} | {i['message']} | {i['rate_hz']:g} | {i['frame_bytes']} | "
-                  f"{i['bytes_per_s']:,.0f} | {fmt((measured or {}).get(i['message']))} |")
+                  f"{i['bytes_per_s']:,.0f} | {fmt((measured or {}).get(name))} |")
             for name, value in sorted((measured or {}).items()):
                 if name not in seen:
                     w(f"| {direction} | {name} (not budgeted) | | | | {fmt(value)} |")

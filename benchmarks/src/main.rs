@@ -148,6 +148,9 @@ enum Command {
         /// Also sweep the seeds this many at a time (each on its own thread) for the aggregate rate.
         #[arg(long, default_value_t = 2)]
         parallel: usize,
+        /// Record each single flight to MCAP in `--out` (for profiling the recorder).
+        #[arg(long)]
+        record: bool,
     },
     /// Real time: send-interval jitter at the firmware end, the server's own lateness statistics and its CPU.
     Realtime {
@@ -285,7 +288,8 @@ fn main() -> Result<()> {
             runtime,
             imu_hz,
             parallel,
-        } => in_process(&ctx, sim_seconds, seeds, runtime, imu_hz, parallel)?,
+            record,
+        } => in_process(&ctx, sim_seconds, seeds, runtime, imu_hz, parallel, record)?,
         Command::Realtime {
             imu_hz,
             seconds,
@@ -867,6 +871,7 @@ fn in_process(
     runtime: Runtime,
     imu_hz: u32,
     parallel: usize,
+    record: bool,
 ) -> Result<Value> {
     let template = FlightOptions {
         airframe: load_airframe(ctx)?,
@@ -879,10 +884,13 @@ fn in_process(
     };
     let mut flights = Vec::new();
     for seed in 0..seeds {
+        let path = ctx.out.join(format!("inprocess-{seed}.mcap"));
         let flight = inprocess::fly(&FlightOptions {
             seed,
+            record: record.then(|| path.clone()),
             ..template.clone()
         })?;
+        let _ = std::fs::remove_file(&path);
         eprintln!(
             "inprocess seed {seed}: RTF {:.0}× (hover {:.0}×), {} faults, altitude {:.2} m",
             flight.rtf, flight.hover_rtf, flight.faults, flight.altitude_m

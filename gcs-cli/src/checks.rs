@@ -139,6 +139,11 @@ pub fn sim_command(perturbation: &Perturbation, sign: f64) -> SimCommand {
 }
 
 /// Moves the vehicle by an offset and holds it there.
+/// Farther than this from the mark, the vehicle is carried back over it before a check, m.
+const OFF_MARK_M: f64 = 0.3;
+/// Held over the mark after being carried back, so the camera sees it again, simulated s.
+const CARRY_BACK_S: f64 = 2.0;
+
 fn displace(north_m: f64, east_m: f64, up_m: f64) -> SimCommand {
     SimCommand::Displace {
         north_m,
@@ -256,6 +261,16 @@ fn not_measured(geometry: &Geometry, perturbation: &Perturbation) -> Vec<CheckRo
 /// whether the vehicle flies (hovered on its own).
 async fn hold_in_hover(flight: &Flight, mode: Mode) -> anyhow::Result<(Vec<String>, bool)> {
     let session = flight.session();
+    let [north, east] = session
+        .with(|t| t.truth_offset_from_mark_m())
+        .unwrap_or([0.0, 0.0]);
+    if north.hypot(east) > OFF_MARK_M {
+        // Drifted away from the mark (the attitude and altitude experiments do), out of the camera's
+        // view: the hand carries it back over the mark and lets go there.
+        session.sim(displace(-north, -east, 0.0)).await?;
+        session.sleep_sim(CARRY_BACK_S).await?;
+        session.sim(SimCommand::Release).await?;
+    }
     let (notes, flies) = match flight.hover_over_mark().await {
         Ok(notes) => {
             session.sim(displace(0.0, 0.0, 0.0)).await?;

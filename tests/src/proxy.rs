@@ -629,7 +629,7 @@ mod tests {
         assert_eq!(intact, 1000 - stats.dropped + stats.duplicated - held);
         let corrupted = sent
             .iter()
-            .filter(|b| b.len() == frame.len() && **b != frame)
+            .filter(|b| b[0] == STX_V2 && b.len() == frame.len() && **b != frame)
             .count() as u64;
         assert_eq!(corrupted, stats.corrupted);
         let noise = sent.iter().filter(|b| b[0] != STX_V2);
