@@ -191,22 +191,7 @@ impl Flight {
         let frame = sensing
             .suite
             .sample(truth, self.vehicle.environment(), &self.target);
-        let estimator = &mut sensing.estimator;
-        estimator.on_imu(&frame.imu);
-        if let Some(mag) = &frame.mag {
-            estimator.on_mag(mag);
-        }
-        if let Some(range) = &frame.range {
-            estimator.on_range(range);
-        }
-        if let Some(baro) = &frame.baro {
-            estimator.on_baro(baro);
-        }
-        if let Some(camera) = &frame.camera
-            && let Some(mark) = &camera.mark
-        {
-            estimator.on_mark(camera.capture_time_s, mark);
-        }
+        sensing.estimator.on_sensor_frame(&frame);
     }
 
     /// Motors off for `duration_s` while the sensors and the estimator run (landed, before arming).

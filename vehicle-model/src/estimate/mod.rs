@@ -262,6 +262,26 @@ impl Estimator {
         ok
     }
 
+    /// Every sample of a [`SensorFrame`](crate::sensors::SensorFrame) in turn (IMU, magnetometer, range, barometer, camera mark): for
+    /// in-process users of the sensor suite.
+    pub fn on_sensor_frame(&mut self, frame: &crate::sensors::SensorFrame) {
+        self.on_imu(&frame.imu);
+        if let Some(mag) = &frame.mag {
+            self.on_mag(mag);
+        }
+        if let Some(range) = &frame.range {
+            self.on_range(range);
+        }
+        if let Some(baro) = &frame.baro {
+            self.on_baro(baro);
+        }
+        if let Some(camera) = &frame.camera
+            && let Some(mark) = &camera.mark
+        {
+            self.on_mark(camera.capture_time_s, mark);
+        }
+    }
+
     /// Tells the estimator whether the vehicle flies (true) or rests on the floor (false, the default):
     /// airborne, the accelerometer's tilt correction uses the airborne gains.
     pub fn set_airborne(&mut self, airborne: bool) {
@@ -450,24 +470,6 @@ mod tests {
         airframe
     }
 
-    fn feed(estimator: &mut Estimator, frame: &SensorFrame) {
-        estimator.on_imu(&frame.imu);
-        if let Some(mag) = &frame.mag {
-            estimator.on_mag(mag);
-        }
-        if let Some(range) = &frame.range {
-            estimator.on_range(range);
-        }
-        if let Some(baro) = &frame.baro {
-            estimator.on_baro(baro);
-        }
-        if let Some(camera) = &frame.camera
-            && let Some(mark) = &camera.mark
-        {
-            estimator.on_mark(camera.capture_time_s, mark);
-        }
-    }
-
     /// Estimate errors over a replayed recording.
     #[derive(Default)]
     struct Errors {
@@ -485,7 +487,7 @@ mod tests {
         let mut estimator = Estimator::new(airframe, config);
         let mut errors = Errors::default();
         for (truth, frame) in stream {
-            feed(&mut estimator, frame);
+            estimator.on_sensor_frame(frame);
             if (truth.time_s - (LANDED_S - 0.5)).abs() < 0.5 / RATE_HZ {
                 assert!(estimator.calibrate_level(), "calibration refused at rest");
             }
@@ -601,7 +603,7 @@ mod tests {
                     assert!(calibrated, "level calibration at rest");
                 }
                 estimator.set_airborne(airborne && !truth.on_ground);
-                feed(&mut estimator, &suite.sample(&truth, &environment, &target));
+                estimator.on_sensor_frame(&suite.sample(&truth, &environment, &target));
             }
             let (estimated_roll, _, _) = estimator.nav_state().att_frd_to_ned.euler_angles();
             (estimated_roll - roll).abs().to_degrees()
@@ -625,7 +627,7 @@ mod tests {
         let mut estimator = Estimator::new(&airframe, &EstimatorConfig::default());
         let (mut in_range, mut fallback) = (Stats::default(), Stats::default());
         for (truth, frame) in &stream {
-            feed(&mut estimator, frame);
+            estimator.on_sensor_frame(frame);
             if truth.time_s < MEASURE_FROM_S {
                 continue;
             }
@@ -660,7 +662,7 @@ mod tests {
         assert_eq!(fresh.last_imu_s, None);
         // Landed: attitude and (barometer) height, no mark in view.
         for (_, frame) in stream.iter().take((2.0 * RATE_HZ) as usize) {
-            feed(&mut estimator, frame);
+            estimator.on_sensor_frame(frame);
         }
         let landed = estimator.status();
         assert!(
@@ -670,7 +672,7 @@ mod tests {
         assert!(landed.last_range_s.is_none() && landed.last_mark_s.is_none());
         // Airborne over the mark: everything.
         for (_, frame) in &stream {
-            feed(&mut estimator, frame);
+            estimator.on_sensor_frame(frame);
         }
         let flying = estimator.status();
         assert!(
@@ -688,7 +690,7 @@ mod tests {
             frame.mag = None;
             frame.baro = None;
             frame.range = None;
-            feed(&mut estimator, &frame);
+            estimator.on_sensor_frame(&frame);
         }
         let before = estimator.nav_state();
         let mut broken = frame.imu;
