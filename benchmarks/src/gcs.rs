@@ -12,7 +12,7 @@ use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use protocol::common::{COMMAND_LONG_DATA, MavCmd, MavMessage, MavResult};
+use protocol::common::{MavCmd, MavMessage, MavResult};
 use protocol::frame::{Frame, FrameEncoder};
 use protocol::ids::{AUTOPILOT_COMPONENT_ID, SIM_COMPONENT_ID, SIM_SYSTEM_ID};
 use protocol::link::{Link, LinkEvent, LinkOptions, LinkSender};
@@ -196,19 +196,8 @@ impl Gcs {
 
     /// Sends COMMAND_LONG to the firmware and returns its COMMAND_ACK result (resent every second).
     pub async fn command(&self, command: MavCmd, params: [f32; 7]) -> Result<MavResult> {
-        let message = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: params[0],
-            param2: params[1],
-            param3: params[2],
-            param4: params[3],
-            param5: params[4],
-            param6: params[5],
-            param7: params[6],
-            command,
-            target_system: SIM_SYSTEM_ID,
-            target_component: AUTOPILOT_COMPONENT_ID,
-            confirmation: 0,
-        });
+        let message =
+            protocol::mapping::command_long(SIM_SYSTEM_ID, AUTOPILOT_COMPONENT_ID, command, params);
         let acked = |s: &Seen| s.acks.iter().find(|(c, _)| *c == command).map(|a| a.1);
         for _ in 0..COMMAND_ATTEMPTS {
             lock(&self.shared.seen).acks.clear();

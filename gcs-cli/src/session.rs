@@ -9,8 +9,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, anyhow, bail};
 use mavlink::dialects::common::{
-    COMMAND_ACK_DATA, COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage,
-    MavModeFlag, MavResult, MavState, MavType,
+    COMMAND_ACK_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult,
+    MavState, MavType,
 };
 use protocol::address::Address;
 use protocol::frame::FrameEncoder;
@@ -302,19 +302,8 @@ impl Session {
         command: MavCmd,
         params: [f32; 7],
     ) -> anyhow::Result<MavResult> {
-        let message = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: params[0],
-            param2: params[1],
-            param3: params[2],
-            param4: params[3],
-            param5: params[4],
-            param6: params[5],
-            param7: params[6],
-            command,
-            target_system,
-            target_component,
-            confirmation: 0,
-        });
+        let message =
+            protocol::mapping::command_long(target_system, target_component, command, params);
         self.command_message(message, target_component, command)
             .await
     }

@@ -5,12 +5,12 @@
 //! type's limits (a NaN becomes 0), never wrap.
 
 use mavlink::dialects::common::{
-    COMMAND_ACK_DATA, DISTANCE_SENSOR_DATA, HEARTBEAT_DATA, HIL_ACTUATOR_CONTROLS_DATA,
-    HIL_GPS_DATA, HIL_OPTICAL_FLOW_DATA, HIL_SENSOR_DATA, HIL_STATE_QUATERNION_DATA,
-    HilActuatorControlsFlags, HilSensorUpdatedFlags, LANDING_TARGET_DATA, LandingTargetType,
-    MavAutopilot, MavBool, MavCmd, MavDistanceSensor, MavFrame, MavMessage, MavModeFlag, MavResult,
-    MavSensorOrientation, MavSeverity, MavState, MavType, STATUSTEXT_DATA,
-    VISION_POSITION_ESTIMATE_DATA,
+    COMMAND_ACK_DATA, COMMAND_LONG_DATA, DISTANCE_SENSOR_DATA, HEARTBEAT_DATA,
+    HIL_ACTUATOR_CONTROLS_DATA, HIL_GPS_DATA, HIL_OPTICAL_FLOW_DATA, HIL_SENSOR_DATA,
+    HIL_STATE_QUATERNION_DATA, HilActuatorControlsFlags, HilSensorUpdatedFlags,
+    LANDING_TARGET_DATA, LandingTargetType, MavAutopilot, MavBool, MavCmd, MavDistanceSensor,
+    MavFrame, MavMessage, MavModeFlag, MavResult, MavSensorOrientation, MavSeverity, MavState,
+    MavType, STATUSTEXT_DATA, VISION_POSITION_ESTIMATE_DATA,
 };
 use nalgebra::Vector3;
 use vehicle_model::sensors::{
@@ -587,6 +587,29 @@ pub fn statustext(severity: MavSeverity, text: &str, id: u16) -> Vec<MavMessage>
         .enumerate()
         .map(|(seq, chunk)| message(chunk, id, seq.min(usize::from(u8::MAX)) as u8))
         .collect()
+}
+
+/// COMMAND_LONG `command` with `params` (param1..7) to `(target_system, target_component)`, confirmation 0.
+pub fn command_long(
+    target_system: u8,
+    target_component: u8,
+    command: MavCmd,
+    params: [f32; 7],
+) -> MavMessage {
+    let [param1, param2, param3, param4, param5, param6, param7] = params;
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        target_system,
+        target_component,
+        command,
+        confirmation: 0,
+        param1,
+        param2,
+        param3,
+        param4,
+        param5,
+        param6,
+        param7,
+    })
 }
 
 /// COMMAND_ACK for `command` to its sender `(target_system, target_component)`.
