@@ -11,17 +11,25 @@
 //! 4. tracks sequence gaps per (system id, component id);
 //! 5. decodes the payload (truncated MAVLink 2 payloads are zero-filled by `MavMessage::parse`).
 //!
-//! A message id outside the common dialect has no CRC_EXTRA, so its CRC cannot be checked: the frame is
-//! counted in `unknown_msg_ids` and passed on with `message: None` so routers can forward it. (A corrupted
-//! header that happens to name an unknown id is therefore taken for a frame; that is the price of forwarding
-//! messages this bench does not know.) Signed frames cannot be verified here: they are counted and dropped,
-//! as the MAVLink spec asks, unless [`FrameParser::pass_signed`] lets them through for forwarding.
+//! A message id outside the common dialect has no CRC_EXTRA, so its CRC cannot be checked. Such a frame is
+//! taken only where the next frame visibly starts: the byte after it is a start byte, or — on a datagram link
+//! ([`FrameParser::datagrams`]) — the datagram ends there. Then it is counted in `unknown_msg_ids` and passed
+//! on with `message: None` so routers can forward it; otherwise its start byte is a false start, skipped like
+//! garbage. (On a stream link an unknown-id frame at the very end of the bytes received so far therefore waits
+//! for the next byte.) This keeps a corrupted header, which almost always names an unknown id, from
+//! swallowing the frames behind it. Frames with incompat flags this parser does not know are dropped and
+//! counted as decode errors (the MAVLink 2 rule), or skipped as false starts if their id is unknown too.
+//! Signed frames cannot be verified here: they are counted and dropped, as the MAVLink spec asks, unless
+//! [`FrameParser::pass_signed`] lets them through for forwarding.
+//!
+//! On a datagram link frames never span datagrams: whatever is left incomplete at a datagram's end is skipped
+//! there instead of waiting for the next datagram.
 
 use std::collections::HashMap;
 use std::sync::Arc;
 
 use mavlink::dialects::common::MavMessage;
-use mavlink::{MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message};
+use mavlink::{MavHeader, MavlinkVersion, Message};
 
 use crate::stats::LinkStats;
 
@@ -58,14 +66,63 @@ pub struct Frame {
 
 impl Frame {
     /// Encodes a message as a MAVLink 2 frame, trailing zero bytes of the payload truncated.
+    ///
+    /// Header, payload (`Message::ser`) and CRC ([`crate::crc`]) are written into a stack buffer here, the
+    /// same bytes as `mavlink::MAVLinkV2MessageRaw::serialize_message` gives (a system id above 255 sets
+    /// [`IFLAG_SYSID32`]).
     pub fn encode(header: MavHeader, message: &MavMessage) -> Frame {
-        let mut raw = MAVLinkV2MessageRaw::new();
-        raw.serialize_message(header, message);
+        let msg_id = message.message_id();
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        let [id0, id1, id2, _] = msg_id.to_le_bytes();
+        let header_len = match u8::try_from(header.system_id) {
+            Ok(system_id) => {
+                buf[..10].copy_from_slice(&[
+                    STX_V2,
+                    0,
+                    0,
+                    0,
+                    header.sequence,
+                    system_id,
+                    header.component_id,
+                    id0,
+                    id1,
+                    id2,
+                ]);
+                10
+            }
+            Err(_) => {
+                let [s0, s1, s2, s3] = header.system_id.to_le_bytes();
+                buf[..13].copy_from_slice(&[
+                    STX_V2,
+                    0,
+                    IFLAG_SYSID32,
+                    0,
+                    header.sequence,
+                    s0,
+                    s1,
+                    s2,
+                    s3,
+                    header.component_id,
+                    id0,
+                    id1,
+                    id2,
+                ]);
+                13
+            }
+        };
+        let payload_len = message.ser(
+            MavlinkVersion::V2,
+            &mut buf[header_len..header_len + usize::from(u8::MAX)],
+        );
+        buf[1] = u8::try_from(payload_len).expect("a MAVLink payload fits 255 bytes");
+        let crc_at = header_len + payload_len;
+        let crc = crate::crc::calculate(&buf[1..crc_at], MavMessage::extra_crc(msg_id));
+        buf[crc_at..crc_at + 2].copy_from_slice(&crc.to_le_bytes());
         Frame {
             header,
             version: MavlinkVersion::V2,
-            msg_id: message.message_id(),
-            raw: raw.raw_bytes().to_vec(),
+            msg_id,
+            raw: buf[..crc_at + 2].to_vec(),
             message: Some(message.clone()),
             signed: false,
         }
@@ -126,23 +183,35 @@ enum Step {
 
 /// Splits a byte stream into [`Frame`]s and counts every fault in its [`LinkStats`].
 ///
-/// Feed it bytes as they arrive, in any chunking: partial frames are kept until the rest comes.
+/// Feed it bytes as they arrive, in any chunking: partial frames are kept until the rest comes (except on a
+/// datagram link, see [`FrameParser::datagrams`]).
 #[derive(Debug)]
 pub struct FrameParser {
     stats: Arc<LinkStats>,
     buffer: Vec<u8>,
     last_sequence: HashMap<(u32, u8), u8>,
     pass_signed: bool,
+    datagrams: bool,
 }
 
 impl FrameParser {
-    /// A parser counting into `stats`.
+    /// A parser of a byte stream (TCP, serial) counting into `stats`.
     pub fn new(stats: Arc<LinkStats>) -> Self {
         Self {
             stats,
             buffer: Vec::with_capacity(2 * MAX_FRAME_LEN),
             last_sequence: HashMap::new(),
             pass_signed: false,
+            datagrams: false,
+        }
+    }
+
+    /// A parser of a datagram link (UDP) counting into `stats`: each [`FrameParser::push`] is one whole
+    /// datagram, so no frame continues into the next one.
+    pub fn datagrams(stats: Arc<LinkStats>) -> Self {
+        Self {
+            datagrams: true,
+            ..Self::new(stats)
         }
     }
 
@@ -163,6 +232,7 @@ impl FrameParser {
     }
 
     /// Parses `bytes` (appended to whatever was pending) and appends every complete frame to `out`.
+    /// On a datagram link `bytes` is one datagram, and nothing stays pending afterwards.
     pub fn push(&mut self, bytes: &[u8], out: &mut Vec<Frame>) {
         self.stats.add_bytes_in(bytes.len());
         self.buffer.extend_from_slice(bytes);
@@ -180,8 +250,8 @@ impl FrameParser {
             skipped += start;
             pos += start;
             match self.step(pos) {
-                Step::Incomplete => break,
-                Step::Reject => {
+                Step::Incomplete if !self.datagrams => break,
+                Step::Incomplete | Step::Reject => {
                     skipped += 1;
                     pos += 1;
                 }
@@ -219,6 +289,7 @@ impl FrameParser {
         if data.len() < total {
             return Step::Incomplete;
         }
+        let unknown_flags = incompat & !(IFLAG_SIGNED | IFLAG_SYSID32) != 0;
         let (header, msg_id) = if !v2 {
             let header = MavHeader {
                 sequence: data[2],
@@ -246,9 +317,19 @@ impl FrameParser {
         };
         let known = MavMessage::default_message_from_id(msg_id).is_some();
         if known {
-            let crc = mavlink::calculate_crc(&data[1..crc_end - 2], MavMessage::extra_crc(msg_id));
+            let crc = crate::crc::calculate(&data[1..crc_end - 2], MavMessage::extra_crc(msg_id));
             if crc.to_le_bytes() != data[crc_end - 2..crc_end] {
                 self.stats.add_crc_error();
+                return Step::Reject;
+            }
+        } else {
+            // Unverifiable: believe it only where the next frame visibly starts.
+            let next_starts = match data.get(total) {
+                Some(byte) => *byte == STX_V2 || *byte == STX_V1,
+                None if self.datagrams => true,
+                None => return Step::Incomplete,
+            };
+            if !next_starts || unknown_flags {
                 return Step::Reject;
             }
         }
@@ -264,11 +345,12 @@ impl FrameParser {
         } else {
             MavlinkVersion::V1
         };
-        let message = if incompat & !(IFLAG_SIGNED | IFLAG_SYSID32) != 0 {
-            // An incompat flag this parser does not know: the payload's meaning is unknown.
+        if unknown_flags {
+            // An incompat flag this parser does not know: MAVLink 2 says drop the frame.
             self.stats.add_decode_error();
-            None
-        } else if known {
+            return Step::Accept(total, None);
+        }
+        let message = if known {
             let payload = &data[header_len..header_len + payload_len];
             match MavMessage::parse(version, msg_id, payload) {
                 Ok(message) => Some(message),
@@ -446,15 +528,96 @@ mod tests {
         assert_eq!(stats.seq_lost, 0, "a duplicate is not a loss");
     }
 
+    /// A heartbeat frame relabelled as message 0x1234, which the common dialect lacks.
+    fn unknown_id_frame(sequence: u8) -> Vec<u8> {
+        let mut raw = Frame::encode(header(sequence), &heartbeat()).raw;
+        raw[7..10].copy_from_slice(&[0x34, 0x12, 0x00]);
+        raw
+    }
+
+    fn parse_datagrams(datagrams: &[&[u8]]) -> (Vec<Frame>, crate::stats::LinkStatsSnapshot) {
+        let stats = Arc::new(LinkStats::new());
+        let mut parser = FrameParser::datagrams(stats.clone());
+        let mut out = Vec::new();
+        for datagram in datagrams {
+            parser.push(datagram, &mut out);
+        }
+        assert_eq!(parser.pending(), 0, "nothing waits across datagrams");
+        (out, stats.snapshot())
+    }
+
     #[test]
-    fn unknown_message_ids_are_passed_on_undecoded() {
-        let mut raw = Frame::encode(header(0), &heartbeat()).raw;
-        raw[7..10].copy_from_slice(&[0x34, 0x12, 0x00]); // msg id 0x1234: not in common
-        let (out, stats) = parse(&raw);
-        assert_eq!(out.len(), 1);
+    fn unknown_message_ids_are_passed_on_undecoded_where_the_next_frame_starts() {
+        let raw = unknown_id_frame(0);
+        let next = Frame::encode(header(1), &heartbeat()).raw;
+        let (out, stats) = parse(&[raw.as_slice(), &next].concat());
+        assert_eq!(out.len(), 2);
         assert_eq!((out[0].msg_id, out[0].message.is_none()), (0x1234, true));
         assert_eq!(out[0].raw, raw);
         assert_eq!((stats.unknown_msg_ids, stats.crc_errors), (1, 0));
+        let (out, stats) = parse_datagrams(&[&raw]);
+        assert_eq!(
+            (out.len(), stats.unknown_msg_ids),
+            (1, 1),
+            "a datagram's end is a frame boundary"
+        );
+    }
+
+    #[test]
+    fn an_unknown_id_frame_at_the_end_of_a_stream_waits_for_the_next_byte() {
+        let stats = Arc::new(LinkStats::new());
+        let mut parser = FrameParser::new(stats.clone());
+        let mut out = Vec::new();
+        let raw = unknown_id_frame(0);
+        parser.push(&raw, &mut out);
+        assert_eq!((out.len(), parser.pending()), (0, raw.len()));
+        parser.push(&[STX_V2], &mut out);
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].raw, raw);
+    }
+
+    #[test]
+    fn a_corrupted_header_naming_an_unknown_id_does_not_swallow_the_frames_behind_it() {
+        // A false start: 0xFD, a length of 41 and an id of 0x00ABCD (unknown), then real frames; the
+        // claimed frame would end inside the third heartbeat.
+        let false_start = [STX_V2, 41, 0, 0, 7, 1, 51, 0xCD, 0xAB, 0x00];
+        let good: Vec<u8> = (0..3)
+            .flat_map(|seq| Frame::encode(header(seq), &heartbeat()).raw)
+            .collect();
+        let stream = [false_start.as_slice(), &good].concat();
+        let (out, stats) = parse(&stream);
+        assert_eq!(out.len(), 3);
+        assert_eq!((stats.unknown_msg_ids, stats.bytes_skipped), (0, 10));
+        let (out, stats) = parse_datagrams(&[&stream]);
+        assert_eq!((out.len(), stats.bytes_skipped), (3, 10));
+    }
+
+    #[test]
+    fn a_datagram_ending_inside_a_frame_leaves_nothing_for_the_next_one() {
+        let good = Frame::encode(header(0), &heartbeat()).raw;
+        let cut = [good.as_slice(), &good[..6]].concat();
+        let (out, stats) = parse_datagrams(&[&cut, &good]);
+        assert_eq!(out.len(), 2);
+        assert_eq!(stats.bytes_skipped, 6);
+    }
+
+    #[test]
+    fn unknown_incompat_flags_drop_the_frame_as_a_decode_error() {
+        let mut raw = Frame::encode(header(0), &heartbeat()).raw;
+        raw[2] = 0x80;
+        let end = raw.len();
+        let crc = mavlink::calculate_crc(&raw[1..end - 2], MavMessage::extra_crc(0));
+        raw[end - 2..].copy_from_slice(&crc.to_le_bytes());
+        let (out, stats) = parse(&raw);
+        assert_eq!(
+            (out.len(), stats.decode_errors, stats.bytes_skipped),
+            (0, 1, 0)
+        );
+        let mut unknown = unknown_id_frame(0);
+        unknown[2] = 0x80;
+        let (out, stats) = parse_datagrams(&[&unknown]);
+        assert_eq!((out.len(), stats.unknown_msg_ids), (0, 0));
+        assert_eq!(stats.bytes_skipped as usize, unknown.len());
     }
 
     #[test]

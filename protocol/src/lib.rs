@@ -8,6 +8,7 @@
 //! - [`ids`]: the system and component ids the bench uses.
 //! - [`address`]: [`Address`], the one link syntax of every binary (`udpin:`, `udpout:`, `tcpin:`, `tcpout:`,
 //!   `serial:`).
+//! - [`crc`]: the MAVLink checksum (CRC-16/MCRF4XX with CRC_EXTRA), slicing-by-8.
 //! - [`frame`]: [`Frame`], the MAVLink 2 encoder and a [`FrameParser`] that parses raw bytes itself and counts
 //!   CRC failures, skipped bytes, sequence gaps, unknown ids and signed frames.
 //! - [`stats`]: [`LinkStats`], atomic per-link counters, and their [`LinkStatsSnapshot`].
@@ -20,6 +21,7 @@
 //! this crate reproduces them byte for byte and reads them back field for field.
 
 pub mod address;
+pub mod crc;
 pub mod frame;
 pub mod ids;
 pub mod link;

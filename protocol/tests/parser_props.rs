@@ -10,6 +10,11 @@
 //! keeps the header whole, so the message id stays known and its CRC is checked. A truncated or
 //! mis-lengthed frame still claims bytes that follow it; the rare case (1 in 65 536) where those bytes
 //! happen to complete a correct CRC is discarded, as no parser could tell it from a real frame.
+//!
+//! A frame with an unknown message id cannot be checked, so the parser believes it only where the next frame
+//! visibly starts (a start byte follows it); followed by garbage or by the stream's end it is a false start and
+//! its bytes are skipped. Such a rejected frame must hold no start byte after its first, for the same reason
+//! as a fault.
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -177,6 +182,13 @@ struct Expected {
     seq_lost: u64,
     /// (offset, msg id) of faults whose claimed length runs past their bytes.
     overhanging: Vec<(usize, u32)>,
+    /// A rejected unknown-id frame holds a start byte after its first (the case is discarded).
+    forged_start: bool,
+}
+
+/// True when the piece's bytes begin with a start byte (every frame, valid or faulty, does).
+fn starts_a_frame(piece: Option<&Piece>) -> bool {
+    matches!(piece, Some(Piece::Valid(..) | Piece::Fault(..)))
 }
 
 fn build(pieces: &[Piece]) -> (Vec<u8>, Expected) {
@@ -184,7 +196,7 @@ fn build(pieces: &[Piece]) -> (Vec<u8>, Expected) {
     let mut expected = Expected::default();
     let mut next_seq = [0u8; SOURCES.len()];
     let mut last_accepted: HashMap<usize, u8> = HashMap::new();
-    for piece in pieces {
+    for (index, piece) in pieces.iter().enumerate() {
         let mut header_of = |s: usize| {
             let (system_id, component_id) = SOURCES[s];
             let header = MavHeader {
@@ -221,6 +233,13 @@ fn build(pieces: &[Piece]) -> (Vec<u8>, Expected) {
                         raw.extend(&id.to_le_bytes()[..3]);
                         raw.extend(payload);
                         raw.extend([0x12, 0x34]); // cannot be checked without CRC_EXTRA
+                        if !starts_a_frame(pieces.get(index + 1)) {
+                            // A false start: skipped, as if it were garbage.
+                            expected.forged_start |=
+                                raw[1..].iter().any(|b| *b == STX_V1 || *b == STX_V2);
+                            stream.extend(raw);
+                            continue;
+                        }
                         expected.unknown += 1;
                         (raw, true)
                     }
@@ -301,6 +320,7 @@ fn accidental_frame(stream: &[u8], offset: usize, msg_id: u32) -> bool {
 
 fn check_stream(pieces: &[Piece], chunks: &[usize]) -> Result<(), TestCaseError> {
     let (stream, expected) = build(pieces);
+    prop_assume!(!expected.forged_start);
     prop_assume!(
         !expected
             .overhanging

@@ -8,15 +8,17 @@
 //! - [`udp`]: `udpin` answers every peer that has spoken to it; `udpout` sends to one host.
 //! - [`tcp`]: `tcpin` accepts clients (a new one after the old one drops); `tcpout` retries until connected.
 //! - [`serial`]: a serial device through `serialport`, with an optional line-rate model (baud/10 bytes/s).
-//! - [`Link::pair`]: two links joined in process, frames parsed exactly as from a wire.
+//! - [`Link::pair`]: two links joined in process, frames handed over as they are (no bytes, no parser).
 
 pub mod serial;
 pub mod tcp;
 pub mod udp;
 
 use std::net::SocketAddr;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
+use mavlink::Message as _;
+use mavlink::dialects::common::MavMessage;
 use thiserror::Error;
 use tokio::sync::mpsc;
 
@@ -169,11 +171,35 @@ enum SendPath {
     Pair(Arc<PairEnd>),
 }
 
-/// Where an in-process link's frames arrive: the receiving link's parser and event queue.
+/// Where an in-process link's frames arrive: the receiving link's counters and event queue.
 #[derive(Debug)]
 struct PairEnd {
-    parser: Mutex<FrameParser>,
+    stats: Arc<LinkStats>,
     events: mpsc::Sender<LinkEvent>,
+}
+
+impl PairEnd {
+    /// Counts `frame` as the receiving link's parser would have counted its bytes, and says whether the
+    /// parser would have passed it on: `frames_in` and `bytes_in` for every frame delivered, a signed frame
+    /// counted and dropped (no pair end lets signed frames through), an unknown message id or an undecodable
+    /// payload counted like a wire frame's. Nothing is lost or corrupted between the ends, so there are no CRC
+    /// errors, skipped bytes or sequence gaps to count (a frame the queue cannot take is `frames_unsent` at
+    /// the sender).
+    fn admit(&self, frame: &Frame) -> bool {
+        self.stats.add_bytes_in(frame.raw.len());
+        if frame.signed {
+            self.stats.add_signed_frame();
+            return false;
+        }
+        if frame.message.is_none() {
+            if MavMessage::default_message_from_id(frame.msg_id).is_some() {
+                self.stats.add_decode_error();
+            } else {
+                self.stats.add_unknown_msg_id();
+            }
+        }
+        true
+    }
 }
 
 impl LinkSender {
@@ -205,16 +231,17 @@ impl LinkSender {
                         address: self.address.to_string(),
                     });
                 }
-                let mut frames = Vec::with_capacity(1);
-                end.parser
-                    .lock()
-                    .unwrap_or_else(|poisoned| poisoned.into_inner())
-                    .push(&frame.raw, &mut frames);
                 self.stats.add_frame_out(frame.raw.len());
-                for frame in frames {
+                if end.admit(frame) {
                     // Capacity was checked above; a concurrent sender may still fill the queue first.
-                    if end.events.try_send(LinkEvent::Frame(frame)).is_err() {
+                    if end
+                        .events
+                        .try_send(LinkEvent::Frame(frame.clone()))
+                        .is_err()
+                    {
                         self.stats.add_frame_unsent();
+                    } else {
+                        end.stats.add_frame_in();
                     }
                 }
                 Ok(())
@@ -282,8 +309,10 @@ impl Link {
         }
     }
 
-    /// Two links joined in process: a frame sent on one is parsed (and counted) by the other, with no socket.
-    /// Needs no runtime; each end's `recv` returns `None` once the other end and all its senders are dropped.
+    /// Two links joined in process: a frame sent on one arrives at the other as it was sent (cloned, not
+    /// encoded to bytes and parsed again; the socket links exercise the parser) and is counted there as a
+    /// received frame of its length. Needs no runtime; each end's `recv` returns `None` once the other end
+    /// and all its senders are dropped.
     pub fn pair() -> (Link, Link) {
         let (a_events_tx, a_events) = mpsc::channel(EVENT_QUEUE_LEN);
         let (b_events_tx, b_events) = mpsc::channel(EVENT_QUEUE_LEN);
@@ -291,7 +320,7 @@ impl Link {
         let b_stats = Arc::new(LinkStats::new());
         let end = |events, stats: &Arc<LinkStats>| {
             Arc::new(PairEnd {
-                parser: Mutex::new(FrameParser::new(stats.clone())),
+                stats: stats.clone(),
                 events,
             })
         };
@@ -405,5 +434,45 @@ pub(crate) fn bind_error(address: &Address, port: u16, source: std::io::Error) -
             address: address.to_string(),
             source,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::common::HEARTBEAT_DATA;
+    use crate::frame::FrameEncoder;
+
+    #[tokio::test]
+    async fn a_pair_delivers_frames_as_sent_and_counts_them_at_both_ends() {
+        let (a, mut b) = Link::pair();
+        let mut encoder = FrameEncoder::new(1, 1);
+        let heartbeat = encoder.encode(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
+        let mut unknown = encoder.encode(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
+        unknown.msg_id = 0x1234;
+        unknown.message = None;
+        let mut signed = heartbeat.clone();
+        signed.signed = true;
+        for frame in [&heartbeat, &unknown, &signed] {
+            a.sender().send(frame).expect("queued");
+        }
+        drop(a);
+        let mut received = Vec::new();
+        while let Some(LinkEvent::Frame(frame)) = b.recv().await {
+            received.push(frame);
+        }
+        assert_eq!(
+            received,
+            [heartbeat.clone(), unknown.clone()],
+            "the signed frame is dropped"
+        );
+        let counts = b.stats().snapshot();
+        let all_bytes = (heartbeat.raw.len() + unknown.raw.len() + signed.raw.len()) as u64;
+        assert_eq!((counts.frames_in, counts.bytes_in), (2, all_bytes));
+        assert_eq!((counts.unknown_msg_ids, counts.signed_frames), (1, 1));
+        assert_eq!(
+            (counts.crc_errors, counts.bytes_skipped, counts.seq_lost),
+            (0, 0, 0)
+        );
     }
 }

@@ -88,7 +88,7 @@ async fn read(socket: Arc<UdpSocket>, peers: Arc<Mutex<Vec<SocketAddr>>>, plumbi
                 {
                     return;
                 }
-                entry.insert(FrameParser::new(plumbing.stats.clone()))
+                entry.insert(FrameParser::datagrams(plumbing.stats.clone()))
             }
         };
         if !plumbing.deliver(parser, &buffer[..len], &mut frames).await {
