@@ -35,12 +35,6 @@ pub struct EchoOptions {
     pub period_us: f64,
 }
 
-/// HIL_SENSORs arriving this soon after connecting go unanswered. Over TCP the server may write sensors
-/// of its old clock to a client it has accepted before it handles the connection (a fresh clock from 0):
-/// answering one of them leaves `hil-server` in lockstep with nothing awaited (see BENCHMARKS.md, profile
-/// findings), so the echo lets the fresh clock start first.
-const SETTLE: Duration = Duration::from_millis(50);
-
 /// HIL_SENSOR arrival intervals seen by the probe.
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct ProbeResult {
@@ -101,7 +95,6 @@ fn connect(kind: SocketKind, port: u16) -> Result<Socket> {
 /// `report` gets the intervals once the probe window has passed (answering goes on).
 pub fn run(options: &EchoOptions, mut report: impl FnMut(ProbeResult)) -> Result<()> {
     let mut socket = connect(options.kind, options.port)?;
-    let connected_at = Instant::now();
     let mut encoder = FrameEncoder::new(SIM_SYSTEM_ID, AUTOPILOT_COMPONENT_ID);
     let heartbeat = mapping::heartbeat(HeartbeatKind::Quadrotor { armed: true });
     let mut parser = FrameParser::new(Arc::new(LinkStats::new()));
@@ -155,9 +148,6 @@ pub fn run(options: &EchoOptions, mut report: impl FnMut(ProbeResult)) -> Result
                 continue;
             }
             heard_sensor = true;
-            if connected_at.elapsed() < SETTLE {
-                continue;
-            }
             let answer =
                 mapping::hil_actuator_controls(sensor.time_usec, &options.commands, true, true);
             socket.send(&encoder.encode(&answer).raw)?;

@@ -133,16 +133,14 @@ async fn flight(options: &FlightOptions) -> Result<FlightResult> {
     let end_usec = (options.sim_s * 1e6) as u64;
     let flown = async {
         gcs.arm_and_take_off(Duration::from_secs(60)).await?;
-        let (sim0, wall0) = gcs.sim_clock().context("no simulated time")?;
+        let sim0 = gcs.sim_usec().context("no simulated time")?;
+        let wall0 = std::time::Instant::now();
         if !gcs.wait_sim(end_usec, Duration::from_secs(600)).await {
             bail!("the flight did not reach {end_usec} µs of simulated time");
         }
-        let (sim1, wall1) = gcs.sim_clock().context("no simulated time")?;
-        let wall_us = wall1.duration_since(wall0).as_secs_f64() * 1e6;
-        Ok((
-            (sim1 - sim0) as f64 / wall_us.max(1.0),
-            gcs.seen().altitude_m,
-        ))
+        let sim1 = gcs.sim_usec().context("no simulated time")?;
+        let wall_us = wall0.elapsed().as_secs_f64() * 1e6;
+        Ok(((sim1 - sim0) as f64 / wall_us.max(1.0), gcs.altitude_m()))
     }
     .await;
     let _ = stop_server.send(());

@@ -16,7 +16,8 @@
 //! - [`spawn`]: child processes pinned with `taskset`, free loopback ports.
 //! - [`pingpong`]: the raw socket ping-pong floor.
 //! - [`echo`]: the minimal echo firmware (answers every HIL_SENSOR at once; records arrival intervals).
-//! - [`gcs`]: a blocking UDP ground station for the cross-process runs (arm, take off, watch sim time).
+//! - [`gcs`]: the loop runs' ground station, `gcs_cli`'s session and flight behind a thin adapter (arm,
+//!   take off, watch simulated time).
 //! - [`inprocess`]: server, reference firmware and ground station in one process over `Link::pair()`.
 
 pub mod echo;

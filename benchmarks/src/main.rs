@@ -543,7 +543,7 @@ impl Ctx {
                 }
             }
             // Settle: 2 s of simulated time in the hover (or echo loop) before measuring.
-            let now_usec = gcs.sim_clock().map_or(0, |(t, _)| t);
+            let now_usec = gcs.sim_usec().unwrap_or(0);
             gcs.wait_sim(now_usec + 2_000_000, Duration::from_secs(30))
                 .await;
             let (server_pid, firmware_pid) = (processes.server.id(), processes.firmware.id());
@@ -571,7 +571,7 @@ impl Ctx {
                 firmware_cpu_percent: percent(cpu0.1, cpu1.1),
                 server_peak_rss_mib: procfs::peak_rss_mib(server_pid).unwrap_or(f64::NAN),
                 firmware_peak_rss_mib: procfs::peak_rss_mib(firmware_pid).unwrap_or(f64::NAN),
-                altitude_m: gcs.seen().altitude_m,
+                altitude_m: gcs.altitude_m(),
                 load: procfs::load_average().unwrap_or([f64::NAN; 3]),
                 record_bytes: None,
             })

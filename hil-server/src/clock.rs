@@ -105,8 +105,14 @@ impl Pacer {
     }
 }
 
+/// How long before its instant the alarm thread stops sleeping and spins: a condition-variable timeout
+/// wakes up late by the kernel's timer slack and scheduling (≈ 50–100 µs here); spinning the last stretch
+/// rings within microseconds of the instant, at the cost of up to this much CPU per ring.
+pub const SPIN_BEFORE: Duration = Duration::from_micros(200);
+
 /// A wake-up at a monotonic instant, kept by a thread of its own that sleeps on a condition variable
-/// (nanosecond timeouts) and then notifies the async side. Setting a new instant replaces the old one.
+/// (nanosecond timeouts) until [`SPIN_BEFORE`] the instant, spins the rest, and then notifies the async
+/// side. Setting a new instant replaces the old one.
 pub struct Alarm {
     shared: Arc<AlarmShared>,
     thread: Option<JoinHandle<()>>,
@@ -149,15 +155,23 @@ impl Alarm {
         }
     }
 
-    /// Rings at `at` (replacing any earlier setting).
+    /// Rings at `at` (replacing any other setting, earlier or later).
+    ///
+    /// The alarm thread is woken only when `at` is earlier than the pending instant (or none is pending):
+    /// it re-reads the instant whenever it wakes, so a later one needs no wake-up. In lockstep the answer
+    /// timeout moves later every cycle, and waking the thread for each move cost a context switch per cycle.
     pub fn set(&self, at: Instant) {
+        let at = at.into_std();
         let mut state = self
             .shared
             .state
             .lock()
             .unwrap_or_else(PoisonError::into_inner);
-        state.at = Some(at.into_std());
-        self.shared.changed.notify_one();
+        let sooner = state.at.is_none_or(|pending| at < pending);
+        state.at = Some(at);
+        if sooner {
+            self.shared.changed.notify_one();
+        }
     }
 
     /// Completes when the alarm rings (at once if it rang since the last wait).
@@ -184,11 +198,16 @@ impl AlarmShared {
                         state.at = None;
                         self.ring.notify_one();
                         state
-                    } else {
+                    } else if at - now > SPIN_BEFORE {
                         self.changed
-                            .wait_timeout(state, at - now)
+                            .wait_timeout(state, at - now - SPIN_BEFORE)
                             .unwrap_or_else(PoisonError::into_inner)
                             .0
+                    } else {
+                        // Spin with the lock released, re-reading the instant (it may move) every turn.
+                        drop(state);
+                        std::hint::spin_loop();
+                        self.state.lock().unwrap_or_else(PoisonError::into_inner)
                     }
                 }
             };
@@ -353,6 +372,35 @@ mod tests {
         alarm.set(at);
         alarm.rung().await;
         assert!(Instant::now() >= at);
+    }
+
+    #[tokio::test]
+    async fn a_later_setting_replaces_an_earlier_one_without_ringing_early() {
+        let alarm = Alarm::new();
+        let start = Instant::now();
+        alarm.set(start + Duration::from_millis(1));
+        let later = start + Duration::from_millis(30);
+        alarm.set(later);
+        alarm.rung().await;
+        assert!(
+            Instant::now() >= later,
+            "rang at the replaced, earlier instant"
+        );
+    }
+
+    #[tokio::test]
+    async fn an_earlier_setting_wakes_the_alarm_thread() {
+        let alarm = Alarm::new();
+        let start = Instant::now();
+        alarm.set(start + Duration::from_secs(3600));
+        // Give the thread time to go to sleep on the far instant, then move it close.
+        std::thread::sleep(Duration::from_millis(5));
+        let soon = Instant::now() + Duration::from_millis(2);
+        alarm.set(soon);
+        tokio::time::timeout(Duration::from_secs(20), alarm.rung())
+            .await
+            .expect("rings at the earlier instant, not the hour-later one");
+        assert!(Instant::now() >= soon);
     }
 
     #[test]

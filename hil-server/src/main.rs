@@ -11,7 +11,7 @@ use protocol::address::Address;
 use protocol::link::{Link, LinkOptions};
 use tracing_subscriber::EnvFilter;
 
-#[tokio::main]
+#[tokio::main(flavor = "current_thread")]
 async fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)

@@ -6,7 +6,7 @@
 //! | topic | encoding / schema | content |
 //! |---|---|---|
 //! | `/link/{link}/rx`, `/link/{link}/tx` | `mavlink`, no schema | raw frame bytes as received / sent (v1 or v2, signature included) |
-//! | `/mavlink/{link}/{rx,tx}/{MESSAGE}` | `json`, no schema | `{"header": {…}, "message": {"type": "HEARTBEAT", …}}`: serde of `MavMessage`, one topic per message name |
+//! | `/mavlink/{link}/{rx,tx}/{MESSAGE}` | `json`, no schema | `{"header": {…}, "message": {"type": "HEARTBEAT", …}}`: serde of `MavMessage`, one topic per message name; not for HIL_SENSOR and HIL_ACTUATOR_CONTROLS (see below) |
 //! | `/truth` | `json`, `foxglove.PoseInFrame` | vehicle pose, frame `ned` (position NED m, orientation FRD → NED) |
 //! | `/truth/state` | `json`, no schema | full ground truth: velocities, rates, rotor speeds, acceleration, wind |
 //! | `/target` | `json`, `foxglove.PoseInFrame` | the ground target's mark, frame `ned` |
@@ -15,9 +15,17 @@
 //! | `/events` | `json`, `foxglove.Log` | the server's reports (connects, timeouts, link loss, resets) |
 //! | `/sim_control` | `json`, no schema | each sim-control command, its origin, result and reason |
 //!
-//! Link names are `firmware`, `gcs0`, `gcs1`, …. Chunks are flushed at least every wall second, so a
-//! killed run loses at most a second; a finished recording (SIGINT, SIGTERM, end of run) has its summary.
+//! HIL_SENSOR and HIL_ACTUATOR_CONTROLS, one each per IMU period, have no decoded `/mavlink/*` copy: their
+//! content is in `/sensors/*` and `/motors`, and their frames in `/link/*`. Link names are `firmware`,
+//! `gcs0`, `gcs1`, …. Chunks are flushed at least every wall second, so a killed run loses at most a second;
+//! a finished recording (SIGINT, SIGTERM, end of run) has its summary.
+//!
+//! The loop hands records to the thread through a queue of [`QUEUE_ITEMS`]: when the recorder falls that
+//! far behind, further records are dropped (counted in [`RecordSummary::dropped`]) instead of held, so a slow
+//! disk or a loop faster than the recorder costs records, never unbounded memory or loop time. Records are
+//! JSON written by `serde` from typed structs into one reused buffer, compressed with zstd level 1.
 
+use std::cell::Cell;
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::BufWriter;
@@ -26,18 +34,26 @@ use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use mavlink::Message;
+use mavlink::dialects::common::MavMessage;
+use mavlink::{MavHeader, Message};
 use mcap::records::MessageHeader;
 use mcap::{WriteOptions, Writer};
 use nalgebra::{UnitQuaternion, Vector3};
 use protocol::frame::Frame;
 use serde::Serialize;
-use serde_json::{Value, json};
 use vehicle_model::Truth;
 use vehicle_model::sensors::SensorFrame;
 
 /// Longest wall time between chunk flushes.
 pub const FLUSH_INTERVAL: Duration = Duration::from_secs(1);
+
+/// Records the queue to the recording thread holds before further ones are dropped: about 0.3 s of a
+/// 250 Hz loop at 1000× real time (some 6 records per period), a few MiB at most.
+pub const QUEUE_ITEMS: usize = 8192;
+
+/// zstd level of the chunks: 1 compresses about as well as the default 3 on these records at a fraction of
+/// the time.
+const ZSTD_LEVEL: u32 = 1;
 
 /// Direction of a frame on a link.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -111,6 +127,8 @@ pub struct RecordSummary {
     pub messages: u64,
     /// Messages per topic.
     pub channels: BTreeMap<String, u64>,
+    /// Records dropped because the recorder was [`QUEUE_ITEMS`] behind (not in `messages`).
+    pub dropped: u64,
     /// The first write error, if recording failed part way.
     pub error: Option<String>,
 }
@@ -125,12 +143,19 @@ pub struct RecordError {
     pub message: String,
 }
 
+#[allow(
+    clippy::large_enum_variant,
+    reason = "short-lived in a bounded queue; boxing would allocate per record"
+)]
 enum Item {
     Frame {
         log_ns: u64,
         link: usize,
         direction: Direction,
-        frame: Frame,
+        header: MavHeader,
+        raw: Vec<u8>,
+        /// The message for its decoded topic; `None` when it has none.
+        decoded: Option<Box<MavMessage>>,
     },
     Truth {
         log_ns: u64,
@@ -141,29 +166,48 @@ enum Item {
         log_ns: u64,
         frame: SensorFrame,
     },
-    Json {
+    Motors {
         log_ns: u64,
-        topic: Topic,
-        value: Value,
+        record: MotorRecord,
+    },
+    Event {
+        log_ns: u64,
+        level: Level,
+        text: String,
+    },
+    SimControl {
+        log_ns: u64,
+        record: SimControlRecord,
     },
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-enum Topic {
-    Motors,
-    Events,
-    SimControl,
+/// Whether a frame's message gets a decoded `/mavlink/*` copy (not the two per-period HIL messages).
+fn has_decoded_topic(message: &MavMessage) -> bool {
+    !matches!(
+        message,
+        MavMessage::HIL_SENSOR(_) | MavMessage::HIL_ACTUATOR_CONTROLS(_)
+    )
 }
 
 /// Handle to the recording thread. Dropping it without [`Recorder::finish`] still finishes the file.
 pub struct Recorder {
-    tx: Option<mpsc::Sender<Item>>,
+    tx: Option<mpsc::SyncSender<Item>>,
     thread: Option<JoinHandle<RecordSummary>>,
+    dropped: Cell<u64>,
 }
 
 impl Recorder {
     /// Creates `path` and starts the recording thread; `links` names the links (`firmware`, `gcs0`, …).
     pub fn create(path: &Path, links: &[String]) -> Result<Recorder, RecordError> {
+        Self::with_queue(path, links, QUEUE_ITEMS)
+    }
+
+    /// [`Recorder::create`] with a queue of `queue_items` records.
+    fn with_queue(
+        path: &Path,
+        links: &[String],
+        queue_items: usize,
+    ) -> Result<Recorder, RecordError> {
         let fail = |message: String| RecordError {
             path: path.to_owned(),
             message,
@@ -171,6 +215,7 @@ impl Recorder {
         let file = File::create(path).map_err(|e| fail(e.to_string()))?;
         let options = WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
+            .compression_level(ZSTD_LEVEL)
             .compression_threads(0)
             .profile("hil-bench")
             .library(concat!("hil-server ", env!("CARGO_PKG_VERSION")));
@@ -179,7 +224,7 @@ impl Recorder {
             .map_err(|e| fail(e.to_string()))?;
         let mut state =
             WriterState::new(writer, path.to_owned(), links).map_err(|e| fail(e.to_string()))?;
-        let (tx, rx) = mpsc::channel();
+        let (tx, rx) = mpsc::sync_channel(queue_items);
         let thread = std::thread::Builder::new()
             .name("mcap-recorder".into())
             .spawn(move || {
@@ -190,13 +235,18 @@ impl Recorder {
         Ok(Recorder {
             tx: Some(tx),
             thread: Some(thread),
+            dropped: Cell::new(0),
         })
     }
 
     fn send(&self, item: Item) {
         if let Some(tx) = &self.tx {
-            // A dead recorder has already reported its error; the run goes on.
-            let _ = tx.send(item);
+            match tx.try_send(item) {
+                Ok(()) => {}
+                Err(mpsc::TrySendError::Full(_)) => self.dropped.set(self.dropped.get() + 1),
+                // A dead recorder has already reported its error; the run goes on.
+                Err(mpsc::TrySendError::Disconnected(_)) => {}
+            }
         }
     }
 
@@ -206,7 +256,13 @@ impl Recorder {
             log_ns,
             link,
             direction,
-            frame: frame.clone(),
+            header: frame.header,
+            raw: frame.raw.clone(),
+            decoded: frame
+                .message
+                .as_ref()
+                .filter(|m| has_decoded_topic(m))
+                .map(|m| Box::new(m.clone())),
         });
     }
 
@@ -229,36 +285,26 @@ impl Recorder {
 
     /// A received motor command.
     pub fn motors(&self, log_ns: u64, record: &MotorRecord) {
-        self.json(log_ns, Topic::Motors, json!(record));
+        self.send(Item::Motors {
+            log_ns,
+            record: record.clone(),
+        });
     }
 
     /// A server event.
     pub fn event(&self, log_ns: u64, level: Level, text: &str) {
-        let (sec, nsec) = split_ns(log_ns);
-        self.json(
+        self.send(Item::Event {
             log_ns,
-            Topic::Events,
-            json!({
-                "timestamp": {"sec": sec, "nsec": nsec},
-                "level": level as u8,
-                "message": text,
-                "name": "hil-server",
-                "file": "",
-                "line": 0,
-            }),
-        );
+            level,
+            text: text.to_owned(),
+        });
     }
 
     /// A sim-control command.
     pub fn sim_control(&self, log_ns: u64, record: &SimControlRecord) {
-        self.json(log_ns, Topic::SimControl, json!(record));
-    }
-
-    fn json(&self, log_ns: u64, topic: Topic, value: Value) {
-        self.send(Item::Json {
+        self.send(Item::SimControl {
             log_ns,
-            topic,
-            value,
+            record: record.clone(),
         });
     }
 
@@ -269,14 +315,23 @@ impl Recorder {
 
     fn stop(&mut self) -> RecordSummary {
         self.tx = None;
-        match self.thread.take().map(JoinHandle::join) {
+        let mut summary = match self.thread.take().map(JoinHandle::join) {
             Some(Ok(summary)) => summary,
             Some(Err(_)) => RecordSummary {
                 error: Some("the recording thread panicked".into()),
                 ..RecordSummary::default()
             },
             None => RecordSummary::default(),
+        };
+        summary.dropped = self.dropped.get();
+        if summary.dropped > 0 {
+            tracing::warn!(
+                path = %summary.path.display(),
+                "recording dropped {} records: the recorder fell {QUEUE_ITEMS} records behind the loop",
+                summary.dropped
+            );
         }
+        summary
     }
 }
 
@@ -302,6 +357,198 @@ fn wall_ns() -> u64 {
 const POSE_IN_FRAME_SCHEMA: &str = r#"{"title":"foxglove.PoseInFrame","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}},"frame_id":{"type":"string"},"pose":{"type":"object","properties":{"position":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}},"orientation":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}}}}}"#;
 /// JSON Schema of foxglove.Log.
 const LOG_SCHEMA: &str = r#"{"title":"foxglove.Log","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}},"level":{"type":"integer","enum":[0,1,2,3,4,5]},"message":{"type":"string"},"name":{"type":"string"},"file":{"type":"string"},"line":{"type":"integer","minimum":0}}}"#;
+
+// ---- the JSON records, written by serde straight from these (field names are the recording's format) ----
+
+/// foxglove `Time`.
+#[derive(Serialize)]
+struct Timestamp {
+    sec: u64,
+    nsec: u64,
+}
+
+impl Timestamp {
+    fn of_ns(ns: u64) -> Timestamp {
+        let (sec, nsec) = split_ns(ns);
+        Timestamp { sec, nsec }
+    }
+}
+
+/// foxglove `Vector3` / point.
+#[derive(Serialize)]
+struct Xyz {
+    x: f64,
+    y: f64,
+    z: f64,
+}
+
+/// foxglove `Quaternion`.
+#[derive(Serialize)]
+struct Xyzw {
+    x: f64,
+    y: f64,
+    z: f64,
+    w: f64,
+}
+
+#[derive(Serialize)]
+struct Pose {
+    position: Xyz,
+    orientation: Xyzw,
+}
+
+/// foxglove.PoseInFrame.
+#[derive(Serialize)]
+struct PoseInFrame {
+    timestamp: Timestamp,
+    frame_id: &'static str,
+    pose: Pose,
+}
+
+fn pose_in_frame(log_ns: u64, pos: &Vector3<f64>, att: &UnitQuaternion<f64>) -> PoseInFrame {
+    PoseInFrame {
+        timestamp: Timestamp::of_ns(log_ns),
+        frame_id: "ned",
+        pose: Pose {
+            position: Xyz {
+                x: pos.x,
+                y: pos.y,
+                z: pos.z,
+            },
+            orientation: Xyzw {
+                x: att.i,
+                y: att.j,
+                z: att.k,
+                w: att.w,
+            },
+        },
+    }
+}
+
+/// `/truth/state`.
+#[derive(Serialize)]
+struct TruthState {
+    time_s: f64,
+    pos_ned_m: [f64; 3],
+    vel_ned_m_s: [f64; 3],
+    att_frd_to_ned_wxyz: [f64; 4],
+    euler_rad: [f64; 3],
+    rate_frd_rad_s: [f64; 3],
+    rotor_speed_rad_s: [f64; 4],
+    accel_ned_m_s2: [f64; 3],
+    wind_ned_m_s: [f64; 3],
+    on_ground: bool,
+}
+
+impl TruthState {
+    fn of(truth: &Truth) -> TruthState {
+        let s = &truth.state;
+        let (roll, pitch, yaw) = truth.euler_rad();
+        let q = &s.att_frd_to_ned;
+        TruthState {
+            time_s: truth.time_s,
+            pos_ned_m: vec3(&s.pos_ned_m),
+            vel_ned_m_s: vec3(&s.vel_ned_m_s),
+            att_frd_to_ned_wxyz: [q.w, q.i, q.j, q.k],
+            euler_rad: [roll, pitch, yaw],
+            rate_frd_rad_s: vec3(&s.rate_frd_rad_s),
+            rotor_speed_rad_s: s.rotor_speed_rad_s,
+            accel_ned_m_s2: vec3(&truth.accel_ned_m_s2),
+            wind_ned_m_s: vec3(&truth.wind_ned_m_s),
+            on_ground: truth.on_ground,
+        }
+    }
+}
+
+/// `/sensors/imu`.
+#[derive(Serialize)]
+struct ImuJson {
+    time_s: f64,
+    accel_frd_m_s2: [f64; 3],
+    gyro_frd_rad_s: [f64; 3],
+}
+
+/// `/sensors/mag`.
+#[derive(Serialize)]
+struct MagJson {
+    time_s: f64,
+    field_frd_gauss: [f64; 3],
+}
+
+/// `/sensors/baro`.
+#[derive(Serialize)]
+struct BaroJson {
+    time_s: f64,
+    pressure_hpa: f64,
+    pressure_alt_m: f64,
+    temperature_degc: f64,
+}
+
+/// `/sensors/range`.
+#[derive(Serialize)]
+struct RangeJson {
+    time_s: f64,
+    range_m: Option<f64>,
+    min_range_m: f64,
+    max_range_m: f64,
+}
+
+/// The mark in a `/sensors/camera` record.
+#[derive(Serialize)]
+struct MarkJson {
+    angle_x_rad: f64,
+    angle_y_rad: f64,
+    distance_m: f64,
+    rel_pos_ned_m: [f64; 3],
+    pixel: [f64; 2],
+}
+
+/// `/sensors/camera`.
+#[derive(Serialize)]
+struct CameraJson {
+    capture_time_s: f64,
+    delivery_time_s: f64,
+    mark: Option<MarkJson>,
+}
+
+/// `/sensors/gps`.
+#[derive(Serialize)]
+struct GpsJson {
+    time_s: f64,
+    lat_deg: f64,
+    lon_deg: f64,
+    alt_msl_m: f64,
+    vel_ned_m_s: [f64; 3],
+    eph_m: f64,
+    epv_m: f64,
+    satellites: u8,
+}
+
+/// `/events` (foxglove.Log).
+#[derive(Serialize)]
+struct LogJson<'a> {
+    timestamp: Timestamp,
+    level: u8,
+    message: &'a str,
+    name: &'static str,
+    file: &'static str,
+    line: u32,
+}
+
+/// The header of a decoded frame.
+#[derive(Serialize)]
+struct HeaderJson {
+    system_id: u32,
+    component_id: u8,
+    sequence: u8,
+}
+
+/// `/mavlink/{link}/{direction}/{MESSAGE}`.
+#[derive(Serialize)]
+struct DecodedJson<'a> {
+    header: HeaderJson,
+    message: &'a MavMessage,
+}
 
 /// A registered channel and its running sequence number.
 struct Channel {
@@ -352,6 +599,8 @@ struct WriterState {
     statics: Vec<Channel>,
     raw: HashMap<(usize, Direction), Channel>,
     decoded: HashMap<(usize, Direction, &'static str), Channel>,
+    /// The JSON of the record being written (reused: no allocation per record).
+    json: Vec<u8>,
     error: Option<String>,
     last_flush: Instant,
 }
@@ -369,6 +618,7 @@ impl WriterState {
             statics: Vec::new(),
             raw: HashMap::new(),
             decoded: HashMap::new(),
+            json: Vec::with_capacity(1024),
             error: None,
             last_flush: Instant::now(),
         };
@@ -456,8 +706,10 @@ impl WriterState {
                 log_ns,
                 link,
                 direction,
-                frame,
-            } => self.write_frame(log_ns, link, direction, &frame),
+                header,
+                raw,
+                decoded,
+            } => self.write_frame(log_ns, link, direction, header, &raw, decoded.as_deref()),
             Item::Truth {
                 log_ns,
                 truth,
@@ -466,23 +718,28 @@ impl WriterState {
                 let pose =
                     pose_in_frame(log_ns, &truth.state.pos_ned_m, &truth.state.att_frd_to_ned);
                 self.write_static(TRUTH, log_ns, &pose)?;
-                self.write_static(TRUTH_STATE, log_ns, &truth_json(&truth))?;
+                self.write_static(TRUTH_STATE, log_ns, &TruthState::of(&truth))?;
                 let target = pose_in_frame(log_ns, &target_ned_m, &UnitQuaternion::identity());
                 self.write_static(TARGET, log_ns, &target)
             }
             Item::Sensors { log_ns, frame } => self.write_sensors(log_ns, &frame),
-            Item::Json {
+            Item::Motors { log_ns, record } => self.write_static(MOTORS, log_ns, &record),
+            Item::Event {
                 log_ns,
-                topic,
-                value,
+                level,
+                text,
             } => {
-                let index = match topic {
-                    Topic::Motors => MOTORS,
-                    Topic::Events => EVENTS,
-                    Topic::SimControl => SIM_CONTROL,
+                let log = LogJson {
+                    timestamp: Timestamp::of_ns(log_ns),
+                    level: level as u8,
+                    message: &text,
+                    name: "hil-server",
+                    file: "",
+                    line: 0,
                 };
-                self.write_static(index, log_ns, &value)
+                self.write_static(EVENTS, log_ns, &log)
             }
+            Item::SimControl { log_ns, record } => self.write_static(SIM_CONTROL, log_ns, &record),
         }
     }
 
@@ -491,17 +748,19 @@ impl WriterState {
         log_ns: u64,
         link: usize,
         direction: Direction,
-        frame: &Frame,
+        header: MavHeader,
+        raw: &[u8],
+        decoded: Option<&MavMessage>,
     ) -> mcap::McapResult<()> {
         let Some(channel) = self.raw.get_mut(&(link, direction)) else {
             return Ok(());
         };
-        let header = next_header(channel, log_ns);
+        let message_header = next_header(channel, log_ns);
         self.writer
             .as_mut()
             .expect("writer present until finish")
-            .write_to_known_channel(&header, &frame.raw)?;
-        let Some(message) = &frame.message else {
+            .write_to_known_channel(&message_header, raw)?;
+        let Some(message) = decoded else {
             return Ok(());
         };
         let name = message.message_name();
@@ -515,24 +774,49 @@ impl WriterState {
             let channel = self.add_channel(&topic, "json", None, BTreeMap::new())?;
             self.decoded.insert(key, channel);
         }
-        let value = json!({
-            "header": {
-                "system_id": frame.header.system_id,
-                "component_id": frame.header.component_id,
-                "sequence": frame.header.sequence,
+        let record = DecodedJson {
+            header: HeaderJson {
+                system_id: header.system_id,
+                component_id: header.component_id,
+                sequence: header.sequence,
             },
-            "message": message,
-        });
+            message,
+        };
         let channel = self.decoded.get_mut(&key).expect("inserted above");
-        let header = next_header(channel, log_ns);
-        let data = serde_json::to_vec(&value).expect("JSON values serialise");
-        self.writer().write_to_known_channel(&header, &data)
+        let message_header = next_header(channel, log_ns);
+        Self::write_json(
+            self.writer.as_mut().expect("writer present until finish"),
+            &mut self.json,
+            &message_header,
+            &record,
+        )
     }
 
-    fn write_static(&mut self, index: usize, log_ns: u64, value: &Value) -> mcap::McapResult<()> {
+    fn write_static(
+        &mut self,
+        index: usize,
+        log_ns: u64,
+        record: &impl Serialize,
+    ) -> mcap::McapResult<()> {
         let header = next_header(&mut self.statics[index], log_ns);
-        let data = serde_json::to_vec(value).expect("JSON values serialise");
-        self.writer().write_to_known_channel(&header, &data)
+        Self::write_json(
+            self.writer.as_mut().expect("writer present until finish"),
+            &mut self.json,
+            &header,
+            record,
+        )
+    }
+
+    /// Serialises `record` into the reused `json` buffer and writes it.
+    fn write_json(
+        writer: &mut Writer<BufWriter<File>>,
+        json: &mut Vec<u8>,
+        header: &MessageHeader,
+        record: &impl Serialize,
+    ) -> mcap::McapResult<()> {
+        json.clear();
+        serde_json::to_writer(&mut *json, record).expect("records serialise to JSON");
+        writer.write_to_known_channel(header, json)
     }
 
     fn write_sensors(&mut self, log_ns: u64, frame: &SensorFrame) -> mcap::McapResult<()> {
@@ -540,46 +824,78 @@ impl WriterState {
         self.write_static(
             IMU,
             log_ns,
-            &json!({"time_s": imu.time_s, "accel_frd_m_s2": vec3(&imu.accel_frd_m_s2), "gyro_frd_rad_s": vec3(&imu.gyro_frd_rad_s)}),
+            &ImuJson {
+                time_s: imu.time_s,
+                accel_frd_m_s2: vec3(&imu.accel_frd_m_s2),
+                gyro_frd_rad_s: vec3(&imu.gyro_frd_rad_s),
+            },
         )?;
         if let Some(mag) = &frame.mag {
             self.write_static(
                 MAG,
                 log_ns,
-                &json!({"time_s": mag.time_s, "field_frd_gauss": vec3(&mag.field_frd_gauss)}),
+                &MagJson {
+                    time_s: mag.time_s,
+                    field_frd_gauss: vec3(&mag.field_frd_gauss),
+                },
             )?;
         }
         if let Some(baro) = &frame.baro {
             self.write_static(
                 BARO,
                 log_ns,
-                &json!({"time_s": baro.time_s, "pressure_hpa": baro.pressure_hpa, "pressure_alt_m": baro.pressure_alt_m, "temperature_degc": baro.temperature_degc}),
+                &BaroJson {
+                    time_s: baro.time_s,
+                    pressure_hpa: baro.pressure_hpa,
+                    pressure_alt_m: baro.pressure_alt_m,
+                    temperature_degc: baro.temperature_degc,
+                },
             )?;
         }
         if let Some(range) = &frame.range {
             self.write_static(
                 RANGE,
                 log_ns,
-                &json!({"time_s": range.time_s, "range_m": range.range_m, "min_range_m": range.min_range_m, "max_range_m": range.max_range_m}),
+                &RangeJson {
+                    time_s: range.time_s,
+                    range_m: range.range_m,
+                    min_range_m: range.min_range_m,
+                    max_range_m: range.max_range_m,
+                },
             )?;
         }
         if let Some(camera) = &frame.camera {
-            let mark = camera.mark.map(|m| {
-                json!({"angle_x_rad": m.angle_x_rad, "angle_y_rad": m.angle_y_rad, "distance_m": m.distance_m,
-                       "rel_pos_ned_m": vec3(&m.rel_pos_ned_m), "pixel": [m.pixel.0, m.pixel.1]})
+            let mark = camera.mark.map(|m| MarkJson {
+                angle_x_rad: m.angle_x_rad,
+                angle_y_rad: m.angle_y_rad,
+                distance_m: m.distance_m,
+                rel_pos_ned_m: vec3(&m.rel_pos_ned_m),
+                pixel: [m.pixel.0, m.pixel.1],
             });
             self.write_static(
                 CAMERA,
                 log_ns,
-                &json!({"capture_time_s": camera.capture_time_s, "delivery_time_s": camera.delivery_time_s, "mark": mark}),
+                &CameraJson {
+                    capture_time_s: camera.capture_time_s,
+                    delivery_time_s: camera.delivery_time_s,
+                    mark,
+                },
             )?;
         }
         if let Some(gps) = &frame.gps {
             self.write_static(
                 GPS,
                 log_ns,
-                &json!({"time_s": gps.time_s, "lat_deg": gps.lat_deg, "lon_deg": gps.lon_deg, "alt_msl_m": gps.alt_msl_m,
-                        "vel_ned_m_s": vec3(&gps.vel_ned_m_s), "eph_m": gps.eph_m, "epv_m": gps.epv_m, "satellites": gps.satellites}),
+                &GpsJson {
+                    time_s: gps.time_s,
+                    lat_deg: gps.lat_deg,
+                    lon_deg: gps.lon_deg,
+                    alt_msl_m: gps.alt_msl_m,
+                    vel_ned_m_s: vec3(&gps.vel_ned_m_s),
+                    eph_m: gps.eph_m,
+                    epv_m: gps.epv_m,
+                    satellites: gps.satellites,
+                },
             )?;
         }
         Ok(())
@@ -605,6 +921,7 @@ impl WriterState {
             path: self.path.clone(),
             messages: channels.values().sum(),
             channels,
+            dropped: 0,
             error: self.error.clone(),
         }
     }
@@ -624,40 +941,57 @@ fn vec3(v: &Vector3<f64>) -> [f64; 3] {
     [v.x, v.y, v.z]
 }
 
-fn pose_in_frame(log_ns: u64, pos: &Vector3<f64>, att: &UnitQuaternion<f64>) -> Value {
-    let (sec, nsec) = split_ns(log_ns);
-    json!({
-        "timestamp": {"sec": sec, "nsec": nsec},
-        "frame_id": "ned",
-        "pose": {
-            "position": {"x": pos.x, "y": pos.y, "z": pos.z},
-            "orientation": {"x": att.i, "y": att.j, "z": att.k, "w": att.w},
-        },
-    })
-}
-
-fn truth_json(truth: &Truth) -> Value {
-    let s = &truth.state;
-    let (roll, pitch, yaw) = truth.euler_rad();
-    json!({
-        "time_s": truth.time_s,
-        "pos_ned_m": vec3(&s.pos_ned_m),
-        "vel_ned_m_s": vec3(&s.vel_ned_m_s),
-        "att_frd_to_ned_wxyz": [s.att_frd_to_ned.w, s.att_frd_to_ned.i, s.att_frd_to_ned.j, s.att_frd_to_ned.k],
-        "euler_rad": [roll, pitch, yaw],
-        "rate_frd_rad_s": vec3(&s.rate_frd_rad_s),
-        "rotor_speed_rad_s": s.rotor_speed_rad_s,
-        "accel_ned_m_s2": vec3(&truth.accel_ned_m_s2),
-        "wind_ned_m_s": vec3(&truth.wind_ned_m_s),
-        "on_ground": truth.on_ground,
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mavlink::MavHeader;
-    use mavlink::dialects::common::{HEARTBEAT_DATA, MavMessage};
+    use mavlink::dialects::common::{HEARTBEAT_DATA, HIL_SENSOR_DATA};
+    use serde_json::Value;
+
+    #[test]
+    fn the_queue_is_bounded_in_memory() {
+        // What the queue itself holds; frames add their raw bytes (at most 280) and decoded messages.
+        let bytes = QUEUE_ITEMS * std::mem::size_of::<Item>();
+        assert!(bytes <= 4 << 20, "{bytes} bytes");
+    }
+
+    #[test]
+    fn hil_sensor_frames_are_recorded_raw_only() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("run.mcap");
+        let recorder = Recorder::create(&path, &["firmware".into()]).expect("create");
+        let header = MavHeader {
+            system_id: 1,
+            component_id: 51,
+            sequence: 0,
+        };
+        let sensor = MavMessage::HIL_SENSOR(HIL_SENSOR_DATA::default());
+        recorder.frame(1, 0, Direction::Tx, &Frame::encode(header, &sensor));
+        let summary = recorder.finish();
+        assert_eq!(summary.channels["/link/firmware/tx"], 1);
+        assert!(
+            !summary.channels.keys().any(|t| t.starts_with("/mavlink/")),
+            "{:?}",
+            summary.channels
+        );
+    }
+
+    #[test]
+    fn a_recorder_behind_drops_and_counts_records_instead_of_queueing_them() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("run.mcap");
+        let recorder = Recorder::with_queue(&path, &["firmware".into()], 1).expect("create");
+        let sent = 20_000;
+        for i in 0..sent {
+            recorder.event(i, Level::Info, "one of many");
+        }
+        let summary = recorder.finish();
+        assert_eq!(summary.error, None);
+        assert!(
+            summary.dropped > 0,
+            "a one-record queue keeps up with a tight loop?"
+        );
+        assert_eq!(summary.channels["/events"] + summary.dropped, sent);
+    }
 
     #[test]
     fn every_static_and_link_channel_is_present_and_counted() {

@@ -2,9 +2,10 @@
 //! lockstep answers or the wall clock, routes traffic, answers sim control, publishes and records.
 //!
 //! Lockstep (PX4-HIL-CONTRACT.md):
-//! - **Freewheel** until the firmware's first HIL_ACTUATOR_CONTROLS: one HIL_SENSOR per IMU period, paced
-//!   by the speed factor (real time under `--speed max`: nobody is answering yet), zero motor commands,
-//!   a HEARTBEAT before every HIL_SENSOR.
+//! - **Freewheel** until the firmware answers the last HIL_SENSOR sent on the current clock: one HIL_SENSOR
+//!   per IMU period, paced by the speed factor (real time under `--speed max`: nobody is answering yet),
+//!   zero motor commands, a HEARTBEAT before every HIL_SENSOR. Any other answer (to an older sensor, or to
+//!   one of a clock before a restart) is counted stale or unexpected and freewheel goes on.
 //! - Then **one IMU period per answer**: the answer whose `time_usec` is the last HIL_SENSOR's applies its
 //!   motor commands and steps once; stale (older), duplicate (answered already) and unexpected answers are
 //!   counted and ignored. `--speed X` caps the pace at X × real time; `max` steps as soon as the answer is in.
@@ -610,42 +611,53 @@ impl Server {
                 );
             }
         }
-        if !self.firmware_answered {
-            self.firmware_answered = true;
-            self.report(
-                Level::Info,
-                format!(
-                    "firmware answered (time_usec {}, {}): {}",
-                    controls.time_usec,
-                    if controls.armed { "armed" } else { "disarmed" },
-                    match self.phase {
-                        Phase::Freewheel => "lockstep from here",
-                        _ => "real time",
-                    }
-                ),
-            );
-        }
+        let first_answer = !self.firmware_answered;
+        self.firmware_answered = true;
+        let armed = if controls.armed { "armed" } else { "disarmed" };
         let verdict = match self.phase {
             Phase::Realtime => {
+                if first_answer {
+                    self.report(
+                        Level::Info,
+                        format!(
+                            "firmware answered (time_usec {}, {armed}): real time",
+                            controls.time_usec
+                        ),
+                    );
+                }
                 self.latest_commands = Some((self.sim.time_usec(), controls.motors));
                 "applied"
             }
-            Phase::Freewheel | Phase::Lockstep => {
-                // An answer before any HIL_SENSOR of this clock (one sent before a restart, answered
-                // after it) cannot be matched: freewheel on until one of ours is answered.
-                if self.phase == Phase::Freewheel && self.last_sensor.is_some() {
-                    self.phase = Phase::Lockstep;
-                    self.pacer
-                        .set_speed(self.config.speed, now, self.sim.time_usec());
-                    self.awaiting = self.last_sensor.as_ref().map(|_| Awaiting {
-                        time_usec: self.sim.time_usec(),
-                        since: now,
-                        resends: 0,
-                        answered: None,
-                    });
-                }
+            Phase::Freewheel if self.last_sensor_usec() == Some(controls.time_usec) => {
+                self.report(
+                    Level::Info,
+                    format!(
+                        "firmware answered (time_usec {}, {armed}): lockstep from here",
+                        controls.time_usec
+                    ),
+                );
+                self.enter_lockstep(now, controls.time_usec);
                 self.lockstep_answer(now, controls.time_usec, controls.motors)
             }
+            Phase::Freewheel => {
+                // Not an answer to the last HIL_SENSOR of this clock: one sent before a restart and
+                // answered after it (a TCP client can be written the old clock's sensors before the server
+                // handles its connection), or an older one of ours. Lockstep on it would await an answer
+                // that may never come; freewheel on until the last HIL_SENSOR is answered.
+                let last = self.last_sensor_usec();
+                tracing::debug!(
+                    "answer for time_usec {} in freewheel (last HIL_SENSOR {last:?}): ignored",
+                    controls.time_usec
+                );
+                if last.is_some_and(|t| controls.time_usec < t) {
+                    self.faults.stale_answers += 1;
+                    "stale"
+                } else {
+                    self.faults.unexpected_answers += 1;
+                    "unexpected"
+                }
+            }
+            Phase::Lockstep => self.lockstep_answer(now, controls.time_usec, controls.motors),
         };
         if let Some(recorder) = &self.recorder {
             recorder.motors(
@@ -660,6 +672,29 @@ impl Server {
                 },
             );
         }
+    }
+
+    /// `time_usec` of the last HIL_SENSOR sent on the current clock.
+    fn last_sensor_usec(&self) -> Option<u64> {
+        match &self.last_sensor {
+            Some(MavMessage::HIL_SENSOR(sensor)) => Some(sensor.time_usec),
+            _ => None,
+        }
+    }
+
+    /// Freewheel → lockstep on the answer to the last HIL_SENSOR (sent at `time_usec`), which is awaited
+    /// from here. The only way into lockstep, so lockstep always has an awaited HIL_SENSOR: its answer
+    /// steps, its absence times out and resends it.
+    fn enter_lockstep(&mut self, now: Instant, time_usec: u64) {
+        self.phase = Phase::Lockstep;
+        self.pacer
+            .set_speed(self.config.speed, now, self.sim.time_usec());
+        self.awaiting = Some(Awaiting {
+            time_usec,
+            since: now,
+            resends: 0,
+            answered: None,
+        });
     }
 
     /// Matches an answer against the awaited HIL_SENSOR; returns the verdict.

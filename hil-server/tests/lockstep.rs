@@ -224,3 +224,51 @@ async fn silence_is_reported_as_firmware_lost_and_absence_with_a_hint() {
     let summary = server.stop().await;
     assert_eq!(summary.faults.firmware_lost, 1);
 }
+
+#[tokio::test]
+async fn only_an_answer_to_the_last_sensor_of_this_clock_starts_lockstep() {
+    // A firmware that answers a HIL_SENSOR of an earlier clock (a TCP client written the old clock's
+    // sensors before the server handled its connection does) must not leave freewheel: lockstep would then
+    // wait for an answer nobody is going to send.
+    let mut config = iris_config();
+    config.speed = Speed::Max;
+    let (server_end, firmware_end) = Link::pair();
+    let server = start(config, server_end, Vec::new());
+    let mut firmware = Peer::firmware(firmware_end);
+
+    let first = firmware.next_sensor().await.time_usec;
+    assert_eq!(first, PERIOD_US);
+    firmware.answer(400 * PERIOD_US, &[0.5; 4]);
+    firmware.answer(first + 50 * PERIOD_US, &[0.5; 4]);
+    // Still freewheeling: new HIL_SENSORs one period apart keep coming, no resend of an awaited one.
+    let mut time = first;
+    for _ in 0..3 {
+        let next = firmware.next_sensor().await.time_usec;
+        assert_eq!(
+            next,
+            time + PERIOD_US,
+            "freewheel goes on after a stray answer"
+        );
+        time = next;
+    }
+
+    // The answer to the last HIL_SENSOR starts lockstep: one period per answer from there.
+    let latest = firmware.next_sensor().await.time_usec;
+    let last = px4_steps(&mut firmware, latest, PERIOD_US, 30).await;
+    let summary = server.stop().await;
+    assert!(summary.lockstep_answers >= 1);
+    assert_eq!(
+        summary.cycles * PERIOD_US,
+        last,
+        "lockstep holds at the last HIL_SENSOR"
+    );
+    assert!(
+        summary.faults.stale_answers + summary.faults.unexpected_answers >= 2,
+        "both stray answers ignored: {:?}",
+        summary.faults
+    );
+    assert_eq!(
+        summary.faults.answer_timeouts, 0,
+        "nothing awaited was left unanswered"
+    );
+}

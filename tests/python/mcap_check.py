@@ -6,8 +6,9 @@
 Lists every channel, counts the messages of each by reading them all (file order), and checks each message:
 `json` channels must hold a JSON document, `mavlink` channels one whole MAVLink frame (v1 or v2, length as its
 header says), sequence numbers must run 1, 2, 3, … per channel and log times must not go backwards. Also
-reports the file's own summary statistics, to compare with the counts read. The last line printed is
-`RESULT {json}`, which the Rust test parses.
+counts the raw frames of each `mavlink` channel per message id, and reports the file's own summary
+statistics, to compare with the counts read. The last line printed is `RESULT {json}`, which the Rust test
+parses.
 """
 
 import json
@@ -31,9 +32,17 @@ def mavlink_frame_ok(data):
     return False
 
 
+def mavlink_msg_id(data):
+    """The message id of a whole MAVLink frame (v2: 24 bits after the header; v1: one byte)."""
+    if data[0] == MAVLINK_V2:
+        return data[7] | data[8] << 8 | data[9] << 16
+    return data[5]
+
+
 def main():
     path = sys.argv[1]
     counts = Counter()
+    frame_ids = {}
     problems = Counter()
     examples = []
     last_sequence = {}
@@ -56,6 +65,8 @@ def main():
                 if not mavlink_frame_ok(message.data):
                     problems["mavlink"] += 1
                     examples.append(f"{topic}: not one MAVLink frame: {bytes(message.data[:16]).hex()}")
+                else:
+                    frame_ids.setdefault(topic, Counter())[str(mavlink_msg_id(message.data))] += 1
             else:
                 problems["encoding"] += 1
                 examples.append(f"{topic}: unexpected encoding {channel.message_encoding}")
@@ -82,6 +93,7 @@ def main():
             for c in sorted(channels.values(), key=lambda c: c.id)
         ],
         "counts": dict(sorted(counts.items())),
+        "frame_ids": {topic: dict(sorted(ids.items())) for topic, ids in sorted(frame_ids.items())},
         "messages": sum(counts.values()),
         "statistics": (
             {

@@ -16,6 +16,11 @@
 //! spinning: velocity and rates are zero, the attitude settles level (yaw kept), and only the rotors evolve.
 //! Otherwise the step is free flight; a free step that ends below the floor touches down (z = 0, at rest).
 //! The contact mode is fixed for a whole step, so RK4 never integrates across the discontinuity.
+//!
+//! Air density: [`step_with_contact`] and [`rk4_step`] evaluate the ISA density (a `powf`) once, at the
+//! height where the step starts, and hold it for the step's four stages and its contact check (a 1 ms step
+//! moves the vehicle by centimetres; the density changes by about 1e-4 per metre, so the hold is a relative
+//! error below 1e-6 in a friction force that is itself small).
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
@@ -75,6 +80,18 @@ pub fn forces_and_moments(
     state: &RigidBodyState,
     wind_ned_m_s: &Vector3<f64>,
 ) -> ForcesAndMoments {
+    let rho = environment.air_density_kg_m3(-state.pos_ned_m.z);
+    forces_and_moments_at_density(airframe, environment, state, wind_ned_m_s, rho)
+}
+
+/// [`forces_and_moments`] with the air density given, kg/m³.
+fn forces_and_moments_at_density(
+    airframe: &Airframe,
+    environment: &Environment,
+    state: &RigidBodyState,
+    wind_ned_m_s: &Vector3<f64>,
+    air_density_kg_m3: f64,
+) -> ForcesAndMoments {
     let mut thrust_total = 0.0;
     let mut thrust_moment = Vector3::zeros();
     let mut reaction = 0.0;
@@ -90,7 +107,6 @@ pub fn forces_and_moments(
         .att_frd_to_ned
         .inverse_transform_vector(&(state.vel_ned_m_s - wind_ned_m_s));
     let tilt = aero::flapping(&airframe.aero, &vel_air_frd);
-    let rho = environment.air_density_kg_m3(-state.pos_ned_m.z);
     let h_r = rotor::angular_momentum_frd(airframe, &state.rotor_speed_rad_s);
     ForcesAndMoments {
         thrust_frd_n: Vector3::new(0.0, 0.0, -thrust_total),
@@ -98,7 +114,7 @@ pub fn forces_and_moments(
         reaction_moment_frd_nm: Vector3::new(0.0, 0.0, reaction),
         flapping_moment_frd_nm: aero::flapping_moment_frd_nm(&airframe.aero, thrust_total, &tilt),
         rotor_drag_frd_n: aero::rotor_drag_frd_n(thrust_total, &tilt),
-        friction_frd_n: aero::friction_frd_n(&airframe.aero, rho, &vel_air_frd),
+        friction_frd_n: aero::friction_frd_n(&airframe.aero, air_density_kg_m3, &vel_air_frd),
         gyro_moment_frd_nm: -state.rate_frd_rad_s.cross(&h_r),
         gravity_ned_n: Vector3::new(0.0, 0.0, airframe.mass_kg * environment.gravity_m_s2),
         vel_air_frd_m_s: vel_air_frd,
@@ -125,7 +141,25 @@ pub fn derivative(
     state: &RigidBodyState,
     wind_ned_m_s: &Vector3<f64>,
 ) -> Derivative {
-    let fm = forces_and_moments(airframe, environment, state, wind_ned_m_s);
+    let rho = environment.air_density_kg_m3(-state.pos_ned_m.z);
+    derivative_at_density(airframe, environment, state, wind_ned_m_s, rho)
+}
+
+/// [`derivative`] with the air density given, kg/m³.
+fn derivative_at_density(
+    airframe: &Airframe,
+    environment: &Environment,
+    state: &RigidBodyState,
+    wind_ned_m_s: &Vector3<f64>,
+    air_density_kg_m3: f64,
+) -> Derivative {
+    let fm = forces_and_moments_at_density(
+        airframe,
+        environment,
+        state,
+        wind_ned_m_s,
+        air_density_kg_m3,
+    );
     let w = state.rate_frd_rad_s;
     let inertia = airframe.inertia_diag_kg_m2;
     let torque = fm.total_moment_frd_nm() - w.cross(&inertia.component_mul(&w));
@@ -151,6 +185,11 @@ pub fn rests_on_ground(
             .accel_ned_m_s2
             .z
             >= 0.0
+}
+
+/// [`rests_on_ground`] given the free derivative at `state`.
+fn rests_given(state: &RigidBodyState, d: &Derivative) -> bool {
+    state.pos_ned_m.z >= 0.0 && state.vel_ned_m_s.z >= 0.0 && d.accel_ned_m_s2.z >= 0.0
 }
 
 /// The state of a vehicle at rest on the floor where `state` is: z = 0, no velocity or rate, level with
@@ -196,6 +235,7 @@ fn stage(
 
 /// One classical RK4 step of free flight over `h_s`, the rotors approaching `rotor_targets_rad_s` along
 /// their exact first-order solution, wind held constant; the quaternion is renormalised.
+/// Air density held at the starting height for the whole step.
 pub fn rk4_step(
     airframe: &Airframe,
     environment: &Environment,
@@ -204,33 +244,74 @@ pub fn rk4_step(
     rotor_targets_rad_s: &[f64; ROTOR_COUNT],
     h_s: f64,
 ) -> RigidBodyState {
-    let start = &state.rotor_speed_rad_s;
-    let mid_rotors = rotor_speeds_after(airframe, start, rotor_targets_rad_s, 0.5 * h_s);
-    let end_rotors = rotor_speeds_after(airframe, start, rotor_targets_rad_s, h_s);
-    let f = |s: &RigidBodyState| derivative(airframe, environment, s, wind_ned_m_s);
-    let k1 = f(state);
-    let k2 = f(&stage(state, &k1, 0.5 * h_s, mid_rotors));
-    let k3 = f(&stage(state, &k2, 0.5 * h_s, mid_rotors));
-    let k4 = f(&stage(state, &k3, h_s, end_rotors));
-    let w = h_s / 6.0;
-    RigidBodyState {
-        pos_ned_m: state.pos_ned_m
-            + (k1.vel_ned_m_s + 2.0 * (k2.vel_ned_m_s + k3.vel_ned_m_s) + k4.vel_ned_m_s) * w,
-        vel_ned_m_s: state.vel_ned_m_s
-            + (k1.accel_ned_m_s2
-                + 2.0 * (k2.accel_ned_m_s2 + k3.accel_ned_m_s2)
-                + k4.accel_ned_m_s2)
-                * w,
-        att_frd_to_ned: UnitQuaternion::new_normalize(
-            state.att_frd_to_ned.quaternion()
-                + (k1.att_rate + (k2.att_rate + k3.att_rate) * 2.0 + k4.att_rate) * w,
-        ),
-        rate_frd_rad_s: state.rate_frd_rad_s
-            + (k1.ang_accel_frd_rad_s2
-                + 2.0 * (k2.ang_accel_frd_rad_s2 + k3.ang_accel_frd_rad_s2)
-                + k4.ang_accel_frd_rad_s2)
-                * w,
-        rotor_speed_rad_s: end_rotors,
+    let rho = environment.air_density_kg_m3(-state.pos_ned_m.z);
+    let k1 = derivative_at_density(airframe, environment, state, wind_ned_m_s, rho);
+    let step = Rk4Step {
+        airframe,
+        environment,
+        wind_ned_m_s,
+        air_density_kg_m3: rho,
+    };
+    step.from(state, &k1, rotor_targets_rad_s, h_s)
+}
+
+/// What an RK4 step holds constant: the airframe, the environment, the wind and the air density.
+struct Rk4Step<'a> {
+    airframe: &'a Airframe,
+    environment: &'a Environment,
+    wind_ned_m_s: &'a Vector3<f64>,
+    air_density_kg_m3: f64,
+}
+
+impl Rk4Step<'_> {
+    /// The free derivative at `state`.
+    fn derivative(&self, state: &RigidBodyState) -> Derivative {
+        derivative_at_density(
+            self.airframe,
+            self.environment,
+            state,
+            self.wind_ned_m_s,
+            self.air_density_kg_m3,
+        )
+    }
+
+    /// One RK4 step from `state`, whose derivative `k1` is already known.
+    fn from(
+        &self,
+        state: &RigidBodyState,
+        k1: &Derivative,
+        rotor_targets_rad_s: &[f64; ROTOR_COUNT],
+        h_s: f64,
+    ) -> RigidBodyState {
+        let airframe = self.airframe;
+        let start = &state.rotor_speed_rad_s;
+        let mid_rotors = rotor_speeds_after(airframe, start, rotor_targets_rad_s, 0.5 * h_s);
+        let end_rotors = rotor_speeds_after(airframe, start, rotor_targets_rad_s, h_s);
+        let f = |s: &RigidBodyState| self.derivative(s);
+        let k1 = *k1;
+        let k2 = f(&stage(state, &k1, 0.5 * h_s, mid_rotors));
+        let k3 = f(&stage(state, &k2, 0.5 * h_s, mid_rotors));
+        let k4 = f(&stage(state, &k3, h_s, end_rotors));
+        let w = h_s / 6.0;
+        RigidBodyState {
+            pos_ned_m: state.pos_ned_m
+                + (k1.vel_ned_m_s + 2.0 * (k2.vel_ned_m_s + k3.vel_ned_m_s) + k4.vel_ned_m_s) * w,
+            vel_ned_m_s: state.vel_ned_m_s
+                + (k1.accel_ned_m_s2
+                    + 2.0 * (k2.accel_ned_m_s2 + k3.accel_ned_m_s2)
+                    + k4.accel_ned_m_s2)
+                    * w,
+            att_frd_to_ned: UnitQuaternion::new_normalize(
+                state.att_frd_to_ned.quaternion()
+                    + (k1.att_rate + (k2.att_rate + k3.att_rate) * 2.0 + k4.att_rate) * w,
+            ),
+            rate_frd_rad_s: state.rate_frd_rad_s
+                + (k1.ang_accel_frd_rad_s2
+                    + 2.0 * (k2.ang_accel_frd_rad_s2 + k3.ang_accel_frd_rad_s2)
+                    + k4.ang_accel_frd_rad_s2)
+                    * w,
+            rotor_speed_rad_s: end_rotors,
+        }
     }
 }
 
@@ -244,20 +325,21 @@ pub fn step_with_contact(
     rotor_targets_rad_s: &[f64; ROTOR_COUNT],
     h_s: f64,
 ) -> RigidBodyState {
-    if rests_on_ground(airframe, environment, state, wind_ned_m_s) {
+    let step = Rk4Step {
+        airframe,
+        environment,
+        wind_ned_m_s,
+        air_density_kg_m3: environment.air_density_kg_m3(-state.pos_ned_m.z),
+    };
+    // The contact check's derivative is the first RK4 stage's.
+    let k1 = step.derivative(state);
+    if rests_given(state, &k1) {
         let mut next = settled_on_ground(state);
         next.rotor_speed_rad_s =
             rotor_speeds_after(airframe, &state.rotor_speed_rad_s, rotor_targets_rad_s, h_s);
         return next;
     }
-    let next = rk4_step(
-        airframe,
-        environment,
-        state,
-        wind_ned_m_s,
-        rotor_targets_rad_s,
-        h_s,
-    );
+    let next = step.from(state, &k1, rotor_targets_rad_s, h_s);
     if next.pos_ned_m.z > 0.0 {
         settled_on_ground(&next)
     } else {
