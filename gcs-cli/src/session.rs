@@ -105,7 +105,19 @@ impl Session {
     }
 
     /// Wraps an already open link (tests use [`Link::pair`]).
-    pub fn from_link(mut link: Link, record: bool) -> Session {
+    pub fn from_link(link: Link, record: bool) -> Session {
+        Session::from_link_observed(link, record, |_| {})
+    }
+
+    /// Wraps an already open link as [`Session::from_link`] does, and hands every event of the link to
+    /// `observe` first, on the session's reader task: each frame as received (decoded or not) and each peer
+    /// change. For callers that keep more than [`Telemetry`] does (the end-to-end tests keep every truth
+    /// sample and every STATUSTEXT); the telemetry is updated, and waiters woken, after `observe` returns.
+    pub fn from_link_observed(
+        mut link: Link,
+        record: bool,
+        mut observe: impl FnMut(&LinkEvent) + Send + 'static,
+    ) -> Session {
         let shared = Arc::new(Shared {
             telemetry: Mutex::new(Telemetry::new(record)),
         });
@@ -120,6 +132,7 @@ impl Session {
             let acks = acks.clone();
             tokio::spawn(async move {
                 while let Some(event) = link.recv().await {
+                    observe(&event);
                     let LinkEvent::Frame(frame) = event else {
                         continue;
                     };
@@ -400,6 +413,27 @@ mod tests {
         );
         let m = diagnose_silence(&address(), &t, Duration::from_secs(5));
         assert!(m.contains("none from the simulator"), "{m}");
+    }
+
+    #[tokio::test]
+    async fn the_observer_sees_each_frame_before_the_telemetry_does() {
+        let (gcs_side, sim_side) = Link::pair();
+        let seen = Arc::new(Mutex::new(Vec::new()));
+        let session = {
+            let seen = Arc::clone(&seen);
+            Session::from_link_observed(gcs_side, false, move |event| {
+                if let LinkEvent::Frame(frame) = event {
+                    lock(&seen).push(frame.header.component_id);
+                }
+            })
+        };
+        let mut fw = FrameEncoder::new(1, AUTOPILOT_COMPONENT_ID);
+        let _ = sim_side.sender().send(&fw.encode(&heartbeat(0, false)));
+        session
+            .wait_until(|t| t.firmware.is_some(), Duration::from_secs(5))
+            .await
+            .unwrap();
+        assert_eq!(*lock(&seen), [AUTOPILOT_COMPONENT_ID]);
     }
 
     #[tokio::test]

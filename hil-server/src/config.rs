@@ -17,7 +17,6 @@ use protocol::address::Address;
 use serde::{Deserialize, Deserializer};
 use vehicle_model::airframe::AirframeError;
 use vehicle_model::environment::WindConfig;
-use vehicle_model::sensors::SensorConfig;
 use vehicle_model::target::TargetPath;
 use vehicle_model::{Airframe, Environment};
 
@@ -607,7 +606,7 @@ impl Settings {
         };
         let mut airframe = Airframe::load(&airframe_path)?;
         if options.no_noise {
-            without_noise(&mut airframe.sensors);
+            airframe.sensors = airframe.sensors.without_noise();
         }
         let mut config = Config::new(airframe);
         config.mode = options.mode.unwrap_or_default();
@@ -698,26 +697,6 @@ impl Settings {
         }
         Ok(self)
     }
-}
-
-/// Zeroes every random term of a sensor suite: white noise, bias walks, turn-on biases, vibration.
-pub fn without_noise(sensors: &mut SensorConfig) {
-    let imu = &mut sensors.imu;
-    imu.gyro_noise_density_rad_s_sqrt_hz = 0.0;
-    imu.gyro_bias_random_walk_rad_s2_sqrt_hz = 0.0;
-    imu.gyro_turn_on_bias_sigma_rad_s = 0.0;
-    imu.accel_noise_density_m_s2_sqrt_hz = 0.0;
-    imu.accel_bias_random_walk_m_s3_sqrt_hz = 0.0;
-    imu.accel_turn_on_bias_sigma_m_s2 = 0.0;
-    imu.vibration_amplitude_frd_m_s2 = [0.0; 3];
-    sensors.mag.noise_sigma_gauss = 0.0;
-    sensors.baro.noise_sigma_pa = 0.0;
-    sensors.rangefinder.noise_sigma_m = 0.0;
-    sensors.camera.centroid_noise_px = 0.0;
-    let gps = &mut sensors.gps;
-    gps.horizontal_noise_sigma_m = 0.0;
-    gps.vertical_noise_sigma_m = 0.0;
-    gps.velocity_noise_sigma_m_s = 0.0;
 }
 
 fn target_setup(options: &Options) -> Result<TargetSetup, ConfigError> {

@@ -4,18 +4,10 @@
 
 mod common;
 
-use common::{Peer, iris_config, start};
+use common::{Peer, iris_config, open, start};
 use hil_server::Speed;
 use mavlink::dialects::common::{MavCmd, MavMessage, MavResult, MavType};
-use protocol::address::Address;
-use protocol::link::{Link, LinkOptions};
-
-async fn open(address: &str) -> Link {
-    let address: Address = address.parse().expect("valid address");
-    Link::open(&address, &LinkOptions::default())
-        .await
-        .expect("link opens")
-}
+use protocol::link::Link;
 
 #[tokio::test]
 async fn ground_station_over_udp() {

@@ -1,5 +1,5 @@
 //! A recorded run read back with the `mcap` crate: every channel present, every count matching the
-//! summary, the decoded and Foxglove-schema channels readable as JSON.
+//! summary, the decoded and Foxglove-schema channels readable as JSON, the per-period HIL messages raw only.
 
 mod common;
 
@@ -7,11 +7,22 @@ use std::collections::BTreeMap;
 
 use common::{Peer, iris_config, px4_steps, start};
 use hil_server::Speed;
-use mavlink::dialects::common::{MavCmd, MavResult};
+use mavlink::MessageData;
+use mavlink::dialects::common::{HIL_ACTUATOR_CONTROLS_DATA, HIL_SENSOR_DATA, MavCmd, MavResult};
 use protocol::link::Link;
 use serde_json::Value;
 
 const PERIOD_US: u64 = 4000;
+const HIL_SENSOR_ID: u32 = HIL_SENSOR_DATA::ID;
+const HIL_ACTUATOR_CONTROLS_ID: u32 = HIL_ACTUATOR_CONTROLS_DATA::ID;
+
+/// The message id of a raw MAVLink 1 or 2 frame.
+fn msg_id(frame: &[u8]) -> u32 {
+    match frame[0] {
+        0xFD => u32::from_le_bytes([frame[7], frame[8], frame[9], 0]),
+        _ => u32::from(frame[5]),
+    }
+}
 
 const STATIC_TOPICS: [&str; 12] = [
     "/truth",
@@ -98,14 +109,19 @@ async fn recording_has_every_channel_and_matches_the_summary() {
 
     let mut counts: BTreeMap<String, u64> = BTreeMap::new();
     let mut samples: BTreeMap<String, Value> = BTreeMap::new();
+    // Raw frames per (topic, message id).
+    let mut raw_ids: BTreeMap<(String, u32), u64> = BTreeMap::new();
     for message in mcap::MessageStream::new(&bytes).expect("message stream") {
         let message = message.expect("message");
         let topic = message.channel.topic.clone();
         *counts.entry(topic.clone()).or_default() += 1;
-        if message.channel.message_encoding == "json" && !samples.contains_key(&topic) {
+        if message.channel.message_encoding == "mavlink" {
+            *raw_ids.entry((topic, msg_id(&message.data))).or_default() += 1;
+        } else if message.channel.message_encoding == "json" && !samples.contains_key(&topic) {
             samples.insert(topic, serde_json::from_slice(&message.data).expect("JSON"));
         }
     }
+    let raw = |topic: &str, id: u32| raw_ids.get(&(topic.to_owned(), id)).copied().unwrap_or(0);
     // Every channel's count is the summary's (channels with no message count 0 in the summary).
     for (topic, count) in &record.channels {
         assert_eq!(counts.get(topic).copied().unwrap_or(0), *count, "{topic}");
@@ -120,12 +136,19 @@ async fn recording_has_every_channel_and_matches_the_summary() {
     assert_eq!(counts["/link/gcs0/rx"], gcs_link.frames_in);
     assert_eq!(counts["/truth"], summary.cycles);
     assert_eq!(counts["/sensors/imu"], summary.cycles);
-    assert_eq!(
-        counts["/motors"],
-        counts["/mavlink/firmware/rx/HIL_ACTUATOR_CONTROLS"]
+    // HIL_SENSOR and HIL_ACTUATOR_CONTROLS are raw only: their content is in /sensors/* and /motors.
+    assert!(
+        !counts
+            .keys()
+            .any(|t| t.ends_with("/HIL_SENSOR") || t.ends_with("/HIL_ACTUATOR_CONTROLS")),
+        "{counts:?}"
     );
     assert_eq!(
-        counts["/mavlink/firmware/tx/HIL_SENSOR"],
+        counts["/motors"],
+        raw("/link/firmware/rx", HIL_ACTUATOR_CONTROLS_ID)
+    );
+    assert_eq!(
+        raw("/link/firmware/tx", HIL_SENSOR_ID),
         summary.cycles + summary.faults.answer_timeouts
     );
     assert_eq!(
@@ -138,14 +161,15 @@ async fn recording_has_every_channel_and_matches_the_summary() {
         .map(|(_, c)| c)
         .sum();
     assert_eq!(
-        decoded_tx, firmware_link.frames_out,
-        "every frame the server sent decodes"
+        decoded_tx + raw("/link/firmware/tx", HIL_SENSOR_ID),
+        firmware_link.frames_out,
+        "every frame the server sent but HIL_SENSOR decodes"
     );
     assert!(counts.contains_key("/mavlink/firmware/tx/HIL_STATE_QUATERNION"));
 
-    let sensor = &samples["/mavlink/firmware/tx/HIL_SENSOR"];
-    assert_eq!(sensor["message"]["type"], "HIL_SENSOR");
-    assert_eq!(sensor["header"]["component_id"], 51);
+    let heartbeat = &samples["/mavlink/firmware/tx/HEARTBEAT"];
+    assert_eq!(heartbeat["message"]["type"], "HEARTBEAT");
+    assert_eq!(heartbeat["header"]["component_id"], 51);
     let pose = &samples["/truth"];
     assert_eq!(pose["frame_id"], "ned");
     assert!(pose["pose"]["orientation"]["w"].is_number());

@@ -3,20 +3,11 @@
 
 mod common;
 
-use common::{Peer, fresh_clock, iris_config, px4_steps, start};
+use common::{Peer, fresh_clock, iris_config, open, px4_steps, start};
 use hil_server::Speed;
-use protocol::address::Address;
-use protocol::link::{Link, LinkOptions};
 use protocol::mapping::FIELDS_RESET;
 
 const PERIOD_US: u64 = 4000;
-
-async fn open(address: &str) -> Link {
-    let address: Address = address.parse().expect("valid address");
-    Link::open(&address, &LinkOptions::default())
-        .await
-        .expect("link opens")
-}
 
 #[tokio::test]
 async fn lockstep_over_tcp_and_a_reconnect_restarts_the_clock() {

@@ -17,6 +17,8 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
+use serde_json::Value;
+
 /// The workspace root (where `fixtures/` lives).
 pub fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -105,6 +107,11 @@ pub fn free_tcp_port() -> u16 {
         .and_then(|s| s.local_addr())
         .expect("bind a TCP port on loopback")
         .port()
+}
+
+/// Owned copies of `args`, for [`Process::start`].
+pub fn strings(args: &[&str]) -> Vec<String> {
+    args.iter().map(|s| (*s).to_string()).collect()
 }
 
 /// A child process killed by PID when dropped; its stdout and stderr go to files kept for diagnostics.
@@ -234,6 +241,8 @@ pub struct ServerSummary {
     pub sim_time_s: f64,
     /// IMU periods simulated.
     pub cycles: u64,
+    /// Lockstep answers applied.
+    pub lockstep_answers: u64,
     /// Per-link frame counts, the firmware link first.
     pub links: Vec<LinkCounts>,
     /// Named fault counters (`CRC errors`, `seq lost`, `answer timeouts`, …).
@@ -250,13 +259,14 @@ impl ServerSummary {
         for line in stdout.lines() {
             let words: Vec<&str> = line.split_whitespace().collect();
             if let ["simulated", sim, "s", ..] = words.as_slice() {
-                let cycles = words
-                    .iter()
-                    .position(|w| w.starts_with("cycles"))
-                    .and_then(|i| number(words[i - 1]))?;
+                let before = |label: &str| {
+                    let i = words.iter().position(|w| w.starts_with(label))?;
+                    number(words.get(i.checked_sub(1)?)?)
+                };
                 summary = Some(ServerSummary {
                     sim_time_s: sim.parse().ok()?,
-                    cycles,
+                    cycles: before("cycles")?,
+                    lockstep_answers: before("lockstep")?,
                     links: Vec::new(),
                     faults: Vec::new(),
                     recorded: None,
@@ -344,6 +354,22 @@ pub fn result_line(stdout: &str) -> Option<&str> {
         .find_map(|line| line.strip_prefix("RESULT "))
 }
 
+/// The `RESULT` JSON a tests/python script printed, panicking with its logs when there is none.
+pub fn script_result(process: &Process) -> Value {
+    let stdout = process.stdout();
+    let line = result_line(&stdout)
+        .unwrap_or_else(|| panic!("no RESULT line from the script\n{}", process.logs()));
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("RESULT is not JSON ({e}): {line}"))
+}
+
+/// The number of `value` at `pointer` (e.g. `/hold/samples`), panicking with the whole value otherwise.
+pub fn number(value: &Value, pointer: &str) -> f64 {
+    value
+        .pointer(pointer)
+        .and_then(Value::as_f64)
+        .unwrap_or_else(|| panic!("no number at {pointer} in {value:#}"))
+}
+
 /// Stops `hil-server` with SIGINT (it finishes its recording and prints its summary), waits up to `limit`
 /// for it to exit successfully, and returns the parsed summary.
 pub fn stop_server(server: &mut Process, limit: Duration) -> ServerSummary {
@@ -376,6 +402,7 @@ mod tests {
             recorded 28930 messages on 41 channels to run.mcap (1517718 bytes)\n";
         let summary = ServerSummary::parse(text).expect("parses");
         assert_eq!(summary.cycles, 2405);
+        assert_eq!(summary.lockstep_answers, 1408);
         assert!((summary.sim_time_s - 9.62).abs() < 1e-9);
         assert_eq!(summary.link("firmware").frames_in, 1995);
         assert_eq!(summary.link("gcs0").frames_out, 2545);

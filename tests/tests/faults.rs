@@ -17,9 +17,12 @@ use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
-use end_to_end::gcs::{AUTOPILOT, Gcs, SIMULATOR, TruthSample};
+use end_to_end::gcs::{Gcs, TruthSample};
 use end_to_end::proxy::{DirectionStats, Faults, TcpRelay, UdpProxy};
-use end_to_end::{Process, fixture, free_tcp_port, free_udp_port};
+use end_to_end::{
+    Process, ServerSummary, fixture, free_tcp_port, free_udp_port, stop_server, strings,
+};
+use gcs_cli::flight::TAKEOFF_HEIGHT_M;
 use mavlink::dialects::common::{
     HIL_ACTUATOR_CONTROLS_DATA, HilActuatorControlsFlags, MavMessage, MavModeFlag,
 };
@@ -29,10 +32,6 @@ use protocol::link::{Link, LinkEvent, LinkOptions};
 use protocol::mapping::{self, HeartbeatKind};
 use tempfile::TempDir;
 
-/// The firmware's take-off height with param7 = NaN (its MIS_TAKEOFF_ALT), m.
-const TAKEOFF_HEIGHT_M: f64 = 1.5;
-/// Truth altitude that counts as "take-off height reached".
-const REACHED_M: f64 = TAKEOFF_HEIGHT_M - 0.2;
 /// Band a hover must stay in while faults are injected ("altitude holds").
 const HOVER_BAND_M: (f64, f64) = (TAKEOFF_HEIGHT_M - 0.5, TAKEOFF_HEIGHT_M + 0.5);
 /// IMU period at the server's default 250 Hz, µs.
@@ -96,6 +95,15 @@ impl Bench {
         }
     }
 
+    /// [`Bench::start`] with the reference firmware on simulator link `firmware`, once both the simulator
+    /// and the firmware are heard.
+    async fn with_firmware(server: &str, firmware: &str, extra: &[&str]) -> Bench {
+        let mut bench = Bench::start(server, extra).await;
+        bench.start_firmware(firmware);
+        bench.wait_heartbeats().await;
+        bench
+    }
+
     /// Starts the reference firmware on simulator link `sim`, its ground-station traffic through the server.
     fn start_firmware(&mut self, sim: &str) {
         let airframe = fixture("airframes/iris-x.toml").display().to_string();
@@ -113,7 +121,7 @@ impl Bench {
 
     /// The ends of the server's and the firmware's logs and the latest texts, for failure messages.
     fn logs(&self) -> String {
-        let texts = &self.gcs.telemetry().texts;
+        let texts = &self.gcs.received().texts;
         let mut logs = format!(
             "--- last STATUSTEXTs ---\n{}\n{}",
             texts[texts.len().saturating_sub(10)..].join("\n"),
@@ -128,71 +136,48 @@ impl Bench {
 
     /// Waits for the heartbeats of the simulator and the firmware.
     async fn wait_heartbeats(&mut self) {
-        let seen = self
-            .gcs
-            .wait_heartbeats(&[SIMULATOR, AUTOPILOT], STARTUP_LIMIT)
-            .await;
-        assert!(
-            seen,
-            "heartbeats seen: {:?}\n{}",
-            self.gcs.telemetry().heartbeats,
-            self.logs()
-        );
+        let seen = self.gcs.session().wait_for_vehicle(STARTUP_LIMIT).await;
+        seen.unwrap_or_else(|e| panic!("{e}\n{}", self.logs()));
     }
 
     /// Simulated time of the latest truth sample, s.
     fn sim_s(&self) -> f64 {
         self.gcs
-            .telemetry()
+            .received()
             .truth
             .last()
             .map_or(0.0, |s| s.time_usec as f64 * 1e-6)
     }
 
-    /// Arms (retrying while the firmware is not ready).
+    /// Arms (retrying while the firmware is not ready), as `hil-gcs` does.
     async fn arm(&mut self) {
-        let attempts = self
-            .gcs
-            .arm(FLIGHT_LIMIT)
-            .await
-            .unwrap_or_else(|e| panic!("{e}\n{}", self.logs()));
-        println!(
-            "  armed after {attempts} attempt(s) at simulated t = {:.2} s",
-            self.sim_s()
-        );
+        let armed = self.gcs.flight().arm().await;
+        armed.unwrap_or_else(|e| panic!("{e:#}\n{}", self.logs()));
+        println!("  armed at simulated t = {:.2} s", self.sim_s());
     }
 
-    /// Takes off and waits for the take-off height in the truth samples from index `from` on.
-    async fn climb(&mut self, from: usize) -> TruthSample {
-        self.gcs
-            .take_off(FLIGHT_LIMIT)
-            .await
-            .unwrap_or_else(|e| panic!("{e}\n{}", self.logs()));
+    /// Takes off as `hil-gcs` does (to the firmware's default height, held); returns the latest truth.
+    async fn climb(&mut self) -> TruthSample {
         let took_off = self.sim_s();
-        let reached = self.gcs.wait_altitude(from, REACHED_M, FLIGHT_LIMIT).await;
-        let last = self.gcs.telemetry().truth.last().copied();
-        let reached = reached.unwrap_or_else(|| {
-            panic!(
-                "take-off height not reached; last truth {last:?}\n{}",
-                self.logs()
-            )
-        });
+        let held = self.gcs.flight().takeoff().await;
+        held.unwrap_or_else(|e| panic!("{e:#}\n{}", self.logs()));
+        let reached = self.gcs.received().truth.last().copied().expect("truth");
         println!(
-            "  take-off accepted at simulated t = {took_off:.2} s, {REACHED_M} m reached at {:.2} s",
+            "  take-off from simulated t = {took_off:.2} s, {TAKEOFF_HEIGHT_M} m held at {:.2} s",
             reached.time_usec as f64 * 1e-6
         );
         reached
     }
 
-    /// Arms, takes off and waits for the take-off height in the truth samples from index `from` on.
-    async fn fly(&mut self, from: usize) -> TruthSample {
+    /// Arms, takes off and waits for the take-off height.
+    async fn fly(&mut self) -> TruthSample {
         self.arm().await;
-        self.climb(from).await
+        self.climb().await
     }
 
     /// Collects `seconds` of simulated truth from now on.
     async fn hover_window(&mut self, seconds: usize) -> Window {
-        let from = self.gcs.telemetry().truth.len();
+        let from = self.gcs.received().truth.len();
         let samples = self
             .gcs
             .collect_truth(from, seconds * TRUTH_HZ, FLIGHT_LIMIT)
@@ -226,18 +211,10 @@ impl Bench {
 
     /// SIGINT, wait for the exit, parse the summary.
     fn stop(&mut self) -> ServerSummary {
-        self.server.signal("INT");
-        let status = self.server.wait_timeout(EXIT_LIMIT);
-        let logs = self.logs();
-        assert!(
-            status.is_some_and(|s| s.success()),
-            "server exit {status:?}\n{logs}"
-        );
+        let summary = stop_server(&mut self.server, EXIT_LIMIT);
         for process in std::iter::once(&self.server).chain(&self.firmware) {
             assert!(!process.stderr().contains("panicked"), "{}", process.logs());
         }
-        let summary = ServerSummary::parse(&self.server.stdout())
-            .unwrap_or_else(|| panic!("no summary\n{logs}"));
         println!("  server summary: {summary:?}");
         summary
     }
@@ -247,10 +224,6 @@ impl Bench {
 fn tail(text: &str, lines: usize) -> String {
     let all: Vec<&str> = text.lines().collect();
     all[all.len().saturating_sub(lines)..].join("\n")
-}
-
-fn strings(args: &[&str]) -> Vec<String> {
-    args.iter().map(|s| s.to_string()).collect()
 }
 
 fn wall_ns() -> u64 {
@@ -264,68 +237,7 @@ fn file_len(path: &Path) -> u64 {
     std::fs::metadata(path).map_or(0, |m| m.len())
 }
 
-// ---- the server's exit summary ------------------------------------------------------------------------
-
-/// What `hil-server` printed on stdout at exit (hil-server/src/summary.rs).
-#[derive(Debug, Default)]
-struct ServerSummary {
-    sim_time_s: f64,
-    cycles: u64,
-    lockstep_answers: u64,
-    answer_timeouts: u64,
-    stale: u64,
-    duplicate: u64,
-    unexpected: u64,
-    firmware_lost: u64,
-    reconnects: u64,
-    crc_errors: u64,
-    seq_lost: u64,
-    clamped: u64,
-    /// Per link: (frames in, frames out).
-    links: BTreeMap<String, (u64, u64)>,
-    /// Messages recorded, channels.
-    recorded: Option<(u64, u64)>,
-}
-
-impl ServerSummary {
-    fn parse(text: &str) -> Option<ServerSummary> {
-        let mut s = ServerSummary {
-            sim_time_s: number_after(text, "simulated ")?,
-            cycles: number_before(text, " cycles,")? as u64,
-            lockstep_answers: number_before(text, " lockstep answers")? as u64,
-            ..ServerSummary::default()
-        };
-        let count = |label: &str| number_after(text, label).map(|v| v as u64);
-        s.answer_timeouts = count("answer timeouts ")?;
-        s.stale = count("stale ")?;
-        s.duplicate = count("duplicate ")?;
-        s.unexpected = count("unexpected ")?;
-        s.firmware_lost = count("firmware lost ")?;
-        s.reconnects = count("reconnects ")?;
-        s.crc_errors = count("CRC errors ")?;
-        s.seq_lost = count("seq lost ")?;
-        s.clamped = count("clamped ")?;
-        for line in text.lines() {
-            let name = line.split_whitespace().next().unwrap_or_default();
-            if (name == "firmware" || name.starts_with("gcs")) && line.contains("frames in") {
-                let frames_in = number_after(line, "frames in ")? as u64;
-                let frames_out = number_after(line, "out ")? as u64;
-                s.links.insert(name.to_owned(), (frames_in, frames_out));
-            }
-        }
-        if text.contains("recorded ") {
-            s.recorded = Some((
-                number_after(text, "recorded ")? as u64,
-                number_after(text, " messages on ")? as u64,
-            ));
-        }
-        Some(s)
-    }
-
-    fn link(&self, name: &str) -> (u64, u64) {
-        self.links.get(name).copied().unwrap_or_default()
-    }
-}
+// ---- reading the recording ----------------------------------------------------------------------------
 
 /// The number right after `label` (spaces skipped).
 fn number_after(text: &str, label: &str) -> Option<f64> {
@@ -335,17 +247,6 @@ fn number_after(text: &str, label: &str) -> Option<f64> {
         .unwrap_or(rest.len());
     rest[..end].parse().ok()
 }
-
-/// The number right before `label`.
-fn number_before(text: &str, label: &str) -> Option<f64> {
-    let head = &text[..text.find(label)?];
-    let start = head
-        .rfind(|c: char| !(c.is_ascii_digit() || c == '.'))
-        .map_or(0, |i| i + 1);
-    head[start..].parse().ok()
-}
-
-// ---- reading the recording ----------------------------------------------------------------------------
 
 /// What a (possibly cut-off) recording holds, read with `mcap::MessageStream` up to its first error.
 #[derive(Debug, Default)]
@@ -422,14 +323,12 @@ async fn firmware_killed_mid_flight(tcp: bool) {
         )
     };
     println!("firmware killed mid-flight on {server_addr}");
-    let mut bench = Bench::start(&server_addr, &["--speed", "max"]).await;
-    bench.start_firmware(&firmware_addr);
-    bench.wait_heartbeats().await;
-    bench.fly(0).await;
+    let mut bench = Bench::with_firmware(&server_addr, &firmware_addr, &["--speed", "max"]).await;
+    bench.fly().await;
 
-    let texts = bench.gcs.telemetry().texts.len();
+    let texts = bench.gcs.received().texts.len();
     bench.kill_firmware();
-    let killed_at_truth = bench.gcs.telemetry().truth.len();
+    let killed_at_truth = bench.gcs.received().truth.len();
     let report = bench
         .gcs
         .wait_text(loss_text, texts, STARTUP_LIMIT)
@@ -437,7 +336,7 @@ async fn firmware_killed_mid_flight(tcp: bool) {
         .unwrap_or_else(|| {
             panic!(
                 "no '{loss_text}' STATUSTEXT; texts {:?}\n{}",
-                &bench.gcs.telemetry().texts[texts..],
+                &bench.gcs.received().texts[texts..],
                 bench.logs()
             )
         });
@@ -453,12 +352,12 @@ async fn firmware_killed_mid_flight(tcp: bool) {
     let size = file_len(&bench.record);
     let grew = bench
         .gcs
-        .pump_until(STARTUP_LIMIT, |_| file_len(&bench.record) > size)
+        .wait_until(STARTUP_LIMIT, |_| file_len(&bench.record) > size)
         .await;
     assert!(grew, "recording stopped growing at {size} bytes");
     let grown = file_len(&bench.record);
 
-    let texts = bench.gcs.telemetry().texts.len();
+    let texts = bench.gcs.received().texts.len();
     bench.start_firmware(&firmware_addr);
     let reconnected = bench
         .gcs
@@ -466,13 +365,12 @@ async fn firmware_killed_mid_flight(tcp: bool) {
         .await
         .unwrap_or_else(|| panic!("no reconnect report\n{}", bench.logs()));
     println!("  GCS got: {reconnected}");
-    let from = bench.gcs.telemetry().truth.len();
-    let again = bench.fly(from).await;
+    let again = bench.fly().await;
     assert!(bench.server.is_running());
 
     let summary = bench.stop();
-    assert_eq!(summary.firmware_lost, 1, "{summary:?}");
-    assert_eq!(summary.reconnects, 1, "{summary:?}");
+    assert_eq!(summary.fault("firmware lost"), 1, "{summary:?}");
+    assert_eq!(summary.fault("reconnects"), 1, "{summary:?}");
     let (recorded, _) = summary.recorded.expect("recording summary");
     let recording = read_recording(&bench.record);
     assert_eq!(recording.error, None);
@@ -487,12 +385,12 @@ async fn firmware_killed_mid_flight(tcp: bool) {
         "  counts: {} GCS frames checked, {} truth samples ({} before the kill, flew again to {:.2} m), \
          faults injected 1 (SIGKILL), firmware lost {}, reconnects {}; recording {} → {} bytes while no \
          firmware, {} messages recorded",
-        bench.gcs.telemetry().frames,
-        bench.gcs.telemetry().truth.len(),
+        bench.gcs.received().frames,
+        bench.gcs.received().truth.len(),
         killed_at_truth,
         again.altitude_m(),
-        summary.firmware_lost,
-        summary.reconnects,
+        summary.fault("firmware lost"),
+        summary.fault("reconnects"),
         size,
         grown,
         recording.messages
@@ -540,18 +438,17 @@ async fn lockstep_survives_loss_duplication_and_reordering() {
     let server_port = free_udp_port();
     let proxy = UdpProxy::start(server_port, Faults::default(), 2024);
     println!("5 % loss, duplication, reordering both ways on udpin:127.0.0.1:{server_port}");
-    let mut bench = Bench::start(
+    let mut bench = Bench::with_firmware(
         &format!("udpin:127.0.0.1:{server_port}"),
+        &format!("udpout:127.0.0.1:{}", proxy.port()),
         &["--speed", "max", "--answer-timeout-ms", "100"],
     )
     .await;
-    bench.start_firmware(&format!("udpout:127.0.0.1:{}", proxy.port()));
-    bench.wait_heartbeats().await;
     // Arming needs the vehicle at rest for a while, and the reference firmware's at-rest detection does
     // not survive repeated HIL_SENSORs (see the report): arm on a clean link, fly with the faults.
     bench.arm().await;
     proxy.set_faults(faults);
-    bench.climb(0).await;
+    bench.climb().await;
     let window = bench.hover_window(2).await;
     bench.assert_held(&window);
     let injected = proxy.stats();
@@ -566,24 +463,24 @@ async fn lockstep_survives_loss_duplication_and_reordering() {
     }
 
     // Lockstep timeouts come only from lost datagrams (an answer or its HIL_SENSOR, or a resend).
-    assert!(summary.answer_timeouts > 0, "{summary:?}");
+    assert!(summary.fault("answer timeouts") > 0, "{summary:?}");
     assert!(
-        summary.answer_timeouts <= up.dropped + down.dropped,
+        summary.fault("answer timeouts") <= up.dropped + down.dropped,
         "{} timeouts but only {} datagrams dropped",
-        summary.answer_timeouts,
+        summary.fault("answer timeouts"),
         up.dropped + down.dropped
     );
     // Extra answers come from duplicated answers, duplicated HIL_SENSORs (answered twice) and resends.
-    let extra = summary.duplicate + summary.stale;
+    let extra = summary.fault("duplicate") + summary.fault("stale");
     assert!(extra > 0, "{summary:?}");
     assert!(
-        extra <= up.duplicated + down.duplicated + summary.answer_timeouts,
+        extra <= up.duplicated + down.duplicated + summary.fault("answer timeouts"),
         "{extra} duplicate/stale answers from {} + {} duplicates and {} resends",
         up.duplicated,
         down.duplicated,
-        summary.answer_timeouts
+        summary.fault("answer timeouts")
     );
-    assert_eq!(summary.unexpected, 0, "{summary:?}");
+    assert_eq!(summary.fault("unexpected"), 0, "{summary:?}");
 
     // No step counted twice: every cycle is in /truth/state, each one IMU period after the one before on
     // its clock (the firmware connecting restarts it once); the applied answers answer consecutive
@@ -616,8 +513,8 @@ async fn lockstep_survives_loss_duplication_and_reordering() {
         );
     }
     let count = |verdict: &str| verdicts.iter().filter(|(_, _, v)| v == verdict).count() as u64;
-    assert_eq!(count("duplicate"), summary.duplicate);
-    assert_eq!(count("stale"), summary.stale);
+    assert_eq!(count("duplicate"), summary.fault("duplicate"));
+    assert_eq!(count("stale"), summary.fault("stale"));
     let freewheel = recording
         .truth
         .iter()
@@ -638,10 +535,13 @@ async fn lockstep_survives_loss_duplication_and_reordering() {
         summary.cycles
     );
     // Truth on the (clean) GCS link moves forward only.
-    let truth = &bench.gcs.telemetry().truth;
+    let truth = &bench.gcs.received().truth;
     assert!(truth.windows(2).all(|w| w[0].time_usec < w[1].time_usec));
 
-    let (fw_in, fw_out) = summary.link("firmware");
+    let (fw_in, fw_out) = {
+        let firmware = summary.link("firmware");
+        (firmware.frames_in, firmware.frames_out)
+    };
     println!(
         "  counts: {} frames checked by the server from the firmware ({} sent to it), {} faults injected; \
          frames lost: {} dropped by the proxy, server saw seq lost {}; answer timeouts {}, duplicate {}, \
@@ -650,11 +550,11 @@ async fn lockstep_survives_loss_duplication_and_reordering() {
         fw_out,
         up.injected() + down.injected(),
         up.dropped + down.dropped,
-        summary.seq_lost,
-        summary.answer_timeouts,
-        summary.duplicate,
-        summary.stale,
-        summary.unexpected,
+        summary.fault("seq lost"),
+        summary.fault("answer timeouts"),
+        summary.fault("duplicate"),
+        summary.fault("stale"),
+        summary.fault("unexpected"),
         summary.cycles,
         summary.lockstep_answers,
         summary.sim_time_s
@@ -677,7 +577,7 @@ const GARBAGE: Faults = Faults {
 /// after its garbage (all three kinds, every round), paced by `interval`. Returns what was injected.
 fn spray_gcs_link(target: std::net::SocketAddr, rounds: u32, interval: Duration) -> DirectionStats {
     let socket = UdpSocket::bind("127.0.0.1:0").expect("bind");
-    let mut encoder = FrameEncoder::new(end_to_end::gcs::GCS_SYSTEM_ID, 191);
+    let mut encoder = FrameEncoder::new(gcs_cli::session::GCS_SYSTEM_ID, 191);
     let faults = Faults {
         garbage: 1.0,
         truncate: 1.0,
@@ -752,18 +652,22 @@ async fn garbage_on_every_link(tcp: bool) {
         "garbage on the {kind} firmware link{}",
         if tcp { "" } else { " and the UDP GCS link" }
     );
-    let mut bench = Bench::start(
+    let mut bench = Bench::with_firmware(
         &format!("{kind}in:127.0.0.1:{port}"),
+        &format!("{kind}out:127.0.0.1:{}", injector.port()),
         &["--speed", "max", "--answer-timeout-ms", "100"],
     )
     .await;
-    bench.start_firmware(&format!("{kind}out:127.0.0.1:{}", injector.port()));
-    bench.wait_heartbeats().await;
-    bench.fly(0).await;
+    bench.fly().await;
 
     injector.set_faults(GARBAGE);
     let spray = (!tcp).then(|| {
-        let target = *bench.gcs.peers().first().expect("the server's GCS socket");
+        let target = *bench
+            .gcs
+            .received()
+            .peers
+            .first()
+            .expect("the server's GCS socket");
         std::thread::spawn(move || spray_gcs_link(target, 100, Duration::from_millis(20)))
     });
     let window = bench.hover_window(6).await;
@@ -772,18 +676,18 @@ async fn garbage_on_every_link(tcp: bool) {
     // Two more rounds of statistics, so the firmware link's CRC count is the final one.
     let rounds = bench
         .gcs
-        .telemetry()
+        .received()
         .named
         .get("fw_crc_err")
         .map_or(0, |v| v.1);
     let fresh = bench
         .gcs
-        .pump_until(STARTUP_LIMIT, |t| {
+        .wait_until(STARTUP_LIMIT, |t| {
             t.named.get("fw_crc_err").is_some_and(|v| v.1 >= rounds + 2)
         })
         .await;
     assert!(fresh, "no fw_crc_err statistics");
-    let firmware_crc = bench.gcs.telemetry().named["fw_crc_err"].0 as u64;
+    let firmware_crc = bench.gcs.received().named["fw_crc_err"].0 as u64;
     let summary = bench.stop();
     let injected = injector.stats();
     println!("  {injected}");
@@ -792,12 +696,12 @@ async fn garbage_on_every_link(tcp: bool) {
     }
 
     let up = injected.to_upstream;
-    let gcs_crc = summary.crc_errors.saturating_sub(firmware_crc);
-    let (fw_in, _) = summary.link("firmware");
-    let (gcs_in, _) = summary.link("gcs0");
+    let gcs_crc = summary.fault("CRC errors").saturating_sub(firmware_crc);
+    let fw_in = summary.link("firmware").frames_in;
+    let gcs_in = summary.link("gcs0").frames_in;
     // Frames with an unknown id reaching the ground station: the firmware sends none, so each is a frame
     // a parser made up from garbage and the server forwarded.
-    let invented = bench.gcs.link_stats().unknown_msg_ids;
+    let invented = bench.gcs.session().link_stats().unknown_msg_ids;
     println!(
         "  counts: {}/{} truth samples in the band under garbage, {} GCS frames checked; server got {fw_in} \
          firmware frames and {gcs_in} GCS frames; faults injected {} towards the server ({} garbage bursts, \
@@ -806,15 +710,15 @@ async fn garbage_on_every_link(tcp: bool) {
          made-up frames (unknown ids) forwarded to the GCS",
         window.samples - window.outside,
         window.samples,
-        bench.gcs.telemetry().frames,
+        bench.gcs.received().frames,
         up.injected(),
         up.garbage,
         up.truncated,
         up.corrupted,
         injected.to_client.injected(),
         sprayed.map_or(0, |s| s.injected()),
-        summary.answer_timeouts,
-        summary.seq_lost
+        summary.fault("answer timeouts"),
+        summary.fault("seq lost")
     );
     assert!(
         up.garbage > 0 && up.truncated > 0 && up.corrupted > 0,
@@ -829,13 +733,11 @@ async fn garbage_on_every_link(tcp: bool) {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "known failure: the frame parser takes a corrupted header naming an unknown message id for a frame (its CRC cannot be checked) and that swallows the HIL_SENSORs after it; the hover then fails about half the time (issue 7 note)"]
 async fn garbage_on_udp_firmware_and_gcs_links_is_counted_and_flight_holds() {
     garbage_on_every_link(false).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "known failure: the frame parser takes a corrupted header naming an unknown message id for a frame (its CRC cannot be checked) and that swallows the HIL_SENSORs after it; the hover then fails about half the time (issue 7 note)"]
 async fn garbage_on_tcp_firmware_link_is_counted_and_flight_holds() {
     garbage_on_every_link(true).await;
 }
@@ -943,7 +845,7 @@ async fn non_finite_and_out_of_range_actuators_are_clamped_and_counted() {
     let firmware = tokio::spawn(scripted_firmware(port, answers, &BAD_PATTERNS, false));
     let done = bench
         .gcs
-        .pump_until(FLIGHT_LIMIT, |_| firmware.is_finished())
+        .wait_until(FLIGHT_LIMIT, |_| firmware.is_finished())
         .await;
     assert!(done, "scripted firmware did not finish\n{}", bench.logs());
     let (sent, bad) = firmware
@@ -951,12 +853,12 @@ async fn non_finite_and_out_of_range_actuators_are_clamped_and_counted() {
         .expect("scripted firmware")
         .unwrap_or_else(|e| panic!("{e}\n{}", bench.logs()));
     // The statistics of the last second, then stop.
-    bench.gcs.pump_for(Duration::from_millis(1500)).await;
+    tokio::time::sleep(Duration::from_millis(1500)).await;
     let summary = bench.stop();
-    let (fw_in, _) = summary.link("firmware");
+    let fw_in = summary.link("firmware").frames_in;
     // Loopback loses nothing: every bad value sent was counted, and each answer's count is in /motors.
     let recording = read_recording(&bench.record);
-    assert_eq!(summary.clamped, bad, "{summary:?}");
+    assert_eq!(summary.fault("clamped"), bad, "{summary:?}");
     let recorded: u64 = recording
         .motors
         .iter()
@@ -964,7 +866,7 @@ async fn non_finite_and_out_of_range_actuators_are_clamped_and_counted() {
         .sum();
     assert_eq!(recording.motors.len() as u64, sent);
     assert_eq!(recorded, bad);
-    let t = bench.gcs.telemetry();
+    let t = bench.gcs.received();
     assert!(
         t.named.get("clamped").is_some_and(|v| v.0 > 0.0),
         "{:?}",
@@ -978,7 +880,7 @@ async fn non_finite_and_out_of_range_actuators_are_clamped_and_counted() {
         "  counts: {sent} answers with {bad} bad motor values injected, server clamped {}; {} truth messages \
          checked finite, {} SERVO_OUTPUT_RAW in 1000..2000 µs; server got {fw_in} firmware frames \
          (answers and heartbeats), {} answers recorded in /motors",
-        summary.clamped,
+        summary.fault("clamped"),
         t.truth_messages_checked,
         t.servo_messages,
         recording.motors.len()
@@ -1002,7 +904,7 @@ async fn lockstep_goes_on_when_an_answer_precedes_the_first_sensor() {
     let firmware = tokio::spawn(scripted_firmware(port, answers, &[[0.0; 4]], true));
     let done = bench
         .gcs
-        .pump_until(FLIGHT_LIMIT, |_| firmware.is_finished())
+        .wait_until(FLIGHT_LIMIT, |_| firmware.is_finished())
         .await;
     assert!(done, "scripted firmware did not finish\n{}", bench.logs());
     let result = firmware.await.expect("scripted firmware");
@@ -1016,7 +918,8 @@ async fn lockstep_goes_on_when_an_answer_precedes_the_first_sensor() {
     println!(
         "answer first: {sent} HIL_SENSORs answered after a first answer nobody asked for; unexpected {}, \
          lockstep answers {}",
-        summary.unexpected, summary.lockstep_answers
+        summary.fault("unexpected"),
+        summary.lockstep_answers
     );
     assert_eq!(summary.lockstep_answers, sent);
 }
@@ -1026,10 +929,13 @@ async fn lockstep_goes_on_when_an_answer_precedes_the_first_sensor() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigint_while_recording_leaves_a_complete_mcap() {
     let port = free_udp_port();
-    let mut bench = Bench::start(&format!("udpin:127.0.0.1:{port}"), &["--speed", "max"]).await;
-    bench.start_firmware(&format!("udpout:127.0.0.1:{port}"));
-    bench.wait_heartbeats().await;
-    bench.fly(0).await;
+    let mut bench = Bench::with_firmware(
+        &format!("udpin:127.0.0.1:{port}"),
+        &format!("udpout:127.0.0.1:{port}"),
+        &["--speed", "max"],
+    )
+    .await;
+    bench.fly().await;
     let summary = bench.stop();
     let (messages, channels) = summary.recorded.expect("recording summary");
 
@@ -1062,12 +968,15 @@ async fn sigint_while_recording_leaves_a_complete_mcap() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigkill_while_recording_loses_at_most_the_last_second() {
     let port = free_udp_port();
-    let mut bench = Bench::start(&format!("udpin:127.0.0.1:{port}"), &["--speed", "1"]).await;
-    bench.start_firmware(&format!("udpout:127.0.0.1:{port}"));
-    bench.wait_heartbeats().await;
+    let mut bench = Bench::with_firmware(
+        &format!("udpin:127.0.0.1:{port}"),
+        &format!("udpout:127.0.0.1:{port}"),
+        &["--speed", "1"],
+    )
+    .await;
     // A few flushes' worth of recording.
-    bench.gcs.pump_for(Duration::from_secs(4)).await;
-    let last_truth = bench.gcs.telemetry().truth.last().copied().expect("truth");
+    tokio::time::sleep(Duration::from_secs(4)).await;
+    let last_truth = bench.gcs.received().truth.last().copied().expect("truth");
     let killed_ns = wall_ns();
     bench.server.signal("KILL");
     assert!(bench.server.wait_timeout(EXIT_LIMIT).is_some());

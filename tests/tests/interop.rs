@@ -11,9 +11,11 @@ use std::process::Command;
 use std::time::Duration;
 
 use end_to_end::{
-    Process, ServerSummary, fixture, free_udp_port, one_flight_at_a_time, result_line, run_python,
-    stop_server, venv_program,
+    Process, ServerSummary, fixture, free_udp_port, number, one_flight_at_a_time, run_python,
+    script_result, stop_server, strings, venv_program,
 };
+use mavlink::MessageData;
+use mavlink::dialects::common::{HIL_ACTUATOR_CONTROLS_DATA, HIL_SENSOR_DATA};
 use serde_json::Value;
 
 /// Simulated seconds of flight the pymavlink test watches after the take-off.
@@ -88,26 +90,6 @@ impl Loopback {
     }
 }
 
-fn strings(args: &[&str]) -> Vec<String> {
-    args.iter().map(|s| (*s).to_string()).collect()
-}
-
-/// The `RESULT` JSON a tests/python script printed.
-fn result(process: &Process) -> Value {
-    let stdout = process.stdout();
-    let line = result_line(&stdout)
-        .unwrap_or_else(|| panic!("no RESULT line from the script\n{}", process.logs()));
-    serde_json::from_str(line).unwrap_or_else(|e| panic!("RESULT is not JSON ({e}): {line}"))
-}
-
-/// A number of the JSON at `pointer` (e.g. `/hold/samples`), panicking with the whole result otherwise.
-fn number(value: &Value, pointer: &str) -> f64 {
-    value
-        .pointer(pointer)
-        .and_then(Value::as_f64)
-        .unwrap_or_else(|| panic!("no number at {pointer} in {value:#}"))
-}
-
 /// How many messages `key` (`TYPE/component`) the script counted (0 when none came).
 fn count(value: &Value, key: &str) -> u64 {
     value["counts"][key].as_u64().unwrap_or(0)
@@ -132,6 +114,22 @@ fn assert_clean(value: &Value, process: &Process) {
         0.0,
         "BAD_DATA frames: {value:#}"
     );
+}
+
+/// Runs tests/python/gcs.py `listen` on UDP `port` for 5 simulated seconds, sending one sim-control WIND
+/// command (answered through whatever relays the port).
+fn listen_with_wind(port: u16, dir: &Path) -> Process {
+    let args = [
+        "listen",
+        "--port",
+        &port.to_string(),
+        "--sim-s",
+        "5",
+        "--wind",
+        "--give-up-s",
+        "60",
+    ];
+    run_python("gcs.py", &strings(&args), dir, Duration::from_secs(90))
 }
 
 fn print_counts(tool: &str, value: &Value) {
@@ -173,7 +171,7 @@ fn pymavlink_watches_and_commands_a_loopback_flight() {
         Duration::from_secs(180),
     );
     let summary = bench.stop();
-    let r = result(&gcs);
+    let r = script_result(&gcs);
     print_counts("pymavlink", &r);
     println!(
         "pymavlink: arm after {} attempt(s), hold: max |roll| {:.1}° over {} samples, last 2 s: max |roll| \
@@ -291,21 +289,7 @@ fn mavproxy_relays_the_ground_station_stream() {
     let mut mavproxy = Process::spawn("mavproxy", mavproxy, dir.path());
 
     // The listener sits behind MAVProxy and also sends one sim-control command back through it.
-    let listener = run_python(
-        "gcs.py",
-        &strings(&[
-            "listen",
-            "--port",
-            &listener_port.to_string(),
-            "--sim-s",
-            "5",
-            "--wind",
-            "--give-up-s",
-            "60",
-        ]),
-        dir.path(),
-        Duration::from_secs(90),
-    );
+    let listener = listen_with_wind(listener_port, dir.path());
     assert!(
         mavproxy.is_running(),
         "MAVProxy exited early\n{}",
@@ -313,7 +297,7 @@ fn mavproxy_relays_the_ground_station_stream() {
     );
     drop(mavproxy);
     let summary = bench.stop();
-    let r = result(&listener);
+    let r = script_result(&listener);
     print_counts("pymavlink behind MAVProxy", &r);
     assert_clean(&r, &listener);
 
@@ -368,26 +352,12 @@ fn python_mcap_reads_the_recording_with_the_servers_counts() {
         &strings(&["--record", &record.display().to_string()]),
     );
     // A ground station that speaks (heartbeats, one sim-control command) so every kind of channel fills.
-    let gcs = run_python(
-        "gcs.py",
-        &strings(&[
-            "listen",
-            "--port",
-            &gcs_port.to_string(),
-            "--sim-s",
-            "5",
-            "--wind",
-            "--give-up-s",
-            "60",
-        ]),
-        dir.path(),
-        Duration::from_secs(90),
-    );
+    let gcs = listen_with_wind(gcs_port, dir.path());
     let summary = bench.stop();
     let (messages, channels) = summary
         .recorded
         .unwrap_or_else(|| panic!("no recording in the summary: {summary:?}"));
-    assert_eq!(number(&result(&gcs), "/wind_result"), 0.0);
+    assert_eq!(number(&script_result(&gcs), "/wind_result"), 0.0);
 
     let reader = run_python(
         "mcap_check.py",
@@ -395,7 +365,7 @@ fn python_mcap_reads_the_recording_with_the_servers_counts() {
         dir.path(),
         Duration::from_secs(60),
     );
-    let r = result(&reader);
+    let r = script_result(&reader);
     let counts = r["counts"].as_object().expect("counts");
     let topics: Vec<&str> = r["channels"]
         .as_array()
@@ -472,11 +442,21 @@ fn python_mcap_reads_the_recording_with_the_servers_counts() {
     assert!(n("/sim_control") >= 1, "the WIND command");
     assert!(n("/mavlink/gcs0/rx/COMMAND_LONG") >= n("/sim_control"));
     assert!(n("/events") >= 1);
-    // One /motors record per HIL_ACTUATOR_CONTROLS received, at least one HIL_SENSOR per cycle (resends add).
+    // HIL_SENSOR and HIL_ACTUATOR_CONTROLS are recorded raw only (their content is in /sensors/* and
+    // /motors): one /motors record per HIL_ACTUATOR_CONTROLS frame received, at least one HIL_SENSOR frame
+    // per cycle (resends add).
+    assert!(
+        !topics
+            .iter()
+            .any(|t| t.ends_with("/HIL_SENSOR") || t.ends_with("/HIL_ACTUATOR_CONTROLS")),
+        "{topics:?}"
+    );
+    let frames_of =
+        |topic: &str, id: u32| r["frame_ids"][topic][id.to_string()].as_u64().unwrap_or(0);
     assert!(n("/motors") > 0);
     assert_eq!(
         n("/motors"),
-        n("/mavlink/firmware/rx/HIL_ACTUATOR_CONTROLS")
+        frames_of("/link/firmware/rx", HIL_ACTUATOR_CONTROLS_DATA::ID)
     );
-    assert!(n("/mavlink/firmware/tx/HIL_SENSOR") >= summary.cycles);
+    assert!(frames_of("/link/firmware/tx", HIL_SENSOR_DATA::ID) >= summary.cycles);
 }

@@ -12,10 +12,9 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use end_to_end::{
-    Process, fixture, free_udp_port, on_path, one_flight_at_a_time, result_line, run_python,
-    stop_server,
+    Process, fixture, free_udp_port, number, on_path, one_flight_at_a_time, run_python,
+    script_result, stop_server, strings,
 };
-use serde_json::Value;
 
 const BAUD: u32 = 921_600;
 /// Simulated (= wall, in real time) seconds of hover measured.
@@ -53,13 +52,6 @@ fn pty_pair(a: &Path, b: &Path, log_dir: &Path) -> Process {
     socat
 }
 
-fn number(value: &Value, pointer: &str) -> f64 {
-    value
-        .pointer(pointer)
-        .and_then(Value::as_f64)
-        .unwrap_or_else(|| panic!("no number at {pointer} in {value:#}"))
-}
-
 #[test]
 fn realtime_hil_over_a_pty_pair_hovers_within_the_papers_bounds() {
     let _flight = one_flight_at_a_time();
@@ -68,13 +60,12 @@ fn realtime_hil_over_a_pty_pair_hovers_within_the_papers_bounds() {
     let _socat = pty_pair(&a, &b, dir.path());
     let gcs_port = free_udp_port();
     let airframe = fixture("airframes/iris-x.toml").display().to_string();
-    let args = |list: &[&str]| list.iter().map(|s| (*s).to_string()).collect::<Vec<_>>();
 
     // Neither binary has a flag for protocol's serial bandwidth model (LinkOptions::bandwidth_model): the
     // server checks the link budget at start instead, and prints it.
     let mut server = Process::start(
         "hil-server",
-        &args(&[
+        &strings(&[
             "--mode",
             "realtime",
             "--airframe",
@@ -90,7 +81,7 @@ fn realtime_hil_over_a_pty_pair_hovers_within_the_papers_bounds() {
     // otherwise land mid-hover (see the report of issue 7).
     let _firmware = Process::start(
         "hil-firmware",
-        &args(&[
+        &strings(&[
             "--airframe",
             &airframe,
             "--sim",
@@ -105,7 +96,7 @@ fn realtime_hil_over_a_pty_pair_hovers_within_the_papers_bounds() {
 
     let gcs = run_python(
         "gcs.py",
-        &args(&[
+        &strings(&[
             "hover",
             "--port",
             &gcs_port.to_string(),
@@ -126,11 +117,7 @@ fn realtime_hil_over_a_pty_pair_hovers_within_the_papers_bounds() {
         println!("serial link budget{}", budget.lines().next().unwrap_or(""));
     }
 
-    let stdout = gcs.stdout();
-    let r: Value = serde_json::from_str(
-        result_line(&stdout).unwrap_or_else(|| panic!("no RESULT line\n{}", gcs.logs())),
-    )
-    .expect("RESULT is JSON");
+    let r = script_result(&gcs);
     assert!(
         r["error"].is_null(),
         "the ground station gave up: {}\n{}\n{}",

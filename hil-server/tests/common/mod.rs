@@ -11,10 +11,11 @@ use std::time::Duration;
 
 use hil_server::{Config, Summary};
 use mavlink::dialects::common::{
-    COMMAND_ACK_DATA, COMMAND_LONG_DATA, HIL_SENSOR_DATA, MavCmd, MavMessage, STATUSTEXT_DATA,
+    COMMAND_ACK_DATA, HIL_SENSOR_DATA, MavCmd, MavMessage, STATUSTEXT_DATA,
 };
+use protocol::address::Address;
 use protocol::frame::{Frame, FrameEncoder};
-use protocol::link::{Link, LinkEvent};
+use protocol::link::{Link, LinkEvent, LinkOptions};
 use protocol::mapping::{self, HeartbeatKind};
 use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
@@ -27,6 +28,14 @@ pub const HANG_GUARD: Duration = Duration::from_secs(20);
 pub fn iris_config() -> Config {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/airframes/iris-x.toml");
     Config::new(Airframe::load(&path).expect("iris airframe loads"))
+}
+
+/// Opens a link on `address` (e.g. `udpin:127.0.0.1:0`) with the default options.
+pub async fn open(address: &str) -> Link {
+    let address: Address = address.parse().expect("valid address");
+    Link::open(&address, &LinkOptions::default())
+        .await
+        .expect("link opens")
 }
 
 /// A server running on a task, stopped by [`Running::stop`].
@@ -165,18 +174,11 @@ impl Peer {
         }));
     }
 
-    /// Sends a COMMAND_LONG to system 1, `component`.
+    /// Sends a COMMAND_LONG to system 1, `component` (params 5 to 7 zero).
     pub fn command(&mut self, component: u8, command: MavCmd, params: [f32; 4]) {
-        self.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            target_system: 1,
-            target_component: component,
-            command,
-            param1: params[0],
-            param2: params[1],
-            param3: params[2],
-            param4: params[3],
-            ..COMMAND_LONG_DATA::default()
-        }));
+        let [p1, p2, p3, p4] = params;
+        let params = [p1, p2, p3, p4, 0.0, 0.0, 0.0];
+        self.send(&mapping::command_long(1, component, command, params));
     }
 }
 

@@ -280,6 +280,45 @@ impl SensorConfig {
         self.camera.validate()?;
         self.gps.validate()
     }
+
+    /// The same suite with ideal sensors: every random term zeroed (white noise, bias random walks, turn-on
+    /// biases, vibration), everything else (rates, ranges, latencies, which sensors are on) kept.
+    pub fn without_noise(self) -> SensorConfig {
+        SensorConfig {
+            imu: ImuConfig {
+                gyro_noise_density_rad_s_sqrt_hz: 0.0,
+                gyro_bias_random_walk_rad_s2_sqrt_hz: 0.0,
+                gyro_turn_on_bias_sigma_rad_s: 0.0,
+                accel_noise_density_m_s2_sqrt_hz: 0.0,
+                accel_bias_random_walk_m_s3_sqrt_hz: 0.0,
+                accel_turn_on_bias_sigma_m_s2: 0.0,
+                vibration_amplitude_frd_m_s2: [0.0; 3],
+                ..self.imu
+            },
+            mag: MagConfig {
+                noise_sigma_gauss: 0.0,
+                ..self.mag
+            },
+            baro: BaroConfig {
+                noise_sigma_pa: 0.0,
+                ..self.baro
+            },
+            rangefinder: RangefinderConfig {
+                noise_sigma_m: 0.0,
+                ..self.rangefinder
+            },
+            camera: CameraConfig {
+                centroid_noise_px: 0.0,
+                ..self.camera
+            },
+            gps: GpsConfig {
+                horizontal_noise_sigma_m: 0.0,
+                vertical_noise_sigma_m: 0.0,
+                velocity_noise_sigma_m_s: 0.0,
+                ..self.gps
+            },
+        }
+    }
 }
 
 impl ImuConfig {
@@ -393,6 +432,44 @@ mod tests {
         assert_eq!(config.rangefinder.rate_hz, 10.0);
         assert_eq!(config.camera.rate_hz, 25.0);
         assert!(!config.gps.enabled);
+    }
+
+    #[test]
+    fn without_noise_zeroes_every_random_term_and_keeps_the_rest() {
+        let mut noisy = SensorConfig::default();
+        noisy.camera.centroid_noise_px = 0.5;
+        noisy.gps.enabled = true;
+        let ideal = noisy.clone().without_noise();
+        ideal.validate().unwrap();
+        let imu = &ideal.imu;
+        let random = [
+            imu.gyro_noise_density_rad_s_sqrt_hz,
+            imu.gyro_bias_random_walk_rad_s2_sqrt_hz,
+            imu.gyro_turn_on_bias_sigma_rad_s,
+            imu.accel_noise_density_m_s2_sqrt_hz,
+            imu.accel_bias_random_walk_m_s3_sqrt_hz,
+            imu.accel_turn_on_bias_sigma_m_s2,
+            ideal.mag.noise_sigma_gauss,
+            ideal.baro.noise_sigma_pa,
+            ideal.rangefinder.noise_sigma_m,
+            ideal.camera.centroid_noise_px,
+            ideal.gps.horizontal_noise_sigma_m,
+            ideal.gps.vertical_noise_sigma_m,
+            ideal.gps.velocity_noise_sigma_m_s,
+        ];
+        assert_eq!(random, [0.0; 13]);
+        assert_eq!(imu.vibration_amplitude_frd_m_s2, [0.0; 3]);
+        // Everything deterministic is kept.
+        assert_eq!(ideal.camera.rate_hz, noisy.camera.rate_hz);
+        assert_eq!(ideal.camera.latency_s, noisy.camera.latency_s);
+        assert_eq!(ideal.rangefinder.max_range_m, noisy.rangefinder.max_range_m);
+        assert_eq!(ideal.mag.rate_hz, noisy.mag.rate_hz);
+        assert!(ideal.gps.enabled);
+        assert_eq!(
+            ideal.imu.vibration_reference_speed_rad_s,
+            noisy.imu.vibration_reference_speed_rad_s
+        );
+        assert_eq!(ideal.clone().without_noise(), ideal, "idempotent");
     }
 
     #[test]
