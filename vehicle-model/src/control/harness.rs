@@ -191,6 +191,8 @@ impl Flight {
         let frame = sensing
             .suite
             .sample(truth, self.vehicle.environment(), &self.target);
+        // The harness's land detector is the truth's ground contact.
+        sensing.estimator.set_airborne(!truth.on_ground);
         sensing.estimator.on_sensor_frame(&frame);
     }
 

@@ -56,6 +56,11 @@ impl AttitudeFilter {
         self.airborne = airborne;
     }
 
+    /// Whether the vehicle flies (as last told by [`AttitudeFilter::set_airborne`]).
+    pub fn airborne(&self) -> bool {
+        self.airborne
+    }
+
     /// Tilt correction and gyro-bias gains in force, rad/s and rad/s² per rad.
     fn tilt_gains(&self) -> (f64, f64) {
         if self.airborne {

@@ -68,10 +68,21 @@ impl AxisFilter {
 
     /// Fuses a position measurement with this variance.
     pub fn update_position(&mut self, measured: f64, variance: f64) {
-        let h = RowVector3::new(1.0, 0.0, 0.0);
-        let innovation = measured - self.x[0];
-        let s = self.p[(0, 0)] + variance;
-        let k = self.p.column(0) / s;
+        self.update(0, measured, variance);
+    }
+
+    /// Fuses a velocity measurement with this variance (zero, while the vehicle rests on the floor).
+    pub fn update_velocity(&mut self, measured: f64, variance: f64) {
+        self.update(1, measured, variance);
+    }
+
+    /// Fuses a direct measurement of state component `index` (0 position, 1 velocity).
+    fn update(&mut self, index: usize, measured: f64, variance: f64) {
+        let mut h = RowVector3::zeros();
+        h[index] = 1.0;
+        let innovation = measured - self.x[index];
+        let s = self.p[(index, index)] + variance;
+        let k = self.p.column(index) / s;
         self.x += k * innovation;
         // Joseph form keeps P symmetric and positive.
         let i_kh = Matrix3::identity() - k * h;

@@ -15,6 +15,8 @@ const HISTORY_LEN: usize = 125;
 const INITIAL_SIGMA: Vector3<f64> = Vector3::new(10.0, 0.5, 0.2);
 /// Times closer than this are the same IMU instant, s.
 const TIME_TOLERANCE_S: f64 = 1e-6;
+/// Variance of the zero-velocity observation fused while the vehicle rests on the floor, (m/s)².
+const AT_REST_VELOCITY_VARIANCE: f64 = 1e-4;
 
 /// The two horizontal axes (north, east) after one IMU step, and the input of that step.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -22,6 +24,7 @@ struct Snapshot {
     time_s: f64,
     accel_ne_m_s2: Vector2<f64>,
     dt_s: f64,
+    at_rest: bool,
     axes: [AxisFilter; 2],
 }
 
@@ -46,6 +49,7 @@ impl HorizontalFilter {
             time_s: f64::NEG_INFINITY,
             accel_ne_m_s2: Vector2::zeros(),
             dt_s: 0.0,
+            at_rest: false,
             axes,
         };
         Self {
@@ -81,17 +85,19 @@ impl HorizontalFilter {
             .is_some_and(|t| now_s - t <= self.timeout_s)
     }
 
-    /// Propagates one IMU step under the horizontal NED acceleration and records it.
-    pub fn predict(&mut self, time_s: f64, accel_ne_m_s2: Vector2<f64>, dt_s: f64) {
-        for (axis, accel) in self.axes.iter_mut().zip(accel_ne_m_s2.iter()) {
-            axis.predict(*accel, dt_s, &self.noise);
-        }
+    /// Propagates one IMU step under the horizontal NED acceleration and records it. `at_rest`: the vehicle
+    /// stands on the floor, so its velocity is known to be zero and is fused as such (without it, an
+    /// unaided filter integrates the accelerometer's residual tilt error into metres of drift before
+    /// take-off).
+    pub fn predict(&mut self, time_s: f64, accel_ne_m_s2: Vector2<f64>, dt_s: f64, at_rest: bool) {
+        step(&mut self.axes, accel_ne_m_s2, dt_s, at_rest, &self.noise);
         self.newest = (self.newest + 1) % HISTORY_LEN;
         self.len = (self.len + 1).min(HISTORY_LEN);
         self.history[self.newest] = Snapshot {
             time_s,
             accel_ne_m_s2,
             dt_s,
+            at_rest,
             axes: self.axes,
         };
     }
@@ -124,9 +130,13 @@ impl HorizontalFilter {
             self.history[start].axes = axes;
             for step in 1..=age {
                 let snapshot = &mut self.history[(start + step) % HISTORY_LEN];
-                for (axis, accel) in axes.iter_mut().zip(snapshot.accel_ne_m_s2.iter()) {
-                    axis.predict(*accel, snapshot.dt_s, &self.noise);
-                }
+                self::step(
+                    &mut axes,
+                    snapshot.accel_ne_m_s2,
+                    snapshot.dt_s,
+                    snapshot.at_rest,
+                    &self.noise,
+                );
                 snapshot.axes = axes;
             }
             self.axes = axes;
@@ -135,5 +145,21 @@ impl HorizontalFilter {
             self.last_mark_s
                 .map_or(capture_time_s, |t| t.max(capture_time_s)),
         );
+    }
+}
+
+/// One IMU step of both axes: propagated under the acceleration, and held still when at rest.
+fn step(
+    axes: &mut [AxisFilter; 2],
+    accel_ne_m_s2: Vector2<f64>,
+    dt_s: f64,
+    at_rest: bool,
+    noise: &AxisNoise,
+) {
+    for (axis, accel) in axes.iter_mut().zip(accel_ne_m_s2.iter()) {
+        axis.predict(*accel, dt_s, noise);
+        if at_rest {
+            axis.update_velocity(0.0, AT_REST_VELOCITY_VARIANCE);
+        }
     }
 }

@@ -224,7 +224,8 @@ impl Estimator {
         let accel_ned =
             self.attitude.attitude() * imu.accel_frd_m_s2 + Vector3::z() * self.config.gravity_m_s2;
         self.vertical.predict(accel_ned.z, dt);
-        self.horizontal.predict(imu.time_s, accel_ned.xy(), dt);
+        self.horizontal
+            .predict(imu.time_s, accel_ned.xy(), dt, !self.attitude.airborne());
     }
 
     fn average_still(&mut self, imu: &ImuSample, dt: Option<f64>) {
@@ -283,7 +284,8 @@ impl Estimator {
     }
 
     /// Tells the estimator whether the vehicle flies (true) or rests on the floor (false, the default):
-    /// airborne, the accelerometer's tilt correction uses the airborne gains.
+    /// airborne, the accelerometer's tilt correction uses the airborne gains; resting, the horizontal
+    /// velocity is held at zero (a zero-velocity update, so an unaided position does not drift).
     pub fn set_airborne(&mut self, airborne: bool) {
         self.attitude.set_airborne(airborne);
     }
@@ -487,6 +489,7 @@ mod tests {
         let mut estimator = Estimator::new(airframe, config);
         let mut errors = Errors::default();
         for (truth, frame) in stream {
+            estimator.set_airborne(!truth.on_ground);
             estimator.on_sensor_frame(frame);
             if (truth.time_s - (LANDED_S - 0.5)).abs() < 0.5 / RATE_HZ {
                 assert!(estimator.calibrate_level(), "calibration refused at rest");
@@ -616,6 +619,39 @@ mod tests {
         assert!(
             resting > 2.0 * airborne,
             "resting gains drift more: {resting:.2}°"
+        );
+    }
+
+    #[test]
+    fn resting_on_the_floor_the_unaided_horizontal_velocity_stays_zero() {
+        // An uncalibrated gyro bias of 0.01 rad/s leaves the tilt estimate a little off while the filter
+        // learns it, so the unaided horizontal channel integrates a spurious acceleration (no camera fix).
+        let airframe = fixtures::iris_x();
+        let drift_after_40_s = |airborne: bool| {
+            let mut estimator = Estimator::new(&airframe, &EstimatorConfig::default());
+            estimator.set_airborne(airborne);
+            for i in 0..(40.0 * RATE_HZ) as usize {
+                estimator.on_imu(&ImuSample {
+                    time_s: i as f64 / RATE_HZ,
+                    accel_frd_m_s2: Vector3::new(0.0, 0.0, -9.80665),
+                    gyro_frd_rad_s: Vector3::new(0.0, 0.01, 0.0),
+                });
+            }
+            let nav = estimator.nav_state();
+            (nav.vel_ned_m_s.xy().norm(), nav.pos_ned_m.xy().norm())
+        };
+        let (resting_m_s, resting_m) = drift_after_40_s(false);
+        let (airborne_m_s, _) = drift_after_40_s(true);
+        println!(
+            "after 40 s: resting {resting_m_s:.4} m/s {resting_m:.3} m, airborne {airborne_m_s:.2} m/s"
+        );
+        assert!(
+            resting_m_s < 0.01 && resting_m < 0.05,
+            "{resting_m_s} m/s, {resting_m} m"
+        );
+        assert!(
+            airborne_m_s > 10.0 * resting_m_s,
+            "airborne, nothing holds it: {airborne_m_s} m/s"
         );
     }
 
