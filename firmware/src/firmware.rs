@@ -29,6 +29,7 @@ use vehicle_model::sensors::{GpsSample, MarkObservation};
 use vehicle_model::{Airframe, MotorCommands, ROTOR_COUNT};
 
 use crate::commander::{CommanderConfig, LandDetector};
+use crate::defect::Defect;
 use crate::mode::FlightMode;
 
 use self::telemetry::Streams;
@@ -78,6 +79,8 @@ pub struct FirmwareConfig {
     pub commander: CommanderConfig,
     /// The estimator's tuning.
     pub estimator: EstimatorConfig,
+    /// A deliberate defect (None: the firmware as designed).
+    pub defect: Option<Defect>,
 }
 
 /// Whether and how the vehicle is in the air (EXTENDED_SYS_STATE `landed_state`).
@@ -162,6 +165,7 @@ struct Clock {
 #[derive(Debug, Clone)]
 pub struct Firmware {
     config: CommanderConfig,
+    defect: Option<Defect>,
     cascade: Cascade,
     estimator: Estimator,
     /// Collective thrust with every rotor at full speed (ATTITUDE_TARGET's normalisation), N.
@@ -199,6 +203,7 @@ impl Firmware {
             .min(airframe.motor.gain_rad_s);
         Firmware {
             config: config.commander,
+            defect: config.defect,
             cascade: Cascade::new(airframe, gains, STANDARD_GRAVITY_M_S2),
             estimator: Estimator::new(airframe, &config.estimator),
             max_thrust_n: ROTOR_COUNT as f64
@@ -679,6 +684,14 @@ impl Firmware {
             Horizontal::Hold
         } else {
             Horizontal::Brake
+        };
+        let distorted;
+        let nav = match self.defect {
+            Some(defect) => {
+                distorted = defect.distort(nav, &self.setpoint.pos_ned_m);
+                &distorted
+            }
+            None => nav,
         };
         let attitude_setpoint = match self.mode {
             FlightMode::Takeoff => {

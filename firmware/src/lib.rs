@@ -4,7 +4,7 @@
 //! the HIL messages PX4 speaks, so whatever works with it works with PX4. The binary is `hil-firmware`:
 //!
 //! ```text
-//! hil-firmware --airframe FILE [--gains FILE] [--sim ADDR] [--gcs ADDR|none]
+//! hil-firmware --airframe FILE [--gains FILE] [--sim ADDR] [--gcs ADDR|none] [--defect flip-north|flip-altitude]
 //! ```
 //!
 //! `--sim` defaults to `tcpout:127.0.0.1:4560` (PX4 SITL's link, served by `hil-server`'s default),
@@ -19,6 +19,7 @@
 //! - [`messages`]: HEARTBEAT, STATUSTEXT (chunked), COMMAND_ACK and AUTOPILOT_VERSION builders.
 //! - [`schedule`]: [`schedule::Rate`], a periodic stream on the simulated clock.
 //! - [`runner`]: the async runner owning the links.
+//! - [`defect`]: [`Defect`], deliberate sign errors (`--defect`) that prove a ground station's checks fail.
 //!
 //! Identity: system 1 (shared with the simulator, as PX4 SITL does), component 1 (MAV_COMP_ID_AUTOPILOT1),
 //! HEARTBEAT type MAV_TYPE_QUADROTOR with autopilot MAV_AUTOPILOT_PX4 so that QGroundControl, MAVSDK and
@@ -70,13 +71,17 @@
 //! changes other than land are refused during a failsafe landing.
 
 pub mod commander;
+pub mod defect;
 pub mod firmware;
 pub mod messages;
 pub mod mode;
 pub mod runner;
 pub mod schedule;
+#[cfg(any(test, feature = "testing"))]
+pub mod testing;
 
 pub use commander::CommanderConfig;
+pub use defect::Defect;
 pub use firmware::{Firmware, FirmwareConfig, Landed, Outgoing, Route};
 pub use mode::FlightMode;
 pub use runner::{RunError, run};

@@ -5,7 +5,7 @@ use std::str::FromStr;
 
 use anyhow::Context;
 use clap::Parser;
-use firmware::{CommanderConfig, Firmware, FirmwareConfig};
+use firmware::{CommanderConfig, Defect, Firmware, FirmwareConfig};
 use protocol::{Address, AddressError, Link, LinkOptions};
 use vehicle_model::Airframe;
 use vehicle_model::control::Gains;
@@ -53,6 +53,9 @@ struct Cli {
     /// ignores the baud rate).
     #[arg(long)]
     bandwidth_model: bool,
+    /// Plant a deliberate sign error in the position loop, to prove the ground station's checks fail.
+    #[arg(long, value_enum, value_name = "DEFECT")]
+    defect: Option<Defect>,
 }
 
 fn load_gains(path: &Path) -> anyhow::Result<Gains> {
@@ -61,7 +64,7 @@ fn load_gains(path: &Path) -> anyhow::Result<Gains> {
     Ok(Gains::from_toml_str(&text, &path.display().to_string())?)
 }
 
-#[tokio::main]
+#[tokio::main(flavor = "current_thread")]
 async fn main() -> anyhow::Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -82,6 +85,10 @@ async fn main() -> anyhow::Result<()> {
     };
     let mut config = FirmwareConfig::default();
     config.commander.sensor_timeout_wall_s = cli.sensor_timeout_s;
+    config.defect = cli.defect;
+    if let Some(defect) = cli.defect {
+        tracing::warn!(?defect, "deliberately defective firmware (--defect)");
+    }
     let firmware = Firmware::new(&airframe, &gains, &config);
 
     let options = LinkOptions {

@@ -3,42 +3,23 @@
 //! lockstep, the HIL_ACTUATOR_CONTROLS answer applied to the plant. No sockets, no wall clock: the test's
 //! wall time advances with the simulated time unless a stall is staged.
 
-use std::path::Path;
-
-use firmware::{Firmware, FirmwareConfig, FlightMode, Landed, Outgoing, Route};
+use firmware::testing::{GCS, SIM, actuator_answers, gcs_ack, iris_x, statustexts};
+use firmware::{Firmware, FlightMode, Landed, Outgoing, Route};
 use mavlink::MavHeader;
 use mavlink::dialects::common::{
-    COMMAND_LONG_DATA, MavCmd, MavMessage, MavModeFlag, MavResult, SET_ATTITUDE_TARGET_DATA,
+    MavCmd, MavMessage, MavModeFlag, MavResult, SET_ATTITUDE_TARGET_DATA,
     SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
 use nalgebra::UnitQuaternion;
 use protocol::mapping;
-use vehicle_model::control::Gains;
 use vehicle_model::sensors::SensorSuite;
 use vehicle_model::target::{GroundTarget, TargetPath};
-use vehicle_model::{Airframe, Environment, MotorCommands, Vehicle};
+use vehicle_model::{Environment, MotorCommands, Vehicle};
 
 const IMU_RATE_HZ: f64 = 250.0;
 const DT_S: f64 = 1.0 / IMU_RATE_HZ;
 /// The plant's integration step, s.
 const PHYSICS_STEP_S: f64 = 0.001;
-/// A ground station (QGroundControl's ids).
-const GCS: MavHeader = MavHeader {
-    system_id: 255,
-    component_id: 190,
-    sequence: 0,
-};
-/// The simulator's component.
-const SIM: MavHeader = MavHeader {
-    system_id: 1,
-    component_id: 51,
-    sequence: 0,
-};
-
-fn airframe() -> Airframe {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/airframes/iris-x.toml");
-    Airframe::load(&path).expect("iris-x airframe")
-}
 
 /// The test-only simulator with the firmware in the loop.
 struct Bench {
@@ -63,9 +44,9 @@ struct Bench {
 
 impl Bench {
     fn new(seed: u64) -> Bench {
-        let airframe = airframe();
+        let airframe = iris_x();
         let environment = Environment::default();
-        let firmware = Firmware::new(&airframe, &Gains::default(), &FirmwareConfig::default());
+        let firmware = firmware::testing::firmware();
         Bench {
             sensors: SensorSuite::new(&airframe.sensors, IMU_RATE_HZ, seed),
             vehicle: Vehicle::new(airframe, environment.clone(), seed),
@@ -98,16 +79,9 @@ impl Bench {
     }
 
     fn file(&mut self, out: &[Outgoing]) {
-        for outgoing in out {
-            if let MavMessage::STATUSTEXT(data) = &outgoing.message {
-                let text: Vec<u8> = data.text.iter().copied().take_while(|&b| b != 0).collect();
-                self.statustexts
-                    .push(String::from_utf8_lossy(&text).into_owned());
-            }
-            if outgoing.route != Route::Sim {
-                self.gcs.push(outgoing.message.clone());
-            }
-        }
+        self.statustexts.extend(statustexts(out));
+        let to_gcs = out.iter().filter(|o| o.route != Route::Sim);
+        self.gcs.extend(to_gcs.map(|o| o.message.clone()));
     }
 
     /// One lockstep cycle: HIL_SENSOR (answered by exactly one HIL_ACTUATOR_CONTROLS echoing its time),
@@ -125,22 +99,15 @@ impl Bench {
             false,
         );
         let out = self.deliver(Route::Sim, &SIM, &hil_sensor);
-        let answers: Vec<_> = out
-            .iter()
-            .filter_map(|o| match &o.message {
-                MavMessage::HIL_ACTUATOR_CONTROLS(data) => {
-                    Some((o.route, mapping::read_actuator_controls(data)))
-                }
-                _ => None,
-            })
-            .collect();
+        let answers = actuator_answers(&out);
         assert_eq!(
             answers.len(),
             1,
             "exactly one HIL_ACTUATOR_CONTROLS per primary HIL_SENSOR"
         );
-        let (route, controls) = answers[0];
-        assert_eq!(route, Route::Sim);
+        let (route, answer) = &answers[0];
+        assert_eq!(*route, Route::Sim);
+        let controls = mapping::read_actuator_controls(answer);
         assert_eq!(
             controls.time_usec, time_usec,
             "HIL_ACTUATOR_CONTROLS echoes time_usec"
@@ -194,38 +161,9 @@ impl Bench {
 
     /// Sends a COMMAND_LONG from the ground station and returns the result of its single COMMAND_ACK.
     fn command(&mut self, command: MavCmd, params: [f32; 7]) -> MavResult {
-        let [param1, param2, param3, param4, param5, param6, param7] = params;
-        let message = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1,
-            param2,
-            param3,
-            param4,
-            param5,
-            param6,
-            param7,
-            command,
-            target_system: 1,
-            target_component: 1,
-            confirmation: 0,
-        });
+        let message = mapping::command_long(1, 1, command, params);
         let out = self.deliver(Route::Gcs, &GCS, &message);
-        let acks: Vec<_> = out
-            .iter()
-            .filter_map(|o| match &o.message {
-                MavMessage::COMMAND_ACK(ack) => Some((o.route, ack.clone())),
-                _ => None,
-            })
-            .collect();
-        assert_eq!(acks.len(), 1, "one COMMAND_ACK per command: {out:?}");
-        let (route, ack) = acks[0].clone();
-        assert_eq!(
-            route,
-            Route::Gcs,
-            "the ACK goes back where the command came from"
-        );
-        assert_eq!(ack.command, command);
-        assert_eq!((ack.target_system, ack.target_component), (255, 190));
-        ack.result
+        gcs_ack(&out, command)
     }
 
     fn arm(&mut self) -> MavResult {

@@ -43,6 +43,8 @@ pub struct BenchOptions {
     pub airframe: PathBuf,
     /// Airframe file for the reference firmware only, when it is to differ from `airframe`.
     pub firmware_airframe: Option<PathBuf>,
+    /// A deliberate defect for the reference firmware (its `--defect` value), if any.
+    pub firmware_defect: Option<String>,
     /// Gust standard deviation per axis for the simulator, m/s.
     pub gust_sigma_m_s: f64,
     /// What to run.
@@ -278,7 +280,7 @@ pub async fn run(options: BenchOptions) -> anyhow::Result<Summary> {
             other => other.to_string(),
         };
         let firmware_airframe = options.firmware_airframe.as_deref().unwrap_or(&airframe);
-        let args = [
+        let mut args = vec![
             "--airframe".to_string(),
             firmware_airframe.display().to_string(),
             "--sim".to_string(),
@@ -286,6 +288,9 @@ pub async fn run(options: BenchOptions) -> anyhow::Result<Summary> {
             "--gcs".to_string(),
             "none".to_string(),
         ];
+        if let Some(defect) = &options.firmware_defect {
+            args.extend(["--defect".to_string(), defect.clone()]);
+        }
         lock().spawn("hil-firmware", binary, &args, out.join("hil-firmware.log"))?;
     }
     let liveness = || lock().exited();

@@ -20,6 +20,7 @@ use crate::judge::{Axis, CheckRow, Geometry, Observation, Perturbation, judge};
 use crate::mode::Mode;
 use crate::progress::StepBar;
 use crate::report::CheckOutcome;
+use crate::session::Session;
 use crate::telemetry::{Euler, History, Series, mean};
 
 /// How long each perturbation is held, simulated s.
@@ -138,12 +139,16 @@ pub fn sim_command(perturbation: &Perturbation, sign: f64) -> SimCommand {
     }
 }
 
-/// Moves the vehicle by an offset and holds it there.
 /// Farther than this from the mark, the vehicle is carried back over it before a check, m.
 const OFF_MARK_M: f64 = 0.3;
 /// Held over the mark after being carried back, so the camera sees it again, simulated s.
 const CARRY_BACK_S: f64 = 2.0;
 
+/// Time given to the hand to level the vehicle before carrying it (its move takes
+/// `vehicle_model::vehicle::HAND_MOVE_S`, plus the telemetry's way to the ground station), simulated s.
+const LEVELLING_S: f64 = 0.5;
+
+/// Moves the vehicle by an offset and holds it there.
 fn displace(north_m: f64, east_m: f64, up_m: f64) -> SimCommand {
     SimCommand::Displace {
         north_m,
@@ -273,21 +278,20 @@ async fn hold_in_hover(flight: &Flight, mode: Mode) -> anyhow::Result<(Vec<Strin
     }
     let (notes, flies) = match flight.hover_over_mark().await {
         Ok(notes) => {
-            session.sim(displace(0.0, 0.0, 0.0)).await?;
+            hold_at_setpoint(session).await?;
             (notes, true)
         }
         Err(e) => {
             let mut notes = vec![format!(
                 "the vehicle could not hover ({e:#}): the checks run with it held at the take-off height"
             )];
+            // A fresh start: on the floor, disarmed (which also ends a failsafe landing that never lands).
             session.sim(SimCommand::Reset).await?;
+            if flight.not_armed().is_none() {
+                flight.force_disarm().await?;
+            }
             session.sleep_sim(1.0).await?;
-            let [north, east] = session
-                .with(|t| t.truth_offset_from_mark_m())
-                .unwrap_or([0.0, 0.0]);
-            session
-                .sim(displace(-north, -east, crate::flight::TAKEOFF_HEIGHT_M))
-                .await?;
+            hold_at_setpoint(session).await?;
             notes.extend(flight.takeoff_held().await?);
             (notes, false)
         }
@@ -304,6 +308,30 @@ async fn hold_in_hover(flight: &Flight, mode: Mode) -> anyhow::Result<(Vec<Strin
     }
     session.sleep_sim(SETTLE_S).await?;
     Ok((notes, flies))
+}
+
+/// Has the hand carry the vehicle from where it is to exactly where the firmware is told to be — level,
+/// over the mark at the take-off height — and hold it there. Held even a little off its setpoint (the hover
+/// is only within [`crate::flight`]'s tolerances, and tilted against the gusts), the firmware's integrators
+/// would wind up against the hand during the check and saturate the motors or tilt the setpoint before the
+/// first perturbation.
+async fn hold_at_setpoint(session: &Session) -> anyhow::Result<()> {
+    let tilt = session.with(|t| t.truth_attitude).unwrap_or_default();
+    session
+        .sim(SimCommand::HoldAttitude {
+            roll_offset_deg: -tilt.roll_rad.to_degrees(),
+            pitch_offset_deg: -tilt.pitch_rad.to_degrees(),
+            yaw_offset_deg: 0.0,
+            duration_s: 0.0,
+        })
+        .await?;
+    // The hand levels the vehicle first; a displacement keeps the attitude it finds.
+    session.sleep_sim(LEVELLING_S).await?;
+    let (offset, altitude_m) =
+        session.with(|t| (t.truth_offset_from_mark_m(), t.truth_altitude_m()));
+    let [north, east] = offset.unwrap_or([0.0, 0.0]);
+    let up = crate::flight::TAKEOFF_HEIGHT_M - altitude_m.unwrap_or(0.0);
+    session.sim(displace(-north, -east, up)).await
 }
 
 async fn perturb(

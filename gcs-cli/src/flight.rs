@@ -29,6 +29,9 @@ const TAKEOFF_TIMEOUT_S: f64 = 20.0;
 const RETURN_TIMEOUT_S: f64 = 15.0;
 /// Close enough over the mark to start a step, m.
 const OVER_MARK_M: f64 = 0.1;
+/// Over the mark for this long, on its own, before a hover counts (a vehicle just let go over the mark is
+/// there by the hand's doing, not the firmware's), simulated s.
+const STEADY_OVER_MARK_S: f64 = 2.0;
 /// Close enough to the take-off height, m.
 const HEIGHT_TOLERANCE_M: f64 = 0.15;
 /// Below this true altitude the vehicle counts as on the floor, m.
@@ -101,6 +104,27 @@ impl Flight {
         let armed = |t: &Telemetry| t.firmware.as_ref().is_some_and(|f| f.armed);
         if !self.session.wait_sim(armed, 3.0).await? {
             bail!("arming was accepted but the HEARTBEAT never showed the vehicle armed");
+        }
+        Ok(())
+    }
+
+    /// Disarms at once, in flight too (param2 21196, PX4's force), and waits for the HEARTBEAT to show it.
+    pub async fn force_disarm(&self) -> anyhow::Result<()> {
+        let result = self
+            .firmware_command(
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                [0.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            )
+            .await?;
+        if result != MavResult::MAV_RESULT_ACCEPTED {
+            bail!(
+                "the firmware refused to disarm: {result:?}{}",
+                self.last_status()
+            );
+        }
+        let disarmed = |t: &Telemetry| t.firmware.as_ref().is_some_and(|f| !f.armed);
+        if !self.session.wait_sim(disarmed, 3.0).await? {
+            bail!("disarming was accepted but the HEARTBEAT still shows the vehicle armed");
         }
         Ok(())
     }
@@ -303,18 +327,26 @@ impl Flight {
                 && t.truth_altitude_m()
                     .is_some_and(|a| (a - TAKEOFF_HEIGHT_M).abs() < HEIGHT_TOLERANCE_M)
         };
-        if !self.session.wait_sim(over, RETURN_TIMEOUT_S).await? {
+        let deadline = self.session.current_sim_time().await? + RETURN_TIMEOUT_S;
+        loop {
+            let left_s = deadline - self.session.current_sim_time().await?;
+            if left_s > 0.0 && self.session.wait_sim(over, left_s).await? {
+                self.session.sleep_sim(STEADY_OVER_MARK_S).await?;
+                if self.session.with(over) {
+                    return Ok(notes);
+                }
+                continue;
+            }
             let offset = self.session.with(Telemetry::truth_offset_from_mark_m);
             bail!(
-                "the vehicle did not come back over the mark within {RETURN_TIMEOUT_S} s of simulated time \
-                 (offset {}){}",
+                "the vehicle did not hover over the mark for {STEADY_OVER_MARK_S} s within \
+                 {RETURN_TIMEOUT_S} s of simulated time (offset {}){}",
                 offset.map_or("unknown".to_string(), |[n, e]| format!(
                     "N {n:+.2} m, E {e:+.2} m"
                 )),
                 self.last_status()
             );
         }
-        Ok(notes)
     }
 
     /// Lands (AUTO.LAND) and waits for the firmware to disarm on touchdown.

@@ -91,6 +91,10 @@ enum Command {
         /// swapped, an axis mirrored — shows the checks failing).
         #[arg(long, value_name = "FILE")]
         firmware_airframe: Option<PathBuf>,
+        /// A deliberate defect for the reference firmware (`hil-firmware --defect`: flip-north,
+        /// flip-altitude) — shows the position or the altitude check failing.
+        #[arg(long, value_name = "DEFECT")]
+        firmware_defect: Option<String>,
         /// Gust standard deviation per axis, m/s (light gusts by default; 0 for still air).
         #[arg(long, value_name = "M_S", default_value_t = 0.3)]
         gust_sigma: f64,
@@ -178,6 +182,7 @@ async fn dispatch(command: Command) -> anyhow::Result<bool> {
             out,
             airframe,
             firmware_airframe,
+            firmware_defect,
             gust_sigma,
         } => {
             let options = BenchOptions {
@@ -187,6 +192,7 @@ async fn dispatch(command: Command) -> anyhow::Result<bool> {
                 out,
                 airframe,
                 firmware_airframe,
+                firmware_defect,
                 gust_sigma_m_s: gust_sigma,
                 plan: Plan::everything(),
             };

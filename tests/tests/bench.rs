@@ -68,10 +68,10 @@ fn failures(summary: &Value) -> String {
 }
 
 /// The paper's bounds, from the simulator's truth, for 20 seeds (noise, vibration, camera latency and
-/// gusts drawn anew each time); the report of the default seed (0) opens. The held-perturbation checks'
-/// verdicts are printed: they still fail on some seeds (see the issue notes), so they are not asserted.
+/// gusts drawn anew each time), and every held-perturbation check passing: the bench's verdict is a pass
+/// for each seed. The report of the default seed (0) opens.
 #[test]
-fn experiments_meet_the_papers_bounds_for_twenty_seeds() {
+fn every_check_and_experiment_passes_for_twenty_seeds() {
     let _flight = one_flight_at_a_time();
     let dir = tempfile::tempdir().expect("temp dir");
     let columns = [
@@ -83,10 +83,9 @@ fn experiments_meet_the_papers_bounds_for_twenty_seeds() {
         "track_error_max",
     ];
     println!("seed  {}  checks", columns.join("  "));
-    let mut failed_checks = 0;
     for seed in SEEDS {
         let out = dir.path().join(format!("seed-{seed}"));
-        let (_, summary) = bench(&out, &["--seed", &seed.to_string()]);
+        let (code, summary) = bench(&out, &["--seed", &seed.to_string()]);
         let values: Vec<String> = columns
             .iter()
             .map(|m| format!("{:.3}", experiment_value(&summary, m)))
@@ -103,7 +102,6 @@ fn experiments_meet_the_papers_bounds_for_twenty_seeds() {
                 )
             })
             .collect();
-        failed_checks += checks.iter().filter(|c| c.ends_with("FAIL")).count();
         println!("{seed:>4}  {}  {}", values.join("  "), checks.join(" "));
         for experiment in summary["experiments"].as_array().expect("experiments") {
             let (value, bound) = (experiment["value"].as_f64(), experiment["bound"].as_f64());
@@ -113,14 +111,25 @@ fn experiments_meet_the_papers_bounds_for_twenty_seeds() {
                 failures(&summary)
             );
         }
+        for check in summary["checks"].as_array().expect("checks") {
+            assert_eq!(
+                check["pass"],
+                true,
+                "seed {seed}: check {}\n{}",
+                check["name"],
+                failures(&summary)
+            );
+        }
+        assert_eq!(
+            (code, &summary["pass"]),
+            (0, &Value::Bool(true)),
+            "seed {seed}: the verdict\n{}",
+            failures(&summary)
+        );
         if seed == *SEEDS.start() {
             report_opens(&out, &summary);
         }
     }
-    println!(
-        "held-perturbation checks failed in {failed_checks} of {} runs",
-        3 * SEEDS.count()
-    );
 }
 
 /// The report's files: the markdown embeds the plots, the PNGs and SVGs are real images, the recording was
@@ -146,37 +155,103 @@ fn report_opens(out: &Path, summary: &Value) {
     assert!(out.join("run.mcap").metadata().expect("run.mcap").len() > 0);
 }
 
-#[test]
-fn checks_fail_against_a_firmware_with_its_motors_swapped() {
-    let _flight = one_flight_at_a_time();
-    let dir = tempfile::tempdir().expect("temp dir");
-    let out = dir.path().join("broken");
-    let broken = fixture("airframes/broken/iris-x-motors-swapped.toml");
-    let (code, summary) = bench(
-        &out,
-        &["--firmware-airframe", broken.to_str().expect("utf-8 path")],
-    );
-    assert_eq!(code, 1, "the verdict is a failure: {summary:#}");
-    assert_eq!(summary["pass"], false);
-    let check = |name: &str| {
-        summary["checks"]
-            .as_array()
-            .expect("checks")
-            .iter()
-            .find(|c| c["name"] == name)
-            .unwrap_or_else(|| panic!("check {name} missing"))
-            .clone()
-    };
-    let attitude = check("attitude");
-    assert_eq!(attitude["pass"], false, "{attitude:#}");
-    let failed_rows = attitude["rows"]
+/// A check of `summary` by name.
+fn check<'a>(summary: &'a Value, name: &str) -> &'a Value {
+    summary["checks"]
+        .as_array()
+        .expect("checks")
+        .iter()
+        .find(|c| c["name"] == name)
+        .unwrap_or_else(|| panic!("check {name} missing"))
+}
+
+/// The rows of `check` for perturbations starting with `perturbation` and signals starting with `signal`.
+fn rows<'a>(check: &'a Value, perturbation: &str, signal: &str) -> Vec<&'a Value> {
+    let rows: Vec<&Value> = check["rows"]
         .as_array()
         .expect("rows")
         .iter()
-        .filter(|r| r["pass"] == false)
-        .count();
-    println!("attitude check against swapped motors: {failed_rows} rows FAIL");
-    assert!(failed_rows > 0);
+        .filter(|r| {
+            r["perturbation"]
+                .as_str()
+                .is_some_and(|p| p.starts_with(perturbation))
+                && r["signal"].as_str().is_some_and(|s| s.starts_with(signal))
+        })
+        .collect();
+    assert!(
+        !rows.is_empty(),
+        "no rows {perturbation} / {signal} in {check:#}"
+    );
+    rows
+}
+
+/// Runs the bench against a deliberately broken reference firmware (extra `args`): the verdict is a
+/// failure and the report's tables show it. Returns the summary.
+fn bench_broken(name: &str, args: &[&str]) -> Value {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join(name);
+    let (code, summary) = bench(&out, args);
+    assert_eq!(code, 1, "the verdict is a failure: {summary:#}");
+    assert_eq!(summary["pass"], false);
     let markdown = std::fs::read_to_string(out.join("summary.md")).expect("summary.md");
     assert!(markdown.contains("FAIL"), "the table shows the failures");
+    for check in summary["checks"].as_array().expect("checks") {
+        let failed = check["rows"]
+            .as_array()
+            .expect("rows")
+            .iter()
+            .filter(|r| r["pass"] == false)
+            .count();
+        println!("{name}: check {} {failed} rows FAIL", check["name"]);
+    }
+    summary
+}
+
+fn assert_moved_the_wrong_way(rows: &[&Value]) {
+    for row in rows {
+        assert_eq!(row["pass"], false, "{row}");
+        assert_eq!(row["reason"], "moved the wrong way", "{row}");
+    }
+}
+
+#[test]
+fn the_attitude_check_fails_against_a_firmware_with_its_motors_swapped() {
+    let _flight = one_flight_at_a_time();
+    let broken = fixture("airframes/broken/iris-x-motors-swapped.toml");
+    let summary = bench_broken(
+        "motors-swapped",
+        &["--firmware-airframe", broken.to_str().expect("utf-8 path")],
+    );
+    let attitude = check(&summary, "attitude");
+    assert_eq!(attitude["pass"], false, "{attitude:#}");
+    // The two front motors swapped: a roll or a yaw torque comes out wrong (pitch, both being in front,
+    // does not tell).
+    let wrong = [rows(attitude, "roll", ""), rows(attitude, "yaw", "")]
+        .concat()
+        .into_iter()
+        .filter(|r| r["pass"] == false)
+        .count();
+    assert!(wrong > 0, "{attitude:#}");
+}
+
+#[test]
+fn the_position_check_fails_on_north_only_against_a_firmware_with_north_flipped() {
+    let _flight = one_flight_at_a_time();
+    let summary = bench_broken("flip-north", &["--firmware-defect", "flip-north"]);
+    let position = check(&summary, "position");
+    assert_eq!(position["pass"], false, "{position:#}");
+    assert_moved_the_wrong_way(&rows(position, "position N +0.30", "pitch"));
+    assert_moved_the_wrong_way(&rows(position, "position N -0.30", "pitch"));
+    for row in rows(position, "position N +0.00", "") {
+        assert_eq!(row["pass"], true, "east is right: {row}");
+    }
+}
+
+#[test]
+fn the_altitude_check_fails_against_a_firmware_with_its_height_feedback_flipped() {
+    let _flight = one_flight_at_a_time();
+    let summary = bench_broken("flip-altitude", &["--firmware-defect", "flip-altitude"]);
+    let altitude = check(&summary, "altitude");
+    assert_eq!(altitude["pass"], false, "{altitude:#}");
+    assert_moved_the_wrong_way(&rows(altitude, "altitude +0.30", ""));
 }

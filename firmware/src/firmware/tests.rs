@@ -2,41 +2,19 @@
 //! command acknowledgement, requests, streams and identity. Flights with a plant in the loop are in
 //! `tests/flight.rs`.
 
-use mavlink::MavHeader;
 use mavlink::dialects::common::{
-    COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult,
-    MavState, MavSysStatusSensor, MavType, TIMESYNC_DATA,
+    HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult, MavState,
+    MavSysStatusSensor, MavType, TIMESYNC_DATA,
 };
 use nalgebra::Vector3;
 use protocol::mapping;
 use vehicle_model::Environment;
-use vehicle_model::airframe::Airframe;
-use vehicle_model::control::Gains;
 use vehicle_model::sensors::{BaroSample, ImuSample, MagSample, RangeSample};
 
 use super::*;
+use crate::testing::{GCS, SIM, acks, actuator_answers, firmware, gcs_ack, statustexts};
 
-const GCS: MavHeader = MavHeader {
-    system_id: 255,
-    component_id: 190,
-    sequence: 0,
-};
-const SIM: MavHeader = MavHeader {
-    system_id: 1,
-    component_id: 51,
-    sequence: 0,
-};
 const PERIOD_USEC: u64 = 4_000;
-
-fn firmware() -> Firmware {
-    let path =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/airframes/iris-x.toml");
-    Firmware::new(
-        &Airframe::load(&path).unwrap(),
-        &Gains::default(),
-        &FirmwareConfig::default(),
-    )
-}
 
 /// HIL_SENSOR of a vehicle at rest, level, facing north; the barometer every 5th message.
 fn hil_sensor(time_usec: u64, sensor_id: u8) -> MavMessage {
@@ -68,72 +46,39 @@ fn hil_sensor(time_usec: u64, sensor_id: u8) -> MavMessage {
     )
 }
 
+/// COMMAND_LONG `command` to system 1, `target_component`.
 fn command(command: MavCmd, params: [f32; 7], target_component: u8) -> MavMessage {
-    let [param1, param2, param3, param4, param5, param6, param7] = params;
-    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-        param1,
-        param2,
-        param3,
-        param4,
-        param5,
-        param6,
-        param7,
-        command,
-        target_system: 1,
-        target_component,
-        confirmation: 0,
-    })
-}
-
-fn acks(out: &[Outgoing]) -> Vec<(Route, Ack)> {
-    out.iter()
-        .filter_map(|o| match &o.message {
-            MavMessage::COMMAND_ACK(ack) => Some((
-                o.route,
-                Ack {
-                    command: ack.command,
-                    result: ack.result,
-                    target: (ack.target_system, ack.target_component),
-                },
-            )),
-            _ => None,
-        })
-        .collect()
-}
-
-/// The fields of a COMMAND_ACK the tests look at.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Ack {
-    command: MavCmd,
-    result: MavResult,
-    target: (u8, u8),
+    mapping::command_long(1, target_component, command, params)
 }
 
 /// Sends a command from the ground station and returns its single ACK's result.
 fn ask(fw: &mut Firmware, cmd: MavCmd, params: [f32; 7]) -> (MavResult, Vec<Outgoing>) {
     let out = fw.handle(Route::Gcs, &GCS, &command(cmd, params, 1), 0.0);
-    let acks = acks(&out);
-    assert_eq!(acks.len(), 1, "{out:?}");
-    assert_eq!(acks[0].0, Route::Gcs);
-    assert_eq!(acks[0].1.command, cmd);
-    assert_eq!(
-        acks[0].1.target,
-        (255, 190),
-        "the ACK is addressed to the sender"
-    );
-    (acks[0].1.result, out)
+    (gcs_ack(&out, cmd), out)
 }
 
-fn statustexts(out: &[Outgoing]) -> Vec<String> {
-    out.iter()
-        .filter_map(|o| match &o.message {
-            MavMessage::STATUSTEXT(data) => {
-                let text: Vec<u8> = data.text.iter().copied().take_while(|&b| b != 0).collect();
-                Some(String::from_utf8(text).unwrap())
-            }
-            _ => None,
-        })
-        .collect()
+/// Asks to arm (MAV_CMD_COMPONENT_ARM_DISARM, param1 = 1).
+fn arm(fw: &mut Firmware) -> (MavResult, Vec<Outgoing>) {
+    ask(
+        fw,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    )
+}
+
+/// Requests message `id` once (MAV_CMD_REQUEST_MESSAGE).
+fn request(fw: &mut Firmware, id: u16) -> (MavResult, Vec<Outgoing>) {
+    let params = [f32::from(id), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    ask(fw, MavCmd::MAV_CMD_REQUEST_MESSAGE, params)
+}
+
+/// A firmware that has seen `seconds` of a vehicle at rest and was armed; returns it and the next time.
+fn armed_at_rest(seconds: f64) -> (Firmware, u64) {
+    let mut fw = firmware();
+    let (_, time) = run(&mut fw, 0, seconds);
+    let (result, _) = arm(&mut fw);
+    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    (fw, time)
 }
 
 /// Runs `seconds` of HIL_SENSOR at 250 Hz (plus a valid range at 10 Hz) from `start_usec`; returns all
@@ -212,13 +157,7 @@ fn one_actuator_answer_per_primary_hil_sensor_echoing_its_time() {
     for i in 0..100u64 {
         let time = 1_000_000 + i * PERIOD_USEC;
         let out = fw.handle(Route::Sim, &SIM, &hil_sensor(time, 0), 0.0);
-        let answers: Vec<_> = out
-            .iter()
-            .filter_map(|o| match &o.message {
-                MavMessage::HIL_ACTUATOR_CONTROLS(data) => Some((o.route, data.clone())),
-                _ => None,
-            })
-            .collect();
+        let answers = actuator_answers(&out);
         assert_eq!(answers.len(), 1);
         let (route, data) = &answers[0];
         assert_eq!(*route, Route::Sim);
@@ -230,11 +169,7 @@ fn one_actuator_answer_per_primary_hil_sensor_echoing_its_time() {
         assert_eq!(data.controls, [0.0; 16], "all zeros while disarmed");
         // A secondary IMU does not drive the loop and gets no answer.
         let secondary = fw.handle(Route::Sim, &SIM, &hil_sensor(time, 1), 0.0);
-        assert!(
-            !secondary
-                .iter()
-                .any(|o| matches!(o.message, MavMessage::HIL_ACTUATOR_CONTROLS(_)))
-        );
+        assert!(actuator_answers(&secondary).is_empty());
     }
     // HIL inputs arriving from a ground station are not sensor data.
     let from_gcs = fw.handle(Route::Gcs, &GCS, &hil_sensor(2_000_000, 0), 0.0);
@@ -244,19 +179,11 @@ fn one_actuator_answer_per_primary_hil_sensor_echoing_its_time() {
 #[test]
 fn arming_is_refused_with_a_reason_until_ready_then_accepted_and_reported() {
     let mut fw = firmware();
-    let (result, out) = ask(
-        &mut fw,
-        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
+    let (result, out) = arm(&mut fw);
     assert_eq!(result, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
     assert_eq!(statustexts(&out), ["arming refused: no HIL_SENSOR yet"]);
     let (_, time) = run(&mut fw, 0, 0.5);
-    let (result, out) = ask(
-        &mut fw,
-        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
+    let (result, out) = arm(&mut fw);
     assert_eq!(result, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
     assert_eq!(
         statustexts(&out),
@@ -281,11 +208,7 @@ fn arming_is_refused_with_a_reason_until_ready_then_accepted_and_reported() {
             .onboard_control_sensors_health
             .contains(MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_LASER_POSITION)
     );
-    let (result, out) = ask(
-        &mut fw,
-        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
+    let (result, out) = arm(&mut fw);
     assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
     assert!(fw.armed());
     assert!(
@@ -384,11 +307,7 @@ fn mode_changes_are_acknowledged_and_checked() {
     let (result, _) = ask(&mut fw, MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]);
     assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
     run(&mut fw, 0, 3.0);
-    let (result, _) = ask(
-        &mut fw,
-        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
+    let (result, _) = arm(&mut fw);
     assert_eq!(result, MavResult::MAV_RESULT_DENIED);
 }
 
@@ -402,10 +321,10 @@ fn set_mode_message_is_acknowledged_like_do_set_mode() {
         base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     });
     let out = fw.handle(Route::Gcs, &GCS, &message, 0.0);
-    let acks = acks(&out);
-    assert_eq!(acks.len(), 1);
-    assert_eq!(acks[0].1.command, MavCmd::MAV_CMD_DO_SET_MODE);
-    assert_eq!(acks[0].1.result, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        gcs_ack(&out, MavCmd::MAV_CMD_DO_SET_MODE),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
     assert_eq!(fw.mode(), FlightMode::Altitude);
 }
 
@@ -437,52 +356,32 @@ fn takeoff_needs_a_home_altitude() {
 #[test]
 fn requested_messages_are_sent_after_their_ack() {
     let mut fw = firmware();
-    let (result, out) = ask(
-        &mut fw,
-        MavCmd::MAV_CMD_REQUEST_MESSAGE,
-        [148.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
+    let (result, out) = request(&mut fw, 148);
     assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
     assert!(matches!(
         out.last().unwrap().message,
         MavMessage::AUTOPILOT_VERSION(_)
     ));
-    let (result, _) = ask(
-        &mut fw,
-        MavCmd::MAV_CMD_REQUEST_MESSAGE,
-        [242.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
+    let (result, _) = request(&mut fw, 242);
     assert_eq!(
         result,
         MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
         "no home before the first barometer sample"
     );
     run(&mut fw, 0, 0.1);
-    let (result, out) = ask(
-        &mut fw,
-        MavCmd::MAV_CMD_REQUEST_MESSAGE,
-        [242.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
+    let (result, out) = request(&mut fw, 242);
     assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
     let Some(MavMessage::HOME_POSITION(home)) = out.last().map(|o| &o.message) else {
         panic!("{out:?}");
     };
     assert_eq!(home.altitude, 488_000);
-    let (result, out) = ask(
-        &mut fw,
-        MavCmd::MAV_CMD_REQUEST_MESSAGE,
-        [245.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
+    let (result, out) = request(&mut fw, 245);
     assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
     assert!(matches!(
         out.last().unwrap().message,
         MavMessage::EXTENDED_SYS_STATE(_)
     ));
-    let (result, _) = ask(
-        &mut fw,
-        MavCmd::MAV_CMD_REQUEST_MESSAGE,
-        [395.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
+    let (result, _) = request(&mut fw, 395);
     assert_eq!(result, MavResult::MAV_RESULT_UNSUPPORTED);
     #[allow(deprecated)] // Older ground stations still use it.
     let legacy = MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES;
@@ -594,14 +493,7 @@ fn ping_and_timesync_are_answered_and_gcs_heartbeats_ignored() {
 
 #[test]
 fn reset_bit_is_ignored_and_a_clock_restart_starts_over() {
-    let mut fw = firmware();
-    let (_, time) = run(&mut fw, 0, 3.5);
-    let (result, _) = ask(
-        &mut fw,
-        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
-    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    let (mut fw, time) = armed_at_rest(3.5);
     // A teleport sets the reset bit: PX4 flies on, and so does this firmware.
     let MavMessage::HIL_SENSOR(mut data) = hil_sensor(time, 0) else {
         unreachable!()
@@ -625,11 +517,7 @@ fn reset_bit_is_ignored_and_a_clock_restart_starts_over() {
     );
     assert!(!fw.armed());
     assert_eq!(statustexts(&out), ["simulator clock restarted: disarmed"]);
-    let (result, _) = ask(
-        &mut fw,
-        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
+    let (result, _) = arm(&mut fw);
     assert_eq!(
         result,
         MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
@@ -639,14 +527,7 @@ fn reset_bit_is_ignored_and_a_clock_restart_starts_over() {
 
 #[test]
 fn non_finite_sensor_data_never_reaches_the_motors() {
-    let mut fw = firmware();
-    let (_, time) = run(&mut fw, 0, 3.5);
-    let (result, _) = ask(
-        &mut fw,
-        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
-    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    let (mut fw, time) = armed_at_rest(3.5);
     let MavMessage::HIL_SENSOR(mut data) = hil_sensor(time, 0) else {
         unreachable!()
     };
@@ -658,13 +539,8 @@ fn non_finite_sensor_data_never_reaches_the_motors() {
         &MavMessage::HIL_SENSOR(data),
         mapping::time_s(time),
     );
-    let controls = out
-        .iter()
-        .find_map(|o| match &o.message {
-            MavMessage::HIL_ACTUATOR_CONTROLS(data) => Some(mapping::read_actuator_controls(data)),
-            _ => None,
-        })
-        .unwrap();
+    let (_, answer) = &actuator_answers(&out)[0];
+    let controls = mapping::read_actuator_controls(answer);
     assert_eq!(controls.clamped, 0);
     assert!(controls.motors.iter().all(|u| (0.0..=1.0).contains(u)));
     assert!(nav_is_finite(&fw.nav_state()));
@@ -672,14 +548,7 @@ fn non_finite_sensor_data_never_reaches_the_motors() {
 
 #[test]
 fn non_finite_estimate_disarms_with_a_statustext_and_zero_outputs() {
-    let mut fw = firmware();
-    run(&mut fw, 0, 3.5);
-    let (result, _) = ask(
-        &mut fw,
-        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    );
-    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    let (mut fw, _) = armed_at_rest(3.5);
     let mut nav = fw.nav_state();
     nav.vel_ned_m_s.z = f64::NAN;
     assert_eq!(fw.cycle(&nav, 0.004), [0.0; 4]);
