@@ -107,10 +107,21 @@ impl fmt::Display for Summary {
             self.lockstep_answers
         )?;
         for link in &self.links {
+            let stats = &link.stats;
             writeln!(
                 f,
-                "{:<9} {:<28} frames in {:>8}, out {:>8}",
-                link.name, link.address, link.frames_in, link.frames_out
+                "{:<9} {:<28} frames in {:>8}, out {:>8}; bytes in {} (skipped {}); CRC errors {}, \
+                 seq lost {}, unknown ids {}, decode errors {}",
+                link.name,
+                link.address,
+                link.frames_in,
+                link.frames_out,
+                stats.bytes_in,
+                stats.bytes_skipped,
+                stats.crc_errors,
+                stats.seq_lost,
+                stats.unknown_msg_ids,
+                stats.decode_errors
             )?;
         }
         let x = &self.faults;
@@ -143,11 +154,13 @@ impl fmt::Display for Summary {
         if let Some(record) = &self.record {
             write!(
                 f,
-                "recorded {} messages on {} channels to {} ({} bytes)",
+                "recorded {} messages on {} channels to {} ({} bytes), {} records dropped (recorder \
+                 behind)",
                 record.messages,
                 record.channels.len(),
                 record.path.display(),
-                record.bytes
+                record.bytes,
+                record.dropped
             )?;
             if let Some(error) = &record.error {
                 write!(f, " — recording FAILED: {error}")?;

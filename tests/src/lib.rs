@@ -93,6 +93,34 @@ pub fn one_flight_at_a_time() -> MutexGuard<'static, ()> {
         .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
+/// socat joining two ptys (`pty,raw,echo=0` at both ends), whose slave ends are linked at `a` and `b`; a
+/// cross-process serial line (ptys ignore the baud rate). Stopped, by PID, when dropped.
+pub fn pty_pair(a: &Path, b: &Path, log_dir: &Path) -> Process {
+    assert!(
+        on_path("socat"),
+        "socat is missing: run scripts/test.sh (it installs socat), or `apt-get install socat`"
+    );
+    let mut command = Command::new("socat");
+    command.args([
+        "-d",
+        "-d",
+        &format!("pty,raw,echo=0,link={}", a.display()),
+        &format!("pty,raw,echo=0,link={}", b.display()),
+    ]);
+    let mut socat = Process::spawn("socat", command, log_dir);
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !(a.exists() && b.exists()) {
+        assert!(socat.is_running(), "socat exited\n{}", socat.logs());
+        assert!(
+            Instant::now() < deadline,
+            "socat made no ptys\n{}",
+            socat.logs()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    socat
+}
+
 /// A UDP port on 127.0.0.1 that was free a moment ago.
 pub fn free_udp_port() -> u16 {
     UdpSocket::bind("127.0.0.1:0")
@@ -232,6 +260,10 @@ pub struct LinkCounts {
     pub frames_in: u64,
     /// Frames the server sent on it.
     pub frames_out: u64,
+    /// CRC failures on it.
+    pub crc_errors: u64,
+    /// Bytes skipped on it (garbage, false starts, broken frames).
+    pub bytes_skipped: u64,
 }
 
 /// What `hil-server` printed to stdout at exit (its summary), parsed.
@@ -277,11 +309,28 @@ impl ServerSummary {
                 continue;
             };
             match words.as_slice() {
-                [name, _address, "frames", "in", frames_in, "out", frames_out] => {
+                [
+                    name,
+                    _address,
+                    "frames",
+                    "in",
+                    frames_in,
+                    "out",
+                    frames_out,
+                    rest @ ..,
+                ] => {
+                    // "…; bytes in N (skipped N); CRC errors N, seq lost N, …"
+                    let after = |label: &[&str]| {
+                        rest.windows(label.len() + 1)
+                            .find(|w| w[..label.len()] == *label)
+                            .and_then(|w| number(w[label.len()].trim_end_matches([')', ';'])))
+                    };
                     summary.links.push(LinkCounts {
                         name: (*name).to_string(),
-                        frames_in: number(frames_in)?,
-                        frames_out: number(frames_out)?,
+                        frames_in: number(frames_in.trim_end_matches(';'))?,
+                        frames_out: number(frames_out.trim_end_matches(';'))?,
+                        crc_errors: after(&["CRC", "errors"]).unwrap_or(0),
+                        bytes_skipped: after(&["(skipped"]).unwrap_or(0),
                     });
                 }
                 ["faults:", ..] => {
@@ -396,8 +445,8 @@ mod tests {
     #[test]
     fn the_server_summary_parses() {
         let text = "simulated 9.620 s in 2.434 s wall (3.95× real time), 2405 cycles, 1408 lockstep answers\n\
-            firmware  udpin:127.0.0.1:53746        frames in     1995, out     3512\n\
-            gcs0      udpout:127.0.0.1:53747       frames in        7, out     2545\n\
+            firmware  udpin:127.0.0.1:53746        frames in     1995, out     3512; bytes in 80311 (skipped 96); CRC errors 2, seq lost 0, unknown ids 0, decode errors 0\n\
+            gcs0      udpout:127.0.0.1:53747       frames in        7, out     2545; bytes in 231 (skipped 0); CRC errors 0, seq lost 0, unknown ids 0, decode errors 0\n\
             faults: 3 (answer timeouts 1, stale 0, CRC errors 2, seq lost 0); 2039 frames not delivered\n\
             recorded 28930 messages on 41 channels to run.mcap (1517718 bytes)\n";
         let summary = ServerSummary::parse(text).expect("parses");
@@ -406,6 +455,8 @@ mod tests {
         assert!((summary.sim_time_s - 9.62).abs() < 1e-9);
         assert_eq!(summary.link("firmware").frames_in, 1995);
         assert_eq!(summary.link("gcs0").frames_out, 2545);
+        let firmware = summary.link("firmware");
+        assert_eq!((firmware.crc_errors, firmware.bytes_skipped), (2, 96));
         assert_eq!(summary.fault("CRC errors"), 2);
         assert_eq!(summary.fault("answer timeouts"), 1);
         assert_eq!(summary.recorded, Some((28930, 41)));

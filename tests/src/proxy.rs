@@ -1,10 +1,11 @@
-//! Fault injection between two processes: a lossy UDP proxy ([`UdpProxy`]) and a TCP relay
-//! ([`TcpRelay`]) that put faults into the traffic both ways, from a seeded RNG, and count each one.
+//! Fault injection between two processes: a lossy UDP proxy ([`UdpProxy`]), a TCP relay ([`TcpRelay`])
+//! and a serial relay ([`SerialRelay`], between the inner ends of two pty pairs) that put faults into the
+//! traffic both ways, from a seeded RNG, and count each one.
 //!
-//! The client (the firmware) talks to the proxy's port instead of the server's; the proxy forwards to the
-//! server from a socket of its own, so the server sees one peer for the whole run. Per datagram (UDP) or
-//! per frame (TCP, where the relay splits the stream at MAVLink frame boundaries), with the probabilities
-//! of [`Faults`] and in this order:
+//! The client (the firmware) talks to the proxy instead of the server; the proxy forwards to the server
+//! from a port or device of its own, so the server sees one peer for the whole run. Per datagram (UDP) or
+//! per frame (TCP and serial, where the relay splits the stream at MAVLink frame boundaries), with the
+//! probabilities of [`Faults`] and in this order:
 //! - `garbage`: first a burst of 1–48 random bytes with no MAVLink start byte (a receiver can only skip
 //!   them);
 //! - `truncate`: first a copy of the frame cut short (a receiver waits for the rest, then fails its CRC);
@@ -14,11 +15,12 @@
 //!   has gone (or [`TICK`] has passed with none); `duplicate` sends it twice.
 //!
 //! The frame itself always follows its garbage intact (unless lost), so a perfect receiver loses nothing
-//! but the frames the proxy dropped. Faults can be changed while running ([`UdpProxy::set_faults`]).
+//! but the frames the proxy dropped. Faults can be changed while running ([`Injecting::set_faults`]).
 
 use std::fmt;
 use std::io::{ErrorKind, Read, Write};
 use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream, UdpSocket};
+use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -186,6 +188,31 @@ impl Shared {
         self.stop.load(Ordering::Relaxed)
     }
 }
+
+/// What every proxy and relay here offers while it runs.
+pub trait Injecting {
+    /// Changes the faults from the next datagram or frame on.
+    fn set_faults(&self, faults: Faults);
+    /// What it has done so far, both ways.
+    fn stats(&self) -> ProxyStats;
+}
+
+/// [`Injecting`] for a type whose state is a `shared: Arc<Shared>` field.
+macro_rules! injecting {
+    ($($kind:ty),*) => {$(
+        impl Injecting for $kind {
+            fn set_faults(&self, faults: Faults) {
+                *self.shared.faults.lock().unwrap_or_else(|p| p.into_inner()) = faults;
+            }
+
+            fn stats(&self) -> ProxyStats {
+                self.shared.stats()
+            }
+        }
+    )*};
+}
+
+injecting!(UdpProxy, TcpRelay, SerialRelay);
 
 /// The faults of one direction: its RNG and a held-back datagram.
 struct Injector {
@@ -363,16 +390,6 @@ impl UdpProxy {
     pub fn port(&self) -> u16 {
         self.port
     }
-
-    /// Changes the faults from the next datagram on.
-    pub fn set_faults(&self, faults: Faults) {
-        *self.shared.faults.lock().unwrap_or_else(|p| p.into_inner()) = faults;
-    }
-
-    /// What the proxy has done so far.
-    pub fn stats(&self) -> ProxyStats {
-        self.shared.stats()
-    }
 }
 
 impl Drop for UdpProxy {
@@ -452,16 +469,6 @@ impl TcpRelay {
     pub fn port(&self) -> u16 {
         self.port
     }
-
-    /// Changes the faults from the next frame on.
-    pub fn set_faults(&self, faults: Faults) {
-        *self.shared.faults.lock().unwrap_or_else(|p| p.into_inner()) = faults;
-    }
-
-    /// What the relay has done so far.
-    pub fn stats(&self) -> ProxyStats {
-        self.shared.stats()
-    }
 }
 
 impl Drop for TcpRelay {
@@ -519,9 +526,23 @@ fn accept_clients(listener: &TcpListener, upstream_port: u16, shared: &Arc<Share
     }
 }
 
-/// Copies `from` to `to` frame by frame with faults ahead of the frames, until either side closes or the
-/// relay stops; then closes both.
+/// Copies `from` to `to` over TCP (see [`pump_frames`]); then closes both.
 fn pump_tcp(mut from: TcpStream, mut to: TcpStream, shared: &Shared, seed: u64, upstream: bool) {
+    pump_frames(&mut from, &mut to, shared, seed, upstream);
+    let _ = from.shutdown(Shutdown::Both);
+    let _ = to.shutdown(Shutdown::Both);
+}
+
+/// Copies a byte stream from `from` to `to` frame by frame with faults ahead of the frames, until `from`
+/// ends or fails, a write fails, or the relay stops. `from` must time out its reads now and then (every
+/// [`TICK`]) so the stop flag is seen.
+fn pump_frames(
+    from: &mut impl Read,
+    to: &mut impl Write,
+    shared: &Shared,
+    seed: u64,
+    upstream: bool,
+) {
     let counters = if upstream {
         &shared.to_upstream
     } else {
@@ -552,13 +573,63 @@ fn pump_tcp(mut from: TcpStream, mut to: TcpStream, shared: &Shared, seed: u64, 
             pos += len;
         }
         pending.drain(..pos);
-        if to.write_all(&out).is_err() {
+        if to.write_all(&out).and_then(|()| to.flush()).is_err() {
             break;
         }
         out.clear();
     }
-    let _ = from.shutdown(Shutdown::Both);
-    let _ = to.shutdown(Shutdown::Both);
+}
+
+/// A relay between two serial devices — in tests the inner ends of two pty pairs, the server on the far
+/// end of one and the firmware on the far end of the other — that puts garbage, truncated and corrupted
+/// copies between the frames, both ways (loss, duplication and reordering do not exist on a serial line).
+/// Its threads stop when it is dropped.
+pub struct SerialRelay {
+    shared: Arc<Shared>,
+    pumps: Vec<JoinHandle<()>>,
+}
+
+impl SerialRelay {
+    /// Opens `upstream` (towards the server) and `client` (towards the firmware) and relays between them.
+    pub fn start(upstream: &Path, client: &Path, faults: Faults, seed: u64) -> SerialRelay {
+        let open = |path: &Path| {
+            serialport::new(path.to_string_lossy(), 921_600)
+                .timeout(TICK)
+                .open_native()
+                .unwrap_or_else(|e| panic!("serial relay: cannot open {}: {e}", path.display()))
+        };
+        let clone = |port: &serialport::TTYPort| {
+            port.try_clone_native()
+                .unwrap_or_else(|e| panic!("serial relay: cannot clone a port handle: {e}"))
+        };
+        let (up, client) = (open(upstream), open(client));
+        let (up_writer, client_writer) = (clone(&up), clone(&client));
+        let shared = Shared::new(faults);
+        let pumps = [(client, up_writer, true), (up, client_writer, false)]
+            .map(|(mut from, mut to, towards_upstream)| {
+                let shared = shared.clone();
+                let seed = seed
+                    ^ if towards_upstream {
+                        SEED_TO_UPSTREAM
+                    } else {
+                        SEED_TO_CLIENT
+                    };
+                std::thread::spawn(move || {
+                    pump_frames(&mut from, &mut to, &shared, seed, towards_upstream)
+                })
+            })
+            .into();
+        SerialRelay { shared, pumps }
+    }
+}
+
+impl Drop for SerialRelay {
+    fn drop(&mut self) {
+        self.shared.stop.store(true, Ordering::Relaxed);
+        for pump in self.pumps.drain(..) {
+            let _ = pump.join();
+        }
+    }
 }
 
 /// Length of the complete MAVLink frame at the front of `bytes` (1 for a stray byte before a start byte);

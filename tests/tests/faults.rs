@@ -4,8 +4,8 @@
 //! - the firmware killed mid-flight and restarted, over UDP and over TCP; a firmware whose first
 //!   HIL_ACTUATOR_CONTROLS comes before the first HIL_SENSOR of the server's fresh clock;
 //! - 5 % loss, duplication and reordering both ways on UDP (lockstep neither deadlocks nor double-steps);
-//! - garbage bytes, truncated and corrupted frames on the UDP firmware link, the UDP ground-station link
-//!   and the TCP firmware link;
+//! - garbage bytes, truncated and corrupted frames on the UDP firmware link, the UDP ground-station link,
+//!   the TCP firmware link and a serial firmware link (two pty pairs and a relay);
 //! - non-finite and out-of-range actuator values from a scripted firmware;
 //! - SIGINT and SIGKILL while recording.
 //!
@@ -18,9 +18,9 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use end_to_end::gcs::{Gcs, TruthSample};
-use end_to_end::proxy::{DirectionStats, Faults, TcpRelay, UdpProxy};
+use end_to_end::proxy::{DirectionStats, Faults, Injecting, SerialRelay, TcpRelay, UdpProxy};
 use end_to_end::{
-    Process, ServerSummary, fixture, free_tcp_port, free_udp_port, stop_server, strings,
+    Process, ServerSummary, fixture, free_tcp_port, free_udp_port, pty_pair, stop_server, strings,
 };
 use gcs_cli::flight::TAKEOFF_HEIGHT_M;
 use mavlink::dialects::common::{
@@ -606,62 +606,92 @@ fn spray_gcs_link(target: std::net::SocketAddr, rounds: u32, interval: Duration)
     stats
 }
 
-/// The fault injector between the firmware and the server.
-enum Injector {
-    Udp(UdpProxy),
-    Tcp(TcpRelay),
+/// The firmware link a garbage test runs on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum LinkKind {
+    Udp,
+    Tcp,
+    /// Two socat pty pairs with [`SerialRelay`] between their inner ends. In lockstep like the others (real
+    /// time over serial is tests/serial.rs; here a loaded machine must not decide the verdict).
+    Serial,
 }
 
-impl Injector {
-    fn port(&self) -> u16 {
-        match self {
-            Injector::Udp(p) => p.port(),
-            Injector::Tcp(r) => r.port(),
-        }
-    }
+/// What a garbage test keeps alive: the injector and, for serial, the pty pairs.
+struct GarbageLink {
+    injector: Box<dyn Injecting>,
+    server_firmware: String,
+    firmware_sim: String,
+    _ptys: Option<(TempDir, Process, Process)>,
+}
 
-    fn set_faults(&self, faults: Faults) {
-        match self {
-            Injector::Udp(p) => p.set_faults(faults),
-            Injector::Tcp(r) => r.set_faults(faults),
-        }
-    }
-
-    fn stats(&self) -> end_to_end::proxy::ProxyStats {
-        match self {
-            Injector::Udp(p) => p.stats(),
-            Injector::Tcp(r) => r.stats(),
+impl GarbageLink {
+    fn open(kind: LinkKind) -> GarbageLink {
+        match kind {
+            LinkKind::Udp | LinkKind::Tcp => {
+                let (scheme, port) = if kind == LinkKind::Tcp {
+                    ("tcp", free_tcp_port())
+                } else {
+                    ("udp", free_udp_port())
+                };
+                let (injector, proxy_port): (Box<dyn Injecting>, u16) = if kind == LinkKind::Tcp {
+                    let relay = TcpRelay::start(port, Faults::default(), 7);
+                    let proxy_port = relay.port();
+                    (Box::new(relay), proxy_port)
+                } else {
+                    let proxy = UdpProxy::start(port, Faults::default(), 7);
+                    let proxy_port = proxy.port();
+                    (Box::new(proxy), proxy_port)
+                };
+                GarbageLink {
+                    injector,
+                    server_firmware: format!("{scheme}in:127.0.0.1:{port}"),
+                    firmware_sim: format!("{scheme}out:127.0.0.1:{proxy_port}"),
+                    _ptys: None,
+                }
+            }
+            LinkKind::Serial => {
+                let dir = tempfile::tempdir().expect("temp dir");
+                let path = |name: &str| dir.path().join(name);
+                let server_side = pty_pair(&path("server"), &path("relay-up"), dir.path());
+                let firmware_side = pty_pair(&path("firmware"), &path("relay-down"), dir.path());
+                let relay = SerialRelay::start(
+                    &path("relay-up"),
+                    &path("relay-down"),
+                    Faults::default(),
+                    7,
+                );
+                let device = |name: &str| format!("serial:{}:921600", path(name).display());
+                GarbageLink {
+                    injector: Box::new(relay),
+                    server_firmware: device("server"),
+                    firmware_sim: device("firmware"),
+                    _ptys: Some((dir, server_side, firmware_side)),
+                }
+            }
         }
     }
 }
 
 /// Takes off cleanly, then hovers for a few simulated seconds with garbage on the firmware link (both
 /// ways) and, over UDP, on the ground-station link; checks the hover held and the server counted it.
-async fn garbage_on_every_link(tcp: bool) {
-    let (kind, port) = if tcp {
-        ("tcp", free_tcp_port())
-    } else {
-        ("udp", free_udp_port())
-    };
-    let injector = if tcp {
-        Injector::Tcp(TcpRelay::start(port, Faults::default(), 7))
-    } else {
-        Injector::Udp(UdpProxy::start(port, Faults::default(), 7))
-    };
+async fn garbage_on_every_link(kind: LinkKind) {
+    let link = GarbageLink::open(kind);
+    let injector = &link.injector;
+    let udp = kind == LinkKind::Udp;
     println!(
-        "garbage on the {kind} firmware link{}",
-        if tcp { "" } else { " and the UDP GCS link" }
+        "garbage on the {kind:?} firmware link{}",
+        if udp { " and the UDP GCS link" } else { "" }
     );
     let mut bench = Bench::with_firmware(
-        &format!("{kind}in:127.0.0.1:{port}"),
-        &format!("{kind}out:127.0.0.1:{}", injector.port()),
+        &link.server_firmware,
+        &link.firmware_sim,
         &["--speed", "max", "--answer-timeout-ms", "100"],
     )
     .await;
     bench.fly().await;
 
     injector.set_faults(GARBAGE);
-    let spray = (!tcp).then(|| {
+    let spray = udp.then(|| {
         let target = *bench
             .gcs
             .received()
@@ -696,7 +726,12 @@ async fn garbage_on_every_link(tcp: bool) {
     }
 
     let up = injected.to_upstream;
-    let gcs_crc = summary.fault("CRC errors").saturating_sub(firmware_crc);
+    let gcs_crc = summary.link("gcs0").crc_errors;
+    assert_eq!(
+        summary.link("firmware").crc_errors,
+        firmware_crc,
+        "the exit summary's firmware-link CRC count is the one published in fw_crc_err"
+    );
     let fw_in = summary.link("firmware").frames_in;
     let gcs_in = summary.link("gcs0").frames_in;
     // Frames with an unknown id reaching the ground station: the firmware sends none, so each is a frame
@@ -734,12 +769,17 @@ async fn garbage_on_every_link(tcp: bool) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn garbage_on_udp_firmware_and_gcs_links_is_counted_and_flight_holds() {
-    garbage_on_every_link(false).await;
+    garbage_on_every_link(LinkKind::Udp).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn garbage_on_tcp_firmware_link_is_counted_and_flight_holds() {
-    garbage_on_every_link(true).await;
+    garbage_on_every_link(LinkKind::Tcp).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn garbage_on_a_serial_firmware_link_is_counted_and_flight_holds() {
+    garbage_on_every_link(LinkKind::Serial).await;
 }
 
 // ---- 4. non-finite and out-of-range actuator values ----------------------------------------------------

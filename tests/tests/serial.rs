@@ -7,12 +7,10 @@
 
 #![cfg(unix)]
 
-use std::path::Path;
-use std::process::Command;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use end_to_end::{
-    Process, fixture, free_udp_port, number, on_path, one_flight_at_a_time, run_python,
+    Process, fixture, free_udp_port, number, one_flight_at_a_time, pty_pair, run_python,
     script_result, stop_server, strings,
 };
 
@@ -24,33 +22,6 @@ const MAX_ALTITUDE_ERROR_M: f64 = 0.05;
 const MAX_HORIZONTAL_ERROR_M: f64 = 0.10;
 const MAX_TILT_ERROR_DEG: f64 = 2.0;
 const MAX_YAW_ERROR_DEG: f64 = 5.0;
-
-/// socat joining two ptys, whose slave ends are linked at `a` and `b`.
-fn pty_pair(a: &Path, b: &Path, log_dir: &Path) -> Process {
-    assert!(
-        on_path("socat"),
-        "socat is missing: run scripts/test.sh (it installs socat), or `apt-get install socat`"
-    );
-    let mut command = Command::new("socat");
-    command.args([
-        "-d",
-        "-d",
-        &format!("pty,raw,echo=0,link={}", a.display()),
-        &format!("pty,raw,echo=0,link={}", b.display()),
-    ]);
-    let mut socat = Process::spawn("socat", command, log_dir);
-    let deadline = Instant::now() + Duration::from_secs(10);
-    while !(a.exists() && b.exists()) {
-        assert!(socat.is_running(), "socat exited\n{}", socat.logs());
-        assert!(
-            Instant::now() < deadline,
-            "socat made no ptys\n{}",
-            socat.logs()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    socat
-}
 
 #[test]
 fn realtime_hil_over_a_pty_pair_hovers_within_the_papers_bounds() {
