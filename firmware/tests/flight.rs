@@ -132,8 +132,7 @@ impl Bench {
                 let message = mapping::landing_target(capture_usec, &mark);
                 self.deliver(Route::Sim, &SIM, &message);
             }
-            let yaw = truth.euler_rad().2;
-            let message = mapping::vision_position_estimate(capture_usec, &mark, yaw);
+            let message = mapping::vision_position_estimate(capture_usec, &mark);
             self.deliver(Route::Sim, &SIM, &message);
         }
         self.vehicle.advance(DT_S, &self.motors, PHYSICS_STEP_S);

@@ -528,8 +528,7 @@ impl Server {
             let (capture_s, mark) = mark;
             let capture_usec = mapping::time_usec(capture_s);
             self.send_firmware(&mapping::landing_target(capture_usec, &mark));
-            let (_, _, yaw) = step.truth.euler_rad();
-            self.send_firmware(&mapping::vision_position_estimate(capture_usec, &mark, yaw));
+            self.send_firmware(&mapping::vision_position_estimate(capture_usec, &mark));
         }
         if let Some(gps) = &s.gps {
             self.send_firmware(&mapping::hil_gps(t, gps));

@@ -227,13 +227,10 @@ pub fn read_landing_target(data: &LANDING_TARGET_DATA) -> MarkObservation {
 }
 
 /// VISION_POSITION_ESTIMATE from a sighting of the mark: the vehicle's position relative to the mark
-/// (−`rel_pos_ned_m`, NED, m) and `yaw_rad`; roll and pitch 0 (the camera does not measure them);
-/// covariance unknown (first element NaN, as MAVLink asks).
-pub fn vision_position_estimate(
-    time_usec: u64,
-    mark: &MarkObservation,
-    yaw_rad: f64,
-) -> MavMessage {
+/// (−`rel_pos_ned_m`, NED, m); roll, pitch and yaw NaN (a downward camera seeing a round mark measures no
+/// attitude, so PX4's EKF2 takes no heading from it: its quaternion is not finite); covariance unknown
+/// (first element NaN, as MAVLink asks).
+pub fn vision_position_estimate(time_usec: u64, mark: &MarkObservation) -> MavMessage {
     let [x, y, z] = f32s(&-mark.rel_pos_ned_m);
     let mut covariance = [0.0; 21];
     covariance[0] = f32::NAN;
@@ -242,9 +239,9 @@ pub fn vision_position_estimate(
         x,
         y,
         z,
-        roll: 0.0,
-        pitch: 0.0,
-        yaw: yaw_rad as f32,
+        roll: f32::NAN,
+        pitch: f32::NAN,
+        yaw: f32::NAN,
         covariance,
         reset_counter: 0,
     })
@@ -831,7 +828,7 @@ mod tests {
         assert!(close(back.angle_x_rad, 0.1, 1e-7) && close(back.distance_m, 2.0, 1e-7));
         assert!(back.pixel.0.is_nan(), "LANDING_TARGET has no pixel fields");
 
-        let MavMessage::VISION_POSITION_ESTIMATE(vision) = vision_position_estimate(42, &mark, 0.3)
+        let MavMessage::VISION_POSITION_ESTIMATE(vision) = vision_position_estimate(42, &mark)
         else {
             unreachable!()
         };
@@ -841,6 +838,10 @@ mod tests {
             "vehicle relative to the mark"
         );
         assert!(vision.covariance[0].is_nan(), "covariance unknown");
+        assert!(
+            [vision.roll, vision.pitch, vision.yaw].iter().all(|a| a.is_nan()),
+            "no attitude from the camera"
+        );
     }
 
     #[test]

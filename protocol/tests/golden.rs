@@ -104,7 +104,7 @@ fn expected(name: &str) -> (MavHeader, MavMessage) {
         "LANDING_TARGET" => (sim(5), mapping::landing_target(3_000_000, &mark())),
         "VISION_POSITION_ESTIMATE" => (
             sim(6),
-            mapping::vision_position_estimate(3_000_000, &mark(), 0.5),
+            mapping::vision_position_estimate(3_000_000, &mark()),
         ),
         "HIL_OPTICAL_FLOW" => {
             let flow = OpticalFlow {
