@@ -87,6 +87,40 @@ async fn udpin_answers_every_peer_that_spoke() {
 }
 
 #[tokio::test]
+async fn a_udp_sender_of_garbage_is_counted_but_never_becomes_a_peer() {
+    let mut server = open("udpin:127.0.0.1:0").await;
+    let port = server.local_addr().unwrap().port();
+    let stray = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    stray
+        .send_to(b"\xfdnot a frame at all", ("127.0.0.1", port))
+        .unwrap();
+    let mut truncated = heartbeat(7).raw;
+    truncated.truncate(9);
+    stray.send_to(&truncated, ("127.0.0.1", port)).unwrap();
+    // A real sender afterwards: its Connected is the first event, the stray one never came.
+    let client = open(&format!("udpout:127.0.0.1:{port}")).await;
+    client.sender().send(&heartbeat(10)).unwrap();
+    let peer = expect_connected(&mut server).await;
+    assert_eq!(peer, client.local_addr().unwrap().to_string());
+    assert_eq!(next_frame(&mut server).await.header.system_id, 10);
+    // Replies go to the real peer only: once it has the reply, a datagram to the stray sender (sent in the
+    // same pass over the peers) would be waiting too.
+    let mut client = client;
+    server.sender().send(&heartbeat(1)).unwrap();
+    expect_connected(&mut client).await;
+    assert_eq!(next_frame(&mut client).await.header.system_id, 1);
+    stray.set_nonblocking(true).unwrap();
+    let mut buffer = [0; 64];
+    assert!(
+        stray.recv(&mut buffer).is_err(),
+        "nothing sent to the stray sender"
+    );
+    let stats = server.stats().snapshot();
+    assert_eq!(stats.frames_in, 1);
+    assert_eq!(stats.bytes_skipped, 19 + 9, "{stats:?}");
+}
+
+#[tokio::test]
 async fn tcpin_serves_a_client_that_reconnects() {
     let mut server = open("tcpin:127.0.0.1:0").await;
     let port = server.local_addr().unwrap().port();

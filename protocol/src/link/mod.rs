@@ -277,6 +277,11 @@ impl Plumbing {
         frames: &mut Vec<Frame>,
     ) -> bool {
         parser.push(bytes, frames);
+        self.forward(frames).await
+    }
+
+    /// Forwards parsed frames (draining `frames`); false once the link has been dropped.
+    pub(crate) async fn forward(&self, frames: &mut Vec<Frame>) -> bool {
         for frame in frames.drain(..) {
             if self.events.send(LinkEvent::Frame(frame)).await.is_err() {
                 return false;

@@ -3,7 +3,6 @@
 //! datagrams from several peers never corrupt each other.
 
 use std::collections::HashMap;
-use std::collections::hash_map::Entry;
 use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr};
 use std::sync::{Arc, Mutex};
 
@@ -53,10 +52,13 @@ pub(super) async fn open(address: &Address, options: &LinkOptions) -> Result<Lin
     Ok(Link::assemble(address, events, queue_tx, stats, local_addr))
 }
 
-/// Receives datagrams, remembers who sent them and delivers their frames.
+/// Receives datagrams, remembers who sent them and delivers their frames. A sender becomes a peer — reported
+/// as `Connected` and answered — with its first datagram that holds a valid frame: a stray datagram of
+/// garbage from some other program is counted, never taken for a (re)connecting firmware.
 async fn read(socket: Arc<UdpSocket>, peers: Arc<Mutex<Vec<SocketAddr>>>, plumbing: Plumbing) {
     let mut buffer = vec![0; MAX_DATAGRAM];
-    let mut parsers: HashMap<SocketAddr, FrameParser> = HashMap::new();
+    // Each sender's parser, and whether it has been reported `Connected`.
+    let mut senders: HashMap<SocketAddr, (FrameParser, bool)> = HashMap::new();
     let mut frames = Vec::new();
     loop {
         let received = tokio::select! {
@@ -71,27 +73,29 @@ async fn read(socket: Arc<UdpSocket>, peers: Arc<Mutex<Vec<SocketAddr>>>, plumbi
                 continue;
             }
         };
-        let parser = match parsers.entry(peer) {
-            Entry::Occupied(entry) => entry.into_mut(),
-            Entry::Vacant(entry) => {
-                {
-                    let mut known = peers.lock().unwrap_or_else(|p| p.into_inner());
-                    if !known.contains(&peer) {
-                        known.push(peer);
-                    }
+        let (parser, connected) = senders
+            .entry(peer)
+            .or_insert_with(|| (FrameParser::datagrams(plumbing.stats.clone()), false));
+        parser.push(&buffer[..len], &mut frames);
+        if frames.is_empty() {
+            continue;
+        }
+        if !*connected {
+            *connected = true;
+            {
+                let mut known = peers.lock().unwrap_or_else(|p| p.into_inner());
+                if !known.contains(&peer) {
+                    known.push(peer);
                 }
-                if !plumbing
-                    .event(LinkEvent::Connected {
-                        peer: peer.to_string(),
-                    })
-                    .await
-                {
-                    return;
-                }
-                entry.insert(FrameParser::datagrams(plumbing.stats.clone()))
             }
-        };
-        if !plumbing.deliver(parser, &buffer[..len], &mut frames).await {
+            let event = LinkEvent::Connected {
+                peer: peer.to_string(),
+            };
+            if !plumbing.event(event).await {
+                return;
+            }
+        }
+        if !plumbing.forward(&mut frames).await {
             return;
         }
     }
