@@ -839,7 +839,9 @@ mod tests {
         );
         assert!(vision.covariance[0].is_nan(), "covariance unknown");
         assert!(
-            [vision.roll, vision.pitch, vision.yaw].iter().all(|a| a.is_nan()),
+            [vision.roll, vision.pitch, vision.yaw]
+                .iter()
+                .all(|a| a.is_nan()),
             "no attitude from the camera"
         );
     }
