@@ -9,8 +9,8 @@
 //! still run and show *which* motor or axis is wrong. Each perturbation, with the vehicle held throughout:
 //! the mean of the signals over [`BASELINE_S`] is the baseline; the perturbed hold lasts [`HOLD_S`] and the
 //! mean over it (after [`RESPONSE_DELAY_S`]) minus the baseline is the observed change; the opposite command
-//! brings the vehicle back, then [`RECOVERY_S`] pass before the next baseline. The vehicle is released at the
-//! end.
+//! brings the vehicle back, then [`RECOVERY_S`] pass before the next baseline (a perturbation whose windows
+//! lack telemetry, datagrams lost on the way, is repeated once). The vehicle is released at the end.
 
 use protocol::sim_control::SimCommand;
 use serde::Serialize;
@@ -334,6 +334,7 @@ async fn hold_at_setpoint(session: &Session) -> anyhow::Result<()> {
     session.sim(displace(-north, -east, up)).await
 }
 
+/// Applies one perturbation and judges it; repeated once if telemetry is missing from its windows.
 async fn perturb(
     flight: &Flight,
     geometry: &Geometry,
@@ -341,6 +342,34 @@ async fn perturb(
     fly_between: Option<Mode>,
     notes: &mut Vec<String>,
 ) -> anyhow::Result<Vec<CheckRow>> {
+    let session = flight.session();
+    let mut observation = hold_and_observe(flight, perturbation, notes).await?;
+    if !observation.is_complete() {
+        notes.push(format!(
+            "{}: no motor or setpoint telemetry in a window (datagrams lost on the ground-station link?): \
+             repeated",
+            perturbation.describe()
+        ));
+        session.sleep_sim(RECOVERY_S).await?;
+        observation = hold_and_observe(flight, perturbation, notes).await?;
+    }
+    session.sleep_sim(RECOVERY_S).await?;
+    if let Some(mode) = fly_between {
+        // Let go, as the paper's hand does: held, the firmware's integrators would stay wound up from this
+        // perturbation and saturate the motors for the next one. It flies back over the mark in position
+        // mode, then it is held again in the check's mode.
+        session.sim(SimCommand::Release).await?;
+        hold_in_hover(flight, mode).await?;
+    }
+    Ok(judge(geometry, perturbation, &observation))
+}
+
+/// Baseline, perturbed hold, the opposite command; the observed change.
+async fn hold_and_observe(
+    flight: &Flight,
+    perturbation: &Perturbation,
+    notes: &mut Vec<String>,
+) -> anyhow::Result<Observation> {
     let session = flight.session();
     let before = session.sleep_sim(BASELINE_S).await?;
     session.sim(sim_command(perturbation, 1.0)).await?;
@@ -359,19 +388,7 @@ async fn perturb(
             )
         })
     });
-    session.sleep_sim(RECOVERY_S).await?;
-    if let Some(mode) = fly_between {
-        // Let go, as the paper's hand does: held, the firmware's integrators would stay wound up from this
-        // perturbation and saturate the motors for the next one. It flies back over the mark in position
-        // mode, then it is held again in the check's mode.
-        session.sim(SimCommand::Release).await?;
-        hold_in_hover(flight, mode).await?;
-    }
-    Ok(judge(
-        geometry,
-        perturbation,
-        &observation.unwrap_or_default(),
-    ))
+    Ok(observation.unwrap_or_default())
 }
 
 #[cfg(test)]

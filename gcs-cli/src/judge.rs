@@ -176,6 +176,15 @@ pub struct Observation {
     pub yaw_rad: f64,
 }
 
+impl Observation {
+    /// Whether every signal had samples in both windows (motors, attitude and thrust setpoints).
+    pub fn is_complete(&self) -> bool {
+        self.motors_delta.is_some()
+            && self.setpoint_delta_deg.is_some()
+            && self.thrust_delta.is_some()
+    }
+}
+
 /// One judged line of a check's table.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CheckRow {

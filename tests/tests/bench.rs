@@ -242,7 +242,9 @@ fn the_position_check_fails_on_north_only_against_a_firmware_with_north_flipped(
     assert_eq!(position["pass"], false, "{position:#}");
     assert_moved_the_wrong_way(&rows(position, "position N +0.30", "pitch"));
     assert_moved_the_wrong_way(&rows(position, "position N -0.30", "pitch"));
-    for row in rows(position, "position N +0.00", "") {
+    // East answers the right way (its steady pitch rows may drift: north's integrator, fed back the wrong
+    // way, winds up while the vehicle is held).
+    for row in rows(position, "position N +0.00", "roll") {
         assert_eq!(row["pass"], true, "east is right: {row}");
     }
 }

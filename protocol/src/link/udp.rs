@@ -34,9 +34,7 @@ pub(super) async fn open(address: &Address, options: &LinkOptions) -> Result<Lin
             (local, vec![target])
         }
     };
-    let socket = UdpSocket::bind(bind_addr)
-        .await
-        .map_err(|e| super::bind_error(address, bind_addr.port(), e))?;
+    let socket = bind(bind_addr).map_err(|e| super::bind_error(address, bind_addr.port(), e))?;
     let local_addr = socket.local_addr().ok();
     let socket = Arc::new(socket);
     let stats = Arc::new(LinkStats::new());
@@ -50,6 +48,27 @@ pub(super) async fn open(address: &Address, options: &LinkOptions) -> Result<Lin
     tokio::spawn(read(socket.clone(), peers.clone(), plumbing.clone()));
     tokio::spawn(write(socket, peers, queue, plumbing));
     Ok(Link::assemble(address, events, queue_tx, stats, local_addr))
+}
+
+/// Kernel receive buffer asked for, bytes (Linux caps it at `net.core.rmem_max`, 4 MiB on the reference
+/// machine). At `--speed max` a ground station takes thousands of small datagrams per wall second, and the
+/// default buffer (≈ 200 of them) overflows the moment the process is descheduled for a few milliseconds.
+const RECEIVE_BUFFER_BYTES: usize = 4 << 20;
+
+/// A non-blocking UDP socket bound to `addr` with a [`RECEIVE_BUFFER_BYTES`] receive buffer (best effort: a
+/// smaller one is kept if the system refuses).
+fn bind(addr: SocketAddr) -> std::io::Result<UdpSocket> {
+    let socket = socket2::Socket::new(
+        socket2::Domain::for_address(addr),
+        socket2::Type::DGRAM,
+        Some(socket2::Protocol::UDP),
+    )?;
+    if let Err(error) = socket.set_recv_buffer_size(RECEIVE_BUFFER_BYTES) {
+        tracing::debug!(%error, "udp receive buffer left at the system default");
+    }
+    socket.bind(&addr.into())?;
+    socket.set_nonblocking(true)?;
+    UdpSocket::from_std(socket.into())
 }
 
 /// Receives datagrams, remembers who sent them and delivers their frames. A sender becomes a peer — reported
