@@ -1,6 +1,7 @@
 //! Physics micro-benchmarks: one RK4 step of the full model (four first-order rotors, thrust and drag ∝ ω²,
 //! blade flapping, rotor and frame drag, gyroscopic moment, ground contact), flying and on the ground, and
-//! one 250 Hz IMU period (four 1 ms substeps, what the server runs per lockstep cycle).
+//! one 250 Hz IMU period in the server's substeps (`hil_server::sim::PHYSICS_MAX_STEP_S`: one 4 ms step,
+//! what the server runs per lockstep cycle).
 
 use std::hint::black_box;
 use std::path::Path;
@@ -32,9 +33,15 @@ fn rk4_step_on_ground(bencher: divan::Bencher) {
     bencher.bench_local(|| vehicle.step(black_box(0.001), black_box(&commands)));
 }
 
-/// One 4 ms IMU period at 250 Hz: four 1 ms RK4 substeps, flying.
+/// One 4 ms IMU period at 250 Hz in the server's substeps, flying.
 #[divan::bench]
 fn imu_period_250hz_flying(bencher: divan::Bencher) {
     let (mut vehicle, commands) = frames::flying_vehicle(airframe());
-    bencher.bench_local(|| vehicle.advance(black_box(0.004), black_box(&commands), 0.001));
+    bencher.bench_local(|| {
+        vehicle.advance(
+            black_box(0.004),
+            black_box(&commands),
+            hil_server::sim::PHYSICS_MAX_STEP_S,
+        )
+    });
 }

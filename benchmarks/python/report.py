@@ -88,7 +88,7 @@ def build(run: Path) -> str:
           f"fastest {step['fastest'] * 1e9:.0f} ns, slowest {step['slowest'] * 1e9:.0f} ns | ≤ 1 µs: "
           f"{verdict(step['median'] <= 1e-6)} |")
     for name, label in [("rk4_step_on_ground", "`Vehicle::step` 1 ms, on the ground"),
-                        ("imu_period_250hz_flying", "one 250 Hz IMU period (4 × 1 ms RK4)")]:
+                        ("imu_period_250hz_flying", "one 250 Hz IMU period in the server's substeps (1 × 4 ms RK4)")]:
         if name in bench:
             b = bench[name]
             w(f"| {label} | {b['median'] * 1e9:.0f} ns | fastest {b['fastest'] * 1e9:.0f} ns, slowest "

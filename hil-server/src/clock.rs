@@ -106,9 +106,11 @@ impl Pacer {
 }
 
 /// How long before its instant the alarm thread stops sleeping and spins: a condition-variable timeout
-/// wakes up late by the kernel's timer slack and scheduling (≈ 50–100 µs here); spinning the last stretch
-/// rings within microseconds of the instant, at the cost of up to this much CPU per ring.
-pub const SPIN_BEFORE: Duration = Duration::from_micros(200);
+/// wakes up late by the kernel's timer slack and the VM's timer latency (≈ 50–100 µs here, even at
+/// `SCHED_FIFO` without slack); spinning the last stretch rings within tens of microseconds of the instant,
+/// at the cost of up to this much CPU per ring (100 µs: 2.5 % of a core at 250 Hz; 200 µs rang ≈ 10 µs
+/// sooner at the median for 5 %).
+pub const SPIN_BEFORE: Duration = Duration::from_micros(100);
 
 /// A wake-up at a monotonic instant, kept by a thread of its own that sleeps on a condition variable
 /// (nanosecond timeouts) until [`SPIN_BEFORE`] the instant, spins the rest, and then notifies the async

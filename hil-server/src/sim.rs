@@ -14,8 +14,9 @@ use vehicle_model::{Environment, MotorCommands, RigidBodyState, Truth};
 
 use crate::config::{Config, TargetKind, TargetSetup};
 
-/// Longest physics substep, s (1 kHz RK4).
-pub const PHYSICS_MAX_STEP_S: f64 = 0.001;
+/// Longest physics substep, s: one RK4 step per 250 Hz IMU period (vehicle-model's step-accuracy test
+/// bounds the error of a 4 ms step far inside one IMU sample's noise).
+pub const PHYSICS_MAX_STEP_S: f64 = 0.004;
 
 /// What one IMU period produced.
 #[derive(Debug, Clone, Copy)]

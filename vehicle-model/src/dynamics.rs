@@ -17,10 +17,12 @@
 //! Otherwise the step is free flight; a free step that ends below the floor touches down (z = 0, at rest).
 //! The contact mode is fixed for a whole step, so RK4 never integrates across the discontinuity.
 //!
-//! Air density: [`step_with_contact`] and [`rk4_step`] evaluate the ISA density (a `powf`) once, at the
-//! height where the step starts, and hold it for the step's four stages and its contact check (a 1 ms step
-//! moves the vehicle by centimetres; the density changes by about 1e-4 per metre, so the hold is a relative
-//! error below 1e-6 in a friction force that is itself small).
+//! Air density: [`step_with_contact`] and [`rk4_step`] evaluate the ISA density (a `powf`) once per step, at
+//! the height the step is halfway through (z + ½·ż·h), and hold it for the step's four stages and its
+//! contact check. Held at the starting height instead, the error would be first order in the step (the
+//! density changes by about 1e-4 per metre, so a fast climb or fall sees a slightly wrong drag for the
+//! whole step); at the midpoint it is second order and below RK4's own error at 4 ms (see the step-accuracy
+//! test, `vehicle/step_accuracy.rs`).
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
@@ -188,7 +190,7 @@ pub fn rests_on_ground(
 }
 
 /// [`rests_on_ground`] given the free derivative at `state`.
-fn rests_given(state: &RigidBodyState, d: &Derivative) -> bool {
+pub(crate) fn rests_given(state: &RigidBodyState, d: &Derivative) -> bool {
     state.pos_ned_m.z >= 0.0 && state.vel_ned_m_s.z >= 0.0 && d.accel_ned_m_s2.z >= 0.0
 }
 
@@ -244,7 +246,7 @@ pub fn rk4_step(
     rotor_targets_rad_s: &[f64; ROTOR_COUNT],
     h_s: f64,
 ) -> RigidBodyState {
-    let rho = environment.air_density_kg_m3(-state.pos_ned_m.z);
+    let rho = step_air_density_kg_m3(environment, state, h_s);
     let k1 = derivative_at_density(airframe, environment, state, wind_ned_m_s, rho);
     let step = Rk4Step {
         airframe,
@@ -253,6 +255,12 @@ pub fn rk4_step(
         air_density_kg_m3: rho,
     };
     step.from(state, &k1, rotor_targets_rad_s, h_s)
+}
+
+/// The air density an RK4 step of `h_s` from `state` holds, kg/m³: the ISA density at the height the
+/// step is halfway through, z + ½·ż·h (a second-order estimate of the step's mean density).
+fn step_air_density_kg_m3(environment: &Environment, state: &RigidBodyState, h_s: f64) -> f64 {
+    environment.air_density_kg_m3(-(state.pos_ned_m.z + 0.5 * h_s * state.vel_ned_m_s.z))
 }
 
 /// What an RK4 step holds constant: the airframe, the environment, the wind and the air density.
@@ -329,7 +337,7 @@ pub fn step_with_contact(
         airframe,
         environment,
         wind_ned_m_s,
-        air_density_kg_m3: environment.air_density_kg_m3(-state.pos_ned_m.z),
+        air_density_kg_m3: step_air_density_kg_m3(environment, state, h_s),
     };
     // The contact check's derivative is the first RK4 stage's.
     let k1 = step.derivative(state);

@@ -237,28 +237,33 @@ impl Vehicle {
         self.hold
     }
 
-    /// Recomputes the derived truth (accelerations, ground flag) at the current state and commands.
+    /// Recomputes the derived truth (accelerations, ground flag) at the current state and commands: one
+    /// free derivative (one air density) serves both the contact check and the accelerations.
     fn refresh_truth(&mut self) {
-        let resting = dynamics::rests_on_ground(
-            &self.airframe,
-            &self.environment,
-            &self.state,
-            &self.wind_ned_m_s,
-        );
-        if self.hold.is_some() || resting {
-            self.accel_ned_m_s2 = Vector3::zeros();
-            self.ang_accel_frd_rad_s2 = Vector3::zeros();
-            self.on_ground = self.state.pos_ned_m.z >= 0.0;
-        } else {
-            let d = dynamics::derivative(
-                &self.airframe,
-                &self.environment,
-                &self.state,
-                &self.wind_ned_m_s,
-            );
-            self.accel_ned_m_s2 = d.accel_ned_m_s2;
-            self.ang_accel_frd_rad_s2 = d.ang_accel_frd_rad_s2;
-            self.on_ground = false;
+        let free = self
+            .hold
+            .is_none()
+            .then(|| {
+                dynamics::derivative(
+                    &self.airframe,
+                    &self.environment,
+                    &self.state,
+                    &self.wind_ned_m_s,
+                )
+            })
+            .filter(|d| !dynamics::rests_given(&self.state, d));
+        match free {
+            Some(d) => {
+                self.accel_ned_m_s2 = d.accel_ned_m_s2;
+                self.ang_accel_frd_rad_s2 = d.ang_accel_frd_rad_s2;
+                self.on_ground = false;
+            }
+            // Held, or resting on the floor: at rest.
+            None => {
+                self.accel_ned_m_s2 = Vector3::zeros();
+                self.ang_accel_frd_rad_s2 = Vector3::zeros();
+                self.on_ground = self.state.pos_ned_m.z >= 0.0;
+            }
         }
     }
 }
@@ -297,6 +302,9 @@ fn held_state(
         rotor_speed_rad_s,
     }
 }
+
+#[cfg(test)]
+mod step_accuracy;
 
 #[cfg(test)]
 mod tests {
