@@ -15,7 +15,7 @@ use crate::analysis::{self, AttitudeSegment, ExperimentOutcome, error_metrics};
 use crate::flight::Flight;
 use crate::mode::Mode;
 use crate::progress::StepBar;
-use crate::telemetry::{Euler, History};
+use crate::telemetry::{Euler, History, Telemetry};
 
 /// Steady flight judged per experiment, simulated s.
 pub const MEASURE_S: f64 = 20.0;
@@ -35,6 +35,10 @@ pub const YAW_STEP_DEG: f64 = 15.0;
 pub const STEP_S: f64 = 2.0;
 /// Settling after each attitude step before it is judged, simulated s.
 pub const STEP_SETTLE_S: f64 = 1.0;
+/// Longest wait for the firmware's ATTITUDE_TARGET to show a commanded attitude, simulated s.
+const CONFIRM_S: f64 = 1.0;
+/// How close the shown setpoint must be to the commanded one, degrees.
+const CONFIRM_TOLERANCE_DEG: f64 = 0.5;
 /// Manual (attitude-mode) flight before the switch to altitude mode, simulated s.
 pub const MANUAL_S: f64 = 5.0;
 
@@ -207,8 +211,7 @@ async fn attitude(flight: &Flight, bar: &StepBar) -> anyhow::Result<ExperimentOu
     };
     let mut segments = Vec::new();
     bar.message("level hold");
-    flight.attitude(level)?;
-    let from = session.current_sim_time().await?;
+    let from = command_attitude(flight, level).await?;
     let to = session.sleep_sim(SETTLE_S + MEASURE_S).await?;
     segments.push(AttitudeSegment {
         step: false,
@@ -226,8 +229,7 @@ async fn attitude(flight: &Flight, bar: &StepBar) -> anyhow::Result<ExperimentOu
             pitch_rad: pitch.to_radians(),
             yaw_rad: yaw0 + yaw.to_radians(),
         };
-        flight.attitude(reference)?;
-        let from = session.current_sim_time().await?;
+        let from = command_attitude(flight, reference).await?;
         let to = session.sleep_sim(STEP_S).await?;
         segments.push(AttitudeSegment {
             step: true,
@@ -240,6 +242,29 @@ async fn attitude(flight: &Flight, bar: &StepBar) -> anyhow::Result<ExperimentOu
     let mut outcome = history_of(flight, |h| analysis::attitude(h, &segments));
     outcome.notes.extend(notes);
     Ok(outcome)
+}
+
+/// Sends an attitude setpoint and returns the simulated time at which the firmware's ATTITUDE_TARGET shows
+/// it: the step is timed from there, so the way through the links (at `--speed max` a few wall-clock
+/// milliseconds of a loaded machine are a large part of a simulated second) is not counted as the
+/// controller's error. Resent once if it does not show within [`CONFIRM_S`]; if it never does, timed from
+/// now, so the error shows.
+async fn command_attitude(flight: &Flight, reference: Euler) -> anyhow::Result<f64> {
+    let session = flight.session();
+    let wanted = reference.degrees();
+    let shown = |t: &Telemetry| {
+        t.attitude_target.is_some_and(|target| {
+            let shown = target.attitude.degrees();
+            (0..3).all(|i| analysis::wrap_deg(shown[i] - wanted[i]).abs() < CONFIRM_TOLERANCE_DEG)
+        })
+    };
+    for _ in 0..2 {
+        flight.attitude(reference)?;
+        if session.wait_sim(shown, CONFIRM_S).await? {
+            break;
+        }
+    }
+    session.current_sim_time().await
 }
 
 async fn altitude(flight: &Flight, bar: &StepBar) -> anyhow::Result<ExperimentOutcome> {

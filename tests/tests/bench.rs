@@ -255,5 +255,13 @@ fn the_altitude_check_fails_against_a_firmware_with_its_height_feedback_flipped(
     let summary = bench_broken("flip-altitude", &["--firmware-defect", "flip-altitude"]);
     let altitude = check(&summary, "altitude");
     assert_eq!(altitude["pass"], false, "{altitude:#}");
-    assert_moved_the_wrong_way(&rows(altitude, "altitude +0.30", ""));
+    // Held high, the flipped loop asks for more thrust (a motor already at its limit cannot show it).
+    let held_high = rows(altitude, "altitude +0.30", "");
+    assert!(held_high.iter().all(|r| r["pass"] == false), "{altitude:#}");
+    assert!(
+        held_high
+            .iter()
+            .any(|r| r["reason"] == "moved the wrong way"),
+        "{altitude:#}"
+    );
 }

@@ -534,9 +534,18 @@ async fn lockstep_survives_loss_duplication_and_reordering() {
         summary.sim_time_s,
         summary.cycles
     );
-    // Truth on the (clean) GCS link moves forward only.
+    // Truth on the (clean) GCS link moves forward only, but for the one restart of the clock when the
+    // firmware connects (truth the server published in freewheel before that comes first, if any).
     let truth = &bench.gcs.received().truth;
-    assert!(truth.windows(2).all(|w| w[0].time_usec < w[1].time_usec));
+    let backwards: Vec<_> = truth
+        .windows(2)
+        .filter(|w| w[0].time_usec >= w[1].time_usec)
+        .map(|w| (w[0].time_usec, w[1].time_usec))
+        .collect();
+    assert!(
+        backwards.len() <= 1 && backwards.iter().all(|(_, to)| *to <= 5 * IMU_PERIOD_US),
+        "truth went back or repeated other than at the restart: {backwards:?}"
+    );
 
     let (fw_in, fw_out) = {
         let firmware = summary.link("firmware");
