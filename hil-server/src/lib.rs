@@ -11,7 +11,7 @@
 //! - [`clock`]: [`Speed`], the [`clock::Pacer`] mapping simulated time to wall deadlines, send-jitter stats.
 //! - [`sim`]: [`sim::Simulation`] — vehicle, sensor suite and ground target on the simulated clock (IMU at
 //!   `--imu-hz`, magnetometer ~100 Hz, barometer ~50 Hz, ultrasonic 10 Hz, camera 25 Hz, GPS when enabled;
-//!   physics substeps ≤ 1 ms), holds and perturbations.
+//!   physics substeps ≤ 4 ms), holds and perturbations.
 //! - [`router`]: which frames go to the firmware, to the ground stations, or to the simulator itself.
 //! - [`control`]: sim-control commands carried out, and the COMMAND_ACK result of each.
 //! - [`publish`]: the simulator's own telemetry to ground stations (truth, motors received, statistics).
