@@ -21,6 +21,10 @@ use crate::telemetry::{Euler, Telemetry};
 pub const TAKEOFF_HEIGHT_M: f64 = 1.5;
 /// Simulated time allowed for the estimator to settle before arming is accepted, s.
 const ARM_TIMEOUT_S: f64 = 30.0;
+/// Simulated time allowed for the HEARTBEAT to show an accepted arming or disarming, s.
+const ARMING_SHOWN_S: f64 = 3.0;
+/// MAV_CMD_COMPONENT_ARM_DISARM param2 that forces a disarm in flight (PX4's magic number).
+const FORCE_DISARM: f32 = 21196.0;
 /// Simulated time a temporarily refused mode change is retried, s.
 const MODE_RETRY_S: f64 = 5.0;
 /// Simulated time allowed for a take-off, s.
@@ -101,19 +105,15 @@ impl Flight {
                 ),
             }
         }
-        let armed = |t: &Telemetry| t.firmware.as_ref().is_some_and(|f| f.armed);
-        if !self.session.wait_sim(armed, 3.0).await? {
-            bail!("arming was accepted but the HEARTBEAT never showed the vehicle armed");
-        }
-        Ok(())
+        self.heartbeat_shows_armed(true).await
     }
 
-    /// Disarms at once, in flight too (param2 21196, PX4's force), and waits for the HEARTBEAT to show it.
+    /// Disarms at once, in flight too (param2 [`FORCE_DISARM`]), and waits for the HEARTBEAT to show it.
     pub async fn force_disarm(&self) -> anyhow::Result<()> {
         let result = self
             .firmware_command(
                 MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-                [0.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                [0.0, FORCE_DISARM, 0.0, 0.0, 0.0, 0.0, 0.0],
             )
             .await?;
         if result != MavResult::MAV_RESULT_ACCEPTED {
@@ -122,9 +122,15 @@ impl Flight {
                 self.last_status()
             );
         }
-        let disarmed = |t: &Telemetry| t.firmware.as_ref().is_some_and(|f| !f.armed);
-        if !self.session.wait_sim(disarmed, 3.0).await? {
-            bail!("disarming was accepted but the HEARTBEAT still shows the vehicle armed");
+        self.heartbeat_shows_armed(false).await
+    }
+
+    /// Waits for the HEARTBEAT to show the accepted arming state `armed`.
+    async fn heartbeat_shows_armed(&self, armed: bool) -> anyhow::Result<()> {
+        let shown = |t: &Telemetry| t.firmware.as_ref().is_some_and(|f| f.armed == armed);
+        if !self.session.wait_sim(shown, ARMING_SHOWN_S).await? {
+            let state = if armed { "armed" } else { "disarmed" };
+            bail!("the firmware accepted, but its HEARTBEAT never showed the vehicle {state}");
         }
         Ok(())
     }

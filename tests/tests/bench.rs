@@ -155,14 +155,16 @@ fn report_opens(out: &Path, summary: &Value) {
     assert!(out.join("run.mcap").metadata().expect("run.mcap").len() > 0);
 }
 
-/// A check of `summary` by name.
-fn check<'a>(summary: &'a Value, name: &str) -> &'a Value {
-    summary["checks"]
+/// A check of `summary` by name, asserted to have failed.
+fn failed_check<'a>(summary: &'a Value, name: &str) -> &'a Value {
+    let failed = summary["checks"]
         .as_array()
         .expect("checks")
         .iter()
         .find(|c| c["name"] == name)
-        .unwrap_or_else(|| panic!("check {name} missing"))
+        .unwrap_or_else(|| panic!("check {name} missing"));
+    assert_eq!(failed["pass"], false, "{failed:#}");
+    failed
 }
 
 /// The rows of `check` for perturbations starting with `perturbation` and signals starting with `signal`.
@@ -222,8 +224,7 @@ fn the_attitude_check_fails_against_a_firmware_with_its_motors_swapped() {
         "motors-swapped",
         &["--firmware-airframe", broken.to_str().expect("utf-8 path")],
     );
-    let attitude = check(&summary, "attitude");
-    assert_eq!(attitude["pass"], false, "{attitude:#}");
+    let attitude = failed_check(&summary, "attitude");
     // The two front motors swapped: a roll or a yaw torque comes out wrong (pitch, both being in front,
     // does not tell).
     let wrong = [rows(attitude, "roll", ""), rows(attitude, "yaw", "")]
@@ -238,8 +239,7 @@ fn the_attitude_check_fails_against_a_firmware_with_its_motors_swapped() {
 fn the_position_check_fails_on_north_only_against_a_firmware_with_north_flipped() {
     let _flight = one_flight_at_a_time();
     let summary = bench_broken("flip-north", &["--firmware-defect", "flip-north"]);
-    let position = check(&summary, "position");
-    assert_eq!(position["pass"], false, "{position:#}");
+    let position = failed_check(&summary, "position");
     assert_moved_the_wrong_way(&rows(position, "position N +0.30", "pitch"));
     assert_moved_the_wrong_way(&rows(position, "position N -0.30", "pitch"));
     // East answers the right way (its steady pitch rows may drift: north's integrator, fed back the wrong
@@ -253,8 +253,7 @@ fn the_position_check_fails_on_north_only_against_a_firmware_with_north_flipped(
 fn the_altitude_check_fails_against_a_firmware_with_its_height_feedback_flipped() {
     let _flight = one_flight_at_a_time();
     let summary = bench_broken("flip-altitude", &["--firmware-defect", "flip-altitude"]);
-    let altitude = check(&summary, "altitude");
-    assert_eq!(altitude["pass"], false, "{altitude:#}");
+    let altitude = failed_check(&summary, "altitude");
     // Held high, the flipped loop asks for more thrust (a motor already at its limit cannot show it).
     let held_high = rows(altitude, "altitude +0.30", "");
     assert!(held_high.iter().all(|r| r["pass"] == false), "{altitude:#}");

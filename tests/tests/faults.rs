@@ -634,29 +634,34 @@ struct GarbageLink {
 }
 
 impl GarbageLink {
+    /// The server on `<scheme>in` at `port`, the firmware on `<scheme>out` to the injector's `proxy_port`.
+    fn through_sockets(
+        scheme: &str,
+        port: u16,
+        proxy_port: u16,
+        injector: Box<dyn Injecting>,
+    ) -> GarbageLink {
+        GarbageLink {
+            injector,
+            server_firmware: format!("{scheme}in:127.0.0.1:{port}"),
+            firmware_sim: format!("{scheme}out:127.0.0.1:{proxy_port}"),
+            _ptys: None,
+        }
+    }
+
     fn open(kind: LinkKind) -> GarbageLink {
         match kind {
-            LinkKind::Udp | LinkKind::Tcp => {
-                let (scheme, port) = if kind == LinkKind::Tcp {
-                    ("tcp", free_tcp_port())
-                } else {
-                    ("udp", free_udp_port())
-                };
-                let (injector, proxy_port): (Box<dyn Injecting>, u16) = if kind == LinkKind::Tcp {
-                    let relay = TcpRelay::start(port, Faults::default(), 7);
-                    let proxy_port = relay.port();
-                    (Box::new(relay), proxy_port)
-                } else {
-                    let proxy = UdpProxy::start(port, Faults::default(), 7);
-                    let proxy_port = proxy.port();
-                    (Box::new(proxy), proxy_port)
-                };
-                GarbageLink {
-                    injector,
-                    server_firmware: format!("{scheme}in:127.0.0.1:{port}"),
-                    firmware_sim: format!("{scheme}out:127.0.0.1:{proxy_port}"),
-                    _ptys: None,
-                }
+            LinkKind::Udp => {
+                let port = free_udp_port();
+                let proxy = UdpProxy::start(port, Faults::default(), 7);
+                let proxy_port = proxy.port();
+                GarbageLink::through_sockets("udp", port, proxy_port, Box::new(proxy))
+            }
+            LinkKind::Tcp => {
+                let port = free_tcp_port();
+                let relay = TcpRelay::start(port, Faults::default(), 7);
+                let proxy_port = relay.port();
+                GarbageLink::through_sockets("tcp", port, proxy_port, Box::new(relay))
             }
             LinkKind::Serial => {
                 let dir = tempfile::tempdir().expect("temp dir");
