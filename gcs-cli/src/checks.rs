@@ -286,10 +286,10 @@ async fn hold_in_hover(flight: &Flight, mode: Mode) -> anyhow::Result<(Vec<Strin
                 "the vehicle could not hover ({e:#}): the checks run with it held at the take-off height"
             )];
             // A fresh start: on the floor, disarmed (which also ends a failsafe landing that never lands).
+            // Disarmed unconditionally: the last HEARTBEAT seen may be older than a re-arm (and arming an
+            // armed vehicle is accepted, leaving its failsafe on).
             session.sim(SimCommand::Reset).await?;
-            if flight.not_armed().is_none() {
-                flight.force_disarm().await?;
-            }
+            flight.force_disarm().await?;
             session.sleep_sim(1.0).await?;
             hold_at_setpoint(session).await?;
             notes.extend(flight.takeoff_held().await?);
