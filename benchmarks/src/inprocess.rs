@@ -73,6 +73,8 @@ pub struct FlightResult {
     pub altitude_m: f64,
     /// Recording size, bytes, when recorded.
     pub record_bytes: Option<u64>,
+    /// Records the recorder dropped (it fell behind the loop), when recorded.
+    pub record_dropped: Option<u64>,
     /// Tapped flights: bytes per message, server → firmware.
     pub to_firmware: Option<Tapped>,
     /// Tapped flights: bytes per message, firmware → server.
@@ -166,6 +168,7 @@ async fn flight(options: &FlightOptions) -> Result<FlightResult> {
         fault_detail: summary.faults,
         altitude_m,
         record_bytes: summary.record.as_ref().map(|r| r.bytes),
+        record_dropped: summary.record.as_ref().map(|r| r.dropped),
         to_firmware,
         from_firmware,
     })

@@ -891,8 +891,11 @@ fn in_process(
             ..template.clone()
         })?;
         let _ = std::fs::remove_file(&path);
+        let dropped = flight
+            .record_dropped
+            .map_or(String::new(), |n| format!(", {n} records dropped"));
         eprintln!(
-            "inprocess seed {seed}: RTF {:.0}× (hover {:.0}×), {} faults, altitude {:.2} m",
+            "inprocess seed {seed}: RTF {:.0}× (hover {:.0}×), {} faults, altitude {:.2} m{dropped}",
             flight.rtf, flight.hover_rtf, flight.faults, flight.altitude_m
         );
         flights.push(flight);

@@ -1,4 +1,4 @@
-//! MCAP recording (zstd chunks) on a thread of its own, so the simulation loop never waits for the disk.
+//! MCAP recording (LZ4 chunks) on a thread of its own, so the simulation loop never waits for the disk.
 //!
 //! Channels (log time = simulated ns since the server started, monotonic across fresh clocks; publish
 //! time = wall-clock ns since the UNIX epoch):
@@ -6,7 +6,7 @@
 //! | topic | encoding / schema | content |
 //! |---|---|---|
 //! | `/link/{link}/rx`, `/link/{link}/tx` | `mavlink`, no schema | raw frame bytes as received / sent (v1 or v2, signature included) |
-//! | `/mavlink/{link}/{rx,tx}/{MESSAGE}` | `json`, no schema | `{"header": {…}, "message": {"type": "HEARTBEAT", …}}`: serde of `MavMessage`, one topic per message name; not for HIL_SENSOR and HIL_ACTUATOR_CONTROLS (see below) |
+//! | `/mavlink/{link}/{rx,tx}/{MESSAGE}` | `json`, no schema | `{"header": {…}, "message": {"type": "HEARTBEAT", …}}`: serde of `MavMessage`, one topic per message name; a forwarded frame's only under the link it arrived on; not for HIL_SENSOR and HIL_ACTUATOR_CONTROLS (see below) |
 //! | `/truth` | `json`, `foxglove.PoseInFrame` | vehicle pose, frame `ned` (position NED m, orientation FRD → NED) |
 //! | `/truth/state` | `json`, no schema | full ground truth: velocities, rates, rotor speeds, acceleration, wind |
 //! | `/target` | `json`, `foxglove.PoseInFrame` | the ground target's mark, frame `ned` |
@@ -20,10 +20,13 @@
 //! `gcs0`, `gcs1`, …. Chunks are flushed at least every wall second, so a killed run loses at most a second;
 //! a finished recording (SIGINT, SIGTERM, end of run) has its summary.
 //!
-//! The loop hands records to the thread through a queue of [`QUEUE_ITEMS`]: when the recorder falls that
-//! far behind, further records are dropped (counted in [`RecordSummary::dropped`]) instead of held, so a slow
-//! disk or a loop faster than the recorder costs records, never unbounded memory or loop time. Records are
-//! JSON written by `serde` from typed structs into one reused buffer, compressed with zstd level 1.
+//! The loop hands records to the thread through a queue of [`QUEUE_ITEMS`]. When the recorder falls that
+//! far behind, a lockstep loop waits for it ([`WhenBehind::Wait`]: the recording loses nothing), a
+//! real-time loop drops further records ([`WhenBehind::Drop`], counted in [`RecordSummary::dropped`]):
+//! a slow disk costs records there, never unbounded memory or loop time. Records are
+//! JSON written by `serde` from typed structs into one reused buffer, compressed with LZ4
+//! (zstd level 1, mcap's fastest, made files only ≈ 8 % smaller for 1.5× the recorder's instructions). The thread
+//! drains the queue and sleeps [`DRAIN_PERIOD`] when it is empty, so handing a record over never wakes it.
 
 use std::cell::Cell;
 use std::collections::{BTreeMap, HashMap};
@@ -47,13 +50,13 @@ use vehicle_model::sensors::SensorFrame;
 /// Longest wall time between chunk flushes.
 pub const FLUSH_INTERVAL: Duration = Duration::from_secs(1);
 
-/// Records the queue to the recording thread holds before further ones are dropped: about 0.3 s of a
-/// 250 Hz loop at 1000× real time (some 6 records per period), a few MiB at most.
-pub const QUEUE_ITEMS: usize = 8192;
+/// How long the recording thread sleeps once it has emptied the queue: [`QUEUE_ITEMS`] records last the
+/// loop at its fastest several times this.
+pub const DRAIN_PERIOD: Duration = Duration::from_millis(1);
 
-/// zstd level of the chunks: 1 compresses about as well as the default 3 on these records at a fraction of
-/// the time.
-const ZSTD_LEVEL: u32 = 1;
+/// Records the queue to the recording thread holds before further ones are dropped: about 5 ms of wall
+/// time of a 250 Hz loop at 1000× real time (some 6 records per period), a few MiB at most.
+pub const QUEUE_ITEMS: usize = 8192;
 
 /// Direction of a frame on a link.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -189,23 +192,38 @@ fn has_decoded_topic(message: &MavMessage) -> bool {
     )
 }
 
+/// What handing a record over does when the recorder is [`QUEUE_ITEMS`] records behind the loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WhenBehind {
+    /// Wait until it has room (lockstep: simulated time waits, and the recording stays complete).
+    Wait,
+    /// Drop the record and count it in [`RecordSummary::dropped`] (real time: the loop cannot wait).
+    Drop,
+}
+
 /// Handle to the recording thread. Dropping it without [`Recorder::finish`] still finishes the file.
 pub struct Recorder {
     tx: Option<mpsc::SyncSender<Item>>,
+    when_behind: WhenBehind,
     thread: Option<JoinHandle<RecordSummary>>,
     dropped: Cell<u64>,
 }
 
 impl Recorder {
     /// Creates `path` and starts the recording thread; `links` names the links (`firmware`, `gcs0`, …).
-    pub fn create(path: &Path, links: &[String]) -> Result<Recorder, RecordError> {
-        Self::with_queue(path, links, QUEUE_ITEMS)
+    pub fn create(
+        path: &Path,
+        links: &[String],
+        when_behind: WhenBehind,
+    ) -> Result<Recorder, RecordError> {
+        Self::with_queue(path, links, when_behind, QUEUE_ITEMS)
     }
 
     /// [`Recorder::create`] with a queue of `queue_items` records.
     fn with_queue(
         path: &Path,
         links: &[String],
+        when_behind: WhenBehind,
         queue_items: usize,
     ) -> Result<Recorder, RecordError> {
         let fail = |message: String| RecordError {
@@ -214,8 +232,7 @@ impl Recorder {
         };
         let file = File::create(path).map_err(|e| fail(e.to_string()))?;
         let options = WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .compression_level(ZSTD_LEVEL)
+            .compression(Some(mcap::Compression::Lz4))
             .compression_threads(0)
             .profile("hil-bench")
             .library(concat!("hil-server ", env!("CARGO_PKG_VERSION")));
@@ -234,24 +251,43 @@ impl Recorder {
             .map_err(|e| fail(e.to_string()))?;
         Ok(Recorder {
             tx: Some(tx),
+            when_behind,
             thread: Some(thread),
             dropped: Cell::new(0),
         })
     }
 
     fn send(&self, item: Item) {
-        if let Some(tx) = &self.tx {
-            match tx.try_send(item) {
-                Ok(()) => {}
-                Err(mpsc::TrySendError::Full(_)) => self.dropped.set(self.dropped.get() + 1),
-                // A dead recorder has already reported its error; the run goes on.
-                Err(mpsc::TrySendError::Disconnected(_)) => {}
+        let Some(tx) = &self.tx else { return };
+        // A dead recorder has already reported its error; the run goes on.
+        match self.when_behind {
+            WhenBehind::Wait => {
+                // Not a blocking `send`: that would wake the loop for every record the recorder takes,
+                // two context switches per record. The recorder drains a batch while the loop sleeps.
+                let mut item = item;
+                while let Err(mpsc::TrySendError::Full(back)) = tx.try_send(item) {
+                    item = back;
+                    std::thread::sleep(DRAIN_PERIOD);
+                }
+            }
+            WhenBehind::Drop => {
+                if let Err(mpsc::TrySendError::Full(_)) = tx.try_send(item) {
+                    self.dropped.set(self.dropped.get() + 1);
+                }
             }
         }
     }
 
-    /// A frame received or sent on link number `link`.
-    pub fn frame(&self, log_ns: u64, link: usize, direction: Direction, frame: &Frame) {
+    /// A frame received or sent on link number `link`: its bytes, and with `decoded_copy` its
+    /// `/mavlink/*` copy (the server records a forwarded frame's copy once, on the link it arrived on).
+    pub fn frame(
+        &self,
+        log_ns: u64,
+        link: usize,
+        direction: Direction,
+        frame: &Frame,
+        decoded_copy: bool,
+    ) {
         self.send(Item::Frame {
             log_ns,
             link,
@@ -261,7 +297,7 @@ impl Recorder {
             decoded: frame
                 .message
                 .as_ref()
-                .filter(|m| has_decoded_topic(m))
+                .filter(|m| decoded_copy && has_decoded_topic(m))
                 .map(|m| Box::new(m.clone())),
         });
     }
@@ -667,17 +703,21 @@ impl WriterState {
         })
     }
 
+    /// Drains the queue, then sleeps [`DRAIN_PERIOD`]: the loop's `try_send` never finds a recorder
+    /// blocked in `recv` to wake, which cost a futex call per record. Returns once the queue is empty and
+    /// every sender gone.
     fn run(&mut self, rx: mpsc::Receiver<Item>) {
         loop {
-            let wait = FLUSH_INTERVAL.saturating_sub(self.last_flush.elapsed());
-            match rx.recv_timeout(wait) {
-                Ok(item) => {
-                    if let Err(e) = self.write_item(item) {
-                        self.fail(e.to_string());
+            loop {
+                match rx.try_recv() {
+                    Ok(item) => {
+                        if let Err(e) = self.write_item(item) {
+                            self.fail(e.to_string());
+                        }
                     }
+                    Err(mpsc::TryRecvError::Empty) => break,
+                    Err(mpsc::TryRecvError::Disconnected) => return,
                 }
-                Err(mpsc::RecvTimeoutError::Timeout) => {}
-                Err(mpsc::RecvTimeoutError::Disconnected) => return,
             }
             if self.last_flush.elapsed() >= FLUSH_INTERVAL {
                 self.last_flush = Instant::now();
@@ -687,6 +727,7 @@ impl WriterState {
                     self.fail(e.to_string());
                 }
             }
+            std::thread::sleep(DRAIN_PERIOD);
         }
     }
 
@@ -958,14 +999,15 @@ mod tests {
     fn hil_sensor_frames_are_recorded_raw_only() {
         let dir = tempfile::tempdir().expect("temp dir");
         let path = dir.path().join("run.mcap");
-        let recorder = Recorder::create(&path, &["firmware".into()]).expect("create");
+        let recorder =
+            Recorder::create(&path, &["firmware".into()], WhenBehind::Drop).expect("create");
         let header = MavHeader {
             system_id: 1,
             component_id: 51,
             sequence: 0,
         };
         let sensor = MavMessage::HIL_SENSOR(HIL_SENSOR_DATA::default());
-        recorder.frame(1, 0, Direction::Tx, &Frame::encode(header, &sensor));
+        recorder.frame(1, 0, Direction::Tx, &Frame::encode(header, &sensor), true);
         let summary = recorder.finish();
         assert_eq!(summary.channels["/link/firmware/tx"], 1);
         assert!(
@@ -975,17 +1017,24 @@ mod tests {
         );
     }
 
-    #[test]
-    fn a_recorder_behind_drops_and_counts_records_instead_of_queueing_them() {
+    /// Records `sent` events through a one-record queue.
+    fn through_a_tiny_queue(when_behind: WhenBehind, sent: u64) -> RecordSummary {
         let dir = tempfile::tempdir().expect("temp dir");
         let path = dir.path().join("run.mcap");
-        let recorder = Recorder::with_queue(&path, &["firmware".into()], 1).expect("create");
-        let sent = 20_000;
+        let recorder =
+            Recorder::with_queue(&path, &["firmware".into()], when_behind, 1).expect("create");
         for i in 0..sent {
             recorder.event(i, Level::Info, "one of many");
         }
         let summary = recorder.finish();
         assert_eq!(summary.error, None);
+        summary
+    }
+
+    #[test]
+    fn a_realtime_recorder_behind_drops_and_counts_records_instead_of_queueing_them() {
+        let sent = 20_000;
+        let summary = through_a_tiny_queue(WhenBehind::Drop, sent);
         assert!(
             summary.dropped > 0,
             "a one-record queue keeps up with a tight loop?"
@@ -994,29 +1043,43 @@ mod tests {
     }
 
     #[test]
+    fn a_lockstep_recorder_behind_makes_the_loop_wait_and_loses_nothing() {
+        let sent = 5_000;
+        let summary = through_a_tiny_queue(WhenBehind::Wait, sent);
+        assert_eq!(summary.dropped, 0);
+        assert_eq!(summary.channels["/events"], sent);
+    }
+
+    #[test]
     fn every_static_and_link_channel_is_present_and_counted() {
         let dir = tempfile::tempdir().expect("temp dir");
         let path = dir.path().join("run.mcap");
         let recorder =
-            Recorder::create(&path, &["firmware".into(), "gcs0".into()]).expect("create");
+            Recorder::create(&path, &["firmware".into(), "gcs0".into()], WhenBehind::Drop)
+                .expect("create");
         let header = MavHeader {
             system_id: 1,
             component_id: 1,
             sequence: 0,
         };
         let frame = Frame::encode(header, &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
-        recorder.frame(1, 0, Direction::Rx, &frame);
-        recorder.frame(2, 1, Direction::Tx, &frame);
+        recorder.frame(1, 0, Direction::Rx, &frame, true);
+        recorder.frame(2, 1, Direction::Tx, &frame, true);
+        recorder.frame(3, 1, Direction::Tx, &frame, false);
         recorder.event(3, Level::Warning, "something happened");
         let summary = recorder.finish();
         assert_eq!(summary.error, None);
         assert!(summary.bytes > 0);
         assert_eq!(summary.channels["/link/firmware/rx"], 1);
-        assert_eq!(summary.channels["/link/gcs0/tx"], 1);
+        assert_eq!(summary.channels["/link/gcs0/tx"], 2);
         assert_eq!(summary.channels["/link/gcs0/rx"], 0);
         assert_eq!(summary.channels["/mavlink/firmware/rx/HEARTBEAT"], 1);
+        assert_eq!(
+            summary.channels["/mavlink/gcs0/tx/HEARTBEAT"], 1,
+            "no decoded copy of a forwarded frame"
+        );
         assert_eq!(summary.channels["/events"], 1);
-        assert_eq!(summary.messages, 5);
+        assert_eq!(summary.messages, 6);
 
         let bytes = std::fs::read(&path).expect("read back");
         let mcap_summary = mcap::Summary::read(&bytes)

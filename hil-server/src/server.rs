@@ -39,7 +39,7 @@ use crate::clock::{Alarm, JitterStats, Pacer, Speed};
 use crate::config::{Config, Mode};
 use crate::control::{self, Outcome};
 use crate::publish;
-use crate::record::{Direction, Level, MotorRecord, Recorder, SimControlRecord};
+use crate::record::{Direction, Level, MotorRecord, Recorder, SimControlRecord, WhenBehind};
 use crate::router::{self, FromFirmware, FromGcs};
 use crate::sim::{Simulation, Step};
 use crate::summary::{Faults, LinkSummary, Summary};
@@ -58,6 +58,15 @@ const FIRMWARE_HEARTBEAT_US: u64 = 1_000_000;
 const MAX_LAG: Duration = Duration::from_secs(1);
 /// Index of the firmware link among the server's links.
 const FIRMWARE: usize = 0;
+
+/// Where a frame the server sends comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Origin {
+    /// Written by the server.
+    Own,
+    /// Received on another link and passed on as it came.
+    Forwarded,
+}
 
 /// The server cannot start.
 #[derive(Debug, thiserror::Error)]
@@ -80,7 +89,13 @@ pub async fn run(
     let links: Vec<Link> = std::iter::once(firmware).chain(gcs).collect();
     let names: Vec<String> = (0..links.len()).map(link_name).collect();
     let recorder = match &config.record {
-        Some(path) => Some(Recorder::create(path, &names)?),
+        Some(path) => {
+            let when_behind = match config.mode {
+                Mode::Lockstep => WhenBehind::Wait,
+                Mode::Realtime => WhenBehind::Drop,
+            };
+            Some(Recorder::create(path, &names, when_behind)?)
+        }
         None => None,
     };
     let (tx, mut rx) = mpsc::channel(1024);
@@ -286,7 +301,9 @@ impl Server {
 
     // ---- sending -------------------------------------------------------------------------------------
 
-    fn send_frame(&mut self, index: usize, frame: &Frame) {
+    /// Sends `frame` on link `index` and records it: its bytes, and its decoded copy unless `origin` is
+    /// [`Origin::Forwarded`] (decoded once, on the link where it arrived).
+    fn send_frame(&mut self, index: usize, frame: &Frame, origin: Origin) {
         let port = &mut self.ports[index];
         if !port.open {
             return;
@@ -295,7 +312,8 @@ impl Server {
             Ok(()) => {
                 port.frames_out += 1;
                 if let Some(recorder) = &self.recorder {
-                    recorder.frame(self.log_ns(), index, Direction::Tx, frame);
+                    let decoded_copy = origin == Origin::Own;
+                    recorder.frame(self.log_ns(), index, Direction::Tx, frame, decoded_copy);
                 }
             }
             Err(e) => tracing::debug!("{}: frame {} not sent: {e}", port.name, frame.msg_id),
@@ -304,17 +322,17 @@ impl Server {
 
     fn send_firmware(&mut self, message: &MavMessage) {
         let frame = self.to_firmware.encode(message);
-        self.send_frame(FIRMWARE, &frame);
+        self.send_frame(FIRMWARE, &frame, Origin::Own);
     }
 
     fn send_gcs(&mut self, message: &MavMessage) {
         let frame = self.to_gcs.encode(message);
-        self.forward_to_gcs(&frame);
+        self.send_every_gcs(&frame, Origin::Own);
     }
 
-    fn forward_to_gcs(&mut self, frame: &Frame) {
+    fn send_every_gcs(&mut self, frame: &Frame, origin: Origin) {
         for index in 1..self.ports.len() {
-            self.send_frame(index, frame);
+            self.send_frame(index, frame, origin);
         }
     }
 
@@ -798,7 +816,7 @@ impl Server {
             (index, LinkEvent::Frame(frame)) => {
                 self.ports[index].frames_in += 1;
                 if let Some(recorder) = &self.recorder {
-                    recorder.frame(self.log_ns(), index, Direction::Rx, &frame);
+                    recorder.frame(self.log_ns(), index, Direction::Rx, &frame, true);
                 }
                 if index == FIRMWARE {
                     self.on_firmware_frame(now, &frame);
@@ -858,7 +876,7 @@ impl Server {
                 self.on_actuators(now, &data);
                 // Ground stations see it as they would on a board's USB link, and the firmware's
                 // sequence numbers reach them without the gaps a filtered stream would show.
-                self.forward_to_gcs(frame);
+                self.send_every_gcs(frame, Origin::Forwarded);
             }
             FromFirmware::StateInterval(command) => {
                 let outcome = match control::state_interval(&command) {
@@ -890,7 +908,7 @@ impl Server {
             FromFirmware::Hil => {
                 tracing::debug!("firmware sent HIL message {}: not routed", frame.msg_id)
             }
-            FromFirmware::ToGcs => self.forward_to_gcs(frame),
+            FromFirmware::ToGcs => self.send_every_gcs(frame, Origin::Forwarded),
         }
     }
 
@@ -949,7 +967,7 @@ impl Server {
                 self.ports[index].name,
                 frame.msg_id
             ),
-            FromGcs::ToFirmware => self.send_frame(FIRMWARE, frame),
+            FromGcs::ToFirmware => self.send_frame(FIRMWARE, frame, Origin::Forwarded),
         }
     }
 
