@@ -27,6 +27,8 @@ use crate::telemetry::Telemetry;
 pub const GCS_SYSTEM_ID: u8 = 255;
 /// The ground station's component id (MAV_COMP_ID_MISSIONPLANNER).
 pub const GCS_COMPONENT_ID: u8 = 190;
+/// Most link events the session's reader applies under one lock.
+const READ_BATCH: usize = 64;
 /// How long to wait for a COMMAND_ACK before resending, wall clock.
 const ACK_TIMEOUT: Duration = Duration::from_millis(1000);
 /// Sends of one command before giving up.
@@ -131,18 +133,25 @@ impl Session {
             let shared = Arc::clone(&shared);
             let acks = acks.clone();
             tokio::spawn(async move {
-                while let Some(event) = link.recv().await {
-                    observe(&event);
-                    let LinkEvent::Frame(frame) = event else {
-                        continue;
-                    };
-                    let Some(message) = &frame.message else {
-                        continue;
-                    };
-                    lock(&shared.telemetry).apply(&frame.header, message, Instant::now());
-                    if let MavMessage::COMMAND_ACK(ack) = message {
-                        let _ = acks.send((frame.header.component_id, ack.clone()));
+                // What has queued up is applied under one lock and announced with one change.
+                let mut events = Vec::with_capacity(READ_BATCH);
+                while link.recv_many(&mut events, READ_BATCH).await > 0 {
+                    let now = Instant::now();
+                    let mut telemetry = lock(&shared.telemetry);
+                    for event in events.drain(..) {
+                        observe(&event);
+                        let LinkEvent::Frame(frame) = event else {
+                            continue;
+                        };
+                        let Some(message) = &frame.message else {
+                            continue;
+                        };
+                        telemetry.apply(&frame.header, message, now);
+                        if let MavMessage::COMMAND_ACK(ack) = message {
+                            let _ = acks.send((frame.header.component_id, ack.clone()));
+                        }
                     }
+                    drop(telemetry);
                     change_tx.send_modify(|n| *n = n.wrapping_add(1));
                 }
             })

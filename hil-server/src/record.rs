@@ -33,7 +33,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
-use std::sync::mpsc;
+use std::sync::{Arc, mpsc};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -156,7 +156,7 @@ enum Item {
         link: usize,
         direction: Direction,
         header: MavHeader,
-        raw: Vec<u8>,
+        raw: Arc<[u8]>,
         /// The message for its decoded topic; `None` when it has none.
         decoded: Option<Box<MavMessage>>,
     },

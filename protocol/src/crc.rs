@@ -137,8 +137,8 @@ mod tests {
                 raw.serialize_message(header, message);
                 let frame = crate::frame::Frame::encode(header, message);
                 assert_eq!(
-                    frame.raw,
-                    raw.raw_bytes(),
+                    *frame.raw,
+                    *raw.raw_bytes(),
                     "system {system_id}: {message:?}"
                 );
             }

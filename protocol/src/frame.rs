@@ -55,8 +55,9 @@ pub struct Frame {
     pub version: MavlinkVersion,
     /// Message id (24 bits in MAVLink 2).
     pub msg_id: u32,
-    /// The frame's bytes exactly as on the wire, start byte to CRC (and signature, if signed).
-    pub raw: Vec<u8>,
+    /// The frame's bytes exactly as on the wire, start byte to CRC (and signature, if signed); shared, so
+    /// a frame sent on several links or recorded is not copied.
+    pub raw: Arc<[u8]>,
     /// The decoded message; `None` for message ids the common dialect lacks, payloads that would not decode
     /// and unknown incompat flags (such frames are still passed on, so routers can forward them).
     pub message: Option<MavMessage>,
@@ -122,7 +123,7 @@ impl Frame {
             header,
             version: MavlinkVersion::V2,
             msg_id,
-            raw: buf[..crc_at + 2].to_vec(),
+            raw: Arc::from(&buf[..crc_at + 2]),
             message: Some(message.clone()),
             signed: false,
         }
@@ -368,7 +369,7 @@ impl FrameParser {
             header,
             version,
             msg_id,
-            raw: data[..total].to_vec(),
+            raw: Arc::from(&data[..total]),
             message,
             signed,
         };
@@ -437,7 +438,7 @@ mod tests {
         );
         let mut stream = Vec::new();
         for seq in 0..3 {
-            stream.extend(Frame::encode(header(seq), &heartbeat()).raw);
+            stream.extend(Frame::encode(header(seq), &heartbeat()).raw.to_vec());
         }
         let stats = Arc::new(LinkStats::new());
         let mut parser = FrameParser::new(stats.clone());
@@ -480,13 +481,13 @@ mod tests {
 
     #[test]
     fn counts_crc_errors_and_skipped_bytes_and_recovers_the_next_frame() {
-        let mut bad = Frame::encode(header(0), &heartbeat()).raw;
+        let mut bad = Frame::encode(header(0), &heartbeat()).raw.to_vec();
         bad[10] ^= 0x01; // first payload byte: the CRC no longer matches
         assert!(
             !bad[1..].contains(&STX_V1) && !bad[1..].contains(&STX_V2),
             "no false start inside"
         );
-        let good = Frame::encode(header(1), &heartbeat()).raw;
+        let good = Frame::encode(header(1), &heartbeat()).raw.to_vec();
         let stream = [b"noise".as_slice(), &bad, &good].concat();
         let (out, stats) = parse(&stream);
         assert_eq!(out.len(), 1);
@@ -512,7 +513,7 @@ mod tests {
             other(10),
             header(4),
         ] {
-            stream.extend(Frame::encode(h, &heartbeat()).raw);
+            stream.extend(Frame::encode(h, &heartbeat()).raw.to_vec());
         }
         let (out, stats) = parse(&stream);
         assert_eq!(out.len(), 7);
@@ -520,8 +521,8 @@ mod tests {
         assert_eq!(stats.seq_lost, 3);
         let (_, stats) = parse(
             &[
-                Frame::encode(header(9), &heartbeat()).raw,
-                Frame::encode(header(9), &heartbeat()).raw,
+                Frame::encode(header(9), &heartbeat()).raw.to_vec(),
+                Frame::encode(header(9), &heartbeat()).raw.to_vec(),
             ]
             .concat(),
         );
@@ -530,7 +531,7 @@ mod tests {
 
     /// A heartbeat frame relabelled as message 0x1234, which the common dialect lacks.
     fn unknown_id_frame(sequence: u8) -> Vec<u8> {
-        let mut raw = Frame::encode(header(sequence), &heartbeat()).raw;
+        let mut raw = Frame::encode(header(sequence), &heartbeat()).raw.to_vec();
         raw[7..10].copy_from_slice(&[0x34, 0x12, 0x00]);
         raw
     }
@@ -549,11 +550,11 @@ mod tests {
     #[test]
     fn unknown_message_ids_are_passed_on_undecoded_where_the_next_frame_starts() {
         let raw = unknown_id_frame(0);
-        let next = Frame::encode(header(1), &heartbeat()).raw;
+        let next = Frame::encode(header(1), &heartbeat()).raw.to_vec();
         let (out, stats) = parse(&[raw.as_slice(), &next].concat());
         assert_eq!(out.len(), 2);
         assert_eq!((out[0].msg_id, out[0].message.is_none()), (0x1234, true));
-        assert_eq!(out[0].raw, raw);
+        assert_eq!(*out[0].raw, *raw);
         assert_eq!((stats.unknown_msg_ids, stats.crc_errors), (1, 0));
         let (out, stats) = parse_datagrams(&[&raw]);
         assert_eq!(
@@ -573,7 +574,7 @@ mod tests {
         assert_eq!((out.len(), parser.pending()), (0, raw.len()));
         parser.push(&[STX_V2], &mut out);
         assert_eq!(out.len(), 1);
-        assert_eq!(out[0].raw, raw);
+        assert_eq!(*out[0].raw, *raw);
     }
 
     #[test]
@@ -582,7 +583,7 @@ mod tests {
         // claimed frame would end inside the third heartbeat.
         let false_start = [STX_V2, 41, 0, 0, 7, 1, 51, 0xCD, 0xAB, 0x00];
         let good: Vec<u8> = (0..3)
-            .flat_map(|seq| Frame::encode(header(seq), &heartbeat()).raw)
+            .flat_map(|seq| Frame::encode(header(seq), &heartbeat()).raw.to_vec())
             .collect();
         let stream = [false_start.as_slice(), &good].concat();
         let (out, stats) = parse(&stream);
@@ -594,7 +595,7 @@ mod tests {
 
     #[test]
     fn a_datagram_ending_inside_a_frame_leaves_nothing_for_the_next_one() {
-        let good = Frame::encode(header(0), &heartbeat()).raw;
+        let good = Frame::encode(header(0), &heartbeat()).raw.to_vec();
         let cut = [good.as_slice(), &good[..6]].concat();
         let (out, stats) = parse_datagrams(&[&cut, &good]);
         assert_eq!(out.len(), 2);
@@ -603,7 +604,7 @@ mod tests {
 
     #[test]
     fn unknown_incompat_flags_drop_the_frame_as_a_decode_error() {
-        let mut raw = Frame::encode(header(0), &heartbeat()).raw;
+        let mut raw = Frame::encode(header(0), &heartbeat()).raw.to_vec();
         raw[2] = 0x80;
         let end = raw.len();
         let crc = mavlink::calculate_crc(&raw[1..end - 2], MavMessage::extra_crc(0));
@@ -624,7 +625,7 @@ mod tests {
     fn a_reordered_frame_is_not_counted_as_a_lap_of_losses() {
         let stream: Vec<u8> = [0u8, 1, 3, 2, 4]
             .iter()
-            .flat_map(|&seq| Frame::encode(header(seq), &heartbeat()).raw)
+            .flat_map(|&seq| Frame::encode(header(seq), &heartbeat()).raw.to_vec())
             .collect();
         let (out, stats) = parse(&stream);
         assert_eq!(out.len(), 5);
@@ -636,13 +637,13 @@ mod tests {
 
     #[test]
     fn signed_frames_are_counted_and_dropped_unless_passed() {
-        let mut raw = Frame::encode(header(0), &heartbeat()).raw;
+        let mut raw = Frame::encode(header(0), &heartbeat()).raw.to_vec();
         raw[2] |= IFLAG_SIGNED;
         let crc = mavlink::calculate_crc(&raw[1..raw.len() - 2], MavMessage::extra_crc(0));
         let end = raw.len();
         raw[end - 2..].copy_from_slice(&crc.to_le_bytes());
         raw.extend([7; SIGNATURE_LEN]);
-        let next = Frame::encode(header(1), &heartbeat()).raw;
+        let next = Frame::encode(header(1), &heartbeat()).raw.to_vec();
         let stream = [raw.clone(), next].concat();
         let (out, stats) = parse(&stream);
         assert_eq!(
@@ -667,7 +668,7 @@ mod tests {
 
     #[test]
     fn bad_enum_values_count_as_decode_errors_and_still_pass() {
-        let mut raw = Frame::encode(header(0), &heartbeat()).raw;
+        let mut raw = Frame::encode(header(0), &heartbeat()).raw.to_vec();
         raw[14] = 200; // HEARTBEAT.type: no MAV_TYPE 200
         let crc = mavlink::calculate_crc(&raw[1..raw.len() - 2], MavMessage::extra_crc(0));
         let end = raw.len();
@@ -694,7 +695,7 @@ mod tests {
 
     #[test]
     fn partial_frames_wait_for_the_rest() {
-        let raw = Frame::encode(header(0), &heartbeat()).raw;
+        let raw = Frame::encode(header(0), &heartbeat()).raw.to_vec();
         let stats = Arc::new(LinkStats::new());
         let mut parser = FrameParser::new(stats.clone());
         let mut out = Vec::new();

@@ -225,7 +225,7 @@ fn golden_frames_round_trip_byte_exact_and_field_for_field() {
         // Encode: byte for byte what pymavlink wrote, truncation included.
         let encoded = Frame::encode(header, &message);
         assert_eq!(
-            encoded.raw, bytes,
+            *encoded.raw, *bytes,
             "{name}: our encoding differs from pymavlink's"
         );
 
@@ -242,7 +242,7 @@ fn golden_frames_round_trip_byte_exact_and_field_for_field() {
             golden["msg_id"].as_u64().unwrap(),
             "{name}"
         );
-        assert_eq!(frame.raw, bytes, "{name}");
+        assert_eq!(*frame.raw, *bytes, "{name}");
         let snapshot = stats.snapshot();
         assert_eq!(
             (

@@ -41,7 +41,7 @@ async fn next(link: &mut Link) -> LinkEvent {
 async fn next_frame(link: &mut Link) -> Frame {
     loop {
         if let LinkEvent::Frame(frame) = next(link).await {
-            return frame;
+            return *frame;
         }
     }
 }
@@ -94,7 +94,7 @@ async fn a_udp_sender_of_garbage_is_counted_but_never_becomes_a_peer() {
     stray
         .send_to(b"\xfdnot a frame at all", ("127.0.0.1", port))
         .unwrap();
-    let mut truncated = heartbeat(7).raw;
+    let mut truncated = heartbeat(7).raw.to_vec();
     truncated.truncate(9);
     stray.send_to(&truncated, ("127.0.0.1", port)).unwrap();
     // A real sender afterwards: its Connected is the first event, the stray one never came.

@@ -213,14 +213,14 @@ fn build(pieces: &[Piece]) -> (Vec<u8>, Expected) {
                 let header = header_of(*s);
                 let heartbeat = mapping::heartbeat(HeartbeatKind::GroundStation);
                 let (raw, delivered) = match valid {
-                    Valid::Message(m) => (Frame::encode(header, m).raw, true),
+                    Valid::Message(m) => (Frame::encode(header, m).raw.to_vec(), true),
                     Valid::V1Heartbeat => {
                         let mut raw = MAVLinkV1MessageRaw::new();
                         raw.serialize_message(header, &heartbeat);
                         (raw.raw_bytes().to_vec(), true)
                     }
                     Valid::Signed(m, signature) => {
-                        let mut raw = Frame::encode(header, m).raw;
+                        let mut raw = Frame::encode(header, m).raw.to_vec();
                         raw[2] |= IFLAG_SIGNED;
                         set_crc(&mut raw, m.message_id());
                         raw.extend(signature);
@@ -244,7 +244,7 @@ fn build(pieces: &[Piece]) -> (Vec<u8>, Expected) {
                         (raw, true)
                     }
                     Valid::BadEnum => {
-                        let mut raw = Frame::encode(header, &heartbeat).raw;
+                        let mut raw = Frame::encode(header, &heartbeat).raw.to_vec();
                         raw[14] = 200; // HEARTBEAT.type: no such MAV_TYPE
                         set_crc(&mut raw, 0);
                         expected.decode_errors += 1;
@@ -269,7 +269,7 @@ fn build(pieces: &[Piece]) -> (Vec<u8>, Expected) {
                 let offset = stream.len();
                 let (mut raw, msg_id) = match fault {
                     Fault::CorruptCrc(m, _) | Fault::Truncated(m, _) | Fault::BogusLength(m, _) => {
-                        (Frame::encode(header, m).raw, m.message_id())
+                        (Frame::encode(header, m).raw.to_vec(), m.message_id())
                     }
                 };
                 match fault {
@@ -337,7 +337,7 @@ fn check_stream(pieces: &[Piece], chunks: &[usize]) -> Result<(), TestCaseError>
         parser.push(&rest[..n], &mut out);
         rest = &rest[n..];
     }
-    let delivered: Vec<&[u8]> = out.iter().map(|f| f.raw.as_slice()).collect();
+    let delivered: Vec<&[u8]> = out.iter().map(|f| &*f.raw).collect();
     let wanted: Vec<&[u8]> = expected.delivered.iter().map(Vec::as_slice).collect();
     prop_assert_eq!(
         delivered,

@@ -27,7 +27,7 @@ use mavlink::dialects::common::{
     HIL_ACTUATOR_CONTROLS_DATA, HilActuatorControlsFlags, MavMessage, MavModeFlag,
 };
 use protocol::Address;
-use protocol::frame::{Frame, FrameEncoder};
+use protocol::frame::FrameEncoder;
 use protocol::link::{Link, LinkEvent, LinkOptions};
 use protocol::mapping::{self, HeartbeatKind};
 use tempfile::TempDir;
@@ -867,11 +867,10 @@ async fn scripted_firmware(
             continue;
         };
         let event = event.ok_or("link closed")?;
-        let LinkEvent::Frame(Frame {
-            message: Some(MavMessage::HIL_SENSOR(sensor)),
-            ..
-        }) = event
-        else {
+        let LinkEvent::Frame(frame) = event else {
+            continue;
+        };
+        let Some(MavMessage::HIL_SENSOR(sensor)) = frame.message else {
             continue;
         };
         if sent == answers {

@@ -36,7 +36,7 @@ async fn next(link: &mut Link, wanted: impl Fn(&MavMessage) -> bool) -> Frame {
         loop {
             match link.recv().await {
                 Some(LinkEvent::Frame(frame)) if frame.message.as_ref().is_some_and(&wanted) => {
-                    return frame;
+                    return *frame;
                 }
                 Some(_) => {}
                 None => panic!("link closed"),

@@ -43,13 +43,10 @@ pub struct LinkOptions {
 
 /// What a link reports.
 #[derive(Debug, Clone, PartialEq)]
-#[allow(
-    clippy::large_enum_variant,
-    reason = "frames are nearly every event; boxing would allocate per frame"
-)]
 pub enum LinkEvent {
-    /// A frame arrived (already counted in the link's statistics).
-    Frame(Frame),
+    /// A frame arrived (already counted in the link's statistics). Boxed: a [`Frame`] is some 320 bytes,
+    /// which every queue it passes through would otherwise copy four times.
+    Frame(Box<Frame>),
     /// A peer connected: a TCP client or server, a UDP peer's first datagram, a serial device (re)opened.
     Connected {
         /// The peer: socket address or device path.
@@ -166,7 +163,7 @@ pub struct LinkSender {
 #[derive(Debug, Clone)]
 enum SendPath {
     /// Raw frame bytes for the link's writer task or thread.
-    Queue(mpsc::Sender<Vec<u8>>),
+    Queue(mpsc::Sender<Arc<[u8]>>),
     /// The other end of an in-process pair.
     Pair(Arc<PairEnd>),
 }
@@ -236,7 +233,7 @@ impl LinkSender {
                     // Capacity was checked above; a concurrent sender may still fill the queue first.
                     if end
                         .events
-                        .try_send(LinkEvent::Frame(frame.clone()))
+                        .try_send(LinkEvent::Frame(Box::new(frame.clone())))
                         .is_err()
                     {
                         self.stats.add_frame_unsent();
@@ -283,7 +280,12 @@ impl Plumbing {
     /// Forwards parsed frames (draining `frames`); false once the link has been dropped.
     pub(crate) async fn forward(&self, frames: &mut Vec<Frame>) -> bool {
         for frame in frames.drain(..) {
-            if self.events.send(LinkEvent::Frame(frame)).await.is_err() {
+            if self
+                .events
+                .send(LinkEvent::Frame(Box::new(frame)))
+                .await
+                .is_err()
+            {
                 return false;
             }
         }
@@ -351,7 +353,7 @@ impl Link {
     pub(crate) fn assemble(
         address: &Address,
         events: mpsc::Receiver<LinkEvent>,
-        queue: mpsc::Sender<Vec<u8>>,
+        queue: mpsc::Sender<Arc<[u8]>>,
         stats: Arc<LinkStats>,
         local_addr: Option<SocketAddr>,
     ) -> Link {
@@ -370,6 +372,12 @@ impl Link {
     /// The next frame or peer event; `None` once the link is closed for good.
     pub async fn recv(&mut self) -> Option<LinkEvent> {
         self.events.recv().await
+    }
+
+    /// Waits for the next event, then appends it and up to `limit` − 1 more already queued to `events`;
+    /// returns how many (0 once the link is closed for good).
+    pub async fn recv_many(&mut self, events: &mut Vec<LinkEvent>, limit: usize) -> usize {
+        self.events.recv_many(events, limit).await
     }
 
     /// A sender for this link (clone it freely, move it to other tasks).
@@ -464,7 +472,7 @@ mod tests {
         drop(a);
         let mut received = Vec::new();
         while let Some(LinkEvent::Frame(frame)) = b.recv().await {
-            received.push(frame);
+            received.push(*frame);
         }
         assert_eq!(
             received,

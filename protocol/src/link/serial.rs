@@ -149,7 +149,7 @@ fn read(
             Ok(len) => {
                 parser.push(&buffer[..len], &mut frames);
                 for frame in frames.drain(..) {
-                    if !send(LinkEvent::Frame(frame)) {
+                    if !send(LinkEvent::Frame(Box::new(frame))) {
                         return;
                     }
                 }
@@ -173,7 +173,7 @@ fn read(
 /// Writes queued frames, paced by the bandwidth model when there is one.
 fn write(
     runtime: &tokio::runtime::Handle,
-    mut queue: mpsc::Receiver<Vec<u8>>,
+    mut queue: mpsc::Receiver<Arc<[u8]>>,
     shared: &SharedPort,
     mut bucket: Option<TokenBucket>,
     plumbing: &Plumbing,

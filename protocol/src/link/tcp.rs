@@ -170,7 +170,7 @@ async fn read(mut reader: OwnedReadHalf, plumbing: &Plumbing) {
 
 /// Writes each queued frame to every open connection.
 async fn write(
-    mut queue: mpsc::Receiver<Vec<u8>>,
+    mut queue: mpsc::Receiver<Arc<[u8]>>,
     mut peers: mpsc::UnboundedReceiver<Peer>,
     plumbing: Plumbing,
 ) {

@@ -124,7 +124,7 @@ async fn read(socket: Arc<UdpSocket>, peers: Arc<Mutex<Vec<SocketAddr>>>, plumbi
 async fn write(
     socket: Arc<UdpSocket>,
     peers: Arc<Mutex<Vec<SocketAddr>>>,
-    mut queue: mpsc::Receiver<Vec<u8>>,
+    mut queue: mpsc::Receiver<Arc<[u8]>>,
     plumbing: Plumbing,
 ) {
     let mut targets = Vec::new();
