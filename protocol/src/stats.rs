@@ -94,8 +94,14 @@ impl LinkStats {
         add(&self.frames_in, 1);
     }
     pub(crate) fn add_frame_out(&self, bytes: usize) {
-        add(&self.frames_out, 1);
+        self.add_frames_out(1, bytes);
+    }
+    pub(crate) fn add_frames_out(&self, frames: usize, bytes: usize) {
+        add(&self.frames_out, frames as u64);
         add(&self.bytes_out, bytes as u64);
+    }
+    pub(crate) fn add_frames_unsent(&self, frames: usize) {
+        add(&self.frames_unsent, frames as u64);
     }
     pub(crate) fn add_crc_error(&self) {
         add(&self.crc_errors, 1);

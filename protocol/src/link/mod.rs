@@ -5,8 +5,10 @@
 //! [`Link::recv`]; frames go in through a [`LinkSender`], which only queues and never blocks. Dropping the
 //! [`Link`] stops its tasks and closes its sockets.
 //!
-//! - [`udp`]: `udpin` answers every peer that has spoken to it; `udpout` sends to one host.
+//! - [`udp`]: `udpin` answers every peer that has spoken to it; `udpout` sends to one host. Frames queued
+//!   together leave in one datagram of at most [`udp::MAX_DATAGRAM_BYTES`], as PX4 sends its streams.
 //! - [`tcp`]: `tcpin` accepts clients (a new one after the old one drops); `tcpout` retries until connected.
+//!   Frames queued together leave in one write.
 //! - [`serial`]: a serial device through `serialport`, with an optional line-rate model (baud/10 bytes/s).
 //! - [`Link::pair`]: two links joined in process, frames handed over as they are (no bytes, no parser).
 
@@ -258,6 +260,77 @@ impl LinkSender {
     }
 }
 
+/// The frames a writer sends in one write: the next queued frame and those already queued behind it, up to
+/// a size limit. One datagram or one `write` instead of one per frame (two to four frames queue up at once
+/// in a loop period: the sensor message and the telemetry due with it), as PX4 sends its streams.
+pub(crate) struct Batch {
+    limit_bytes: usize,
+    bytes: Vec<u8>,
+    frames: usize,
+    held: Option<Arc<[u8]>>,
+}
+
+impl Batch {
+    /// An empty batch of at most `limit_bytes` (a single larger frame still goes alone).
+    pub(crate) fn new(limit_bytes: usize) -> Self {
+        Self {
+            limit_bytes,
+            bytes: Vec::with_capacity(limit_bytes),
+            frames: 0,
+            held: None,
+        }
+    }
+
+    /// Waits for the next frame, then takes what is queued behind it while it fits. False once the queue
+    /// is closed (or `closed` completes) with nothing left.
+    pub(crate) async fn fill(
+        &mut self,
+        queue: &mut mpsc::Receiver<Arc<[u8]>>,
+        closed: impl Future<Output = ()>,
+    ) -> bool {
+        self.bytes.clear();
+        self.frames = 0;
+        let first = match self.held.take() {
+            Some(held) => held,
+            None => tokio::select! {
+                () = closed => return false,
+                next = queue.recv() => match next {
+                    Some(next) => next,
+                    None => return false,
+                },
+            },
+        };
+        self.push(&first);
+        while let Ok(next) = queue.try_recv() {
+            if self.bytes.len() + next.len() > self.limit_bytes {
+                self.held = Some(next);
+                break;
+            }
+            self.push(&next);
+        }
+        true
+    }
+
+    fn push(&mut self, frame: &[u8]) {
+        self.bytes.extend_from_slice(frame);
+        self.frames += 1;
+    }
+
+    /// The batch's bytes, frame after frame.
+    pub(crate) fn bytes(&self) -> &[u8] {
+        &self.bytes
+    }
+
+    /// Counts the batch as sent (or, when `sent` is false, as unsent) in `stats`.
+    pub(crate) fn count(&self, stats: &LinkStats, sent: bool) {
+        if sent {
+            stats.add_frames_out(self.frames, self.bytes.len());
+        } else {
+            stats.add_frames_unsent(self.frames);
+        }
+    }
+}
+
 /// What every link kind's tasks share: the event queue and the counters.
 #[derive(Debug, Clone)]
 pub(crate) struct Plumbing {
@@ -455,6 +528,33 @@ mod tests {
     use super::*;
     use crate::common::HEARTBEAT_DATA;
     use crate::frame::FrameEncoder;
+
+    #[tokio::test]
+    async fn a_batch_takes_what_is_queued_up_to_its_limit_and_keeps_the_rest_for_the_next() {
+        let (tx, mut queue) = mpsc::channel(8);
+        let frames: Vec<Arc<[u8]>> = [100_usize, 100, 100, 30]
+            .iter()
+            .enumerate()
+            .map(|(i, &len)| Arc::from(vec![i as u8; len]))
+            .collect();
+        for frame in &frames {
+            tx.send(frame.clone()).await.expect("queued");
+        }
+        let stats = LinkStats::new();
+        let mut batch = Batch::new(250);
+        assert!(batch.fill(&mut queue, std::future::pending()).await);
+        assert_eq!(batch.bytes(), [&frames[0][..], &frames[1][..]].concat());
+        batch.count(&stats, true);
+        // The third frame did not fit: it opens the next batch, with the fourth behind it.
+        assert!(batch.fill(&mut queue, std::future::pending()).await);
+        assert_eq!(batch.bytes(), [&frames[2][..], &frames[3][..]].concat());
+        batch.count(&stats, false);
+        let counts = stats.snapshot();
+        assert_eq!((counts.frames_out, counts.bytes_out), (2, 200));
+        assert_eq!(counts.frames_unsent, 2);
+        drop(tx);
+        assert!(!batch.fill(&mut queue, std::future::pending()).await);
+    }
 
     #[tokio::test]
     async fn a_pair_delivers_frames_as_sent_and_counts_them_at_both_ends() {

@@ -15,7 +15,7 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::mpsc;
 
 use super::{
-    EVENT_QUEUE_LEN, Link, LinkError, LinkEvent, LinkOptions, Plumbing, SEND_QUEUE_FRAMES,
+    Batch, EVENT_QUEUE_LEN, Link, LinkError, LinkEvent, LinkOptions, Plumbing, SEND_QUEUE_FRAMES,
 };
 use crate::address::Address;
 use crate::frame::FrameParser;
@@ -23,6 +23,9 @@ use crate::stats::LinkStats;
 
 /// How long `tcpout` waits between connection attempts.
 pub const RECONNECT_INTERVAL: Duration = Duration::from_millis(250);
+
+/// Most bytes of queued frames written to a connection at once.
+pub const MAX_WRITE_BYTES: usize = 4096;
 
 /// How long a write to one connection may take before that connection is dropped (a stalled peer must not
 /// hold up the others).
@@ -168,13 +171,14 @@ async fn read(mut reader: OwnedReadHalf, plumbing: &Plumbing) {
     }
 }
 
-/// Writes each queued frame to every open connection.
+/// Writes the queued frames to every open connection, those queued together in one write.
 async fn write(
     mut queue: mpsc::Receiver<Arc<[u8]>>,
     mut peers: mpsc::UnboundedReceiver<Peer>,
     plumbing: Plumbing,
 ) {
     let mut open: HashMap<u64, OwnedWriteHalf> = HashMap::new();
+    let mut batch = Batch::new(MAX_WRITE_BYTES);
     loop {
         tokio::select! {
             _ = plumbing.events.closed() => return,
@@ -187,12 +191,14 @@ async fn write(
                 }
                 None => return,
             },
-            bytes = queue.recv() => {
-                let Some(bytes) = bytes else { return };
+            filled = batch.fill(&mut queue, std::future::pending()) => {
+                if !filled {
+                    return;
+                }
                 let mut sent = false;
                 let mut failed = Vec::new();
                 for (id, writer) in &mut open {
-                    match tokio::time::timeout(WRITE_TIMEOUT, writer.write_all(&bytes)).await {
+                    match tokio::time::timeout(WRITE_TIMEOUT, writer.write_all(batch.bytes())).await {
                         Ok(Ok(())) => sent = true,
                         Ok(Err(error)) => {
                             tracing::debug!(%error, "tcp write error");
@@ -207,11 +213,7 @@ async fn write(
                 for id in failed {
                     open.remove(&id);
                 }
-                if sent {
-                    plumbing.stats.add_frame_out(bytes.len());
-                } else {
-                    plumbing.stats.add_frame_unsent();
-                }
+                batch.count(&plumbing.stats, sent);
             }
         }
     }

@@ -10,7 +10,7 @@ use tokio::net::UdpSocket;
 use tokio::sync::mpsc;
 
 use super::{
-    EVENT_QUEUE_LEN, Link, LinkError, LinkEvent, LinkOptions, Plumbing, SEND_QUEUE_FRAMES,
+    Batch, EVENT_QUEUE_LEN, Link, LinkError, LinkEvent, LinkOptions, Plumbing, SEND_QUEUE_FRAMES,
 };
 use crate::address::Address;
 use crate::frame::FrameParser;
@@ -18,6 +18,10 @@ use crate::stats::LinkStats;
 
 /// Largest datagram read at once (well above any MAVLink frame batch a sender would put in one datagram).
 const MAX_DATAGRAM: usize = 65_536;
+
+/// Largest datagram this link sends: frames queued together share one up to an Ethernet MTU less the IP
+/// and UDP headers (a frame is at most 280 bytes).
+pub const MAX_DATAGRAM_BYTES: usize = 1472;
 
 /// Opens `udpin` or `udpout`.
 pub(super) async fn open(address: &Address, options: &LinkOptions) -> Result<Link, LinkError> {
@@ -120,7 +124,7 @@ async fn read(socket: Arc<UdpSocket>, peers: Arc<Mutex<Vec<SocketAddr>>>, plumbi
     }
 }
 
-/// Sends each queued frame to every known peer.
+/// Sends the queued frames to every known peer, those queued together in one datagram.
 async fn write(
     socket: Arc<UdpSocket>,
     peers: Arc<Mutex<Vec<SocketAddr>>>,
@@ -128,14 +132,8 @@ async fn write(
     plumbing: Plumbing,
 ) {
     let mut targets = Vec::new();
-    loop {
-        let bytes = tokio::select! {
-            _ = plumbing.events.closed() => return,
-            bytes = queue.recv() => match bytes {
-                Some(bytes) => bytes,
-                None => return,
-            },
-        };
+    let mut batch = Batch::new(MAX_DATAGRAM_BYTES);
+    while batch.fill(&mut queue, plumbing.events.closed()).await {
         targets.clear();
         targets.extend(
             peers
@@ -146,15 +144,11 @@ async fn write(
         );
         let mut sent = false;
         for target in &targets {
-            match socket.send_to(&bytes, target).await {
+            match socket.send_to(batch.bytes(), target).await {
                 Ok(_) => sent = true,
                 Err(error) => tracing::debug!(%error, %target, "udp send error"),
             }
         }
-        if sent {
-            plumbing.stats.add_frame_out(bytes.len());
-        } else {
-            plumbing.stats.add_frame_unsent();
-        }
+        batch.count(&plumbing.stats, sent);
     }
 }
