@@ -191,7 +191,7 @@ pub struct Options {
     #[arg(long)]
     pub seed: Option<u64>,
 
-    /// Record the run to this MCAP file (LZ4 chunks, flushed every wall second)
+    /// Record the run to this MCAP file (zstd chunks, flushed every wall second)
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
 

@@ -1,4 +1,4 @@
-//! MCAP recording (LZ4 chunks) on a thread of its own, so the simulation loop never waits for the disk.
+//! MCAP recording (zstd chunks) on a thread of its own, so the simulation loop never waits for the disk.
 //!
 //! Channels (log time = simulated ns since the server started, monotonic across fresh clocks; publish
 //! time = wall-clock ns since the UNIX epoch):
@@ -24,8 +24,9 @@
 //! far behind, a lockstep loop waits for it ([`WhenBehind::Wait`]: the recording loses nothing), a
 //! real-time loop drops further records ([`WhenBehind::Drop`], counted in [`RecordSummary::dropped`]):
 //! a slow disk costs records there, never unbounded memory or loop time. Records are
-//! JSON written by `serde` from typed structs into one reused buffer, compressed with LZ4
-//! (zstd level 1, mcap's fastest, made files only ≈ 8 % smaller for 1.5× the recorder's instructions). The thread
+//! JSON written by `serde` from typed structs into one reused buffer, compressed with zstd
+//! level 1 (the chunk compression the design names; LZ4 would take ≈ 17 % fewer recorder instructions for
+//! files ≈ 1.5× larger, BENCHMARKS.md F11). The thread
 //! drains the queue and sleeps [`DRAIN_PERIOD`] when it is empty, so handing a record over never wakes it.
 
 use std::cell::Cell;
@@ -49,6 +50,10 @@ use vehicle_model::sensors::SensorFrame;
 
 /// Longest wall time between chunk flushes.
 pub const FLUSH_INTERVAL: Duration = Duration::from_secs(1);
+
+/// zstd level of the chunks: 1 compresses about as well as the default 3 on these records at a fraction of
+/// the time.
+const ZSTD_LEVEL: u32 = 1;
 
 /// How long the recording thread sleeps once it has emptied the queue: [`QUEUE_ITEMS`] records last the
 /// loop at its fastest several times this.
@@ -232,7 +237,8 @@ impl Recorder {
         };
         let file = File::create(path).map_err(|e| fail(e.to_string()))?;
         let options = WriteOptions::new()
-            .compression(Some(mcap::Compression::Lz4))
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_level(ZSTD_LEVEL)
             .compression_threads(0)
             .profile("hil-bench")
             .library(concat!("hil-server ", env!("CARGO_PKG_VERSION")));

@@ -94,8 +94,8 @@ async fn recording_has_every_channel_and_matches_the_summary() {
         mcap_summary
             .chunk_indexes
             .iter()
-            .all(|c| c.compression == "lz4"),
-        "lz4 chunks"
+            .all(|c| c.compression == "zstd"),
+        "zstd chunks"
     );
     let schemas: Vec<&str> = mcap_summary
         .schemas
