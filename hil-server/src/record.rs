@@ -20,14 +20,14 @@
 //! `gcs0`, `gcs1`, …. Chunks are flushed at least every wall second, so a killed run loses at most a second;
 //! a finished recording (SIGINT, SIGTERM, end of run) has its summary.
 //!
-//! The loop hands records to the thread through a queue of [`QUEUE_ITEMS`]. When the recorder falls that
-//! far behind, a lockstep loop waits for it ([`WhenBehind::Wait`]: the recording loses nothing), a
-//! real-time loop drops further records ([`WhenBehind::Drop`], counted in [`RecordSummary::dropped`]):
-//! a slow disk costs records there, never unbounded memory or loop time. Records are
-//! JSON written by `serde` from typed structs into one reused buffer, compressed with zstd
-//! level 1 (the chunk compression the design names; LZ4 would take ≈ 17 % fewer recorder instructions for
-//! files ≈ 1.5× larger, BENCHMARKS.md F11). The thread
-//! drains the queue and sleeps [`DRAIN_PERIOD`] when it is empty, so handing a record over never wakes it.
+//! The loop hands records to the thread through a queue of [`QUEUE_ITEMS`]; the thread drains it and
+//! sleeps [`DRAIN_PERIOD`] when it is empty, so handing a record over never wakes it. When the recorder
+//! falls a full queue behind, a lockstep loop waits for it ([`WhenBehind::Wait`]: the recording loses
+//! nothing) and a real-time loop drops further records ([`WhenBehind::Drop`], counted in
+//! [`RecordSummary::dropped`]): a slow disk costs records there, never unbounded memory or loop time.
+//! Records are JSON written by `serde` from typed structs into one reused buffer, compressed with zstd
+//! level 1, the chunk compression the design names (LZ4 would take ≈ 17 % fewer recorder instructions for
+//! files ≈ 1.5× larger: BENCHMARKS.md, F11).
 
 use std::cell::Cell;
 use std::collections::{BTreeMap, HashMap};
@@ -59,8 +59,8 @@ const ZSTD_LEVEL: u32 = 1;
 /// loop at its fastest several times this.
 pub const DRAIN_PERIOD: Duration = Duration::from_millis(1);
 
-/// Records the queue to the recording thread holds before further ones are dropped: about 5 ms of wall
-/// time of a 250 Hz loop at 1000× real time (some 6 records per period), a few MiB at most.
+/// Records the queue to the recording thread holds before the loop waits or drops ([`WhenBehind`]): about
+/// 5 ms of wall time of a 250 Hz loop at 1000× real time (some 6 records per period), a few MiB at most.
 pub const QUEUE_ITEMS: usize = 8192;
 
 /// Direction of a frame on a link.
