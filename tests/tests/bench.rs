@@ -254,13 +254,12 @@ fn the_altitude_check_fails_against_a_firmware_with_its_height_feedback_flipped(
     let _flight = one_flight_at_a_time();
     let summary = bench_broken("flip-altitude", &["--firmware-defect", "flip-altitude"]);
     let altitude = failed_check(&summary, "altitude");
-    // Held high, the flipped loop asks for more thrust (a motor already at its limit cannot show it, and
-    // held at the take-off height an unstable loop may pass a row by chance: one wrong way is the proof).
-    let held_high = rows(altitude, "altitude +0.30", "");
-    assert!(
-        held_high
-            .iter()
-            .any(|r| r["reason"] == "moved the wrong way"),
-        "{altitude:#}"
-    );
+    // Measured, and judged wrong: with its height feedback flipped, the firmware's held-high or held-low
+    // response moves the wrong way, or stays at a limit its wound-up loop drove it to (which of the two,
+    // and on which rows, depends on where the unstable loop went while held: seen both ways in CI).
+    let measured_and_wrong = rows(altitude, "altitude", "")
+        .into_iter()
+        .filter(|r| !r["observed"].is_null() && r["pass"] == false)
+        .count();
+    assert!(measured_and_wrong > 0, "{altitude:#}");
 }
