@@ -710,18 +710,23 @@ impl WriterState {
     }
 
     /// Drains the queue, then sleeps [`DRAIN_PERIOD`]: the loop's `try_send` never finds a recorder
-    /// blocked in `recv` to wake, which cost a futex call per record. Returns once the queue is empty and
-    /// every sender gone.
+    /// blocked in `recv` to wake, which cost a futex call per record. A recorder that is behind (the queue
+    /// never empties) still flushes every [`FLUSH_INTERVAL`]: it looks up from the queue every
+    /// [`QUEUE_ITEMS`] records. Returns once the queue is empty and every sender gone.
     fn run(&mut self, rx: mpsc::Receiver<Item>) {
         loop {
-            loop {
+            let mut emptied = false;
+            for _ in 0..QUEUE_ITEMS {
                 match rx.try_recv() {
                     Ok(item) => {
                         if let Err(e) = self.write_item(item) {
                             self.fail(e.to_string());
                         }
                     }
-                    Err(mpsc::TryRecvError::Empty) => break,
+                    Err(mpsc::TryRecvError::Empty) => {
+                        emptied = true;
+                        break;
+                    }
                     Err(mpsc::TryRecvError::Disconnected) => return,
                 }
             }
@@ -733,7 +738,9 @@ impl WriterState {
                     self.fail(e.to_string());
                 }
             }
-            std::thread::sleep(DRAIN_PERIOD);
+            if emptied {
+                std::thread::sleep(DRAIN_PERIOD);
+            }
         }
     }
 
