@@ -6,7 +6,7 @@
 //! | topic | encoding / schema | content |
 //! |---|---|---|
 //! | `/link/{link}/rx`, `/link/{link}/tx` | `mavlink`, no schema | raw frame bytes as received / sent (v1 or v2, signature included) |
-//! | `/mavlink/{link}/{rx,tx}/{MESSAGE}` | `json`, no schema | `{"header": {…}, "message": {"type": "HEARTBEAT", …}}`: serde of `MavMessage`, one topic per message name; a forwarded frame's only under the link it arrived on; not for HIL_SENSOR and HIL_ACTUATOR_CONTROLS (see below) |
+//! | `/mavlink/{link}/{rx,tx}/{MESSAGE}` | `json`, no schema | `{"header": {…}, "message": {"type": "HEARTBEAT", …}}`: serde of `MavMessage`, one topic per message name; a forwarded frame's only under the link it arrived on; not for HIL_SENSOR, HIL_ACTUATOR_CONTROLS and the server's truth telemetry (see below) |
 //! | `/truth` | `json`, `foxglove.PoseInFrame` | vehicle pose, frame `ned` (position NED m, orientation FRD → NED) |
 //! | `/truth/state` | `json`, no schema | full ground truth: velocities, rates, rotor speeds, acceleration, wind |
 //! | `/target` | `json`, `foxglove.PoseInFrame` | the ground target's mark, frame `ned` |
@@ -16,9 +16,10 @@
 //! | `/sim_control` | `json`, no schema | each sim-control command, its origin, result and reason |
 //!
 //! HIL_SENSOR and HIL_ACTUATOR_CONTROLS, one each per IMU period, have no decoded `/mavlink/*` copy: their
-//! content is in `/sensors/*` and `/motors`, and their frames in `/link/*`. Link names are `firmware`,
-//! `gcs0`, `gcs1`, …. Chunks are flushed at least every wall second, so a killed run loses at most a second;
-//! a finished recording (SIGINT, SIGTERM, end of run) has its summary.
+//! content is in `/sensors/*` and `/motors`, and their frames in `/link/*`; nor have the HIL_STATE_QUATERNION,
+//! DEBUG_VECT and SERVO_OUTPUT_RAW the server makes for ground stations from `/truth` and `/motors`. Link
+//! names are `firmware`, `gcs0`, `gcs1`, …. Chunks are flushed at least every wall second, so a killed run
+//! loses at most a second; a finished recording (SIGINT, SIGTERM, end of run) has its summary.
 //!
 //! The loop hands records to the thread through a queue of [`QUEUE_ITEMS`]; the thread drains it and
 //! sleeps [`DRAIN_PERIOD`] when it is empty, so handing a record over never wakes it. When the recorder
@@ -27,7 +28,9 @@
 //! [`RecordSummary::dropped`]): a slow disk costs records there, never unbounded memory or loop time.
 //! Records are JSON written by `serde` from typed structs into one reused buffer, compressed with zstd
 //! level 1, the chunk compression the design names (LZ4 would take ≈ 17 % fewer recorder instructions for
-//! files ≈ 1.5× larger: BENCHMARKS.md, F11).
+//! files ≈ 1.5× larger: BENCHMARKS.md, F11). Values are written at f32 precision — what HIL_SENSOR and
+//! HIL_ACTUATOR_CONTROLS carry, ≈ 7 significant digits of truth — and times and GPS coordinates at f64.
+//! The thread runs at nice [`RECORDER_NICE`], so the loop takes the core whenever it has work (F13).
 
 use std::cell::Cell;
 use std::collections::{BTreeMap, HashMap};
@@ -63,6 +66,36 @@ pub const DRAIN_PERIOD: Duration = Duration::from_millis(1);
 /// 5 ms of wall time of a 250 Hz loop at 1000× real time (some 6 records per period), a few MiB at most.
 pub const QUEUE_ITEMS: usize = 8192;
 
+/// Nice value of the recording thread. Over a socket the recorder shares the server's core, and the loop
+/// thread, woken by a frame, should take that core from it at once: at nice 10 it does (BENCHMARKS.md,
+/// F13), yet a busy machine still gives the recorder a share, so a lockstep loop waiting for it moves on
+/// (a thread at `SCHED_IDLE` could starve).
+pub const RECORDER_NICE: i32 = 10;
+
+/// Lowers the calling thread to [`RECORDER_NICE`]; a refusal (some sandboxes) only costs loop time.
+fn lower_priority() {
+    use thread_priority::{
+        NormalThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
+    };
+    // thread-priority maps its 0..=99 scale linearly onto nice 19..=-20.
+    let scale = (99 * (19 - RECORDER_NICE) / 39) as u8;
+    let applied = ThreadPriorityValue::try_from(scale)
+        .map_err(|e| e.to_string())
+        .and_then(|value| {
+            thread_priority::set_thread_priority_and_policy(
+                thread_priority::thread_native_id(),
+                ThreadPriority::Crossplatform(value),
+                ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Other),
+            )
+            .map_err(|e| format!("{e:?}"))
+        });
+    if let Err(e) = applied {
+        tracing::warn!(
+            "recording thread keeps the loop's priority (nice {RECORDER_NICE} refused: {e})"
+        );
+    }
+}
+
 /// Direction of a frame on a link.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Direction {
@@ -95,8 +128,8 @@ pub enum Level {
 pub struct MotorRecord {
     /// The message's `time_usec` (the HIL_SENSOR it answers, in lockstep).
     pub time_usec: u64,
-    /// Motor commands, output order, after clamping to `[0, 1]`.
-    pub motors: [f64; 4],
+    /// Motor commands, output order, after clamping to `[0, 1]` (f32, as the message carries them).
+    pub motors: [f32; 4],
     /// Armed flag of the message's mode.
     pub armed: bool,
     /// Lockstep flag of the message.
@@ -251,6 +284,7 @@ impl Recorder {
         let thread = std::thread::Builder::new()
             .name("mcap-recorder".into())
             .spawn(move || {
+                lower_priority();
                 state.run(rx);
                 state.finish()
             })
@@ -419,18 +453,18 @@ impl Timestamp {
 /// foxglove `Vector3` / point.
 #[derive(Serialize)]
 struct Xyz {
-    x: f64,
-    y: f64,
-    z: f64,
+    x: f32,
+    y: f32,
+    z: f32,
 }
 
 /// foxglove `Quaternion`.
 #[derive(Serialize)]
 struct Xyzw {
-    x: f64,
-    y: f64,
-    z: f64,
-    w: f64,
+    x: f32,
+    y: f32,
+    z: f32,
+    w: f32,
 }
 
 #[derive(Serialize)]
@@ -453,15 +487,15 @@ fn pose_in_frame(log_ns: u64, pos: &Vector3<f64>, att: &UnitQuaternion<f64>) -> 
         frame_id: "ned",
         pose: Pose {
             position: Xyz {
-                x: pos.x,
-                y: pos.y,
-                z: pos.z,
+                x: pos.x as f32,
+                y: pos.y as f32,
+                z: pos.z as f32,
             },
             orientation: Xyzw {
-                x: att.i,
-                y: att.j,
-                z: att.k,
-                w: att.w,
+                x: att.i as f32,
+                y: att.j as f32,
+                z: att.k as f32,
+                w: att.w as f32,
             },
         },
     }
@@ -471,14 +505,14 @@ fn pose_in_frame(log_ns: u64, pos: &Vector3<f64>, att: &UnitQuaternion<f64>) -> 
 #[derive(Serialize)]
 struct TruthState {
     time_s: f64,
-    pos_ned_m: [f64; 3],
-    vel_ned_m_s: [f64; 3],
-    att_frd_to_ned_wxyz: [f64; 4],
-    euler_rad: [f64; 3],
-    rate_frd_rad_s: [f64; 3],
-    rotor_speed_rad_s: [f64; 4],
-    accel_ned_m_s2: [f64; 3],
-    wind_ned_m_s: [f64; 3],
+    pos_ned_m: [f32; 3],
+    vel_ned_m_s: [f32; 3],
+    att_frd_to_ned_wxyz: [f32; 4],
+    euler_rad: [f32; 3],
+    rate_frd_rad_s: [f32; 3],
+    rotor_speed_rad_s: [f32; 4],
+    accel_ned_m_s2: [f32; 3],
+    wind_ned_m_s: [f32; 3],
     on_ground: bool,
 }
 
@@ -491,10 +525,10 @@ impl TruthState {
             time_s: truth.time_s,
             pos_ned_m: vec3(&s.pos_ned_m),
             vel_ned_m_s: vec3(&s.vel_ned_m_s),
-            att_frd_to_ned_wxyz: [q.w, q.i, q.j, q.k],
-            euler_rad: [roll, pitch, yaw],
+            att_frd_to_ned_wxyz: [q.w, q.i, q.j, q.k].map(|v| v as f32),
+            euler_rad: [roll, pitch, yaw].map(|v| v as f32),
             rate_frd_rad_s: vec3(&s.rate_frd_rad_s),
-            rotor_speed_rad_s: s.rotor_speed_rad_s,
+            rotor_speed_rad_s: s.rotor_speed_rad_s.map(|v| v as f32),
             accel_ned_m_s2: vec3(&truth.accel_ned_m_s2),
             wind_ned_m_s: vec3(&truth.wind_ned_m_s),
             on_ground: truth.on_ground,
@@ -506,43 +540,43 @@ impl TruthState {
 #[derive(Serialize)]
 struct ImuJson {
     time_s: f64,
-    accel_frd_m_s2: [f64; 3],
-    gyro_frd_rad_s: [f64; 3],
+    accel_frd_m_s2: [f32; 3],
+    gyro_frd_rad_s: [f32; 3],
 }
 
 /// `/sensors/mag`.
 #[derive(Serialize)]
 struct MagJson {
     time_s: f64,
-    field_frd_gauss: [f64; 3],
+    field_frd_gauss: [f32; 3],
 }
 
 /// `/sensors/baro`.
 #[derive(Serialize)]
 struct BaroJson {
     time_s: f64,
-    pressure_hpa: f64,
-    pressure_alt_m: f64,
-    temperature_degc: f64,
+    pressure_hpa: f32,
+    pressure_alt_m: f32,
+    temperature_degc: f32,
 }
 
 /// `/sensors/range`.
 #[derive(Serialize)]
 struct RangeJson {
     time_s: f64,
-    range_m: Option<f64>,
-    min_range_m: f64,
-    max_range_m: f64,
+    range_m: Option<f32>,
+    min_range_m: f32,
+    max_range_m: f32,
 }
 
 /// The mark in a `/sensors/camera` record.
 #[derive(Serialize)]
 struct MarkJson {
-    angle_x_rad: f64,
-    angle_y_rad: f64,
-    distance_m: f64,
-    rel_pos_ned_m: [f64; 3],
-    pixel: [f64; 2],
+    angle_x_rad: f32,
+    angle_y_rad: f32,
+    distance_m: f32,
+    rel_pos_ned_m: [f32; 3],
+    pixel: [f32; 2],
 }
 
 /// `/sensors/camera`.
@@ -560,9 +594,9 @@ struct GpsJson {
     lat_deg: f64,
     lon_deg: f64,
     alt_msl_m: f64,
-    vel_ned_m_s: [f64; 3],
-    eph_m: f64,
-    epv_m: f64,
+    vel_ned_m_s: [f32; 3],
+    eph_m: f32,
+    epv_m: f32,
     satellites: u8,
 }
 
@@ -900,9 +934,9 @@ impl WriterState {
                 log_ns,
                 &BaroJson {
                     time_s: baro.time_s,
-                    pressure_hpa: baro.pressure_hpa,
-                    pressure_alt_m: baro.pressure_alt_m,
-                    temperature_degc: baro.temperature_degc,
+                    pressure_hpa: baro.pressure_hpa as f32,
+                    pressure_alt_m: baro.pressure_alt_m as f32,
+                    temperature_degc: baro.temperature_degc as f32,
                 },
             )?;
         }
@@ -912,19 +946,19 @@ impl WriterState {
                 log_ns,
                 &RangeJson {
                     time_s: range.time_s,
-                    range_m: range.range_m,
-                    min_range_m: range.min_range_m,
-                    max_range_m: range.max_range_m,
+                    range_m: range.range_m.map(|r| r as f32),
+                    min_range_m: range.min_range_m as f32,
+                    max_range_m: range.max_range_m as f32,
                 },
             )?;
         }
         if let Some(camera) = &frame.camera {
             let mark = camera.mark.map(|m| MarkJson {
-                angle_x_rad: m.angle_x_rad,
-                angle_y_rad: m.angle_y_rad,
-                distance_m: m.distance_m,
+                angle_x_rad: m.angle_x_rad as f32,
+                angle_y_rad: m.angle_y_rad as f32,
+                distance_m: m.distance_m as f32,
                 rel_pos_ned_m: vec3(&m.rel_pos_ned_m),
-                pixel: [m.pixel.0, m.pixel.1],
+                pixel: [m.pixel.0 as f32, m.pixel.1 as f32],
             });
             self.write_static(
                 CAMERA,
@@ -946,8 +980,8 @@ impl WriterState {
                     lon_deg: gps.lon_deg,
                     alt_msl_m: gps.alt_msl_m,
                     vel_ned_m_s: vec3(&gps.vel_ned_m_s),
-                    eph_m: gps.eph_m,
-                    epv_m: gps.epv_m,
+                    eph_m: gps.eph_m as f32,
+                    epv_m: gps.epv_m as f32,
                     satellites: gps.satellites,
                 },
             )?;
@@ -991,8 +1025,9 @@ fn next_header(channel: &mut Channel, log_ns: u64) -> MessageHeader {
     }
 }
 
-fn vec3(v: &Vector3<f64>) -> [f64; 3] {
-    [v.x, v.y, v.z]
+/// A vector at the recording's f32 precision.
+fn vec3(v: &Vector3<f64>) -> [f32; 3] {
+    [v.x as f32, v.y as f32, v.z as f32]
 }
 
 #[cfg(test)]
@@ -1061,6 +1096,66 @@ mod tests {
         let summary = through_a_tiny_queue(WhenBehind::Wait, sent);
         assert_eq!(summary.dropped, 0);
         assert_eq!(summary.channels["/events"], sent);
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn the_recording_thread_runs_below_the_loops_priority() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let recorder =
+            Recorder::create(&dir.path().join("run.mcap"), &[], WhenBehind::Drop).expect("create");
+        recorder.event(
+            0,
+            Level::Info,
+            "the thread has started once this is written",
+        );
+        std::thread::sleep(Duration::from_millis(50));
+        // /proc/self/task/<tid>/stat: "tid (comm) state …", nice is the 19th field.
+        let nices: Vec<i32> = std::fs::read_dir("/proc/self/task")
+            .expect("tasks")
+            .filter_map(|task| std::fs::read_to_string(task.ok()?.path().join("stat")).ok())
+            .filter(|stat| stat.contains("(mcap-recorder)"))
+            .map(|stat| {
+                let after_comm = &stat[stat.rfind(')').expect("comm") + 2..];
+                after_comm
+                    .split(' ')
+                    .nth(16)
+                    .expect("nice")
+                    .parse()
+                    .expect("number")
+            })
+            .collect();
+        assert!(!nices.is_empty(), "no mcap-recorder thread found");
+        assert!(nices.iter().all(|&n| n == RECORDER_NICE), "{nices:?}");
+        recorder.finish();
+    }
+
+    #[test]
+    fn motor_commands_are_recorded_at_the_precision_the_message_carries() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("run.mcap");
+        let recorder = Recorder::create(&path, &[], WhenBehind::Drop).expect("create");
+        recorder.motors(
+            1,
+            &MotorRecord {
+                time_usec: 4000,
+                motors: [0.3, 0.55, 0.7, 1.0],
+                armed: true,
+                lockstep: true,
+                clamped: 0,
+                verdict: "applied",
+            },
+        );
+        recorder.finish();
+        let bytes = std::fs::read(&path).expect("read back");
+        let motors = mcap::MessageStream::new(&bytes)
+            .expect("stream")
+            .map(|m| m.expect("message"))
+            .find(|m| m.channel.topic == "/motors")
+            .expect("a /motors record");
+        // As f64, the f32 0.3 would read 0.30000001192092896.
+        let text = String::from_utf8(motors.data.to_vec()).expect("utf-8");
+        assert!(text.contains(r#""motors":[0.3,0.55,0.7,1.0]"#), "{text}");
     }
 
     #[test]

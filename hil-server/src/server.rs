@@ -64,6 +64,9 @@ const FIRMWARE: usize = 0;
 enum Origin {
     /// Written by the server.
     Own,
+    /// Written by the server from what the recording has already (truth and motor commands): its
+    /// bytes are recorded, its content is in `/truth` and `/motors`.
+    Derived,
     /// Received on another link and passed on as it came.
     Forwarded,
 }
@@ -301,8 +304,8 @@ impl Server {
 
     // ---- sending -------------------------------------------------------------------------------------
 
-    /// Sends `frame` on link `index` and records it: its bytes, and its decoded copy unless `origin` is
-    /// [`Origin::Forwarded`] (decoded once, on the link where it arrived).
+    /// Sends `frame` on link `index` and records it: its bytes, and its decoded copy if `origin` is
+    /// [`Origin::Own`] (a forwarded frame is decoded once, on the link where it arrived).
     fn send_frame(&mut self, index: usize, frame: &Frame, origin: Origin) {
         let port = &mut self.ports[index];
         if !port.open {
@@ -325,9 +328,9 @@ impl Server {
         self.send_frame(FIRMWARE, &frame, Origin::Own);
     }
 
-    fn send_gcs(&mut self, message: &MavMessage) {
+    fn send_gcs(&mut self, message: &MavMessage, origin: Origin) {
         let frame = self.to_gcs.encode(message);
-        self.send_every_gcs(&frame, Origin::Own);
+        self.send_every_gcs(&frame, origin);
     }
 
     fn send_every_gcs(&mut self, frame: &Frame, origin: Origin) {
@@ -357,7 +360,7 @@ impl Server {
             recorder.event(self.log_ns(), level, &text);
         }
         for message in self.statustext(severity, &text) {
-            self.send_gcs(&message);
+            self.send_gcs(&message, Origin::Own);
         }
     }
 
@@ -580,7 +583,7 @@ impl Server {
             publish::servo_output_raw(t, &self.applied),
         ];
         for message in &messages {
-            self.send_gcs(message);
+            self.send_gcs(message, Origin::Derived);
         }
     }
 
@@ -681,7 +684,7 @@ impl Server {
                 self.log_ns(),
                 &MotorRecord {
                     time_usec: controls.time_usec,
-                    motors: controls.motors,
+                    motors: controls.motors.map(|u| u as f32),
                     armed: controls.armed,
                     lockstep: controls.lockstep,
                     clamped: controls.clamped,
@@ -979,12 +982,10 @@ impl Server {
         outcome: &Outcome,
     ) {
         let (system, component) = sender(frame);
-        self.send_gcs(&protocol::mapping::command_ack(
-            command,
-            outcome.result,
-            system,
-            component,
-        ));
+        self.send_gcs(
+            &protocol::mapping::command_ack(command, outcome.result, system, component),
+            Origin::Own,
+        );
         let name = self.ports[index].name.clone();
         if outcome.is_accepted() {
             self.report(
@@ -1029,7 +1030,7 @@ impl Server {
 
     fn housekeeping(&mut self, now: Instant) {
         self.housekeeping_next = now + HOUSEKEEPING;
-        self.send_gcs(&mapping::heartbeat(HeartbeatKind::Simulator));
+        self.send_gcs(&mapping::heartbeat(HeartbeatKind::Simulator), Origin::Own);
         if now >= self.firmware_heartbeat_next_wall {
             self.firmware_heartbeat(now);
         }
@@ -1053,9 +1054,9 @@ impl Server {
             ("jitter_us", self.jitter.take_interval_max_us() as f64),
         ];
         for (name, value) in values {
-            self.send_gcs(&publish::named_value(boot_ms, name, value));
+            self.send_gcs(&publish::named_value(boot_ms, name, value), Origin::Own);
         }
-        self.send_gcs(&publish::system_time(unix_usec(), boot_ms));
+        self.send_gcs(&publish::system_time(unix_usec(), boot_ms), Origin::Own);
         if self.firmware_heard.is_none()
             && !self.no_firmware_hinted
             && now.duration_since(self.started) >= self.config.firmware_wait

@@ -8,7 +8,9 @@ use std::collections::BTreeMap;
 use common::{Peer, iris_config, px4_steps, start};
 use hil_server::Speed;
 use mavlink::MessageData;
-use mavlink::dialects::common::{HIL_ACTUATOR_CONTROLS_DATA, HIL_SENSOR_DATA, MavCmd, MavResult};
+use mavlink::dialects::common::{
+    HIL_ACTUATOR_CONTROLS_DATA, HIL_SENSOR_DATA, HIL_STATE_QUATERNION_DATA, MavCmd, MavResult,
+};
 use protocol::link::Link;
 use serde_json::Value;
 
@@ -166,6 +168,13 @@ async fn recording_has_every_channel_and_matches_the_summary() {
         "every frame the server sent but HIL_SENSOR decodes"
     );
     assert!(counts.contains_key("/mavlink/firmware/tx/HIL_STATE_QUATERNION"));
+    // The truth telemetry the server makes for ground stations is raw only: its content is /truth and
+    // /motors.
+    assert!(raw("/link/gcs0/tx", HIL_STATE_QUATERNION_DATA::ID) > 0);
+    for name in ["HIL_STATE_QUATERNION", "SERVO_OUTPUT_RAW", "DEBUG_VECT"] {
+        let topic = format!("/mavlink/gcs0/tx/{name}");
+        assert!(!counts.contains_key(&topic), "{topic} decoded");
+    }
 
     let heartbeat = &samples["/mavlink/firmware/tx/HEARTBEAT"];
     assert_eq!(heartbeat["message"]["type"], "HEARTBEAT");
