@@ -65,8 +65,9 @@ results="$out/results.jsonl"
 : > "$results"
 started=$(date +%s)
 
-note() { # step name → a load record, then the step's banner
-    printf '{"figure":"load","step":"%s","uptime":"%s"}\n' "$1" "$(uptime | sed 's/^ *//')" >> "$results"
+note() { # step name → a load record (load averages, and the CPU counters for the host's steal), then the banner
+    printf '{"figure":"load","step":"%s","uptime":"%s","cpu":"%s"}\n' "$1" "$(uptime | sed 's/^ *//')" \
+        "$(head -1 /proc/stat)" >> "$results"
     echo "== $1 ($(uptime | sed 's/.*load average/load average/'))" >&2
 }
 run_loops() { # a failing mode is recorded and the run goes on
@@ -124,6 +125,7 @@ run_loops recording --placement cross --seconds "$window" --repeats "$repeats" -
 note "memory"
 run_loops memory --sim-seconds "$memory_sim"
 
+note "end"
 elapsed=$(( $(date +%s) - started ))
 printf '{"figure":"elapsed","seconds":%s}\n' "$elapsed" >> "$results"
 doc_args=()

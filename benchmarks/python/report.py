@@ -49,6 +49,23 @@ def verdict(ok: bool) -> str:
     return "**met**" if ok else "**missed**"
 
 
+def step_loads(notes: list) -> dict:
+    """Per step: its load averages and the share of CPU time the host stole from this VM until the next
+    step (the `steal` column of /proc/stat; a VM whose host is busy runs slower at the same load)."""
+    loads = {}
+    for note, following in zip(notes, notes[1:] + [None]):
+        text = note["uptime"].split("load average:")[-1].strip()
+        if following and "cpu" in note and "cpu" in following:
+            before = [int(v) for v in note["cpu"].split()[1:]]
+            after = [int(v) for v in following["cpu"].split()[1:]]
+            total = sum(after) - sum(before)
+            steal = after[7] - before[7]  # user nice system idle iowait irq softirq steal ...
+            if total > 0:
+                text += f", host steal {100 * steal / total:.0f} %"
+        loads[note["step"]] = text
+    return loads
+
+
 def build(run: Path) -> str:
     records = [json.loads(l) for l in (run / "results.jsonl").read_text().splitlines() if l.strip()]
     by = {}
@@ -56,14 +73,15 @@ def build(run: Path) -> str:
         by.setdefault(r.get("figure"), []).append(r)
     bench = divan((run / "divan.txt").read_text()) if (run / "divan.txt").exists() else {}
     machine = by.get("machine", [{}])[0]
-    loads = {r["step"]: r["uptime"].split("load average:")[-1].strip() for r in by.get("load", [])}
+    loads = step_loads(by.get("load", []))
     out = []
     w = out.append
     w(f"Run `{run.name}` — {machine.get('nproc', '?')} cores, {machine.get('cpu', '?')}, kernel "
       f"{machine.get('kernel', '?')}, {machine.get('rustc', '?')}, commit {machine.get('git', '?')}"
       f"{' (uncommitted changes)' if machine.get('dirty') else ''}; total "
       f"{by.get('elapsed', [{}])[0].get('seconds', '?')} s. Load averages (1, 5, 15 min) at each step are "
-      f"given with it: other builds were running on this machine unless they read below 1.")
+      f"given with it: other builds were running on this machine unless they read below 1. The host's steal "
+      f"(CPU time this VM was runnable but not run) over each step follows them; a step with steal ran slower.")
     w("")
 
     errors = [r["args"] for r in by.get("error", [])]
