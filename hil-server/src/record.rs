@@ -72,7 +72,9 @@ pub const QUEUE_ITEMS: usize = 8192;
 /// (a thread at `SCHED_IDLE` could starve).
 pub const RECORDER_NICE: i32 = 10;
 
-/// Lowers the calling thread to [`RECORDER_NICE`]; a refusal (some sandboxes) only costs loop time.
+/// Lowers the calling thread to [`RECORDER_NICE`] (a Unix nice value); a refusal (some sandboxes) only
+/// costs loop time.
+#[cfg(unix)]
 fn lower_priority() {
     use thread_priority::{
         NormalThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
@@ -284,6 +286,7 @@ impl Recorder {
         let thread = std::thread::Builder::new()
             .name("mcap-recorder".into())
             .spawn(move || {
+                #[cfg(unix)]
                 lower_priority();
                 state.run(rx);
                 state.finish()
