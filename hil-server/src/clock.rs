@@ -7,6 +7,7 @@
 //! histogram of how late each paced send was.
 
 use std::fmt;
+use std::path::Path;
 use std::str::FromStr;
 use std::sync::{Arc, Condvar, Mutex, PoisonError};
 use std::thread::JoinHandle;
@@ -106,8 +107,8 @@ impl Pacer {
 }
 
 /// How long before its instant the alarm thread stops sleeping and spins: a condition-variable timeout
-/// wakes up late by the kernel's timer slack and the VM's timer latency (≈ 50–100 µs here, even at
-/// `SCHED_FIFO` without slack); spinning the last stretch rings within tens of microseconds of the instant,
+/// wakes up late by the VM's timer latency (≈ 50–100 µs here, even at `SCHED_FIFO`; the thread's timer
+/// slack is [`ALARM_TIMER_SLACK_NS`]); spinning the last stretch rings within tens of microseconds of the instant,
 /// at the cost of up to this much CPU per ring (100 µs: 2.5 % of a core at 250 Hz; 200 µs rang ≈ 10 µs
 /// sooner at the median for 5 %).
 pub const SPIN_BEFORE: Duration = Duration::from_micros(100);
@@ -184,6 +185,7 @@ impl Alarm {
 
 impl AlarmShared {
     fn keep(&self) {
+        tighten_timer_slack();
         let mut state = self.state.lock().unwrap_or_else(PoisonError::into_inner);
         loop {
             if state.stop {
@@ -214,6 +216,27 @@ impl AlarmShared {
                 }
             };
         }
+    }
+}
+
+/// Timer slack of the alarm thread, ns. Linux lets a sleep of a normal thread end up to its slack (50 µs by
+/// default) late, so timer wake-ups can be coalesced; the alarm wants its wake-up on time. 1 ns (0 would
+/// mean "the default"): server send lateness at 250 Hz, p50 / p99 median of seven alternating runs, 30 /
+/// 170 µs → 20 / 100 µs (BENCHMARKS.md, F15).
+pub const ALARM_TIMER_SLACK_NS: u64 = 1;
+
+/// Sets the calling thread's timer slack to [`ALARM_TIMER_SLACK_NS`] through `/proc/<tid>/timerslack_ns`
+/// (Linux ≥ 4.6; a thread may set its own without privileges). Where that is missing the thread keeps
+/// its slack, and the alarm rings as late as the slack lets it.
+fn tighten_timer_slack() {
+    let set = std::fs::read_link("/proc/thread-self").and_then(|link| {
+        // "<pid>/task/<tid>": the thread's own directory is /proc/<tid>.
+        let tid = link.file_name().unwrap_or_default().to_owned();
+        let path = Path::new("/proc").join(tid).join("timerslack_ns");
+        std::fs::write(&path, ALARM_TIMER_SLACK_NS.to_string())
+    });
+    if let Err(e) = set {
+        tracing::debug!("alarm thread keeps its timer slack: {e}");
     }
 }
 
@@ -388,6 +411,21 @@ mod tests {
             Instant::now() >= later,
             "rang at the replaced, earlier instant"
         );
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn the_alarm_thread_sleeps_with_its_own_timer_slack() {
+        let _alarm = Alarm::new();
+        crate::test_support::own_threads_come_to(
+            "hil-alarm",
+            &ALARM_TIMER_SLACK_NS.to_string(),
+            |thread| {
+                let slack = std::fs::read_to_string(thread.join("timerslack_ns")).ok()?;
+                Some(slack.trim().to_owned())
+            },
+        )
+        .unwrap();
     }
 
     #[tokio::test]

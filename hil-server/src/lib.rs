@@ -75,7 +75,7 @@ pub use summary::Summary;
 
 #[cfg(test)]
 mod test_support {
-    use std::path::Path;
+    use std::path::{Path, PathBuf};
 
     use vehicle_model::Airframe;
 
@@ -87,5 +87,39 @@ mod test_support {
             .join("..")
             .join(DEFAULT_AIRFRAME);
         Config::new(Airframe::load(&path).expect("fixtures/airframes/iris-x.toml loads"))
+    }
+
+    /// Waits until every thread of this process named `name` shows `expected` through `read` (given the
+    /// thread's `/proc/<tid>`; Linux), for at most 10 s: threads of tests running alongside may have just
+    /// started. Otherwise the values seen.
+    pub fn own_threads_come_to(
+        name: &str,
+        expected: &str,
+        read: impl Fn(&Path) -> Option<String>,
+    ) -> Result<(), String> {
+        let mut seen = Vec::new();
+        for _ in 0..1000 {
+            seen = own_threads_named(name)
+                .iter()
+                .filter_map(|thread| read(thread))
+                .collect();
+            if !seen.is_empty() && seen.iter().all(|value| value == expected) {
+                return Ok(());
+            }
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        Err(format!("{name} threads: {seen:?}, expected {expected:?}"))
+    }
+
+    /// The `/proc` directories (`/proc/<tid>`) of this process's threads named `name` (Linux).
+    fn own_threads_named(name: &str) -> Vec<PathBuf> {
+        std::fs::read_dir("/proc/self/task")
+            .expect("/proc/self/task")
+            .filter_map(|task| {
+                let task = task.ok()?;
+                let comm = std::fs::read_to_string(task.path().join("comm")).ok()?;
+                (comm.trim_end() == name).then(|| Path::new("/proc").join(task.file_name()))
+            })
+            .collect()
     }
 }

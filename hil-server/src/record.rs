@@ -1107,30 +1107,18 @@ mod tests {
         let dir = tempfile::tempdir().expect("temp dir");
         let recorder =
             Recorder::create(&dir.path().join("run.mcap"), &[], WhenBehind::Drop).expect("create");
-        recorder.event(
-            0,
-            Level::Info,
-            "the thread has started once this is written",
+        let checked = crate::test_support::own_threads_come_to(
+            "mcap-recorder",
+            &RECORDER_NICE.to_string(),
+            |thread| {
+                // "tid (comm) state …": nice is the 19th field.
+                let stat = std::fs::read_to_string(thread.join("stat")).ok()?;
+                let after_comm = &stat[stat.rfind(')')? + 2..];
+                after_comm.split(' ').nth(16).map(str::to_owned)
+            },
         );
-        std::thread::sleep(Duration::from_millis(50));
-        // /proc/self/task/<tid>/stat: "tid (comm) state …", nice is the 19th field.
-        let nices: Vec<i32> = std::fs::read_dir("/proc/self/task")
-            .expect("tasks")
-            .filter_map(|task| std::fs::read_to_string(task.ok()?.path().join("stat")).ok())
-            .filter(|stat| stat.contains("(mcap-recorder)"))
-            .map(|stat| {
-                let after_comm = &stat[stat.rfind(')').expect("comm") + 2..];
-                after_comm
-                    .split(' ')
-                    .nth(16)
-                    .expect("nice")
-                    .parse()
-                    .expect("number")
-            })
-            .collect();
-        assert!(!nices.is_empty(), "no mcap-recorder thread found");
-        assert!(nices.iter().all(|&n| n == RECORDER_NICE), "{nices:?}");
         recorder.finish();
+        checked.unwrap();
     }
 
     #[test]
