@@ -165,7 +165,7 @@ pub struct LinkSender {
 #[derive(Debug, Clone)]
 enum SendPath {
     /// Raw frame bytes for the link's writer task or thread.
-    Queue(mpsc::Sender<Arc<[u8]>>),
+    Queue(mpsc::Sender<Outgoing>),
     /// The other end of an in-process pair.
     Pair(Arc<PairEnd>),
 }
@@ -201,12 +201,36 @@ impl PairEnd {
     }
 }
 
+/// A frame's bytes on their way to a link's writer.
+#[derive(Debug, Clone)]
+pub(crate) struct Outgoing {
+    /// The frame's bytes.
+    pub(crate) raw: Arc<[u8]>,
+    /// Queued by [`LinkSender::send_with_next`].
+    pub(crate) may_wait: bool,
+}
+
 impl LinkSender {
     /// Queues a frame's raw bytes for sending. Counted in `frames_out` once written; when the queue is full
     /// the frame is dropped, counted in `frames_unsent` and [`LinkError::QueueFull`] returned.
     pub fn send(&self, frame: &Frame) -> Result<(), LinkError> {
+        self.queue(frame, false)
+    }
+
+    /// [`send`](Self::send) for a frame nobody waits on (telemetry passed on to a ground station): on UDP
+    /// and TCP it waits for the next frame queued with `send` and leaves with it, in one datagram or write
+    /// (or once a datagram's worth has gathered), so that a loop at hundreds of times real time does not
+    /// send to, and wake, a ground station every cycle. Serial and in-process links send it at once.
+    pub fn send_with_next(&self, frame: &Frame) -> Result<(), LinkError> {
+        self.queue(frame, true)
+    }
+
+    fn queue(&self, frame: &Frame, may_wait: bool) -> Result<(), LinkError> {
         match &self.path {
-            SendPath::Queue(queue) => match queue.try_send(frame.raw.clone()) {
+            SendPath::Queue(queue) => match queue.try_send(Outgoing {
+                raw: frame.raw.clone(),
+                may_wait,
+            }) {
                 Ok(()) => Ok(()),
                 Err(mpsc::error::TrySendError::Full(_)) => {
                     self.stats.add_frame_unsent();
@@ -262,12 +286,16 @@ impl LinkSender {
 
 /// The frames a writer sends in one write: the next queued frame and those already queued behind it, up to
 /// a size limit. One datagram or one `write` instead of one per frame (two to four frames queue up at once
-/// in a loop period: the sensor message and the telemetry due with it), as PX4 sends its streams.
+/// in a loop period: the sensor message and the telemetry due with it), as PX4 sends its streams. Frames
+/// queued with [`LinkSender::send_with_next`] wait in the batch for one that may not wait.
 pub(crate) struct Batch {
     limit_bytes: usize,
     bytes: Vec<u8>,
     frames: usize,
-    held: Option<Arc<[u8]>>,
+    /// Holds a frame that may not wait, or is full: it goes out once the queue is empty.
+    ready: bool,
+    /// The frame that did not fit: the first of the next batch.
+    held: Option<Outgoing>,
 }
 
 impl Batch {
@@ -277,43 +305,55 @@ impl Batch {
             limit_bytes,
             bytes: Vec::with_capacity(limit_bytes),
             frames: 0,
+            ready: false,
             held: None,
         }
     }
 
-    /// Waits for the next frame, then takes what is queued behind it while it fits. False once the queue
-    /// is closed (or `closed` completes) with nothing left.
+    /// Waits until the batch is ready to go: the next frame and those queued behind it while they fit,
+    /// and while all of these may wait, the frames after them until one that may not wait arrives or the
+    /// limit is reached. False once the queue is closed (or `closed` completes) with nothing to send.
+    /// Cancel-safe: what the batch has taken stays in it until [`Batch::count`] empties it.
     pub(crate) async fn fill(
         &mut self,
-        queue: &mut mpsc::Receiver<Arc<[u8]>>,
+        queue: &mut mpsc::Receiver<Outgoing>,
         closed: impl Future<Output = ()>,
     ) -> bool {
-        self.bytes.clear();
-        self.frames = 0;
-        let first = match self.held.take() {
-            Some(held) => held,
-            None => tokio::select! {
-                () = closed => return false,
-                next = queue.recv() => match next {
-                    Some(next) => next,
-                    None => return false,
-                },
-            },
-        };
-        self.push(&first);
-        while let Ok(next) = queue.try_recv() {
-            if self.bytes.len() + next.len() > self.limit_bytes {
-                self.held = Some(next);
-                break;
-            }
-            self.push(&next);
+        let mut closed = std::pin::pin!(closed);
+        if self.frames == 0
+            && let Some(held) = self.held.take()
+        {
+            self.take(held);
         }
-        true
+        loop {
+            while self.held.is_none() {
+                match queue.try_recv() {
+                    Ok(next) => self.take(next),
+                    Err(_) => break,
+                }
+            }
+            if self.ready {
+                return true;
+            }
+            tokio::select! {
+                () = &mut closed => return self.frames > 0,
+                next = queue.recv() => match next {
+                    Some(next) => self.take(next),
+                    None => return self.frames > 0,
+                },
+            }
+        }
     }
 
-    fn push(&mut self, frame: &[u8]) {
-        self.bytes.extend_from_slice(frame);
+    fn take(&mut self, next: Outgoing) {
+        if self.frames > 0 && self.bytes.len() + next.raw.len() > self.limit_bytes {
+            self.held = Some(next);
+            self.ready = true;
+            return;
+        }
+        self.bytes.extend_from_slice(&next.raw);
         self.frames += 1;
+        self.ready |= !next.may_wait;
     }
 
     /// The batch's bytes, frame after frame.
@@ -321,13 +361,16 @@ impl Batch {
         &self.bytes
     }
 
-    /// Counts the batch as sent (or, when `sent` is false, as unsent) in `stats`.
-    pub(crate) fn count(&self, stats: &LinkStats, sent: bool) {
+    /// Counts the batch as sent (or, when `sent` is false, as unsent) in `stats`, and empties it.
+    pub(crate) fn count(&mut self, stats: &LinkStats, sent: bool) {
         if sent {
             stats.add_frames_out(self.frames, self.bytes.len());
         } else {
             stats.add_frames_unsent(self.frames);
         }
+        self.bytes.clear();
+        self.frames = 0;
+        self.ready = false;
     }
 }
 
@@ -426,7 +469,7 @@ impl Link {
     pub(crate) fn assemble(
         address: &Address,
         events: mpsc::Receiver<LinkEvent>,
-        queue: mpsc::Sender<Arc<[u8]>>,
+        queue: mpsc::Sender<Outgoing>,
         stats: Arc<LinkStats>,
         local_addr: Option<SocketAddr>,
     ) -> Link {
@@ -529,31 +572,86 @@ mod tests {
     use crate::common::HEARTBEAT_DATA;
     use crate::frame::FrameEncoder;
 
+    /// Frames of the given lengths (byte `i` for the i-th), each queued to wait or not.
+    fn outgoing(frames: &[(usize, bool)]) -> Vec<Outgoing> {
+        frames
+            .iter()
+            .enumerate()
+            .map(|(i, &(len, may_wait))| Outgoing {
+                raw: Arc::from(vec![i as u8; len]),
+                may_wait,
+            })
+            .collect()
+    }
+
+    fn concat(frames: &[Outgoing]) -> Vec<u8> {
+        frames.iter().flat_map(|f| f.raw.iter().copied()).collect()
+    }
+
     #[tokio::test]
     async fn a_batch_takes_what_is_queued_up_to_its_limit_and_keeps_the_rest_for_the_next() {
         let (tx, mut queue) = mpsc::channel(8);
-        let frames: Vec<Arc<[u8]>> = [100_usize, 100, 100, 30]
-            .iter()
-            .enumerate()
-            .map(|(i, &len)| Arc::from(vec![i as u8; len]))
-            .collect();
+        let frames = outgoing(&[(100, false), (100, false), (100, false), (30, false)]);
         for frame in &frames {
             tx.send(frame.clone()).await.expect("queued");
         }
         let stats = LinkStats::new();
         let mut batch = Batch::new(250);
         assert!(batch.fill(&mut queue, std::future::pending()).await);
-        assert_eq!(batch.bytes(), [&frames[0][..], &frames[1][..]].concat());
+        assert_eq!(batch.bytes(), concat(&frames[..2]));
         batch.count(&stats, true);
         // The third frame did not fit: it opens the next batch, with the fourth behind it.
         assert!(batch.fill(&mut queue, std::future::pending()).await);
-        assert_eq!(batch.bytes(), [&frames[2][..], &frames[3][..]].concat());
+        assert_eq!(batch.bytes(), concat(&frames[2..]));
         batch.count(&stats, false);
         let counts = stats.snapshot();
         assert_eq!((counts.frames_out, counts.bytes_out), (2, 200));
         assert_eq!(counts.frames_unsent, 2);
         drop(tx);
         assert!(!batch.fill(&mut queue, std::future::pending()).await);
+    }
+
+    #[tokio::test]
+    async fn frames_that_may_wait_leave_with_the_next_that_may_not_or_when_the_batch_is_full() {
+        let (tx, mut queue) = mpsc::channel(8);
+        let stats = LinkStats::new();
+        let mut batch = Batch::new(250);
+        let frames = outgoing(&[
+            (50, true),
+            (50, true),
+            (40, false),
+            (120, true),
+            (120, true),
+            (20, true),
+        ]);
+        tx.send(frames[0].clone()).await.expect("queued");
+        // Alone, a frame that may wait keeps the batch waiting (polled once, then dropped).
+        tokio::select! {
+            biased;
+            _ = batch.fill(&mut queue, std::future::pending()) => panic!("a frame that may wait went out alone"),
+            () = std::future::ready(()) => {}
+        }
+        // The interrupted fill kept the frame; the next that may not wait takes it along.
+        for frame in &frames[1..3] {
+            tx.send(frame.clone()).await.expect("queued");
+        }
+        assert!(batch.fill(&mut queue, std::future::pending()).await);
+        assert_eq!(batch.bytes(), concat(&frames[..3]));
+        batch.count(&stats, true);
+        // Frames that may wait and fill the batch go out when the next does not fit.
+        for frame in &frames[3..] {
+            tx.send(frame.clone()).await.expect("queued");
+        }
+        assert!(batch.fill(&mut queue, std::future::pending()).await);
+        assert_eq!(batch.bytes(), concat(&frames[3..5]));
+        batch.count(&stats, true);
+        // Once the queue closes, what waits goes out, then the batch reports the end.
+        drop(tx);
+        assert!(batch.fill(&mut queue, std::future::pending()).await);
+        assert_eq!(batch.bytes(), concat(&frames[5..]));
+        batch.count(&stats, true);
+        assert!(!batch.fill(&mut queue, std::future::pending()).await);
+        assert_eq!(stats.snapshot().frames_out, 6);
     }
 
     #[tokio::test]

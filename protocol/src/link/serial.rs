@@ -18,7 +18,7 @@ use serialport::{ErrorKind, SerialPort};
 use tokio::sync::mpsc;
 
 use super::{
-    EVENT_QUEUE_LEN, Link, LinkError, LinkEvent, LinkOptions, Plumbing, SEND_QUEUE_FRAMES,
+    EVENT_QUEUE_LEN, Link, LinkError, LinkEvent, LinkOptions, Outgoing, Plumbing, SEND_QUEUE_FRAMES,
 };
 use crate::address::Address;
 use crate::frame::{FrameParser, MAX_FRAME_LEN};
@@ -173,7 +173,7 @@ fn read(
 /// Writes queued frames, paced by the bandwidth model when there is one.
 fn write(
     runtime: &tokio::runtime::Handle,
-    mut queue: mpsc::Receiver<Arc<[u8]>>,
+    mut queue: mpsc::Receiver<Outgoing>,
     shared: &SharedPort,
     mut bucket: Option<TokenBucket>,
     plumbing: &Plumbing,
@@ -185,7 +185,9 @@ fn write(
                 bytes = queue.recv() => bytes,
             }
         });
-        let Some(bytes) = next else { return };
+        let Some(Outgoing { raw: bytes, .. }) = next else {
+            return;
+        };
         if let Some(bucket) = bucket.as_mut() {
             bucket.take(bytes.len());
         }

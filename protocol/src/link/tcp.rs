@@ -15,7 +15,8 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::mpsc;
 
 use super::{
-    Batch, EVENT_QUEUE_LEN, Link, LinkError, LinkEvent, LinkOptions, Plumbing, SEND_QUEUE_FRAMES,
+    Batch, EVENT_QUEUE_LEN, Link, LinkError, LinkEvent, LinkOptions, Outgoing, Plumbing,
+    SEND_QUEUE_FRAMES,
 };
 use crate::address::Address;
 use crate::frame::FrameParser;
@@ -173,7 +174,7 @@ async fn read(mut reader: OwnedReadHalf, plumbing: &Plumbing) {
 
 /// Writes the queued frames to every open connection, those queued together in one write.
 async fn write(
-    mut queue: mpsc::Receiver<Arc<[u8]>>,
+    mut queue: mpsc::Receiver<Outgoing>,
     mut peers: mpsc::UnboundedReceiver<Peer>,
     plumbing: Plumbing,
 ) {

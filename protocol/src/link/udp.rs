@@ -10,7 +10,8 @@ use tokio::net::UdpSocket;
 use tokio::sync::mpsc;
 
 use super::{
-    Batch, EVENT_QUEUE_LEN, Link, LinkError, LinkEvent, LinkOptions, Plumbing, SEND_QUEUE_FRAMES,
+    Batch, EVENT_QUEUE_LEN, Link, LinkError, LinkEvent, LinkOptions, Outgoing, Plumbing,
+    SEND_QUEUE_FRAMES,
 };
 use crate::address::Address;
 use crate::frame::FrameParser;
@@ -128,7 +129,7 @@ async fn read(socket: Arc<UdpSocket>, peers: Arc<Mutex<Vec<SocketAddr>>>, plumbi
 async fn write(
     socket: Arc<UdpSocket>,
     peers: Arc<Mutex<Vec<SocketAddr>>>,
-    mut queue: mpsc::Receiver<Arc<[u8]>>,
+    mut queue: mpsc::Receiver<Outgoing>,
     plumbing: Plumbing,
 ) {
     let mut targets = Vec::new();
