@@ -52,7 +52,9 @@
 //! interval the firmware asks for with SET_MESSAGE_INTERVAL (PX4 asks for 5000 µs).
 //!
 //! ## What the ground stations get
-//! All non-HIL firmware traffic, unchanged; and from component 51 what [`publish`] lists: HEARTBEAT,
+//! All non-HIL firmware traffic and HIL_ACTUATOR_CONTROLS, unchanged, leaving with the server's next own
+//! frames (the truth of every 20 ms simulated, the 1 Hz heartbeat: one datagram per truth period, not one
+//! per cycle, at max speed); and from component 51 what [`publish`] lists: HEARTBEAT,
 //! truth (HIL_STATE_QUATERNION, DEBUG_VECT `truth_pos` / `target_pos`), SERVO_OUTPUT_RAW of the motor
 //! commands applied, NAMED_VALUE_FLOAT statistics, SYSTEM_TIME, and every server report as STATUSTEXT.
 //! Ground-station traffic not addressed to component 51 goes to the firmware.

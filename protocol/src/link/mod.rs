@@ -9,6 +9,8 @@
 //!   together leave in one datagram of at most [`udp::MAX_DATAGRAM_BYTES`], as PX4 sends its streams.
 //! - [`tcp`]: `tcpin` accepts clients (a new one after the old one drops); `tcpout` retries until connected.
 //!   Frames queued together leave in one write.
+//! - On both, a frame queued with [`LinkSender::send_with_next`] waits for the next frame queued with
+//!   [`LinkSender::send`] and leaves with it.
 //! - [`serial`]: a serial device through `serialport`, with an optional line-rate model (baud/10 bytes/s).
 //! - [`Link::pair`]: two links joined in process, frames handed over as they are (no bytes, no parser).
 
