@@ -108,9 +108,9 @@ impl Pacer {
 
 /// How long before its instant the alarm thread stops sleeping and spins: a condition-variable timeout
 /// wakes up late by the VM's timer latency (≈ 50–100 µs here, even at `SCHED_FIFO`; the thread's timer
-/// slack is [`ALARM_TIMER_SLACK_NS`]); spinning the last stretch rings within tens of microseconds of the instant,
-/// at the cost of up to this much CPU per ring (100 µs: 2.5 % of a core at 250 Hz; 200 µs rang ≈ 10 µs
-/// sooner at the median for 5 %).
+/// slack is [`ALARM_TIMER_SLACK_NS`]); spinning the last stretch rings within tens of microseconds of the
+/// instant, at the cost of up to this much CPU per ring (100 µs: 2.5 % of a core at 250 Hz; 200 µs rang
+/// ≈ 10 µs sooner at the median for 5 %).
 pub const SPIN_BEFORE: Duration = Duration::from_micros(100);
 
 /// A wake-up at a monotonic instant, kept by a thread of its own that sleeps on a condition variable

@@ -630,7 +630,9 @@ mod tests {
         // Alone, a frame that may wait keeps the batch waiting (polled once, then dropped).
         tokio::select! {
             biased;
-            _ = batch.fill(&mut queue, std::future::pending()) => panic!("a frame that may wait went out alone"),
+            _ = batch.fill(&mut queue, std::future::pending()) => {
+                panic!("a frame that may wait went out alone")
+            }
             () = std::future::ready(()) => {}
         }
         // The interrupted fill kept the frame; the next that may not wait takes it along.
