@@ -413,7 +413,7 @@ impl Ctx {
     ) -> Result<Processes> {
         let (port, listen, connect) = match socket {
             SocketKind::Udp => {
-                let p = spawn::free_udp_port()?;
+                let p = gcs_cli::ports::free_udp_port()?;
                 (
                     p,
                     format!("udpin:127.0.0.1:{p}"),
@@ -421,7 +421,7 @@ impl Ctx {
                 )
             }
             SocketKind::Tcp => {
-                let p = spawn::free_tcp_port()?;
+                let p = gcs_cli::ports::free_tcp_port()?;
                 (
                     p,
                     format!("tcpin:127.0.0.1:{p}"),
@@ -605,7 +605,7 @@ impl Ctx {
         // Someone must listen on the server's ground-station port; nothing flies here, so nobody reads.
         let gcs = std::net::UdpSocket::bind("127.0.0.1:0")?;
         let gcs_port = gcs.local_addr()?.port();
-        let port = spawn::free_udp_port()?;
+        let port = gcs_cli::ports::free_udp_port()?;
         let (server_cores, firmware_cores) = placement.cores();
         let summary_path = self.out.join(format!("{tag}.server.summary"));
         let mut server = spawn::spawn(

@@ -1,7 +1,6 @@
-//! Child processes pinned to cores with `taskset`, free loopback ports, and stopping children by pid.
+//! Child processes pinned to cores with `taskset`, and stopping children by pid.
 
 use std::fs::File;
-use std::net::{TcpListener, UdpSocket};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -77,16 +76,6 @@ pub fn stop(child: &mut Child, signal: &str, grace: Duration) -> Result<()> {
     child.kill()?;
     child.wait()?;
     Ok(())
-}
-
-/// A loopback UDP port free right now.
-pub fn free_udp_port() -> Result<u16> {
-    Ok(UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port())
-}
-
-/// A loopback TCP port free right now.
-pub fn free_tcp_port() -> Result<u16> {
-    Ok(TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
 }
 
 /// A binary next to the running executable (`target/release/hil-server` beside `hil-bench-loops`).

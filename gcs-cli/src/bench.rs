@@ -17,6 +17,7 @@ use anyhow::{Context as _, bail};
 use protocol::address::Address;
 
 use crate::flight::Flight;
+use crate::ports::free_udp_port;
 use crate::report::{Recording, RunInfo, Summary};
 use crate::run::{self, Plan};
 use crate::session::Session;
@@ -184,13 +185,6 @@ pub fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
     )
 }
 
-/// A UDP port on loopback that was free a moment ago.
-fn free_udp_port() -> anyhow::Result<u16> {
-    let socket =
-        std::net::UdpSocket::bind("127.0.0.1:0").context("finding a free UDP port on 127.0.0.1")?;
-    Ok(socket.local_addr()?.port())
-}
-
 /// Reads the recording back and counts its messages.
 pub fn read_recording(path: &Path, out: &Path) -> Recording {
     let name = path
@@ -242,7 +236,11 @@ pub async fn run(options: BenchOptions) -> anyhow::Result<Summary> {
     let recording = out.join("run.mcap");
     let firmware_link: Address = match &options.firmware {
         Some(address) => address.clone(),
-        None => format!("udpin:127.0.0.1:{}", free_udp_port()?).parse()?,
+        None => format!(
+            "udpin:127.0.0.1:{}",
+            free_udp_port().context("finding a free UDP port for the firmware link")?
+        )
+        .parse()?,
     };
     let mut server_args = vec![
         "--airframe".to_string(),
@@ -362,11 +360,6 @@ mod tests {
             "{err}"
         );
         assert!(err.contains("cargo build"), "{err}");
-    }
-
-    #[test]
-    fn free_port_is_nonzero() {
-        assert_ne!(free_udp_port().unwrap(), 0);
     }
 
     #[test]

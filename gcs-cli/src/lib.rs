@@ -20,6 +20,7 @@
 //! - [`run`]: a plan of checks and experiments run into a [`report::Summary`].
 //! - [`report`]: `summary.json`, `summary.md` and the terminal tables.
 //! - [`plot`]: PNG and SVG figures with the embedded font.
+//! - [`ports`]: free loopback ports for child processes, from below the kernel's ephemeral range.
 //! - [`progress`]: progress bars that follow simulated time.
 //! - [`monitor`]: the live 80×24 terminal view.
 //! - [`bench`]: the child processes (`hil-server`, `hil-firmware`) and the whole bench run.
@@ -33,6 +34,7 @@ pub mod judge;
 pub mod mode;
 pub mod monitor;
 pub mod plot;
+pub mod ports;
 pub mod progress;
 pub mod report;
 pub mod run;

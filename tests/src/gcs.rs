@@ -132,11 +132,10 @@ pub struct Gcs {
 }
 
 impl Gcs {
-    /// Listens on `udpin:127.0.0.1:port` (start the server with `--gcs udpout:127.0.0.1:port`).
-    pub async fn listen(port: u16) -> Gcs {
-        let address: Address = format!("udpin:127.0.0.1:{port}")
-            .parse()
-            .expect("a valid udpin address");
+    /// Listens on a UDP port of its own on 127.0.0.1 (start the server with `--gcs udpout:127.0.0.1:`
+    /// [`Gcs::port`]).
+    pub async fn listen() -> Gcs {
+        let address: Address = "udpin:127.0.0.1:0".parse().expect("a valid udpin address");
         let link = Link::open(&address, &LinkOptions::default())
             .await
             .unwrap_or_else(|e| panic!("ground station on {address}: {e}"));
@@ -149,6 +148,14 @@ impl Gcs {
             flight: Flight::new(Arc::new(session)),
             received,
         }
+    }
+
+    /// The UDP port it listens on.
+    pub fn port(&self) -> u16 {
+        self.session()
+            .local_addr()
+            .expect("a bound UDP socket has a local address")
+            .port()
     }
 
     /// The session: telemetry, link counters, commands, waiting for the vehicle.

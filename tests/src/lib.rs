@@ -11,7 +11,6 @@ pub mod gcs;
 pub mod proxy;
 
 use std::fs::File;
-use std::net::{TcpListener, UdpSocket};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::{Mutex, MutexGuard};
@@ -121,20 +120,14 @@ pub fn pty_pair(a: &Path, b: &Path, log_dir: &Path) -> Process {
     socat
 }
 
-/// A UDP port on 127.0.0.1 that was free a moment ago.
+/// A UDP port on 127.0.0.1 for a child process to bind ([`gcs_cli::ports`]).
 pub fn free_udp_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .and_then(|s| s.local_addr())
-        .expect("bind a UDP port on loopback")
-        .port()
+    gcs_cli::ports::free_udp_port().expect("a free UDP port on loopback")
 }
 
-/// A TCP port on 127.0.0.1 that was free a moment ago.
+/// A TCP port on 127.0.0.1 for a child process to bind ([`gcs_cli::ports`]).
 pub fn free_tcp_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .and_then(|s| s.local_addr())
-        .expect("bind a TCP port on loopback")
-        .port()
+    gcs_cli::ports::free_tcp_port().expect("a free TCP port on loopback")
 }
 
 /// Owned copies of `args`, for [`Process::start`].

@@ -73,8 +73,8 @@ impl Bench {
     /// station on its GCS port.
     async fn start(firmware: &str, extra: &[&str]) -> Bench {
         let dir = tempfile::tempdir().expect("temp dir");
-        let gcs_port = free_udp_port();
-        let gcs = Gcs::listen(gcs_port).await;
+        let gcs = Gcs::listen().await;
+        let gcs_port = gcs.port();
         let record = dir.path().join("run.mcap");
         let mut args = strings(&[
             "--firmware",
