@@ -287,6 +287,19 @@ def build(run: Path) -> str:
               f"{c['cost_percent']:.1f} % | ≤ 10 %: {verdict(c['cost_percent'] <= 10)} |")
         w(f"\nIn-process recording size: {spread(rec['inprocess_record_bytes'], 0, 1 / 1024 / 1024)} MiB for "
           f"{rec['inprocess_sim_seconds']:.0f} s simulated. Load: {loads.get('recording cost', '?')}.")
+        comp = rec.get("inprocess_compression")
+        if comp:
+            chunks = comp["chunks"]
+            own, *fast = chunks["levels"]
+            others = ", ".join(f"level {f['level']} {spread(f['bytes_per_s'], 0, 1e-6)} MB/s ({f['ratio']:.1f}:1)"
+                               for f in fast)
+            w(f"\nThe compression alone (`benchmarks::compression`): the first in-process recording's "
+              f"{chunks['chunks']} chunks, {chunks['uncompressed_bytes'] / 2**20:.1f} MiB of records "
+              f"({comp['uncompressed_bytes_per_cycle']:,.0f} bytes per cycle), compressed again in one zstd call "
+              f"per chunk at the recorder's level {own['level']}: {spread(own['bytes_per_s'], 0, 1e-6)} MB/s "
+              f"({own['ratio']:.1f}:1), so no recorder of these bytes on one core keeps pace with more than "
+              f"{comp['ceiling_cycles_per_s']:,.0f} cycles/s, against "
+              f"{rec['inprocess']['without_cycles_per_s']['median']:,.0f} unrecorded; {others}.")
     w("")
 
     # 8. memory

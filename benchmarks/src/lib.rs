@@ -19,7 +19,10 @@
 //! - [`gcs`]: the loop runs' ground station, `gcs_cli`'s session and flight behind a thin adapter (arm,
 //!   take off, watch simulated time).
 //! - [`inprocess`]: server, reference firmware and ground station in one process over `Link::pair()`.
+//! - [`compression`]: a recording's chunks compressed again in one call each — what any recorder of
+//!   those bytes would pay for the compression alone.
 
+pub mod compression;
 pub mod echo;
 pub mod frames;
 pub mod gcs;

@@ -116,7 +116,8 @@ enum Command {
         #[arg(long)]
         record: bool,
     },
-    /// Loop throughput with and without MCAP recording, alternating runs (reference firmware, UDP).
+    /// Loop throughput with and without MCAP recording, alternating runs (reference firmware, UDP; and in
+    /// process), and the first in-process recording's chunks compressed again in one call each.
     Recording {
         /// Core placement.
         #[arg(long, value_enum, default_value = "cross")]
@@ -950,6 +951,7 @@ fn recording(
         tap: false,
     };
     let mut record_bytes = Vec::new();
+    let mut compression = None;
     for i in 0..repeats {
         for record in [false, true] {
             let run = LoopRun {
@@ -966,6 +968,10 @@ fn recording(
                 record: record.then(|| path.clone()),
                 ..template.clone()
             })?;
+            if record && compression.is_none() {
+                let measured = benchmarks::compression::measure(&path, 5)?;
+                compression = Some((measured, flight.cycles));
+            }
             let _ = std::fs::remove_file(&path);
             if record {
                 udp.1.push(sample.cycles_per_s);
@@ -996,6 +1002,14 @@ fn recording(
         "inprocess": cost(&inproc),
         "inprocess_sim_seconds": sim_seconds,
         "inprocess_record_bytes": Spread::of(&record_bytes.iter().map(|b| *b as f64).collect::<Vec<_>>()),
+        "inprocess_compression": compression.map(|(c, cycles)| {
+            let bytes_per_cycle = c.uncompressed_bytes as f64 / cycles as f64;
+            json!({
+                "uncompressed_bytes_per_cycle": bytes_per_cycle,
+                "ceiling_cycles_per_s": c.levels[0].bytes_per_s.median / bytes_per_cycle,
+                "chunks": c,
+            })
+        }),
         "load": procfs::load_average(),
     }))
 }

@@ -56,7 +56,7 @@ pub const FLUSH_INTERVAL: Duration = Duration::from_secs(1);
 
 /// zstd level of the chunks: 1 compresses about as well as the default 3 on these records at a fraction of
 /// the time.
-const ZSTD_LEVEL: u32 = 1;
+pub const ZSTD_LEVEL: u32 = 1;
 
 /// How long the recording thread sleeps once it has emptied the queue: [`QUEUE_ITEMS`] records last the
 /// loop at its fastest several times this.
