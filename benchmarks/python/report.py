@@ -219,8 +219,8 @@ def build(run: Path) -> str:
     w("### 5. Real time (`--mode realtime`, UDP loopback, cross-core)")
     w("")
     w("| IMU | window | arrival-interval jitter p50 / p99 / max (µs) | missed periods | server send lateness "
-      "p50 / p99 / max (µs) | clock slips | server CPU % | load |")
-    w("|---|---|---|---|---|---|---|---|")
+      "p50 / p99 / max (µs) | server sends > ½ period late | clock slips | server CPU % | load |")
+    w("|---|---|---|---|---|---|---|---|---|")
     rt_ok = []
     for r in by.get("realtime", []):
         j = r["probe"]["interval_jitter"]
@@ -231,12 +231,12 @@ def build(run: Path) -> str:
             rt_ok.append(r["server_cpu_percent"] <= 5)
         w(f"| {hz} Hz | {r['seconds']:.0f} s | {j['p50_us']:.0f} / {j['p99_us']:.0f} / {j['max_us']:.0f} | "
           f"{r['probe']['missed_periods']} | {fmt(s.get('p50_us'))} / {fmt(s.get('p99_us'))} / "
-          f"{fmt(s.get('max_us'))} | {r.get('clock_slips')} | {r['server_cpu_percent']:.1f} | "
+          f"{fmt(s.get('max_us'))} | {fmt(s.get('over_half_period'))} | {r.get('clock_slips')} | {r['server_cpu_percent']:.1f} | "
           f"{loads.get(f'real time {hz} Hz', '?')} |")
     w("")
     w("Arrival intervals are measured at the firmware end (the echo firmware as a probe: |interval − period|, a "
       "gap over 1.5 periods is a missed period); lateness is the server's own count of how late each paced "
-      "send left (its summary). Targets: p99 ≤ 100 µs, no missed period at 250 Hz, server CPU ≤ 5 % of a core "
+      "send left (its summary), and a send over half a period late is a missed period the server caused. Targets: p99 ≤ 100 µs, no missed period at 250 Hz, server CPU ≤ 5 % of a core "
       f"at 250 Hz: {verdict(all(rt_ok)) if rt_ok else '—'}.")
     w("")
 

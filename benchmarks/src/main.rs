@@ -1101,7 +1101,8 @@ fn hot(ctx: &Ctx, path: HotPath, iterations: u64) -> Result<Value> {
     )
 }
 
-/// `send jitter over N paced sends: p50 A µs, p99 B µs, max C µs` from the server's summary.
+/// `send jitter over N paced sends: p50 A µs, p99 B µs, max C µs, L later than half a period` from the
+/// server's summary.
 fn parse_jitter(summary: &str) -> Option<Value> {
     let line = summary
         .lines()
@@ -1119,6 +1120,13 @@ fn parse_jitter(summary: &str) -> Option<Value> {
         "p50_us": number_after("p50 ")?,
         "p99_us": number_after("p99 ")?,
         "max_us": number_after("max ")?,
+        "over_half_period": line
+            .rsplit_once("µs, ")?
+            .1
+            .split_whitespace()
+            .next()?
+            .parse::<f64>()
+            .ok()?,
     }))
 }
 
@@ -1141,10 +1149,11 @@ mod tests {
         let summary = "simulated 1.000 s in 1.000 s wall (1.00× real time), 250 cycles, 0 lockstep answers\n\
             faults: 0 (answer timeouts 0, stale 0, duplicate 0, unexpected 0, firmware lost 0, reconnects 0, \
             clock slips 2, refused commands 0, CRC errors 0, seq lost 0, clamped 0); 3 frames not delivered\n\
-            send jitter over 250 paced sends: p50 12 µs, p99 80 µs, max 150 µs\n";
+            send jitter over 250 paced sends: p50 12 µs, p99 80 µs, max 150 µs, 3 later than half a period\n";
         let jitter = parse_jitter(summary).expect("jitter line");
         assert_eq!(jitter["p99_us"], 80.0);
         assert_eq!(jitter["samples"], 250.0);
+        assert_eq!(jitter["over_half_period"], 3.0);
         assert_eq!(parse_count(summary, "clock slips"), Some(2));
     }
 }

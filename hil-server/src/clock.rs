@@ -281,6 +281,9 @@ pub struct JitterSnapshot {
     pub p99_us: u64,
     /// Largest lateness seen, µs.
     pub max_us: u64,
+    /// Sends later than half the pacing period (to 10 µs, for periods up to 200 ms): each leaves a gap of over 1.5 periods before it
+    /// at the firmware, which a firmware counting such gaps sees as a missed period.
+    pub over_half_period: u64,
 }
 
 impl Default for JitterStats {
@@ -313,13 +316,23 @@ impl JitterStats {
         std::mem::take(&mut self.interval_max_us)
     }
 
-    /// Percentiles and maximum so far.
-    pub fn snapshot(&self) -> JitterSnapshot {
+    /// Percentiles, maximum and late sends so far, for sends paced every `period`.
+    pub fn snapshot(&self, period: Duration) -> JitterSnapshot {
+        let half_period_us = u64::try_from(period.as_micros() / 2).unwrap_or(u64::MAX);
+        let first_late_bucket = (half_period_us / BUCKET_US) as usize;
+        let late_in_buckets: u64 = self.buckets.iter().skip(first_late_bucket).sum();
+        // Beyond the histogram's range (periods over 200 ms) the overflow cannot be told apart.
+        let late_overflow = if first_late_bucket <= BUCKETS {
+            self.overflow
+        } else {
+            0
+        };
         JitterSnapshot {
             samples: self.samples,
             p50_us: self.percentile_us(0.50),
             p99_us: self.percentile_us(0.99),
             max_us: self.max_us,
+            over_half_period: late_in_buckets + late_overflow,
         }
     }
 
@@ -445,17 +458,21 @@ mod tests {
 
     #[test]
     fn jitter_percentiles_from_the_histogram() {
+        let period = Duration::from_micros(100);
         let mut stats = JitterStats::default();
-        assert_eq!(stats.snapshot(), JitterSnapshot::default());
+        assert_eq!(stats.snapshot(period), JitterSnapshot::default());
         for us in 1..=100 {
             stats.record(Duration::from_micros(us));
         }
         stats.record(Duration::from_secs(1));
-        let snap = stats.snapshot();
+        let snap = stats.snapshot(period);
         assert_eq!(snap.samples, 101);
         assert_eq!(snap.p50_us, 60);
         assert_eq!(snap.p99_us, 110);
         assert_eq!(snap.max_us, 1_000_000);
+        // 50–100 µs (the buckets from half the period on) and the overflowing second.
+        assert_eq!(snap.over_half_period, 52);
+        assert_eq!(stats.snapshot(Duration::from_millis(100)).over_half_period, 1);
         assert_eq!(stats.take_interval_max_us(), 1_000_000);
         assert_eq!(stats.take_interval_max_us(), 0);
     }

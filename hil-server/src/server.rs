@@ -1114,7 +1114,9 @@ impl Server {
             cycles: self.cycles,
             lockstep_answers: self.lockstep_answers,
             faults,
-            jitter: self.jitter.snapshot(),
+            jitter: self
+                .jitter
+                .snapshot(Duration::from_micros(self.config.imu_period_us())),
             links,
             record,
         }

@@ -147,8 +147,12 @@ impl fmt::Display for Summary {
         if self.jitter.samples > 0 {
             writeln!(
                 f,
-                "send jitter over {} paced sends: p50 {} µs, p99 {} µs, max {} µs",
-                self.jitter.samples, self.jitter.p50_us, self.jitter.p99_us, self.jitter.max_us
+                "send jitter over {} paced sends: p50 {} µs, p99 {} µs, max {} µs, {} later than half a period",
+                self.jitter.samples,
+                self.jitter.p50_us,
+                self.jitter.p99_us,
+                self.jitter.max_us,
+                self.jitter.over_half_period
             )?;
         }
         if let Some(record) = &self.record {
