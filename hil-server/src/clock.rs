@@ -472,7 +472,10 @@ mod tests {
         assert_eq!(snap.max_us, 1_000_000);
         // 50–100 µs (the buckets from half the period on) and the overflowing second.
         assert_eq!(snap.over_half_period, 52);
-        assert_eq!(stats.snapshot(Duration::from_millis(100)).over_half_period, 1);
+        assert_eq!(
+            stats.snapshot(Duration::from_millis(100)).over_half_period,
+            1
+        );
         assert_eq!(stats.take_interval_max_us(), 1_000_000);
         assert_eq!(stats.take_interval_max_us(), 0);
     }
