@@ -281,8 +281,9 @@ pub struct JitterSnapshot {
     pub p99_us: u64,
     /// Largest lateness seen, µs.
     pub max_us: u64,
-    /// Sends later than half the pacing period (to 10 µs, for periods up to 200 ms): each leaves a gap of over 1.5 periods before it
-    /// at the firmware, which a firmware counting such gaps sees as a missed period.
+    /// Sends later than half the pacing period (to 10 µs, for periods up to 200 ms): each leaves a gap of
+    /// over 1.5 periods before it at the firmware, which a firmware counting such gaps sees as a missed
+    /// period.
     pub over_half_period: u64,
 }
 

@@ -147,7 +147,8 @@ impl fmt::Display for Summary {
         if self.jitter.samples > 0 {
             writeln!(
                 f,
-                "send jitter over {} paced sends: p50 {} µs, p99 {} µs, max {} µs, {} later than half a period",
+                "send jitter over {} paced sends: p50 {} µs, p99 {} µs, max {} µs, {} later than half a \
+                 period",
                 self.jitter.samples,
                 self.jitter.p50_us,
                 self.jitter.p99_us,
