@@ -1,7 +1,8 @@
 //! The ground station of the loop runs: `gcs_cli`'s [`Session`] (the one `hil-gcs` flies with) and its
 //! [`Flight`] for the bench's opening — arm (retried while the estimator settles), take off to the default
 //! height and hold it — plus what only the benchmark needs on top: simulated time in µs, waits that poll
-//! instead of waking on every frame, and the real-time factor over a window of wall time.
+//! instead of waking on every frame, a sparser truth while a loop is measured, and the real-time factor over
+//! a window of wall time.
 //!
 //! It reads one [`Link`] on the caller's tokio runtime: a `udpin` socket for the cross-process runs
 //! (`hil-server --gcs udpout:127.0.0.1:PORT`), or the ground-station end of a `Link::pair()` in process,
@@ -14,12 +15,19 @@ use anyhow::{Context, Result, bail};
 use gcs_cli::flight::Flight;
 use gcs_cli::session::Session;
 use gcs_cli::telemetry::Telemetry;
+use mavlink::dialects::common::{MavCmd, MavResult};
+use protocol::ids::{SIM_COMPONENT_ID, SIM_SYSTEM_ID};
 use protocol::link::Link;
 
 /// How often the simulated-time waits look at the telemetry (they do not wake on frames, so the loop being
 /// measured is not interrupted; at 1000× real time that overshoots by about a simulated second, which no
 /// figure depends on).
 const POLL: Duration = Duration::from_millis(1);
+
+/// Simulated µs between the simulator's truth messages while a loop is measured ([`Gcs::quiet_truth`]):
+/// sparse enough that the truth rarely adds a datagram to the ones the firmware's forwarded traffic fills
+/// (every ≈ 15 cycles), dense enough to time a 4 s window to 0.2 % at 40× real time.
+pub const QUIET_TRUTH_US: f32 = 250_000.0;
 
 /// A running ground station.
 pub struct Gcs {
@@ -87,6 +95,24 @@ impl Gcs {
         tokio::time::timeout(timeout, opening)
             .await
             .with_context(|| format!("arming and taking off took more than {timeout:?}"))?
+    }
+
+    /// Asks the simulator for truth every [`QUIET_TRUTH_US`] instead of every 20 ms simulated, so the
+    /// measuring ground station wakes less often in the loop it measures (BENCHMARKS.md, F19).
+    pub async fn quiet_truth(&self) -> Result<()> {
+        let result = self
+            .session
+            .command(
+                SIM_SYSTEM_ID,
+                SIM_COMPONENT_ID,
+                MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                [115.0, QUIET_TRUTH_US, 0.0, 0.0, 0.0, 0.0, 0.0],
+            )
+            .await?;
+        if result != MavResult::MAV_RESULT_ACCEPTED {
+            bail!("the simulator answered the truth interval with {result:?}");
+        }
+        Ok(())
     }
 
     /// Real-time factor over `window` of wall time from now: simulated µs advanced / wall µs, the simulated

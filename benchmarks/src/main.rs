@@ -543,6 +543,9 @@ impl Ctx {
                     }
                 }
             }
+            gcs.quiet_truth()
+                .await
+                .with_context(|| format!("{tag}: setting the truth interval"))?;
             // Settle: 2 s of simulated time in the hover (or echo loop) before measuring.
             let now_usec = gcs.sim_usec().unwrap_or(0);
             gcs.wait_sim(now_usec + 2_000_000, Duration::from_secs(30))

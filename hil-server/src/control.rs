@@ -2,8 +2,9 @@
 //!
 //! Every COMMAND_LONG addressed to component 51 gets an [`Outcome`]: ACCEPTED, DENIED (a parameter out of
 //! range, an action that cannot be done now, or a command from the firmware link) or UNSUPPORTED (not a
-//! simulator command); refusals carry the reason the server sends as STATUSTEXT. The firmware's
-//! SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION is read by [`state_interval`].
+//! simulator command); refusals carry the reason the server sends as STATUSTEXT. A SET_MESSAGE_INTERVAL for
+//! HIL_STATE_QUATERNION — from the firmware for its state stream, from a ground station for the truth it
+//! gets — is read by [`message_interval`].
 
 use mavlink::dialects::common::{COMMAND_LONG_DATA, MavResult};
 use nalgebra::Vector3;
@@ -168,12 +169,55 @@ fn until(duration_s: f64) -> String {
     }
 }
 
-/// Reads SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION: param2 > 0 is the interval in µs, −1 disables and
-/// 0 asks for the default (off: nothing is streamed unasked). `Err` names the bad parameter.
-pub fn state_interval(command: &COMMAND_LONG_DATA) -> Result<Option<u64>, String> {
+/// What a SET_MESSAGE_INTERVAL asks for (MAVLink's param2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MessageInterval {
+    /// Every this many simulated µs (param2 > 0).
+    EveryUs(u64),
+    /// The stream's default (param2 = 0).
+    Default,
+    /// Stop it (param2 = −1).
+    Off,
+}
+
+impl MessageInterval {
+    /// The interval in µs, `default_us` for [`MessageInterval::Default`]; `None` for off.
+    pub fn us_or(self, default_us: Option<u64>) -> Option<u64> {
+        match self {
+            MessageInterval::EveryUs(us) => Some(us),
+            MessageInterval::Default => default_us,
+            MessageInterval::Off => None,
+        }
+    }
+}
+
+/// Carries out a SET_MESSAGE_INTERVAL on the interval of `stream` (its name in the outcome; `default_us`
+/// when the default is asked for): ACCEPTED with the new interval set, or DENIED with the bad parameter and
+/// the interval unchanged.
+pub fn set_interval(
+    interval_us: &mut Option<u64>,
+    command: &COMMAND_LONG_DATA,
+    default_us: Option<u64>,
+    stream: &str,
+) -> Outcome {
+    match message_interval(command) {
+        Ok(asked) => {
+            *interval_us = asked.us_or(default_us);
+            Outcome::accepted(match *interval_us {
+                Some(us) => format!("{stream} every {us} µs"),
+                None => format!("{stream} off"),
+            })
+        }
+        Err(reason) => Outcome::denied(reason),
+    }
+}
+
+/// Reads SET_MESSAGE_INTERVAL's param2. `Err` names the bad parameter.
+pub fn message_interval(command: &COMMAND_LONG_DATA) -> Result<MessageInterval, String> {
     match command.param2 {
-        v if v > 0.0 && v.is_finite() => Ok(Some((v.round() as u64).max(1))),
-        v if v == -1.0 || v == 0.0 => Ok(None),
+        v if v > 0.0 && v.is_finite() => Ok(MessageInterval::EveryUs((v.round() as u64).max(1))),
+        0.0 => Ok(MessageInterval::Default),
+        -1.0 => Ok(MessageInterval::Off),
         v => Err(format!(
             "SET_MESSAGE_INTERVAL param2 (interval µs) = {v}: expected > 0, 0 (default) or -1 (off)"
         )),
@@ -272,10 +316,34 @@ mod tests {
             param2: 5000.0,
             ..COMMAND_LONG_DATA::default()
         };
-        assert_eq!(state_interval(&cmd), Ok(Some(5000)));
+        assert_eq!(message_interval(&cmd), Ok(MessageInterval::EveryUs(5000)));
         cmd.param2 = -1.0;
-        assert_eq!(state_interval(&cmd), Ok(None));
+        assert_eq!(message_interval(&cmd), Ok(MessageInterval::Off));
+        cmd.param2 = 0.0;
+        assert_eq!(message_interval(&cmd), Ok(MessageInterval::Default));
         cmd.param2 = f32::NAN;
-        assert!(state_interval(&cmd).unwrap_err().contains("param2"));
+        assert!(message_interval(&cmd).unwrap_err().contains("param2"));
+        assert_eq!(MessageInterval::EveryUs(7).us_or(Some(20_000)), Some(7));
+        assert_eq!(MessageInterval::Default.us_or(Some(20_000)), Some(20_000));
+        assert_eq!(MessageInterval::Default.us_or(None), None);
+        assert_eq!(MessageInterval::Off.us_or(Some(20_000)), None);
+
+        let mut interval = Some(20_000);
+        cmd.param2 = 100_000.0;
+        let outcome = set_interval(&mut interval, &cmd, Some(20_000), "truth");
+        assert!(outcome.is_accepted());
+        assert_eq!(outcome.detail, "truth every 100000 µs");
+        assert_eq!(interval, Some(100_000));
+        cmd.param2 = -2.0;
+        let outcome = set_interval(&mut interval, &cmd, Some(20_000), "truth");
+        assert_eq!(outcome.result, MavResult::MAV_RESULT_DENIED);
+        assert_eq!(
+            interval,
+            Some(100_000),
+            "a refused interval leaves it as it was"
+        );
+        cmd.param2 = 0.0;
+        set_interval(&mut interval, &cmd, Some(20_000), "truth");
+        assert_eq!(interval, Some(20_000));
     }
 }

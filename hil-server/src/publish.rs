@@ -11,6 +11,9 @@
 //! | NAMED_VALUE_FLOAT | 1 Hz wall | `sim_time` s, `rtf`, `fw_crc_err`, `fw_lost`, `clamped`, `jitter_us` |
 //! | SYSTEM_TIME | 1 Hz wall | time_boot_ms = simulated ms |
 //! | COMMAND_ACK, STATUSTEXT | on demand | sim-control answers, event reports |
+//!
+//! The four truth messages share one interval, 20 ms simulated unless a ground station sends the
+//! simulator SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION (param2 µs simulated, 0 the default, −1 off).
 
 use mavlink::dialects::common::{
     DEBUG_VECT_DATA, MavMessage, NAMED_VALUE_FLOAT_DATA, SERVO_OUTPUT_RAW_DATA, SYSTEM_TIME_DATA,

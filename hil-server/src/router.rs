@@ -5,7 +5,8 @@
 //!   HIL_STATE_QUATERNION (PX4 sends it broadcast) is the simulator's; any other COMMAND_LONG addressed to
 //!   component 51 is a sim-control attempt from the wrong side (refused); other HIL traffic stays on the
 //!   firmware link; everything else (telemetry, unknown message ids too) goes to every GCS link.
-//! - From a GCS: COMMAND_LONG / COMMAND_INT addressed to component 51 are the simulator's; other traffic
+//! - From a GCS: COMMAND_LONG / COMMAND_INT addressed to component 51 are the simulator's (a
+//!   SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION among them sets the truth's interval); other traffic
 //!   addressed to component 51 is dropped; HIL messages never reach the firmware from a ground station
 //!   (they would corrupt lockstep); everything else is forwarded to the firmware.
 
@@ -39,6 +40,8 @@ pub enum FromFirmware {
 pub enum FromGcs {
     /// A sim-control command.
     SimCommand(COMMAND_LONG_DATA),
+    /// SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION addressed to the simulator: the truth's interval.
+    TruthInterval(COMMAND_LONG_DATA),
     /// A COMMAND_INT to the simulator (answered COMMAND_LONG_ONLY).
     SimCommandInt(COMMAND_INT_DATA),
     /// Other traffic addressed to the simulator: dropped.
@@ -63,6 +66,12 @@ fn for_simulator(message: &MavMessage) -> bool {
         && matches!(message.target_system_id(), Some(0) | Some(SIM_SYSTEM_ID))
 }
 
+/// A SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION.
+fn is_state_interval(cmd: &COMMAND_LONG_DATA) -> bool {
+    cmd.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL
+        && cmd.param1 == HIL_STATE_QUATERNION_ID as f32
+}
+
 /// Classifies a frame from the firmware link.
 pub fn from_firmware(frame: &Frame) -> FromFirmware {
     let Some(message) = &frame.message else {
@@ -75,9 +84,7 @@ pub fn from_firmware(frame: &Frame) -> FromFirmware {
     match message {
         MavMessage::HIL_ACTUATOR_CONTROLS(data) => FromFirmware::Actuators(data.clone()),
         MavMessage::COMMAND_LONG(cmd)
-            if cmd.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL
-                && cmd.param1 == HIL_STATE_QUATERNION_ID as f32
-                && matches!(cmd.target_component, 0 | SIM_COMPONENT_ID) =>
+            if is_state_interval(cmd) && matches!(cmd.target_component, 0 | SIM_COMPONENT_ID) =>
         {
             FromFirmware::StateInterval(cmd.clone())
         }
@@ -99,6 +106,9 @@ pub fn from_gcs(frame: &Frame) -> FromGcs {
         };
     };
     match message {
+        MavMessage::COMMAND_LONG(cmd) if for_simulator(message) && is_state_interval(cmd) => {
+            FromGcs::TruthInterval(cmd.clone())
+        }
         MavMessage::COMMAND_LONG(cmd) if for_simulator(message) => FromGcs::SimCommand(cmd.clone()),
         MavMessage::COMMAND_INT(cmd) if for_simulator(message) => {
             FromGcs::SimCommandInt(cmd.clone())
@@ -166,6 +176,22 @@ mod tests {
     fn gcs_traffic() {
         let sim = command(SIM_COMPONENT_ID, MavCmd::MAV_CMD_USER_1, 10.0);
         assert!(matches!(from_gcs(&frame(190, sim)), FromGcs::SimCommand(_)));
+        let truth = command(
+            SIM_COMPONENT_ID,
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            115.0,
+        );
+        assert!(matches!(
+            from_gcs(&frame(190, truth)),
+            FromGcs::TruthInterval(_)
+        ));
+        let to_firmware = command(1, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, 115.0);
+        assert_eq!(from_gcs(&frame(190, to_firmware)), FromGcs::ToFirmware);
+        let other = command(SIM_COMPONENT_ID, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, 30.0);
+        assert!(matches!(
+            from_gcs(&frame(190, other)),
+            FromGcs::SimCommand(_)
+        ));
         let arm = command(1, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0);
         assert_eq!(from_gcs(&frame(190, arm)), FromGcs::ToFirmware);
         let broadcast = command(0, MavCmd::MAV_CMD_REQUEST_MESSAGE, 148.0);

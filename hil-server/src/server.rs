@@ -237,6 +237,8 @@ struct Server {
     clamped_reported: bool,
     state_interval_us: Option<u64>,
     state_next_usec: u64,
+    /// Simulated µs between truth messages to ground stations; `None`: off.
+    truth_interval_us: Option<u64>,
     truth_next_usec: u64,
     firmware_heartbeat_next_usec: u64,
     firmware_heartbeat_next_wall: Instant,
@@ -283,6 +285,7 @@ impl Server {
             clamped_reported: false,
             state_interval_us: None,
             state_next_usec: 0,
+            truth_interval_us: Some(TRUTH_INTERVAL_US),
             truth_next_usec: 0,
             firmware_heartbeat_next_usec: 0,
             firmware_heartbeat_next_wall: now,
@@ -579,10 +582,13 @@ impl Server {
 
     fn publish_truth(&mut self, step: &Step) {
         let t = step.time_usec;
+        let Some(interval_us) = self.truth_interval_us else {
+            return;
+        };
         if t < self.truth_next_usec {
             return;
         }
-        self.truth_next_usec = next_due(self.truth_next_usec, TRUTH_INTERVAL_US, t);
+        self.truth_next_usec = next_due(self.truth_next_usec, interval_us, t);
         let target = self.sim.target_position_ned_m();
         let messages = [
             mapping::hil_state_quaternion(t, &step.truth, self.sim.environment()),
@@ -890,25 +896,15 @@ impl Server {
                 self.send_every_gcs(frame, Origin::Forwarded);
             }
             FromFirmware::StateInterval(command) => {
-                let outcome = match control::state_interval(&command) {
-                    Ok(interval) => {
-                        self.state_interval_us = interval;
-                        self.state_next_usec = self.sim.time_usec();
-                        Outcome {
-                            result: MavResult::MAV_RESULT_ACCEPTED,
-                            detail: match interval {
-                                Some(us) => {
-                                    format!("HIL_STATE_QUATERNION to the firmware every {us} µs")
-                                }
-                                None => "HIL_STATE_QUATERNION to the firmware off".into(),
-                            },
-                        }
-                    }
-                    Err(reason) => Outcome {
-                        result: MavResult::MAV_RESULT_DENIED,
-                        detail: reason,
-                    },
-                };
+                let outcome = control::set_interval(
+                    &mut self.state_interval_us,
+                    &command,
+                    None,
+                    "HIL_STATE_QUATERNION to the firmware",
+                );
+                if outcome.is_accepted() {
+                    self.state_next_usec = self.sim.time_usec();
+                }
                 self.answer_firmware_command(frame, &command, outcome);
             }
             FromFirmware::SimCommand(command) => {
@@ -957,6 +953,19 @@ impl Server {
                     if let Some(awaiting) = &mut self.awaiting {
                         awaiting.since = now;
                     }
+                }
+                self.answer_gcs_command(index, frame, command.command, &outcome);
+                self.record_command(index, frame, &command, &outcome);
+            }
+            FromGcs::TruthInterval(command) => {
+                let outcome = control::set_interval(
+                    &mut self.truth_interval_us,
+                    &command,
+                    Some(TRUTH_INTERVAL_US),
+                    "truth to ground stations",
+                );
+                if outcome.is_accepted() {
+                    self.truth_next_usec = self.sim.time_usec();
                 }
                 self.answer_gcs_command(index, frame, command.command, &outcome);
                 self.record_command(index, frame, &command, &outcome);

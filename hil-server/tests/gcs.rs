@@ -93,3 +93,88 @@ async fn ground_station_over_udp() {
     assert!(summary.links[1].frames_out > 0);
     assert!(summary.links[1].frames_in >= 4);
 }
+
+/// The simulated time of the next `n` HIL_STATE_QUATERNION from the simulator.
+async fn truth_times(gcs: &mut Peer, n: usize) -> Vec<u64> {
+    let mut times = Vec::with_capacity(n);
+    while times.len() < n {
+        let t = gcs
+            .next(|f| match (&f.message, f.header.component_id) {
+                (Some(MavMessage::HIL_STATE_QUATERNION(s)), 51) => Some(s.time_usec),
+                _ => None,
+            })
+            .await;
+        times.push(t);
+    }
+    times
+}
+
+/// Sends SET_MESSAGE_INTERVAL(HIL_STATE_QUATERNION, `interval_us`) to the simulator and waits for its ACK.
+async fn set_truth_interval(gcs: &mut Peer, interval_us: f32) -> MavResult {
+    gcs.command(
+        51,
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [115.0, interval_us, 0.0, 0.0],
+    );
+    let ack = gcs.next_ack().await;
+    assert_eq!(ack.command, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL);
+    ack.result
+}
+
+#[tokio::test]
+async fn a_ground_station_sets_the_truth_interval() {
+    let mut config = iris_config();
+    config.speed = Speed::Factor(4.0);
+    let mut gcs = Peer::gcs(open("udpin:127.0.0.1:0").await);
+    let gcs_port = gcs.link.local_addr().expect("bound").port();
+    let to_gcs = open(&format!("udpout:127.0.0.1:{gcs_port}")).await;
+    let (server_end, firmware_end) = Link::pair();
+    let server = start(config, server_end, vec![to_gcs]);
+    let mut firmware = Peer::firmware(firmware_end);
+    firmware.heartbeat();
+
+    // Intervals after the first truth seen (which may follow the start or the change at any step).
+    let every = |times: &[u64]| {
+        times[1..]
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(
+        every(&truth_times(&mut gcs, 5).await),
+        [20_000; 3],
+        "the default"
+    );
+
+    assert_eq!(
+        set_truth_interval(&mut gcs, 100_000.0).await,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(every(&truth_times(&mut gcs, 5).await), [100_000; 3]);
+
+    // Off: two wall seconds (eight simulated) of the simulator's SYSTEM_TIME and no truth in between.
+    assert_eq!(
+        set_truth_interval(&mut gcs, -1.0).await,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    for _ in 0..3 {
+        gcs.next(|f| match (&f.message, f.header.component_id) {
+            (Some(MavMessage::HIL_STATE_QUATERNION(_)), 51) => panic!("truth sent while off"),
+            (Some(MavMessage::SYSTEM_TIME(_)), 51) => Some(()),
+            _ => None,
+        })
+        .await;
+    }
+
+    // A bad interval is refused and changes nothing; 0 asks for the default again.
+    assert_eq!(
+        set_truth_interval(&mut gcs, -5.0).await,
+        MavResult::MAV_RESULT_DENIED
+    );
+    assert_eq!(
+        set_truth_interval(&mut gcs, 0.0).await,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(every(&truth_times(&mut gcs, 5).await), [20_000; 3]);
+    server.stop().await;
+}
