@@ -4,7 +4,7 @@
 //! range, an action that cannot be done now, or a command from the firmware link) or UNSUPPORTED (not a
 //! simulator command); refusals carry the reason the server sends as STATUSTEXT. A SET_MESSAGE_INTERVAL for
 //! HIL_STATE_QUATERNION — from the firmware for its state stream, from a ground station for the truth it
-//! gets — is read by [`message_interval`].
+//! gets — is carried out by [`set_interval`].
 
 use mavlink::dialects::common::{COMMAND_LONG_DATA, MavResult};
 use nalgebra::Vector3;
@@ -171,7 +171,7 @@ fn until(duration_s: f64) -> String {
 
 /// What a SET_MESSAGE_INTERVAL asks for (MAVLink's param2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum MessageInterval {
+enum MessageInterval {
     /// Every this many simulated µs (param2 > 0).
     EveryUs(u64),
     /// The stream's default (param2 = 0).
@@ -182,7 +182,7 @@ pub enum MessageInterval {
 
 impl MessageInterval {
     /// The interval in µs, `default_us` for [`MessageInterval::Default`]; `None` for off.
-    pub fn us_or(self, default_us: Option<u64>) -> Option<u64> {
+    fn us_or(self, default_us: Option<u64>) -> Option<u64> {
         match self {
             MessageInterval::EveryUs(us) => Some(us),
             MessageInterval::Default => default_us,
@@ -213,7 +213,7 @@ pub fn set_interval(
 }
 
 /// Reads SET_MESSAGE_INTERVAL's param2. `Err` names the bad parameter.
-pub fn message_interval(command: &COMMAND_LONG_DATA) -> Result<MessageInterval, String> {
+fn message_interval(command: &COMMAND_LONG_DATA) -> Result<MessageInterval, String> {
     match command.param2 {
         v if v > 0.0 && v.is_finite() => Ok(MessageInterval::EveryUs((v.round() as u64).max(1))),
         0.0 => Ok(MessageInterval::Default),
