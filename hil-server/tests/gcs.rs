@@ -4,22 +4,29 @@
 
 mod common;
 
-use common::{Peer, iris_config, open, start};
+use common::{Peer, Running, iris_config, open, start};
 use hil_server::Speed;
 use mavlink::dialects::common::{MavCmd, MavMessage, MavResult, MavType};
 use protocol::link::Link;
 
-#[tokio::test]
-async fn ground_station_over_udp() {
+/// A server at 4× real time with a ground station on UDP (listening, as QGroundControl does) and an
+/// in-process firmware that has sent its heartbeat.
+async fn start_with_a_udp_ground_station() -> (Running, Peer, Peer) {
     let mut config = iris_config();
     config.speed = Speed::Factor(4.0);
-    let mut gcs = Peer::gcs(open("udpin:127.0.0.1:0").await);
+    let gcs = Peer::gcs(open("udpin:127.0.0.1:0").await);
     let gcs_port = gcs.link.local_addr().expect("bound").port();
     let to_gcs = open(&format!("udpout:127.0.0.1:{gcs_port}")).await;
     let (server_end, firmware_end) = Link::pair();
     let server = start(config, server_end, vec![to_gcs]);
     let mut firmware = Peer::firmware(firmware_end);
     firmware.heartbeat();
+    (server, gcs, firmware)
+}
+
+#[tokio::test]
+async fn ground_station_over_udp() {
+    let (server, mut gcs, mut firmware) = start_with_a_udp_ground_station().await;
 
     // The firmware's heartbeat (component 1), the simulator's (component 51) and truth from 51; no HIL
     // traffic (it stays on the firmware link).
@@ -123,15 +130,7 @@ async fn set_truth_interval(gcs: &mut Peer, interval_us: f32) -> MavResult {
 
 #[tokio::test]
 async fn a_ground_station_sets_the_truth_interval() {
-    let mut config = iris_config();
-    config.speed = Speed::Factor(4.0);
-    let mut gcs = Peer::gcs(open("udpin:127.0.0.1:0").await);
-    let gcs_port = gcs.link.local_addr().expect("bound").port();
-    let to_gcs = open(&format!("udpout:127.0.0.1:{gcs_port}")).await;
-    let (server_end, firmware_end) = Link::pair();
-    let server = start(config, server_end, vec![to_gcs]);
-    let mut firmware = Peer::firmware(firmware_end);
-    firmware.heartbeat();
+    let (server, mut gcs, _firmware) = start_with_a_udp_ground_station().await;
 
     // Intervals after the first truth seen (which may follow the start or the change at any step).
     let every = |times: &[u64]| {
