@@ -15,6 +15,7 @@ use anyhow::{Context, Result, bail};
 use gcs_cli::flight::Flight;
 use gcs_cli::session::Session;
 use gcs_cli::telemetry::Telemetry;
+use hil_server::router::HIL_STATE_QUATERNION_ID;
 use mavlink::dialects::common::{MavCmd, MavResult};
 use protocol::ids::{SIM_COMPONENT_ID, SIM_SYSTEM_ID};
 use protocol::link::Link;
@@ -106,7 +107,15 @@ impl Gcs {
                 SIM_SYSTEM_ID,
                 SIM_COMPONENT_ID,
                 MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
-                [115.0, QUIET_TRUTH_US, 0.0, 0.0, 0.0, 0.0, 0.0],
+                [
+                    HIL_STATE_QUATERNION_ID as f32,
+                    QUIET_TRUTH_US,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                ],
             )
             .await?;
         if result != MavResult::MAV_RESULT_ACCEPTED {
