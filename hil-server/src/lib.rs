@@ -53,10 +53,11 @@
 //!
 //! ## What the ground stations get
 //! All non-HIL firmware traffic and HIL_ACTUATOR_CONTROLS, unchanged, leaving with the server's next own
-//! frames (the truth of every 20 ms simulated, the 1 Hz heartbeat: one datagram per truth period, not one
-//! per cycle, at max speed); and from component 51 what [`publish`] lists: HEARTBEAT,
-//! truth (HIL_STATE_QUATERNION, DEBUG_VECT `truth_pos` / `target_pos`), SERVO_OUTPUT_RAW of the motor
-//! commands applied, NAMED_VALUE_FLOAT statistics, SYSTEM_TIME, and every server report as STATUSTEXT.
+//! frames (the truth, every 20 ms simulated unless a ground station sets another interval, and the 1 Hz
+//! heartbeat: one datagram per truth period, not one per cycle, at max speed); and from component 51 what
+//! [`publish`] lists: HEARTBEAT, truth (HIL_STATE_QUATERNION, DEBUG_VECT `truth_pos` / `target_pos`),
+//! SERVO_OUTPUT_RAW of the motor commands applied, NAMED_VALUE_FLOAT statistics, SYSTEM_TIME, and every
+//! server report as STATUSTEXT.
 //! Ground-station traffic not addressed to component 51 goes to the firmware.
 
 pub mod budget;

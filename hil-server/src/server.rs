@@ -309,9 +309,10 @@ impl Server {
 
     /// Sends `frame` on link `index` and records it: its bytes, and its decoded copy if `origin` is
     /// [`Origin::Own`] (a forwarded frame is decoded once, on the link where it arrived). A frame forwarded
-    /// to a ground station waits for the next the server sends there of its own (the truth of every 20 ms
-    /// simulated, a 1 Hz heartbeat), so a loop at hundreds of times real time sends a ground station one
-    /// datagram per truth period instead of one per cycle (BENCHMARKS.md, F16).
+    /// to a ground station waits for the next the server sends there of its own (the truth, every 20 ms
+    /// simulated unless a ground station asks otherwise, a 1 Hz heartbeat), so a loop at hundreds of times
+    /// real time sends a ground station one datagram per truth period instead of one per cycle
+    /// (BENCHMARKS.md, F16).
     fn send_frame(&mut self, index: usize, frame: &Frame, origin: Origin) {
         let port = &mut self.ports[index];
         if !port.open {
