@@ -23,7 +23,7 @@ use protocol::mapping;
 use vehicle_model::control::{
     AttitudeSetpoint, Cascade, Gains, NavState, PositionSetpoint, TorqueThrust,
 };
-use vehicle_model::environment::STANDARD_GRAVITY_M_S2;
+use vehicle_model::environment::{GeoPoint, STANDARD_GRAVITY_M_S2, geomag};
 use vehicle_model::estimate::{Estimator, EstimatorConfig};
 use vehicle_model::sensors::{GpsSample, MarkObservation};
 use vehicle_model::{Airframe, MotorCommands, ROTOR_COUNT};
@@ -482,6 +482,13 @@ impl Firmware {
         if !self.armed {
             self.home.alt_amsl_m = Some(fix.alt_msl_m);
             self.home.lat_lon_deg = Some((fix.lat_deg, fix.lon_deg));
+            // As PX4 looks the declination up for where its GPS says it is.
+            self.estimator
+                .set_declination_rad(geomag::declination_rad(&GeoPoint {
+                    lat_deg: fix.lat_deg,
+                    lon_deg: fix.lon_deg,
+                    alt_msl_m: fix.alt_msl_m,
+                }));
         }
         self.arrivals.gps = Some(fix);
     }

@@ -16,7 +16,7 @@ use nalgebra::Vector3;
 use protocol::address::Address;
 use serde::{Deserialize, Deserializer};
 use vehicle_model::airframe::AirframeError;
-use vehicle_model::environment::WindConfig;
+use vehicle_model::environment::{GeoPoint, WindConfig};
 use vehicle_model::target::TargetPath;
 use vehicle_model::{Airframe, Environment};
 
@@ -258,6 +258,18 @@ pub struct Options {
     #[serde(default)]
     pub target_running: bool,
 
+    /// Home (the NED origin): latitude deg, longitude deg, altitude m above sea level; the GPS, the
+    /// barometer and the magnetometer (World Magnetic Model) follow it. Without it, PX4_HOME_LAT,
+    /// PX4_HOME_LON and PX4_HOME_ALT as jMAVSim and Gazebo read them [default: PX4's 47.397742,8.545594,488]
+    #[arg(long, value_name = "LAT,LON,ALT", allow_hyphen_values = true)]
+    pub home: Option<Triple>,
+
+    /// The paper's indoor flight: no GPS (the camera and the ultrasonic only), whatever the airframe's
+    /// `[sensors.gps]` says. PX4 in its default configuration does not arm without GPS
+    #[arg(long)]
+    #[serde(default)]
+    pub indoor: bool,
+
     /// Ideal sensors: zero every noise, bias and vibration term of the airframe's `[sensors]`
     /// (quantisation, latency, rates and limits stay)
     #[arg(long)]
@@ -279,6 +291,7 @@ macro_rules! first_given {
             bandwidth_model: $flags.bandwidth_model || $file.bandwidth_model,
             target_running: $flags.target_running || $file.target_running,
             no_noise: $flags.no_noise || $file.no_noise,
+            indoor: $flags.indoor || $file.indoor,
             // A path kind given as a flag replaces the file's full path.
             target_path: if $flags.target.is_some() { None } else { $flags.target_path.or($file.target_path) },
         }
@@ -291,7 +304,7 @@ impl Options {
         let flags = self;
         first_given!(flags, file; airframe, firmware, mode, speed, imu_hz, seed, record,
             answer_timeout_ms, firmware_wait_s, wind, gust_sigma, gust_time_constant_s, target,
-            target_at, target_speed, target_heading_deg, target_radius_m)
+            target_at, target_speed, target_heading_deg, target_radius_m, home)
     }
 
     /// Parses a config file; its relative paths are made relative to the file's directory.
@@ -608,7 +621,12 @@ impl Settings {
         if options.no_noise {
             airframe.sensors = airframe.sensors.without_noise();
         }
+        if options.indoor {
+            airframe.sensors.gps.enabled = false;
+        }
+        let home = home(options.home, |name| std::env::var(name).ok())?;
         let mut config = Config::new(airframe);
+        config.environment = Environment::at(home);
         config.mode = options.mode.unwrap_or_default();
         config.speed = options.speed.unwrap_or_default();
         if config.mode == Mode::Realtime && config.speed == Speed::Max {
@@ -697,6 +715,54 @@ impl Settings {
         }
         Ok(self)
     }
+}
+
+/// Environment variables that give the home when `--home` does not (PX4's and its simulators' convention).
+pub const HOME_ENV: [&str; 3] = ["PX4_HOME_LAT", "PX4_HOME_LON", "PX4_HOME_ALT"];
+
+/// The home: `given` (the flag or the file), else each coordinate from its [`HOME_ENV`] variable (read with
+/// `env`), else PX4's default; validated.
+fn home(
+    given: Option<Triple>,
+    env: impl Fn(&str) -> Option<String>,
+) -> Result<GeoPoint, ConfigError> {
+    let default = GeoPoint::PX4_DEFAULT_HOME;
+    let [lat_deg, lon_deg, alt_msl_m] = match given {
+        Some(Triple(home)) => home,
+        None => {
+            let mut home = [default.lat_deg, default.lon_deg, default.alt_msl_m];
+            for (value, name) in home.iter_mut().zip(HOME_ENV) {
+                if let Some(text) = env(name) {
+                    *value = text
+                        .trim()
+                        .parse()
+                        .map_err(|_| invalid("home", format!("{name}=`{text}` is not a number")))?;
+                }
+            }
+            home
+        }
+    };
+    let within = |what: &str, value: f64, range: std::ops::RangeInclusive<f64>| {
+        if range.contains(&value) {
+            Ok(value)
+        } else {
+            Err(invalid(
+                "home",
+                format!(
+                    "{what} must be within {} to {}, got {value}",
+                    range.start(),
+                    range.end()
+                ),
+            ))
+        }
+    };
+    Ok(GeoPoint {
+        // The GPS model's flat Earth degenerates at the poles.
+        lat_deg: within("latitude (deg)", lat_deg, -89.0..=89.0)?,
+        lon_deg: within("longitude (deg)", lon_deg, -180.0..=180.0)?,
+        // The ISA troposphere the barometer models ends at 11 km.
+        alt_msl_m: within("altitude (m above sea level)", alt_msl_m, -400.0..=9000.0)?,
+    })
 }
 
 fn target_setup(options: &Options) -> Result<TargetSetup, ConfigError> {
@@ -913,5 +979,56 @@ mod tests {
             }
         }
         assert!(seen > 0, "no scenario in {}", dir.display());
+    }
+
+    #[test]
+    fn the_home_comes_from_the_flag_else_px4s_variables_else_px4s_default() {
+        let none = |_: &str| None;
+        assert_eq!(home(None, none).unwrap(), GeoPoint::PX4_DEFAULT_HOME);
+        let sydney = home(Some(Triple([-33.87, 151.21, 50.0])), none).unwrap();
+        assert_eq!(
+            (sydney.lat_deg, sydney.lon_deg, sydney.alt_msl_m),
+            (-33.87, 151.21, 50.0)
+        );
+        let env = |name: &str| (name == "PX4_HOME_LAT").then(|| " 40.5 ".to_string());
+        let partly = home(None, env).unwrap();
+        assert_eq!(partly.lat_deg, 40.5);
+        assert_eq!(partly.lon_deg, GeoPoint::PX4_DEFAULT_HOME.lon_deg);
+        assert_eq!(
+            home(Some(Triple([1.0, 2.0, 3.0])), env).unwrap().lat_deg,
+            1.0,
+            "the flag wins over the variables"
+        );
+    }
+
+    #[test]
+    fn a_bad_home_is_refused_with_what_is_wrong() {
+        let none = |_: &str| None;
+        let err = home(Some(Triple([95.0, 0.0, 0.0])), none)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("`home`") && err.contains("latitude") && err.contains("95"),
+            "{err}"
+        );
+        let err = home(Some(Triple([0.0, 0.0, 20_000.0])), none)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("altitude") && err.contains("9000"), "{err}");
+        let env = |name: &str| (name == "PX4_HOME_ALT").then(|| "high".to_string());
+        let err = home(None, env).unwrap_err().to_string();
+        assert!(err.contains("PX4_HOME_ALT=`high`"), "{err}");
+    }
+
+    #[test]
+    fn indoor_turns_the_gps_off_and_the_default_keeps_it() {
+        let defaults = Settings::from_options(Options::default()).unwrap();
+        assert!(defaults.config.airframe.sensors.gps.enabled);
+        let indoor = Settings::from_options(Options {
+            indoor: true,
+            ..Options::default()
+        })
+        .unwrap();
+        assert!(!indoor.config.airframe.sensors.gps.enabled);
     }
 }

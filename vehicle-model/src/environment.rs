@@ -1,4 +1,7 @@
-//! The world around the vehicle: gravity, the ISA atmosphere, the Earth's magnetic field at home, and wind.
+//! The world around the vehicle: gravity, the ISA atmosphere, the Earth's magnetic field at home ([`geomag`],
+//! the World Magnetic Model), and wind.
+
+pub mod geomag;
 
 use nalgebra::Vector3;
 use rand::SeedableRng;
@@ -59,19 +62,23 @@ impl WindConfig {
 }
 
 impl Default for Environment {
-    /// PX4's default home, standard gravity, the World Magnetic Model field at Zurich, still air.
+    /// PX4's default home, standard gravity, the World Magnetic Model field there, still air.
     fn default() -> Self {
-        Self {
-            gravity_m_s2: STANDARD_GRAVITY_M_S2,
-            home: GeoPoint::PX4_DEFAULT_HOME,
-            // WMM2020 at 47.40 N, 8.55 E: horizontal 0.216 G, declination +3.0°, inclination +63.3°.
-            mag_field_ned_gauss: Vector3::new(0.2156, 0.0113, 0.4294),
-            wind: WindConfig::CALM,
-        }
+        Self::at(GeoPoint::PX4_DEFAULT_HOME)
     }
 }
 
 impl Environment {
+    /// Standard gravity, still air, and the World Magnetic Model's field at `home`.
+    pub fn at(home: GeoPoint) -> Self {
+        Self {
+            gravity_m_s2: STANDARD_GRAVITY_M_S2,
+            home,
+            mag_field_ned_gauss: geomag::field_ned_gauss(&home),
+            wind: WindConfig::CALM,
+        }
+    }
+
     /// Air density at a height above home, kg/m³ (ISA).
     pub fn air_density_kg_m3(&self, height_above_home_m: f64) -> f64 {
         isa_density_kg_m3(self.home.alt_msl_m + height_above_home_m)

@@ -51,6 +51,11 @@ impl AttitudeFilter {
         }
     }
 
+    /// Sets the magnetic declination the heading is pulled toward, rad (east of true north).
+    pub fn set_declination_rad(&mut self, declination_rad: f64) {
+        self.config.mag_declination_rad = declination_rad;
+    }
+
     /// Switches between the resting and the airborne tilt gains.
     pub fn set_airborne(&mut self, airborne: bool) {
         self.airborne = airborne;

@@ -26,7 +26,7 @@ use self::horizontal::HorizontalFilter;
 use self::vertical::VerticalFilter;
 use crate::Airframe;
 use crate::control::NavState;
-use crate::environment::{Environment, STANDARD_GRAVITY_M_S2};
+use crate::environment::{GeoPoint, STANDARD_GRAVITY_M_S2, geomag};
 use crate::sensors::{BaroSample, ImuSample, MagSample, MarkObservation, RangeSample};
 
 /// Estimator tuning. The sensors' own noise figures come from the airframe's `[sensors]` table and from the
@@ -73,10 +73,9 @@ pub struct EstimatorConfig {
 
 impl Default for EstimatorConfig {
     fn default() -> Self {
-        let field = Environment::default().mag_field_ned_gauss;
         Self {
             gravity_m_s2: STANDARD_GRAVITY_M_S2,
-            mag_declination_rad: field.y.atan2(field.x),
+            mag_declination_rad: geomag::declination_rad(&GeoPoint::PX4_DEFAULT_HOME),
             tilt_gain_per_s: 0.5,
             heading_gain_per_s: 0.5,
             gyro_bias_gain_per_s2: 0.05,
@@ -350,6 +349,12 @@ impl Estimator {
         }
     }
 
+    /// Sets the magnetic declination at home, rad (as PX4 looks it up from its first GPS fix).
+    pub fn set_declination_rad(&mut self, declination_rad: f64) {
+        self.config.mag_declination_rad = declination_rad;
+        self.attitude.set_declination_rad(declination_rad);
+    }
+
     /// Back to the state [`Estimator::new`] made (nothing known, landed assumed).
     pub fn reset(&mut self) {
         self.attitude = AttitudeFilter::new(&self.config);
@@ -374,6 +379,7 @@ mod tests {
     use super::*;
     use crate::airframe::fixtures;
     use crate::control::harness::{RATE_HZ, Stats};
+    use crate::environment::Environment;
     use crate::sensors::{SensorFrame, SensorSuite};
     use crate::target::{GroundTarget, TargetPath};
     use crate::{RigidBodyState, Truth};

@@ -7,14 +7,14 @@
 //! [sensors.rangefinder]
 //! max_range_m = 4.0
 //! [sensors.gps]
-//! enabled = true
+//! enabled = false   # the paper's indoor flight
 //! ```
 //! Every table and every key is optional (missing ones take the defaults below); unknown keys are refused.
 
 use serde::Deserialize;
 
-/// All sensor parameters. Defaults: an ADIS16448-class IMU, the paper's 10 Hz ultrasonic and 25 Hz camera,
-/// GPS off (the paper flies indoors).
+/// All sensor parameters. Defaults: an ADIS16448-class IMU, the paper's 10 Hz ultrasonic and 25 Hz camera, and
+/// a 10 Hz GPS (PX4 needs one to arm; the paper's indoor flight turns it off).
 #[derive(Debug, Clone, PartialEq, Default, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SensorConfig {
@@ -28,7 +28,7 @@ pub struct SensorConfig {
     pub rangefinder: RangefinderConfig,
     /// `[sensors.camera]`: downward camera watching the ground target's mark.
     pub camera: CameraConfig,
-    /// `[sensors.gps]`: optional GPS receiver.
+    /// `[sensors.gps]`: GPS receiver (on unless `enabled = false`).
     pub gps: GpsConfig,
 }
 
@@ -180,18 +180,22 @@ impl Default for CameraConfig {
     }
 }
 
-/// Optional GPS receiver (off by default: the paper flies indoors).
+/// GPS receiver: on by default, as PX4 needs a horizontal position to arm; the paper's indoor flight has none
+/// (`enabled = false`, or hil-server's `--indoor`).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GpsConfig {
-    /// Whether the suite produces GPS fixes. Default false.
+    /// Whether the suite produces GPS fixes. Default true.
     pub enabled: bool,
     /// Fix rate, Hz. Default 10.
     pub rate_hz: f64,
-    /// Horizontal position white noise σ per axis, m (also reported as eph). Default 0.3.
+    /// Horizontal position error σ per axis, m (also reported as eph). Default 0.3.
     pub horizontal_noise_sigma_m: f64,
-    /// Vertical position white noise σ, m (also reported as epv). Default 0.5.
+    /// Vertical position error σ, m (also reported as epv). Default 0.5.
     pub vertical_noise_sigma_m: f64,
+    /// Correlation time of the position error (a first-order Gauss–Markov process), s; 0 = white noise.
+    /// Default 60.
+    pub error_time_constant_s: f64,
     /// Velocity white noise σ per axis, m/s. Default 0.05.
     pub velocity_noise_sigma_m_s: f64,
     /// Satellites reported as visible. Default 10.
@@ -201,10 +205,11 @@ pub struct GpsConfig {
 impl Default for GpsConfig {
     fn default() -> Self {
         Self {
-            enabled: false,
+            enabled: true,
             rate_hz: 10.0,
             horizontal_noise_sigma_m: 0.3,
             vertical_noise_sigma_m: 0.5,
+            error_time_constant_s: 60.0,
             velocity_noise_sigma_m_s: 0.05,
             satellites: 10,
         }
@@ -415,6 +420,7 @@ impl GpsConfig {
         c.positive("rate_hz", self.rate_hz)?;
         c.non_negative("horizontal_noise_sigma_m", self.horizontal_noise_sigma_m)?;
         c.non_negative("vertical_noise_sigma_m", self.vertical_noise_sigma_m)?;
+        c.non_negative("error_time_constant_s", self.error_time_constant_s)?;
         c.non_negative("velocity_noise_sigma_m_s", self.velocity_noise_sigma_m_s)
     }
 }
@@ -431,14 +437,13 @@ mod tests {
         assert_eq!(config.imu.accel_noise_density_m_s2_sqrt_hz, 1.9e-3);
         assert_eq!(config.rangefinder.rate_hz, 10.0);
         assert_eq!(config.camera.rate_hz, 25.0);
-        assert!(!config.gps.enabled);
+        assert!(config.gps.enabled, "PX4 needs a GPS to arm");
     }
 
     #[test]
     fn without_noise_zeroes_every_random_term_and_keeps_the_rest() {
         let mut noisy = SensorConfig::default();
         noisy.camera.centroid_noise_px = 0.5;
-        noisy.gps.enabled = true;
         let ideal = noisy.clone().without_noise();
         ideal.validate().unwrap();
         let imu = &ideal.imu;
@@ -477,10 +482,11 @@ mod tests {
         let empty: SensorConfig = toml::from_str("").unwrap();
         assert_eq!(empty, SensorConfig::default());
         let partial: SensorConfig =
-            toml::from_str("[camera]\nlatency_s = 0.1\n[gps]\nenabled = true\n").unwrap();
+            toml::from_str("[camera]\nlatency_s = 0.1\n[gps]\nenabled = false\n").unwrap();
         assert_eq!(partial.camera.latency_s, 0.1);
         assert_eq!(partial.camera.rate_hz, 25.0);
-        assert!(partial.gps.enabled);
+        assert!(!partial.gps.enabled);
+        assert_eq!(partial.gps.rate_hz, GpsConfig::default().rate_hz);
         assert_eq!(partial.imu, ImuConfig::default());
     }
 

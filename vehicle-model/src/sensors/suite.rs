@@ -202,7 +202,12 @@ mod tests {
         assert!((baro.temperature_degc - (isa_temperature_k(home_alt_m) - 273.15)).abs() < 1e-9);
         // Landed: the rangefinder is below its minimum range, the camera has nothing yet.
         assert_eq!(frame.range.unwrap().range_m, None);
-        assert_eq!(frame.gps, None);
+        let fix = frame.gps.expect("a GPS fix with the first IMU sample");
+        let home = environment.home;
+        assert_eq!(
+            (fix.lat_deg, fix.lon_deg, fix.alt_msl_m),
+            (home.lat_deg, home.lon_deg, home.alt_msl_m)
+        );
 
         // Yawed 90° (facing east): north lies on body −y.
         let truth = truth_at(tick_time(1), Vector3::zeros(), attitude_deg(0.0, 0.0, 90.0));
@@ -396,8 +401,7 @@ mod tests {
     #[test]
     fn each_sensor_keeps_its_rate() {
         let environment = Environment::default();
-        let mut config = SensorConfig::default();
-        config.gps.enabled = true;
+        let config = SensorConfig::default();
         let mut suite = SensorSuite::new(&config, IMU_RATE_HZ, 3);
         let mut counts = [0usize; 5];
         for k in 0..2500 {
@@ -491,7 +495,6 @@ mod tests {
     #[test]
     fn same_seed_same_streams_different_seed_different() {
         let mut config = SensorConfig::default();
-        config.gps.enabled = true;
         config.camera.centroid_noise_px = 0.5;
         let first = run(&config, 42, 1000);
         assert_eq!(first, run(&config, 42, 1000));
@@ -513,12 +516,12 @@ mod tests {
 
     #[test]
     fn streams_do_not_depend_on_other_sensors() {
-        let mut with_gps = SensorConfig::default();
-        with_gps.gps.enabled = true;
+        let mut without_gps = SensorConfig::default();
+        without_gps.gps.enabled = false;
         let mut noisier_mag = SensorConfig::default();
         noisier_mag.mag.noise_sigma_gauss = 0.05;
         let base = run(&SensorConfig::default(), 7, 500);
-        for other in [run(&with_gps, 7, 500), run(&noisier_mag, 7, 500)] {
+        for other in [run(&without_gps, 7, 500), run(&noisier_mag, 7, 500)] {
             for (a, b) in base.iter().zip(&other) {
                 assert_eq!(a.imu, b.imu);
                 assert_eq!(a.baro, b.baro);
@@ -552,9 +555,7 @@ mod tests {
     #[test]
     fn gps_reports_home_plus_the_offset() {
         let environment = Environment::default();
-        let mut config = exact_config();
-        config.gps.enabled = true;
-        let mut suite = SensorSuite::new(&config, IMU_RATE_HZ, 1);
+        let mut suite = SensorSuite::new(&exact_config(), IMU_RATE_HZ, 1);
         let mut truth = truth_at(
             0.0,
             Vector3::new(111.0, -50.0, -20.0),
@@ -573,5 +574,43 @@ mod tests {
         assert!((fix.alt_msl_m - (home.alt_msl_m + 20.0)).abs() < 1e-9);
         assert_eq!(fix.vel_ned_m_s, truth.state.vel_ned_m_s);
         assert_eq!(fix.satellites, 10);
+    }
+
+    #[test]
+    fn the_gps_error_wanders_with_its_deviation_and_correlation_time() {
+        let environment = Environment::default();
+        let config = SensorConfig::default();
+        let (sigma_m, tau_s) = (
+            config.gps.horizontal_noise_sigma_m,
+            config.gps.error_time_constant_s,
+        );
+        let mut suite = SensorSuite::new(&config, IMU_RATE_HZ, 5);
+        let mut errors = Vec::new();
+        // 40 correlation times of fixes at 10 Hz, the vehicle parked at the origin.
+        for k in 0..(40.0 * tau_s * IMU_RATE_HZ) as u32 {
+            let truth = truth_at(tick_time(k), Vector3::zeros(), UnitQuaternion::identity());
+            if let Some(fix) = suite.sample(&truth, &environment, &parked()).gps {
+                let north_m = (fix.lat_deg - environment.home.lat_deg).to_radians() * 6_378_137.0;
+                errors.push(north_m);
+            }
+        }
+        let n = errors.len() as f64;
+        let deviation = (errors.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
+        assert!(
+            (deviation - sigma_m).abs() < 0.35 * sigma_m,
+            "σ {deviation:.3} m"
+        );
+        // Correlated: one fix to the next moves by about σ·√(2·dt/τ), far less than σ.
+        let steps = errors
+            .windows(2)
+            .map(|w| (w[1] - w[0]).powi(2))
+            .sum::<f64>()
+            / (n - 1.0);
+        let expected_step = sigma_m * (2.0 * 0.1 / tau_s).sqrt();
+        assert!(
+            (steps.sqrt() - expected_step).abs() < 0.2 * expected_step,
+            "step {:.4} m, expected {expected_step:.4} m",
+            steps.sqrt()
+        );
     }
 }
