@@ -25,7 +25,7 @@ use vehicle_model::control::{
 };
 use vehicle_model::environment::{GeoPoint, STANDARD_GRAVITY_M_S2, geomag};
 use vehicle_model::estimate::{Estimator, EstimatorConfig};
-use vehicle_model::sensors::{GpsSample, MarkObservation};
+use vehicle_model::sensors::GpsSample;
 use vehicle_model::{Airframe, MotorCommands, ROTOR_COUNT};
 
 use crate::commander::{CommanderConfig, LandDetector};
@@ -442,13 +442,21 @@ impl Firmware {
         self.arrivals.range_s = Some(now);
     }
 
+    /// LANDING_TARGET: the image angles (PX4's form, what the bench sends) projected with the estimated
+    /// attitude and height, or the relative position when the sender gives one.
     fn on_landing_target(&mut self, data: &LANDING_TARGET_DATA) {
         if self.clock.time_usec.is_none() {
             return;
         }
+        let capture_s = mapping::time_s(data.time_usec);
         let mark = mapping::read_landing_target(data);
-        self.estimator
-            .on_mark(mapping::time_s(data.time_usec), &mark);
+        if data.position_valid.as_bool() {
+            self.estimator
+                .on_mark_position(capture_s, &mark.rel_pos_ned_m);
+        } else {
+            self.estimator
+                .on_mark_angles(capture_s, mark.angle_x_rad, mark.angle_y_rad);
+        }
         self.arrivals.mark_s = Some(self.now_s());
         self.arrivals.landing_target_s = Some(self.now_s());
     }
@@ -466,14 +474,8 @@ impl Firmware {
             return;
         }
         let rel_pos_ned_m = -Vector3::new(f64::from(data.x), f64::from(data.y), f64::from(data.z));
-        let mark = MarkObservation {
-            angle_x_rad: f64::NAN,
-            angle_y_rad: f64::NAN,
-            distance_m: rel_pos_ned_m.norm(),
-            rel_pos_ned_m,
-            pixel: (f64::NAN, f64::NAN),
-        };
-        self.estimator.on_mark(mapping::time_s(data.usec), &mark);
+        self.estimator
+            .on_mark_position(mapping::time_s(data.usec), &rel_pos_ned_m);
         self.arrivals.mark_s = Some(now);
     }
 

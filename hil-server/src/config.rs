@@ -270,6 +270,13 @@ pub struct Options {
     #[serde(default)]
     pub indoor: bool,
 
+    /// Also send each camera sighting as VISION_POSITION_ESTIMATE (the vehicle relative to the mark), for a
+    /// firmware set up to fuse it as external vision. Off by default: PX4's EKF2 fuses it out of the box
+    /// (EKF2_EV_CTRL 15) as the vehicle's own position, which a moving mark would drag along
+    #[arg(long)]
+    #[serde(default)]
+    pub vision_position: bool,
+
     /// Ideal sensors: zero every noise, bias and vibration term of the airframe's `[sensors]`
     /// (quantisation, latency, rates and limits stay)
     #[arg(long)]
@@ -292,6 +299,7 @@ macro_rules! first_given {
             target_running: $flags.target_running || $file.target_running,
             no_noise: $flags.no_noise || $file.no_noise,
             indoor: $flags.indoor || $file.indoor,
+            vision_position: $flags.vision_position || $file.vision_position,
             // A path kind given as a flag replaces the file's full path.
             target_path: if $flags.target.is_some() { None } else { $flags.target_path.or($file.target_path) },
         }
@@ -403,6 +411,8 @@ pub struct Config {
     pub environment: Environment,
     /// The ground target.
     pub target: TargetSetup,
+    /// Camera sightings also go out as VISION_POSITION_ESTIMATE.
+    pub vision_position: bool,
 }
 
 /// The ground target's path and the geometry that TARGET sim commands use when they switch paths.
@@ -470,6 +480,7 @@ impl Config {
             firmware_wait: Duration::from_secs(10),
             environment: Environment::default(),
             target: TargetSetup::default(),
+            vision_position: false,
         }
     }
 
@@ -627,6 +638,7 @@ impl Settings {
         let home = home(options.home, |name| std::env::var(name).ok())?;
         let mut config = Config::new(airframe);
         config.environment = Environment::at(home);
+        config.vision_position = options.vision_position;
         config.mode = options.mode.unwrap_or_default();
         config.speed = options.speed.unwrap_or_default();
         if config.mode == Mode::Realtime && config.speed == Speed::Max {

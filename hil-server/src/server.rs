@@ -561,7 +561,9 @@ impl Server {
             let (capture_s, mark) = mark;
             let capture_usec = mapping::time_usec(capture_s);
             self.send_firmware(&mapping::landing_target(capture_usec, &mark));
-            self.send_firmware(&mapping::vision_position_estimate(capture_usec, &mark));
+            if self.config.vision_position {
+                self.send_firmware(&mapping::vision_position_estimate(capture_usec, &mark));
+            }
         }
         if let Some(gps) = &s.gps {
             self.send_firmware(&mapping::hil_gps(t, gps));

@@ -186,31 +186,31 @@ pub fn read_distance_sensor(data: &DISTANCE_SENSOR_DATA, time_s: f64) -> RangeSa
     }
 }
 
-/// LANDING_TARGET for a camera sighting of the mark (`time_usec`: the capture time): angles from the optical
-/// axis (rad) and line-of-sight distance (m), plus the mark's position relative to the vehicle in
-/// MAV_FRAME_LOCAL_OFFSET_NED (NED axes, origin travelling with the vehicle), `position_valid` = 1,
-/// type VISION_OTHER (a coloured mark, not a fiducial). Pixel coordinates have no field and are not sent.
+/// LANDING_TARGET for a camera sighting of the mark (`time_usec`: the capture time), in the one form PX4's
+/// simulator module and its MAVLink receiver in HITL take (`simulator_mavlink` /
+/// `mavlink_receiver` `handle_message_landing_target`): relative to the captured image, `position_valid` = 0,
+/// `angle_x` / `angle_y` the mark's offset from the optical axis along the image axes (rad; PX4 copies them
+/// into `irlock_report.pos_x` / `pos_y`, which it reads as the tangents — the same to 1 % up to 10°),
+/// `size_x` / `size_y` its angular diameter (rad). The image axes are PX4's default IR-LOCK mounting (see
+/// `vehicle_model::sensors::MarkObservation`); frame BODY_FRD; type VISION_OTHER (a coloured mark, not a
+/// fiducial). Position, distance and pixel coordinates are not sent: a camera does not measure them.
 pub fn landing_target(time_usec: u64, mark: &MarkObservation) -> MavMessage {
-    let [x, y, z] = f32s(&mark.rel_pos_ned_m);
     MavMessage::LANDING_TARGET(LANDING_TARGET_DATA {
         time_usec,
         angle_x: mark.angle_x_rad as f32,
         angle_y: mark.angle_y_rad as f32,
-        distance: mark.distance_m as f32,
+        size_x: mark.size_rad as f32,
+        size_y: mark.size_rad as f32,
         target_num: 0,
-        frame: MavFrame::MAV_FRAME_LOCAL_OFFSET_NED,
-        x,
-        y,
-        z,
-        q: [1.0, 0.0, 0.0, 0.0],
+        frame: MavFrame::MAV_FRAME_BODY_FRD,
         mavtype: LandingTargetType::LANDING_TARGET_TYPE_VISION_OTHER,
-        position_valid: MavBool::MAV_BOOL_TRUE,
+        position_valid: MavBool::MAV_BOOL_FALSE,
         ..LANDING_TARGET_DATA::DEFAULT
     })
 }
 
-/// Reads LANDING_TARGET back. The relative position is NaN unless `position_valid`; the pixel coordinates,
-/// which LANDING_TARGET does not carry, are NaN.
+/// Reads LANDING_TARGET back. The relative position is NaN unless `position_valid` (another simulator may
+/// send one, in LOCAL_OFFSET_NED); the pixel coordinates, which LANDING_TARGET does not carry, are NaN.
 pub fn read_landing_target(data: &LANDING_TARGET_DATA) -> MarkObservation {
     let rel_pos_ned_m = if data.position_valid.as_bool() {
         vec3(data.x, data.y, data.z)
@@ -220,6 +220,7 @@ pub fn read_landing_target(data: &LANDING_TARGET_DATA) -> MarkObservation {
     MarkObservation {
         angle_x_rad: f64::from(data.angle_x),
         angle_y_rad: f64::from(data.angle_y),
+        size_rad: f64::from(data.size_x),
         distance_m: f64::from(data.distance),
         rel_pos_ned_m,
         pixel: (f64::NAN, f64::NAN),
@@ -814,6 +815,7 @@ mod tests {
         let mark = MarkObservation {
             angle_x_rad: 0.1,
             angle_y_rad: -0.05,
+            size_rad: 0.09,
             distance_m: 2.0,
             rel_pos_ned_m: Vector3::new(0.5, -0.25, 1.9),
             pixel: (100.0, 200.0),
@@ -821,12 +823,29 @@ mod tests {
         let MavMessage::LANDING_TARGET(data) = landing_target(42, &mark) else {
             unreachable!()
         };
-        assert_eq!(data.frame, MavFrame::MAV_FRAME_LOCAL_OFFSET_NED);
-        assert!(data.position_valid.as_bool());
+        // PX4 takes only sightings relative to the image: no position.
+        assert!(!data.position_valid.as_bool());
+        assert_eq!(
+            (data.x, data.y, data.z, data.distance),
+            (0.0, 0.0, 0.0, 0.0)
+        );
+        assert_eq!(data.frame, MavFrame::MAV_FRAME_BODY_FRD);
+        assert_eq!((data.size_x, data.size_y), (0.09, 0.09));
         let back = read_landing_target(&data);
-        assert!((back.rel_pos_ned_m - mark.rel_pos_ned_m).norm() < 1e-6);
-        assert!(close(back.angle_x_rad, 0.1, 1e-7) && close(back.distance_m, 2.0, 1e-7));
+        assert!(back.rel_pos_ned_m.iter().all(|v| v.is_nan()));
+        assert!(close(back.angle_x_rad, 0.1, 1e-7) && close(back.angle_y_rad, -0.05, 1e-7));
+        assert!(close(back.size_rad, 0.09, 1e-7));
         assert!(back.pixel.0.is_nan(), "LANDING_TARGET has no pixel fields");
+        // A sighting with a position (another simulator's form) reads back with it.
+        let with_position = LANDING_TARGET_DATA {
+            x: 0.5,
+            y: -0.25,
+            z: 1.9,
+            position_valid: MavBool::MAV_BOOL_TRUE,
+            ..data
+        };
+        let back = read_landing_target(&with_position);
+        assert!((back.rel_pos_ned_m - mark.rel_pos_ned_m).norm() < 1e-6);
 
         let MavMessage::VISION_POSITION_ESTIMATE(vision) = vision_position_estimate(42, &mark)
         else {

@@ -35,6 +35,7 @@ fn mark() -> MarkObservation {
     MarkObservation {
         angle_x_rad: 0.05,
         angle_y_rad: -0.1,
+        size_rad: 0.13,
         distance_m: 1.5,
         rel_pos_ned_m: Vector3::new(0.3, -0.2, 1.45),
         pixel: (320.0, 240.0),

@@ -14,7 +14,7 @@ const HISTORY_LEN: usize = 125;
 /// Initial standard deviations: relative position (unknown until the first fix), velocity, bias.
 const INITIAL_SIGMA: Vector3<f64> = Vector3::new(10.0, 0.5, 0.2);
 /// Times closer than this are the same IMU instant, s.
-const TIME_TOLERANCE_S: f64 = 1e-6;
+pub(super) const TIME_TOLERANCE_S: f64 = 1e-6;
 /// Variance of the zero-velocity observation fused while the vehicle rests on the floor, (m/s)².
 const AT_REST_VELOCITY_VARIANCE: f64 = 1e-4;
 

@@ -13,6 +13,7 @@
 
 mod attitude;
 mod axis;
+mod history;
 mod horizontal;
 mod vertical;
 
@@ -22,12 +23,13 @@ use self::attitude::AttitudeFilter;
 #[cfg(test)]
 pub(crate) use self::attitude::wrap_pi;
 use self::axis::AxisNoise;
-use self::horizontal::HorizontalFilter;
+use self::history::{Pose, PoseHistory};
+use self::horizontal::{HorizontalFilter, TIME_TOLERANCE_S};
 use self::vertical::VerticalFilter;
 use crate::Airframe;
 use crate::control::NavState;
 use crate::environment::{GeoPoint, STANDARD_GRAVITY_M_S2, geomag};
-use crate::sensors::{BaroSample, ImuSample, MagSample, MarkObservation, RangeSample};
+use crate::sensors::{BaroSample, ImuSample, MagSample, RangeSample, body_ray};
 
 /// Estimator tuning. The sensors' own noise figures come from the airframe's `[sensors]` table and from the
 /// samples; these are the filter gains and the process noise.
@@ -63,6 +65,9 @@ pub struct EstimatorConfig {
     pub accel_bias_walk_m_s3_sqrt_hz: f64,
     /// Smallest standard deviation of a camera position fix (added to the pixel quantisation), m.
     pub camera_noise_floor_m: f64,
+    /// Attitude error assumed when a sighting's image angles are projected with the estimated attitude, rad
+    /// (its share of a fix's standard deviation grows with the height).
+    pub camera_attitude_sigma_rad: f64,
     /// Fuse camera fixes at their capture time by replay (true) or as if they were current (false).
     pub compensate_camera_latency: bool,
     /// Height is not ok when neither a valid range nor (in fallback) a barometer sample came for this long, s.
@@ -88,6 +93,7 @@ impl Default for EstimatorConfig {
             horizontal_accel_noise_m_s2_sqrt_hz: 0.1,
             accel_bias_walk_m_s3_sqrt_hz: 0.01,
             camera_noise_floor_m: 0.003,
+            camera_attitude_sigma_rad: 0.003,
             compensate_camera_latency: true,
             height_timeout_s: 0.5,
             mark_timeout_s: 0.5,
@@ -135,6 +141,8 @@ pub struct Estimator {
     still_time_s: f64,
     /// Accelerometer bias from the level calibration, subtracted from every sample, FRD, m/s².
     accel_bias_frd_m_s2: Vector3<f64>,
+    /// Recent attitude and height estimates, for camera sightings delivered late.
+    poses: PoseHistory,
 }
 
 /// Time constant of the running means [`Estimator::calibrate_level`] uses, s.
@@ -168,6 +176,7 @@ impl Estimator {
             still_accel_m_s2: Vector3::zeros(),
             still_time_s: 0.0,
             accel_bias_frd_m_s2: Vector3::zeros(),
+            poses: PoseHistory::default(),
         }
     }
 
@@ -225,6 +234,11 @@ impl Estimator {
         self.vertical.predict(accel_ned.z, dt);
         self.horizontal
             .predict(imu.time_s, accel_ned.xy(), dt, !self.attitude.airborne());
+        self.poses.push(Pose {
+            time_s: imu.time_s,
+            att_frd_to_ned: self.attitude.attitude(),
+            z_m: self.vertical.z_m(),
+        });
     }
 
     fn average_still(&mut self, imu: &ImuSample, dt: Option<f64>) {
@@ -278,7 +292,7 @@ impl Estimator {
         if let Some(camera) = &frame.camera
             && let Some(mark) = &camera.mark
         {
-            self.on_mark(camera.capture_time_s, mark);
+            self.on_mark_angles(camera.capture_time_s, mark.angle_x_rad, mark.angle_y_rad);
         }
     }
 
@@ -309,14 +323,38 @@ impl Estimator {
         self.vertical.on_range(range, cos_tilt);
     }
 
-    /// A camera observation of the mark captured at `capture_time_s` (delivered later): the vehicle is at
+    /// A camera sighting of the mark captured at `capture_time_s` (delivered later) as its image angles
+    /// (LANDING_TARGET without a position: what a camera gives, and the form PX4 takes): the ray through them
+    /// ([`body_ray`]) is rotated into NED with the attitude estimated at the capture and scaled to the height
+    /// estimated then above the floor, where the mark lies. Ignored without a pose, or with the ray at or
+    /// above the horizon.
+    pub fn on_mark_angles(&mut self, capture_time_s: f64, angle_x_rad: f64, angle_y_rad: f64) {
+        let Some(pose) = self.poses.at(capture_time_s, TIME_TOLERANCE_S) else {
+            return;
+        };
+        let ray_ned = pose.att_frd_to_ned * body_ray([angle_x_rad.tan(), angle_y_rad.tan()]);
+        let height_m = -pose.z_m;
+        if ray_ned.z > 1e-6 && height_m > 0.0 {
+            let rel = ray_ned * (height_m / ray_ned.z);
+            let attitude_sigma_m = self.config.camera_attitude_sigma_rad * height_m;
+            self.fuse_mark(capture_time_s, &rel, attitude_sigma_m);
+        }
+    }
+
+    /// A position fix of the mark relative to the vehicle, NED, captured at `capture_time_s`: the vehicle is at
     /// −`rel_pos_ned_m` from the mark. Fused at the capture time when latency compensation is on.
-    pub fn on_mark(&mut self, capture_time_s: f64, mark: &MarkObservation) {
-        let rel = mark.rel_pos_ned_m;
-        if !(all_finite(&rel) && capture_time_s.is_finite()) {
+    pub fn on_mark_position(&mut self, capture_time_s: f64, rel_pos_ned_m: &Vector3<f64>) {
+        self.fuse_mark(capture_time_s, rel_pos_ned_m, 0.0);
+    }
+
+    /// Fuses a fix of the mark with the camera's own σ and `extra_sigma_m` on top.
+    fn fuse_mark(&mut self, capture_time_s: f64, rel: &Vector3<f64>, extra_sigma_m: f64) {
+        if !(all_finite(rel) && capture_time_s.is_finite()) {
             return;
         }
-        let sigma = (self.camera_noise_per_m * rel.z.abs()).hypot(self.config.camera_noise_floor_m);
+        let sigma = (self.camera_noise_per_m * rel.z.abs())
+            .hypot(self.config.camera_noise_floor_m)
+            .hypot(extra_sigma_m);
         self.horizontal
             .on_mark(capture_time_s, Vector2::new(-rel.x, -rel.y), sigma * sigma);
     }
@@ -365,6 +403,7 @@ impl Estimator {
         self.last_mag_s = None;
         self.still_time_s = 0.0;
         self.accel_bias_frd_m_s2 = Vector3::zeros();
+        self.poses = PoseHistory::default();
     }
 }
 
@@ -539,7 +578,9 @@ mod tests {
 
     #[test]
     fn estimate_of_a_recorded_stream_is_accurate_and_latency_compensation_helps() {
-        for latency_s in [0.04, 0.1] {
+        // The shorter the latency, the less replaying it can win against the sightings' own errors (the
+        // image angles are projected with the estimated attitude and height).
+        for (latency_s, replay_gain) in [(0.04, 0.7), (0.1, 0.5)] {
             let airframe = airframe_with_latency(latency_s);
             let stream = record(&airframe, 1.2, 40.0, 21);
             let on = replay(&airframe, &EstimatorConfig::default(), &stream);
@@ -555,10 +596,12 @@ mod tests {
             );
             assert!(on.attitude_deg.max() < 1.0, "attitude");
             assert!(on.height_m.max() < 0.03, "height");
-            assert!(on.rel_pos_m.max() < 0.015, "relative position");
+            // The sightings' angles are projected with the estimated attitude (≈ 0.3° at worst: 6 mm at
+            // 1.2 m) and height (2–3 cm at worst, scaled by the mark's offset over the height).
+            assert!(on.rel_pos_m.max() < 0.02, "relative position");
             assert!(on.rel_vel_m_s.max() < 0.05, "velocity");
             assert!(
-                on.rel_pos_m.rms() < 0.5 * off.rel_pos_m.rms(),
+                on.rel_pos_m.rms() < replay_gain * off.rel_pos_m.rms(),
                 "replay beats no replay"
             );
         }

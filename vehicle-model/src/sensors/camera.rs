@@ -1,17 +1,15 @@
 //! Downward camera: projects the ground target's mark through a pinhole, quantises it to pixels, and
 //! reconstructs the mark's position relative to the vehicle from the pixel and the height.
 //!
-//! Geometry. The camera sits at the centre of gravity and its frame is the body frame: image x (columns)
-//! along body forward, image y (rows) along body right, optical axis along body down. A mark at body
-//! position (x, y, z), z > 0, lands at column cx + fx·x/z and row cy + fy·y/z, with (cx, cy) the image
-//! centre and fx = (width/2)/tan(fov_x/2), fy = (height/2)/tan(fov_y/2). Outside the field of view (or
-//! behind the camera) nothing is detected.
+//! Geometry. The camera sits at the centre of gravity, mounted as PX4 expects its default IR-LOCK sensor
+//! (`LTEST_SENS_ROT` = 2): image x (columns) along body right, image y (rows) along body aft, optical axis
+//! along body down ([`body_ray`], [`image_tangents`]). A mark whose ray has image tangents (tx, ty) lands at
+//! column cx + fx·tx and row cy + fy·ty, with (cx, cy) the image centre and fx = (width/2)/tan(fov_x/2),
+//! fy = (height/2)/tan(fov_y/2). Outside the field of view (or behind the camera) nothing is detected.
 //!
-//! Reconstruction. The quantised pixel gives the ray (tan_x, tan_y, 1) in the body frame, rotated into NED
-//! with the true attitude, and scaled so its down component is the height of the vehicle above the mark's
-//! plane. That height is taken from the truth: the paper's system measures it with the ultrasonic, whose
-//! own noise and latency the firmware already sees through the rangefinder, so the camera sample carries
-//! only the camera's errors (quantisation, centroid noise, latency).
+//! Reconstruction (kept in the sample for the recording and tests; firmware gets only the angles). The
+//! quantised pixel gives the ray in the body frame, rotated into NED with the true attitude, and scaled so
+//! its down component is the height of the vehicle above the mark's plane, taken from the truth.
 
 use nalgebra::Vector3;
 
@@ -28,8 +26,20 @@ pub(super) struct Camera {
     half_fov_tan: (f64, f64),
     latency_s: f64,
     centroid_noise_px: f64,
+    mark_diameter_m: f64,
     noise: Noise,
     pending: LatencyLine,
+}
+
+/// The body-frame (FRD) ray of image tangents `[tan_x, tan_y]` (not normalised; its down component is 1).
+pub fn body_ray(image_tangents: [f64; 2]) -> Vector3<f64> {
+    let [tan_x, tan_y] = image_tangents;
+    Vector3::new(-tan_y, tan_x, 1.0)
+}
+
+/// The image tangents `[tan_x, tan_y]` of a body-frame (FRD) direction; `None` behind the camera.
+pub fn image_tangents(body_frd: &Vector3<f64>) -> Option<[f64; 2]> {
+    (body_frd.z > 0.0).then(|| [body_frd.y / body_frd.z, -body_frd.x / body_frd.z])
 }
 
 impl Camera {
@@ -49,6 +59,7 @@ impl Camera {
             half_fov_tan,
             latency_s: config.latency_s,
             centroid_noise_px: config.centroid_noise_px,
+            mark_diameter_m: config.mark_diameter_m,
             noise: Noise::new(seed, Stream::Camera),
             pending: LatencyLine::with_capacity(capacity),
         }
@@ -83,11 +94,10 @@ impl Camera {
         let offset_ned_m = mark_ned_m - truth.state.pos_ned_m;
         let height_m = offset_ned_m.z;
         let mark_frd_m = attitude.inverse_transform_vector(&offset_ned_m);
-        if height_m <= 0.0 || mark_frd_m.z <= 0.0 {
+        if height_m <= 0.0 {
             return None;
         }
-        let tan_x = mark_frd_m.x / mark_frd_m.z;
-        let tan_y = mark_frd_m.y / mark_frd_m.z;
+        let [tan_x, tan_y] = image_tangents(&mark_frd_m)?;
         if tan_x.abs() > self.half_fov_tan.0 || tan_y.abs() > self.half_fov_tan.1 {
             return None;
         }
@@ -99,15 +109,16 @@ impl Camera {
         let row = (cy + fy * tan_y + centroid_noise_px.1)
             .round()
             .clamp(0.0, 2.0 * cy);
-        let ray_frd = Vector3::new((column - cx) / fx, (row - cy) / fy, 1.0);
-        let ray_ned = attitude.transform_vector(&ray_frd);
+        let seen = [(column - cx) / fx, (row - cy) / fy];
+        let ray_ned = attitude.transform_vector(&body_ray(seen));
         if ray_ned.z <= 0.0 {
             return None;
         }
         let rel_pos_ned_m = ray_ned * (height_m / ray_ned.z);
         Some(MarkObservation {
-            angle_x_rad: ray_frd.x.atan(),
-            angle_y_rad: ray_frd.y.atan(),
+            angle_x_rad: seen[0].atan(),
+            angle_y_rad: seen[1].atan(),
+            size_rad: 2.0 * (0.5 * self.mark_diameter_m / offset_ned_m.norm()).atan(),
             distance_m: rel_pos_ned_m.norm(),
             rel_pos_ned_m,
             pixel: (column, row),
@@ -185,7 +196,7 @@ mod tests {
             Vector3::new(1.0, 2.0, 0.0),
         )
         .unwrap();
-        assert_eq!(mark.pixel, (160.0, 120.0));
+        assert_eq!(mark.pixel, (120.0, 160.0));
         assert_eq!((mark.angle_x_rad, mark.angle_y_rad), (0.0, 0.0));
         assert!((mark.rel_pos_ned_m - Vector3::new(0.0, 0.0, 1.5)).norm() < 1e-12);
         assert!((mark.distance_m - 1.5).abs() < 1e-12);
@@ -200,18 +211,21 @@ mod tests {
         let (fx, fy) = camera.focal_px;
         for mark in [
             Vector3::new(0.5, -0.3, 0.0),
-            Vector3::new(-0.9, 0.6, 0.0),
+            Vector3::new(-0.9, 0.35, 0.0),
             Vector3::new(0.123, 0.456, 0.0),
         ] {
             let seen = observe(&camera, vehicle, (0.0, 0.0, 0.0), mark).unwrap();
             let error = seen.rel_pos_ned_m - (mark - vehicle);
-            assert!(error.x.abs() <= 0.5 * height_m / fx + 1e-12, "{error}");
-            assert!(error.y.abs() <= 0.5 * height_m / fy + 1e-12, "{error}");
+            // North (body forward) is along image y, east (body right) along image x.
+            assert!(error.x.abs() <= 0.5 * height_m / fy + 1e-12, "{error}");
+            assert!(error.y.abs() <= 0.5 * height_m / fx + 1e-12, "{error}");
             assert!(error.z.abs() < 1e-12);
             assert_eq!(seen.pixel.0.fract(), 0.0);
-            // Ahead is +angle_x (image x = body forward), right is +angle_y.
-            assert_eq!(seen.angle_x_rad > 0.0, mark.x > 0.0);
-            assert_eq!(seen.angle_y_rad > 0.0, mark.y > 0.0);
+            // Right is +angle_x (image x = body right), behind is +angle_y (image y = body aft).
+            assert_eq!(seen.angle_x_rad > 0.0, mark.y > 0.0);
+            assert_eq!(seen.angle_y_rad > 0.0, mark.x < 0.0);
+            let expected_size = 2.0 * (0.1 / (mark - vehicle).norm()).atan();
+            assert!((seen.size_rad - expected_size).abs() < 1e-12);
         }
         // Tilted and yawed: still within about a pixel's worth, and in NED.
         for (attitude, mark) in [
@@ -223,7 +237,7 @@ mod tests {
             let error = seen.rel_pos_ned_m - (mark - vehicle);
             assert!(error.norm() <= 1.5 * height_m / fx, "{attitude:?}: {error}");
         }
-        // Yawed 90° (facing east), a mark to the east is ahead.
+        // Yawed 90° (facing east), a mark to the east is ahead: up the image (−y).
         let seen = observe(
             &camera,
             vehicle,
@@ -231,7 +245,7 @@ mod tests {
             Vector3::new(0.0, 0.7, 0.0),
         )
         .unwrap();
-        assert!(seen.angle_x_rad > 0.3 && seen.angle_y_rad.abs() < 1e-12);
+        assert!(seen.angle_y_rad < -0.3 && seen.angle_x_rad.abs() < 1e-12);
     }
 
     #[test]
@@ -239,13 +253,15 @@ mod tests {
         let camera = camera();
         let vehicle = Vector3::new(0.0, 0.0, -1.0);
         let level = (0.0, 0.0, 0.0);
-        // Half-FOV tangents: tan 30° = 0.577 along body x, tan 22.5° = 0.414 along body y.
-        assert!(observe(&camera, vehicle, level, Vector3::new(0.57, 0.0, 0.0)).is_some());
-        assert!(observe(&camera, vehicle, level, Vector3::new(0.58, 0.0, 0.0)).is_none());
-        assert!(observe(&camera, vehicle, level, Vector3::new(0.0, -0.41, 0.0)).is_some());
-        assert!(observe(&camera, vehicle, level, Vector3::new(0.0, -0.42, 0.0)).is_none());
+        // Half-FOV tangents: tan 22.5° = 0.414 along image x (body right), tan 30° = 0.577 along image y
+        // (body aft).
+        assert!(observe(&camera, vehicle, level, Vector3::new(0.0, 0.41, 0.0)).is_some());
+        assert!(observe(&camera, vehicle, level, Vector3::new(0.0, 0.42, 0.0)).is_none());
+        assert!(observe(&camera, vehicle, level, Vector3::new(-0.57, 0.0, 0.0)).is_some());
+        assert!(observe(&camera, vehicle, level, Vector3::new(-0.58, 0.0, 0.0)).is_none());
         // Tilting the vehicle swings the view: pitched up 35°, the mark below is out of the image.
         assert!(observe(&camera, vehicle, (0.0, 35.0, 0.0), Vector3::zeros()).is_none());
+        assert!(observe(&camera, vehicle, (0.0, 25.0, 0.0), Vector3::zeros()).is_some());
         // Behind the camera (vehicle below the mark plane, or on it).
         assert!(
             observe(
@@ -259,6 +275,24 @@ mod tests {
         assert!(observe(&camera, Vector3::zeros(), level, Vector3::zeros()).is_none());
         // Upside down, the mark is behind the optical axis.
         assert!(observe(&camera, vehicle, (180.0, 0.0, 0.0), Vector3::zeros()).is_none());
+    }
+
+    #[test]
+    fn the_mounting_maps_body_directions_to_image_tangents_and_back() {
+        for body in [Vector3::new(0.3, -0.2, 1.0), Vector3::new(-0.5, 0.4, 2.0)] {
+            let tangents = image_tangents(&body).unwrap();
+            assert!((body_ray(tangents) * body.z - body).norm() < 1e-12);
+        }
+        // Right of the vehicle is +x in the image, ahead is −y.
+        assert_eq!(
+            image_tangents(&Vector3::new(0.0, 1.0, 1.0)),
+            Some([1.0, 0.0])
+        );
+        assert_eq!(
+            image_tangents(&Vector3::new(1.0, 0.0, 1.0)),
+            Some([0.0, -1.0])
+        );
+        assert_eq!(image_tangents(&Vector3::new(0.0, 0.0, -1.0)), None);
     }
 
     #[test]

@@ -152,30 +152,34 @@ impl Default for RangefinderConfig {
 pub struct CameraConfig {
     /// Frame rate, Hz. Default 25 (the paper's camera).
     pub rate_hz: f64,
-    /// Image width (columns, along body forward), pixels. Default 320.
+    /// Image width (columns, along image x = body right), pixels. Default 240.
     pub width_px: u32,
-    /// Image height (rows, along body right), pixels. Default 240.
+    /// Image height (rows, along image y = body aft), pixels. Default 320 (a 320×240 sensor mounted with its
+    /// long side along the body's length).
     pub height_px: u32,
-    /// Full field of view across the width, degrees. Default 60.
+    /// Full field of view across the width (body right), degrees. Default 45.
     pub fov_x_deg: f64,
-    /// Full field of view across the height, degrees. Default 45.
+    /// Full field of view across the height (body forward), degrees. Default 60.
     pub fov_y_deg: f64,
     /// Image processing latency: a frame captured at t is delivered at t + latency, s. Default 0.04.
     pub latency_s: f64,
     /// White noise σ of the mark's centroid before quantisation, pixels. Default 0 (quantisation only).
     pub centroid_noise_px: f64,
+    /// Diameter of the coloured mark, m (its angular size in LANDING_TARGET). Default 0.2.
+    pub mark_diameter_m: f64,
 }
 
 impl Default for CameraConfig {
     fn default() -> Self {
         Self {
             rate_hz: 25.0,
-            width_px: 320,
-            height_px: 240,
-            fov_x_deg: 60.0,
-            fov_y_deg: 45.0,
+            width_px: 240,
+            height_px: 320,
+            fov_x_deg: 45.0,
+            fov_y_deg: 60.0,
             latency_s: 0.04,
             centroid_noise_px: 0.0,
+            mark_diameter_m: 0.2,
         }
     }
 }
@@ -410,7 +414,8 @@ impl CameraConfig {
         c.below("fov_y_deg", self.fov_y_deg, 180.0)?;
         c.non_negative("latency_s", self.latency_s)?;
         c.below("latency_s", self.latency_s, 10.0)?;
-        c.non_negative("centroid_noise_px", self.centroid_noise_px)
+        c.non_negative("centroid_noise_px", self.centroid_noise_px)?;
+        c.positive("mark_diameter_m", self.mark_diameter_m)
     }
 }
 

@@ -26,6 +26,7 @@ mod suite;
 #[cfg(test)]
 mod testing;
 
+pub use camera::{body_ray, image_tangents};
 pub use config::{
     BaroConfig, CameraConfig, GpsConfig, ImuConfig, MagConfig, RangefinderConfig, SensorConfig,
     SensorConfigError,
@@ -92,18 +93,24 @@ pub struct CameraSample {
 }
 
 /// The mark as seen in one image.
+///
+/// The camera is mounted as PX4 expects its default IR-LOCK sensor (`LTEST_SENS_ROT` = 2, yaw 90°): image x
+/// along body right, image y along body aft, optical axis along body down ([`body_ray`]). What a
+/// real camera gives is the image angles and the mark's size; `rel_pos_ned_m` and `distance_m` are the
+/// camera model's own reconstruction (true attitude and height), kept for the recording and for tests.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MarkObservation {
-    /// Angular offset of the mark from the optical axis along the image x axis, rad (LANDING_TARGET's
-    /// angle_x). The camera frame is the body frame (image x = body forward, image y = body right, optical
-    /// axis = body down), so this is atan(x/z) of the mark in body FRD, positive when the mark is ahead.
+    /// Angular offset of the mark from the optical axis along image x, rad (LANDING_TARGET's angle_x):
+    /// positive when the mark is to the vehicle's right.
     pub angle_x_rad: f64,
-    /// Angular offset along the image y axis, rad (LANDING_TARGET's angle_y): atan(y/z) of the mark in
-    /// body FRD, positive when the mark is to the right.
+    /// Angular offset along image y, rad (LANDING_TARGET's angle_y): positive when the mark is behind.
     pub angle_y_rad: f64,
-    /// Distance to the mark along the line of sight, m (from the pixel geometry and the measured height).
+    /// Angular diameter of the mark, rad (LANDING_TARGET's size_x and size_y).
+    pub size_rad: f64,
+    /// Distance to the mark along the line of sight, m (the model's reconstruction).
     pub distance_m: f64,
-    /// Position of the mark relative to the vehicle, rotated into NED (north, east, down), m.
+    /// Position of the mark relative to the vehicle, rotated into NED (north, east, down), m (the model's
+    /// reconstruction).
     pub rel_pos_ned_m: Vector3<f64>,
     /// Pixel coordinates of the mark's centroid (column along image x, row along image y), after
     /// quantisation to whole pixels; the optical axis is at (width/2, height/2).
