@@ -296,7 +296,7 @@ async fn hold_in_hover(flight: &Flight, mode: Mode) -> anyhow::Result<(Vec<Strin
             (notes, false)
         }
     };
-    if flight.mode() != Some(mode.custom_mode()) {
+    if !flight.in_mode(mode) {
         flight.set_mode(mode).await?;
     }
     if mode == Mode::Attitude {

@@ -1,18 +1,27 @@
 //! Flying the vehicle as a ground station does: arm, take off, modes, setpoints, and getting back to a steady
 //! hover over the mark between steps. Only standard MAVLink to the autopilot (component 1) and sim control to
 //! the simulator; every wait is in simulated time.
+//!
+//! Two ways to fly, [`FlightStyle`]: the reference firmware takes attitude and mark-relative position
+//! setpoints in its own modes and reads the camera itself; PX4 is flown with nothing PX4 v1.14 does not
+//! accept from a ground station — OFFBOARD on setpoints streamed before and during the switch, a centred
+//! MANUAL_CONTROL stream for its stick modes, and the ground station as the off-board vision computer
+//! ([`crate::companion`]): the mark's position from the simulator's camera sightings.
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
 
 use anyhow::{Context as _, bail};
 use mavlink::dialects::common::{
-    AttitudeTargetTypemask, MavCmd, MavFrame, MavMessage, MavResult, PositionTargetTypemask,
-    SET_ATTITUDE_TARGET_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
+    AttitudeTargetTypemask, MANUAL_CONTROL_DATA, MavCmd, MavFrame, MavMessage, MavResult,
+    PositionTargetTypemask, SET_ATTITUDE_TARGET_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
 use nalgebra::UnitQuaternion;
 use protocol::ids::AUTOPILOT_COMPONENT_ID;
 use protocol::sim_control::SimCommand;
+use tokio::task::JoinHandle;
 
+use crate::companion;
 use crate::mode::{Mode, px4_mode_name};
 use crate::session::Session;
 use crate::telemetry::{Euler, Telemetry};
@@ -40,16 +49,261 @@ const STEADY_OVER_MARK_S: f64 = 2.0;
 const HEIGHT_TOLERANCE_M: f64 = 0.15;
 /// Below this true altitude the vehicle counts as on the floor, m.
 const ON_FLOOR_M: f64 = 0.3;
+/// Simulated interval of the streamed setpoints and MANUAL_CONTROL (PX4 counts offboard control lost after
+/// COM_OF_LOSS_T, 1 s, and manual control after COM_RC_LOSS_T, 0.5 s, of its own time), s.
+const STREAM_PERIOD_S: f64 = 0.02;
+/// Simulated time the setpoints stream before the switch to OFFBOARD (PX4 refuses OFFBOARD without them), s.
+const STREAM_LEAD_S: f64 = 0.5;
+/// Thrust assumed for a hover when the autopilot's ATTITUDE_TARGET has shown none yet.
+const DEFAULT_HOVER_THRUST: f64 = 0.5;
+
+/// How a firmware is flown.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FlightStyle {
+    /// The bench's reference firmware: its attitude, altitude, position and track modes take
+    /// SET_ATTITUDE_TARGET and mark-relative SET_POSITION_TARGET_LOCAL_NED directly, and it reads the camera.
+    Reference,
+    /// PX4 v1.14: attitude and position flights in OFFBOARD (attitude setpoints with the ground station
+    /// holding the height; position setpoints over the mark from the ground station's vision computer),
+    /// altitude flights in ALTCTL with centred sticks (MANUAL_CONTROL), take-off and land as commands.
+    Px4,
+}
+
+impl FlightStyle {
+    /// PX4 main and sub mode numbers that realise `mode` in this style.
+    fn main_sub(self, mode: Mode) -> (u8, u8) {
+        match (self, mode) {
+            (FlightStyle::Px4, Mode::Attitude | Mode::Position | Mode::Track) => (6, 0),
+            _ => mode.px4_main_sub(),
+        }
+    }
+
+    /// HEARTBEAT `custom_mode` that shows `mode` in this style.
+    fn custom_mode(self, mode: Mode) -> u32 {
+        let (main, sub) = self.main_sub(mode);
+        (u32::from(main) << 16) | (u32::from(sub) << 24)
+    }
+
+    /// What drives each flight, for the report.
+    pub fn describe(self) -> &'static str {
+        match self {
+            FlightStyle::Reference => {
+                "the reference firmware's own modes: SET_ATTITUDE_TARGET in attitude mode (it holds the \
+                 height), mark-relative SET_POSITION_TARGET_LOCAL_NED in position mode, its track mode \
+                 reading the camera itself"
+            }
+            FlightStyle::Px4 => {
+                "PX4 as a ground station flies it: OFFBOARD position setpoints over the mark from the ground \
+                 station acting as the off-board vision computer (the simulator's camera sightings projected \
+                 with PX4's attitude and rangefinder) for hover, track and the position check; OFFBOARD \
+                 attitude setpoints with the ground station holding the height for the attitude steps and \
+                 check; ALTCTL with centred MANUAL_CONTROL sticks for the altitude hold and check; \
+                 MAV_CMD_NAV_TAKEOFF and AUTO.LAND"
+            }
+        }
+    }
+}
+
+/// What the ground station streams to PX4 besides its centred MANUAL_CONTROL.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Setpoints {
+    /// Nothing (yet).
+    Idle,
+    /// OFFBOARD position: over the mark, at `offset_ned_m` from it (the last mark seen is kept while the
+    /// camera sees none).
+    OverMark {
+        offset_ned_m: [f64; 3],
+        yaw_rad: f64,
+        mark_local_m: Option<[f64; 3]>,
+    },
+    /// OFFBOARD attitude, the height held at `z_hold_m` of the autopilot's local frame.
+    Attitude {
+        attitude: Euler,
+        hover_thrust: f64,
+        z_hold_m: f64,
+    },
+}
+
+impl Setpoints {
+    /// The messages for this period (updates the mark kept).
+    fn messages(&mut self, t: &Telemetry, system: u8) -> Vec<MavMessage> {
+        let mut messages = vec![MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
+            target: system,
+            x: 0,
+            y: 0,
+            z: 500,
+            r: 0,
+            ..MANUAL_CONTROL_DATA::default()
+        })];
+        match self {
+            Setpoints::Idle => {}
+            Setpoints::OverMark {
+                offset_ned_m,
+                yaw_rad,
+                mark_local_m,
+            } => {
+                if let Some(mark) = companion::mark_in_local_frame(t) {
+                    *mark_local_m = Some(mark);
+                }
+                // Before any sighting: hold where the autopilot believes it is.
+                let target = match (*mark_local_m, t.local_pos_ned_m) {
+                    (Some(mark), _) => std::array::from_fn(|i| mark[i] + offset_ned_m[i]),
+                    (None, Some(here)) => here,
+                    (None, None) => return messages,
+                };
+                messages.push(position_target(system, target, *yaw_rad));
+            }
+            Setpoints::Attitude {
+                attitude,
+                hover_thrust,
+                z_hold_m,
+            } => {
+                let thrust = companion::height_hold_thrust(t, *z_hold_m, *hover_thrust);
+                messages.push(attitude_target(system, *attitude, thrust, false));
+            }
+        }
+        messages
+    }
+}
+
+/// The PX4 setpoint stream: a task sending [`Setpoints`] every [`STREAM_PERIOD_S`] of simulated time.
+struct Stream {
+    setpoints: Arc<Mutex<Setpoints>>,
+    task: JoinHandle<()>,
+}
+
+impl Drop for Stream {
+    fn drop(&mut self) {
+        self.task.abort();
+    }
+}
+
+impl Stream {
+    fn start(session: Arc<Session>) -> Stream {
+        let setpoints = Arc::new(Mutex::new(Setpoints::Idle));
+        let shared = Arc::clone(&setpoints);
+        let task = tokio::spawn(async move {
+            let mut sent_s = f64::NEG_INFINITY;
+            loop {
+                let due = |t: &Telemetry| {
+                    t.sim_time_s
+                        .is_some_and(|now| now >= sent_s + STREAM_PERIOD_S)
+                        && t.firmware.is_some()
+                };
+                if session
+                    .wait_until(due, Duration::from_secs(1))
+                    .await
+                    .is_err()
+                {
+                    continue;
+                }
+                let messages = session.with(|t| {
+                    sent_s = t.sim_time_s.unwrap_or(sent_s);
+                    let system = t.firmware.as_ref().map_or(1, |f| f.system_id);
+                    lock(&shared).messages(t, system)
+                });
+                for message in &messages {
+                    if let Err(e) = session.send(message) {
+                        tracing::debug!("setpoint stream: {e:#}");
+                    }
+                }
+            }
+        });
+        Stream { setpoints, task }
+    }
+}
+
+fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {
+    mutex
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+fn position_target(system: u8, pos_ned_m: [f64; 3], yaw_rad: f64) -> MavMessage {
+    let ignore = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VX_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VY_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VZ_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AX_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AY_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
+    let [x, y, z] = pos_ned_m.map(|v| v as f32);
+    MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        x,
+        y,
+        z,
+        yaw: yaw_rad as f32,
+        type_mask: ignore,
+        target_system: system,
+        target_component: AUTOPILOT_COMPONENT_ID,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
+    })
+}
+
+/// SET_ATTITUDE_TARGET of an attitude and a collective thrust (ignored when `thrust_ignored`: the reference
+/// firmware holds the height itself); body rates ignored.
+fn attitude_target(system: u8, attitude: Euler, thrust: f64, thrust_ignored: bool) -> MavMessage {
+    let q =
+        UnitQuaternion::from_euler_angles(attitude.roll_rad, attitude.pitch_rad, attitude.yaw_rad);
+    let q = [q.w, q.i, q.j, q.k].map(|v| v as f32);
+    let mut type_mask = AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+        | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+        | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE;
+    if thrust_ignored {
+        type_mask |= AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE;
+    }
+    MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+        q,
+        thrust: thrust as f32,
+        target_system: system,
+        target_component: AUTOPILOT_COMPONENT_ID,
+        type_mask,
+        ..SET_ATTITUDE_TARGET_DATA::default()
+    })
+}
 
 /// The vehicle, seen through a session.
 pub struct Flight {
     session: Arc<Session>,
+    style: FlightStyle,
+    stream: Option<Stream>,
 }
 
 impl Flight {
-    /// Flies through `session` (which must have seen the autopilot's HEARTBEAT).
+    /// Flies through `session` (which must have seen the autopilot's HEARTBEAT) in the reference firmware's
+    /// style.
     pub fn new(session: Arc<Session>) -> Flight {
-        Flight { session }
+        Flight::with_style(session, FlightStyle::Reference)
+    }
+
+    /// Flies through `session` in `style`; for PX4 the MANUAL_CONTROL and setpoint stream starts now.
+    pub fn with_style(session: Arc<Session>, style: FlightStyle) -> Flight {
+        let stream = (style == FlightStyle::Px4).then(|| Stream::start(Arc::clone(&session)));
+        Flight {
+            session,
+            style,
+            stream,
+        }
+    }
+
+    /// How this flight flies the firmware.
+    pub fn style(&self) -> FlightStyle {
+        self.style
+    }
+
+    /// Replaces what the PX4 stream sends (no-op for the reference firmware).
+    fn stream(&self, setpoints: Setpoints) {
+        if let Some(stream) = &self.stream {
+            *lock(&stream.setpoints) = setpoints;
+        }
+    }
+
+    /// Changes what the PX4 stream sends, in place.
+    fn update_stream(&self, f: impl FnOnce(&mut Setpoints)) {
+        if let Some(stream) = &self.stream {
+            f(&mut lock(&stream.setpoints));
+        }
     }
 
     /// The session.
@@ -193,9 +447,14 @@ impl Flight {
         }
     }
 
-    /// MAV_CMD_DO_SET_MODE with PX4's custom main/sub mode; waits until the HEARTBEAT shows it.
+    /// MAV_CMD_DO_SET_MODE with PX4's custom main/sub mode for `mode` in this flight's style; waits until the
+    /// HEARTBEAT shows it. For PX4's OFFBOARD flights the setpoints stream first.
     pub async fn set_mode(&self, mode: Mode) -> anyhow::Result<()> {
-        let (main, sub) = mode.px4_main_sub();
+        if self.style == FlightStyle::Px4 {
+            self.prepare_px4_stream(mode).await?;
+        }
+        let (main, sub) = self.style.main_sub(mode);
+        let wanted = self.style.custom_mode(mode);
         let deadline = self.session.current_sim_time().await? + MODE_RETRY_S;
         let result = loop {
             let result = self
@@ -215,22 +474,74 @@ impl Flight {
         if result != MavResult::MAV_RESULT_ACCEPTED {
             bail!(
                 "the firmware refused mode {}: {result:?}{}",
-                px4_mode_name(mode.custom_mode()),
+                px4_mode_name(wanted),
                 self.last_status()
             );
         }
-        let shown = |t: &Telemetry| {
-            t.firmware
-                .as_ref()
-                .is_some_and(|f| f.custom_mode == mode.custom_mode())
-        };
+        let shown = |t: &Telemetry| t.firmware.as_ref().is_some_and(|f| f.custom_mode == wanted);
         if !self.session.wait_sim(shown, 3.0).await? {
             bail!(
                 "mode {} was accepted but the HEARTBEAT never showed it",
-                px4_mode_name(mode.custom_mode())
+                px4_mode_name(wanted)
             );
         }
         Ok(())
+    }
+
+    /// The stream PX4 needs before and during `mode`: OFFBOARD attitude (level at the present heading, the
+    /// hover thrust it last showed, the present height held), OFFBOARD position over the mark at the take-off
+    /// height, or just the sticks.
+    async fn prepare_px4_stream(&self, mode: Mode) -> anyhow::Result<()> {
+        let (yaw_rad, z_m, hover_thrust) = self.session.with(|t| {
+            let hover = t.history.as_ref().and_then(|h| {
+                let now = t.sim_time_s?;
+                let window = h.attitude_target.window(now - 1.0, now + 1.0);
+                (!window.is_empty()).then(|| {
+                    window.iter().map(|(_, a)| a.thrust).sum::<f64>() / window.len() as f64
+                })
+            });
+            (
+                t.attitude.map_or(0.0, |a| a.yaw_rad),
+                t.local_pos_ned_m.map_or(-TAKEOFF_HEIGHT_M, |p| p[2]),
+                hover
+                    .or(t.attitude_target.map(|a| a.thrust))
+                    .unwrap_or(DEFAULT_HOVER_THRUST),
+            )
+        });
+        let setpoints = match mode {
+            Mode::Attitude => Setpoints::Attitude {
+                attitude: Euler {
+                    yaw_rad,
+                    ..Euler::default()
+                },
+                hover_thrust,
+                z_hold_m: z_m,
+            },
+            Mode::Position | Mode::Track => Setpoints::OverMark {
+                offset_ned_m: [0.0, 0.0, -TAKEOFF_HEIGHT_M],
+                yaw_rad,
+                mark_local_m: None,
+            },
+            Mode::Altitude | Mode::Land | Mode::Takeoff => return Ok(()),
+        };
+        self.stream(setpoints);
+        self.session.sleep_sim(STREAM_LEAD_S).await?;
+        Ok(())
+    }
+
+    /// Whether the HEARTBEAT shows `mode` as this flight's style realises it (for PX4's OFFBOARD modes, with
+    /// the stream that makes it that mode).
+    pub fn in_mode(&self, mode: Mode) -> bool {
+        let streams = |s: &Setpoints| match mode {
+            Mode::Attitude => matches!(s, Setpoints::Attitude { .. }),
+            Mode::Position | Mode::Track => matches!(s, Setpoints::OverMark { .. }),
+            Mode::Altitude | Mode::Land | Mode::Takeoff => true,
+        };
+        self.mode() == Some(self.style.custom_mode(mode))
+            && self
+                .stream
+                .as_ref()
+                .is_none_or(|stream| streams(&lock(&stream.setpoints)))
     }
 
     /// `Some(explanation)` when the HEARTBEAT shows the firmware disarmed.
@@ -247,52 +558,50 @@ impl Flight {
             .with(|t| t.firmware.as_ref().map(|f| f.custom_mode))
     }
 
-    /// SET_POSITION_TARGET_LOCAL_NED: a position (NED, relative to the mark) and heading.
+    /// A position (NED, relative to the mark) and heading: SET_POSITION_TARGET_LOCAL_NED to the reference
+    /// firmware (its frame is the mark's); for PX4 the offset from the mark its OFFBOARD stream flies to.
     pub fn goto(&self, pos_ned_m: [f64; 3], yaw_rad: f64) -> anyhow::Result<()> {
-        let ignore = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VX_IGNORE
-            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VY_IGNORE
-            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VZ_IGNORE
-            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AX_IGNORE
-            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AY_IGNORE
-            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AZ_IGNORE
-            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
-        let [x, y, z] = pos_ned_m.map(|v| v as f32);
-        self.session
-            .send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(
-                SET_POSITION_TARGET_LOCAL_NED_DATA {
-                    x,
-                    y,
-                    z,
-                    yaw: yaw_rad as f32,
-                    type_mask: ignore,
-                    target_system: self.firmware_system()?,
-                    target_component: AUTOPILOT_COMPONENT_ID,
-                    coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-                    ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
-                },
-            ))
+        match self.style {
+            FlightStyle::Reference => self.session.send(&position_target(
+                self.firmware_system()?,
+                pos_ned_m,
+                yaw_rad,
+            )),
+            FlightStyle::Px4 => {
+                self.update_stream(|s| {
+                    if let Setpoints::OverMark {
+                        offset_ned_m,
+                        yaw_rad: yaw,
+                        ..
+                    } = s
+                    {
+                        (*offset_ned_m, *yaw) = (pos_ned_m, yaw_rad);
+                    }
+                });
+                Ok(())
+            }
+        }
     }
 
-    /// SET_ATTITUDE_TARGET: an attitude (body rates and throttle ignored; the firmware holds the altitude).
+    /// An attitude: SET_ATTITUDE_TARGET with the thrust ignored to the reference firmware (it holds the
+    /// height); for PX4 the attitude of its OFFBOARD stream, whose thrust holds the height.
     pub fn attitude(&self, attitude: Euler) -> anyhow::Result<()> {
-        let q = UnitQuaternion::from_euler_angles(
-            attitude.roll_rad,
-            attitude.pitch_rad,
-            attitude.yaw_rad,
-        );
-        let q = [q.w, q.i, q.j, q.k].map(|v| v as f32);
-        self.session
-            .send(&MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
-                q,
-                thrust: 0.5,
-                target_system: self.firmware_system()?,
-                target_component: AUTOPILOT_COMPONENT_ID,
-                type_mask: AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
-                    | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
-                    | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
-                    | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE,
-                ..SET_ATTITUDE_TARGET_DATA::default()
-            }))
+        match self.style {
+            FlightStyle::Reference => self.session.send(&attitude_target(
+                self.firmware_system()?,
+                attitude,
+                DEFAULT_HOVER_THRUST,
+                true,
+            )),
+            FlightStyle::Px4 => {
+                self.update_stream(|s| {
+                    if let Setpoints::Attitude { attitude: a, .. } = s {
+                        *a = attitude;
+                    }
+                });
+                Ok(())
+            }
+        }
     }
 
     /// Makes sure the vehicle is armed and flying at the take-off height: starts it from the floor (resetting
@@ -322,7 +631,7 @@ impl Flight {
     /// Airborne, in position mode, back over the mark at the take-off height, heading kept.
     pub async fn hover_over_mark(&self) -> anyhow::Result<Vec<String>> {
         let notes = self.ensure_airborne().await?;
-        if self.mode() != Some(Mode::Position.custom_mode()) {
+        if !self.in_mode(Mode::Position) {
             self.set_mode(Mode::Position).await?;
         }
         let yaw = self.session.with(|t| t.attitude.map_or(0.0, |a| a.yaw_rad));

@@ -28,6 +28,7 @@
 pub mod analysis;
 pub mod bench;
 pub mod checks;
+pub mod companion;
 pub mod experiments;
 pub mod flight;
 pub mod judge;

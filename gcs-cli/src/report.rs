@@ -74,6 +74,23 @@ pub struct RunInfo {
     pub wall_time_s: f64,
     /// Mean real-time factor.
     pub real_time_factor: f64,
+    /// What drove each flight (the firmware's own modes, or PX4's OFFBOARD and stick modes).
+    pub flown_with: String,
+    /// Every firmware parameter the bench set, with its value before.
+    pub parameters: Vec<ParameterChange>,
+}
+
+/// A firmware parameter the bench set (PARAM_SET), as the firmware echoed it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ParameterChange {
+    /// Parameter name, e.g. `MIS_TAKEOFF_ALT`.
+    pub name: String,
+    /// Value before.
+    pub old: String,
+    /// Value after (the firmware's echo).
+    pub new: String,
+    /// Why the bench set it.
+    pub why: String,
 }
 
 /// The whole report, as written to `summary.json`.
@@ -157,6 +174,9 @@ impl Summary {
         if let Some(seed) = r.seed {
             let _ = writeln!(s, "| seed | {seed} |");
         }
+        if !r.flown_with.is_empty() {
+            let _ = writeln!(s, "| flown with | {} |", r.flown_with);
+        }
         let _ = writeln!(
             s,
             "| simulated time | {:.1} s |\n| wall time | {:.1} s |\n| real-time factor | {:.1} |",
@@ -173,6 +193,25 @@ impl Summary {
                 "| recording | [{}]({}) ({} bytes, {read}) |",
                 rec.path, rec.path, rec.bytes
             );
+        }
+        if !r.parameters.is_empty() {
+            let _ = writeln!(s, "\n## Parameters set by the bench\n");
+            let rows: Vec<[String; 4]> = r
+                .parameters
+                .iter()
+                .map(|p| {
+                    [
+                        format!("`{}`", p.name),
+                        p.old.clone(),
+                        p.new.clone(),
+                        p.why.clone(),
+                    ]
+                })
+                .collect();
+            s.push_str(&markdown_table(
+                &["parameter", "before", "set to", "why"],
+                &rows,
+            ));
         }
         for note in &self.notes {
             let _ = writeln!(s, "\n> {note}");

@@ -1,16 +1,21 @@
-//! One ground-station connection: a [`protocol::link::Link`], the [`Telemetry`] folded from it, commands with
-//! their COMMAND_ACKs, and waiting in **simulated** time.
+//! One ground-station connection: a [`protocol::link::Link`] (and, for PX4 SITL, a second one to the
+//! autopilot's own MAVLink), the [`Telemetry`] folded from them, commands with their COMMAND_ACKs, and waiting
+//! in **simulated** time.
 //!
-//! The session speaks as a ground station (system 255, component 190), sends its own HEARTBEAT at 1 Hz and
-//! talks to the firmware (component 1) and the simulator (component 51) only over MAVLink.
+//! The session speaks as a ground station (system 255, component 190), sends its own HEARTBEAT at 1 Hz on
+//! every link and talks to the firmware (component 1) and the simulator (component 51) only over MAVLink.
+//! With one link (the reference firmware, or PX4 HITL over the simulator's serial link) both are reached
+//! through hil-server's ground-station output. PX4 SITL answers a ground station only on its own UDP links
+//! (14540 + instance for an API client), so [`Session::open_with_autopilot`] adds that link: everything for
+//! the autopilot goes out on it and the autopilot is heard only on it, the simulator on the other.
 
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, anyhow, bail};
 use mavlink::dialects::common::{
-    COMMAND_ACK_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult,
-    MavState, MavType,
+    COMMAND_ACK_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavParamType,
+    MavResult, MavState, MavType, PARAM_REQUEST_READ_DATA, PARAM_SET_DATA, PARAM_VALUE_DATA,
 };
 use protocol::address::Address;
 use protocol::frame::FrameEncoder;
@@ -33,6 +38,8 @@ const READ_BATCH: usize = 64;
 const ACK_TIMEOUT: Duration = Duration::from_millis(1000);
 /// Sends of one command before giving up.
 const COMMAND_ATTEMPTS: u32 = 4;
+/// How long to wait for a PARAM_VALUE before asking again, wall clock.
+const PARAM_TIMEOUT: Duration = Duration::from_millis(1000);
 /// Simulated time that does not advance for this long (wall clock) is a stalled simulator.
 const STALL_TIMEOUT: Duration = Duration::from_secs(15);
 
@@ -76,15 +83,84 @@ struct Shared {
     telemetry: Mutex<Telemetry>,
 }
 
+/// A firmware parameter's value, typed as the firmware reports it (PX4 sends integers bytewise in the
+/// float field, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ParamValue {
+    /// An INT32 (or smaller integer) parameter.
+    Int(i32),
+    /// A REAL32 parameter.
+    Real(f32),
+}
+
+impl ParamValue {
+    /// Parses `text` as a value of the same type as `like`.
+    pub fn parse_like(like: ParamValue, text: &str) -> Option<ParamValue> {
+        match like {
+            ParamValue::Int(_) => text.trim().parse().ok().map(ParamValue::Int),
+            ParamValue::Real(_) => text.trim().parse().ok().map(ParamValue::Real),
+        }
+    }
+
+    fn from_wire(value: f32, kind: MavParamType) -> ParamValue {
+        match kind {
+            MavParamType::MAV_PARAM_TYPE_REAL32 | MavParamType::MAV_PARAM_TYPE_REAL64 => {
+                ParamValue::Real(value)
+            }
+            _ => ParamValue::Int(value.to_bits() as i32),
+        }
+    }
+
+    fn to_wire(self) -> (f32, MavParamType) {
+        match self {
+            ParamValue::Int(v) => (f32::from_bits(v as u32), MavParamType::MAV_PARAM_TYPE_INT32),
+            ParamValue::Real(v) => (v, MavParamType::MAV_PARAM_TYPE_REAL32),
+        }
+    }
+}
+
+impl std::fmt::Display for ParamValue {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ParamValue::Int(v) => write!(f, "{v}"),
+            ParamValue::Real(v) => write!(f, "{v}"),
+        }
+    }
+}
+
+/// Which sources a session link is listened to for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Hears {
+    /// Everything that arrives.
+    All,
+    /// Only the simulator (component 51): the autopilot has a link of its own.
+    Simulator,
+    /// Only the autopilot (component 1).
+    Autopilot,
+}
+
+impl Hears {
+    fn accepts(self, component: u8) -> bool {
+        match self {
+            Hears::All => true,
+            Hears::Simulator => component == SIM_COMPONENT_ID,
+            Hears::Autopilot => component == AUTOPILOT_COMPONENT_ID,
+        }
+    }
+}
+
 /// A live ground-station connection.
 pub struct Session {
     address: Address,
     sender: LinkSender,
+    /// The autopilot's own link, when it has one (PX4 SITL), with its address.
+    autopilot: Option<(Address, LinkSender)>,
     stats: Arc<LinkStats>,
     local_addr: Option<std::net::SocketAddr>,
     shared: Arc<Shared>,
     changes: watch::Receiver<u64>,
     acks: broadcast::Sender<(u8, COMMAND_ACK_DATA)>,
+    params: broadcast::Sender<PARAM_VALUE_DATA>,
     encoder: Mutex<FrameEncoder>,
     tasks: Vec<JoinHandle<()>>,
 }
@@ -100,10 +176,25 @@ impl Drop for Session {
 impl Session {
     /// Opens `address` and starts listening; `record` keeps the telemetry history (checks, experiments).
     pub async fn open(address: &Address, record: bool) -> anyhow::Result<Session> {
-        let link = Link::open(address, &LinkOptions::default())
-            .await
-            .with_context(|| format!("opening the ground-station link {address}"))?;
+        let link = open_link(address).await?;
         Ok(Session::from_link(link, record))
+    }
+
+    /// Opens the simulator's ground-station output `simulator` and the autopilot's own MAVLink `autopilot`
+    /// (PX4 SITL's API link, `udpin:127.0.0.1:14540` for instance 0).
+    pub async fn open_with_autopilot(
+        simulator: &Address,
+        autopilot: &Address,
+        record: bool,
+    ) -> anyhow::Result<Session> {
+        let sim = open_link(simulator).await?;
+        let autopilot = open_link(autopilot).await.with_context(|| {
+            format!(
+                "the autopilot's MAVLink link {autopilot} (is another ground station or MAVSDK \
+                 bound to it?)"
+            )
+        })?;
+        Ok(Session::build(sim, Some(autopilot), record, |_| {}))
     }
 
     /// Wraps an already open link (tests use [`Link::pair`]).
@@ -116,77 +207,91 @@ impl Session {
     /// change. For callers that keep more than [`Telemetry`] does (the end-to-end tests keep every truth
     /// sample and every STATUSTEXT); the telemetry is updated, and waiters woken, after `observe` returns.
     pub fn from_link_observed(
-        mut link: Link,
+        link: Link,
         record: bool,
-        mut observe: impl FnMut(&LinkEvent) + Send + 'static,
+        observe: impl FnMut(&LinkEvent) + Send + 'static,
+    ) -> Session {
+        Session::build(link, None, record, observe)
+    }
+
+    fn build(
+        link: Link,
+        autopilot: Option<Link>,
+        record: bool,
+        observe: impl FnMut(&LinkEvent) + Send + 'static,
     ) -> Session {
         let shared = Arc::new(Shared {
             telemetry: Mutex::new(Telemetry::new(record)),
         });
         let (change_tx, changes) = watch::channel(0_u64);
         let (acks, _) = broadcast::channel(64);
+        let (params, _) = broadcast::channel(64);
         let sender = link.sender();
         let stats = link.stats();
         let address = link.address().clone();
         let local_addr = link.local_addr();
-        let reader = {
-            let shared = Arc::clone(&shared);
-            let acks = acks.clone();
-            tokio::spawn(async move {
-                // What has queued up is applied under one lock and announced with one change.
-                let mut events = Vec::with_capacity(READ_BATCH);
-                while link.recv_many(&mut events, READ_BATCH).await > 0 {
-                    let now = Instant::now();
-                    let mut telemetry = lock(&shared.telemetry);
-                    for event in events.drain(..) {
-                        observe(&event);
-                        let LinkEvent::Frame(frame) = event else {
-                            continue;
-                        };
-                        let Some(message) = &frame.message else {
-                            continue;
-                        };
-                        telemetry.apply(&frame.header, message, now);
-                        if let MavMessage::COMMAND_ACK(ack) = message {
-                            let _ = acks.send((frame.header.component_id, ack.clone()));
-                        }
-                    }
-                    drop(telemetry);
-                    change_tx.send_modify(|n| *n = n.wrapping_add(1));
-                }
-            })
+        let observe = Arc::new(Mutex::new(observe));
+        let change_tx = Arc::new(change_tx);
+        let mut tasks = Vec::new();
+        let autopilot = autopilot.map(|autopilot| {
+            let route = (autopilot.address().clone(), autopilot.sender());
+            let reader = Reader {
+                shared: Arc::clone(&shared),
+                acks: acks.clone(),
+                params: params.clone(),
+                changes: Arc::clone(&change_tx),
+                hears: Hears::Autopilot,
+            };
+            tasks.push(tokio::spawn(reader.run(autopilot, Arc::clone(&observe))));
+            route
+        });
+        let hears = if autopilot.is_some() {
+            Hears::Simulator
+        } else {
+            Hears::All
         };
-        let heartbeat = {
-            let sender = sender.clone();
-            tokio::spawn(async move {
-                let mut encoder = FrameEncoder::new(GCS_SYSTEM_ID, GCS_COMPONENT_ID);
-                let mut tick = tokio::time::interval(Duration::from_secs(1));
-                loop {
-                    tick.tick().await;
-                    let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-                        custom_mode: 0,
-                        mavtype: MavType::MAV_TYPE_GCS,
-                        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-                        base_mode: MavModeFlag::empty(),
-                        system_status: MavState::MAV_STATE_ACTIVE,
-                        mavlink_version: 3,
-                    });
-                    if sender.send(&encoder.encode(&hb)).is_err() {
-                        break;
-                    }
-                }
-            })
+        let reader = Reader {
+            shared: Arc::clone(&shared),
+            acks: acks.clone(),
+            params: params.clone(),
+            changes: change_tx,
+            hears,
         };
+        tasks.push(tokio::spawn(reader.run(link, observe)));
+        let heartbeat_senders: Vec<LinkSender> = std::iter::once(sender.clone())
+            .chain(autopilot.iter().map(|(_, s)| s.clone()))
+            .collect();
+        tasks.push(tokio::spawn(async move {
+            let mut encoder = FrameEncoder::new(GCS_SYSTEM_ID, GCS_COMPONENT_ID);
+            let mut tick = tokio::time::interval(Duration::from_secs(1));
+            loop {
+                tick.tick().await;
+                let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                    custom_mode: 0,
+                    mavtype: MavType::MAV_TYPE_GCS,
+                    autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+                    base_mode: MavModeFlag::empty(),
+                    system_status: MavState::MAV_STATE_ACTIVE,
+                    mavlink_version: 3,
+                });
+                let frame = encoder.encode(&hb);
+                if heartbeat_senders.iter().any(|s| s.send(&frame).is_err()) {
+                    break;
+                }
+            }
+        }));
         Session {
             address,
             sender,
+            autopilot,
             stats,
             local_addr,
             shared,
             changes,
             acks,
+            params,
             encoder: Mutex::new(FrameEncoder::new(GCS_SYSTEM_ID, GCS_COMPONENT_ID)),
-            tasks: vec![reader, heartbeat],
+            tasks,
         }
     }
 
@@ -215,12 +320,24 @@ impl Session {
         self.with(|t| t.sim_time_s)
     }
 
-    /// Sends a message as the ground station.
+    /// Sends a message as the ground station: to the autopilot on its own link when the session has one
+    /// (anything not addressed to the simulator), else on the session's link.
     pub fn send(&self, message: &MavMessage) -> anyhow::Result<()> {
         let frame = lock(&self.encoder).encode(message);
-        self.sender
+        let (address, sender) = match &self.autopilot {
+            Some((address, sender)) if target_component(message) != Some(SIM_COMPONENT_ID) => {
+                (address, sender)
+            }
+            _ => (&self.address, &self.sender),
+        };
+        sender
             .send(&frame)
-            .with_context(|| format!("sending {} on {}", message_name(message), self.address))
+            .with_context(|| format!("sending {} on {address}", message_name(message)))
+    }
+
+    /// The link the autopilot is reached on.
+    pub fn autopilot_address(&self) -> &Address {
+        self.autopilot.as_ref().map_or(&self.address, |(a, _)| a)
     }
 
     /// Waits (wall clock, at most `timeout`) until both the autopilot and the simulator have sent a HEARTBEAT;
@@ -229,7 +346,15 @@ impl Session {
         let started = Instant::now();
         let ready = |t: &Telemetry| t.firmware.is_some() && t.simulator_heartbeat.is_some();
         self.wait_until(ready, timeout).await.map_err(|_| {
-            anyhow!(self.with(|t| diagnose_silence(&self.address, t, started.elapsed())))
+            anyhow!(self.with(|t| match &self.autopilot {
+                Some((autopilot, _)) if t.firmware.is_none() => format!(
+                    "no HEARTBEAT from the autopilot (component {AUTOPILOT_COMPONENT_ID}) on its own link \
+                     {autopilot} within {:.0} s: is PX4 started (and booted: it waits for the simulator \
+                     first), with this instance's ports?",
+                    started.elapsed().as_secs_f64()
+                ),
+                _ => diagnose_silence(&self.address, t, started.elapsed()),
+            }))
         })
     }
 
@@ -364,6 +489,73 @@ impl Session {
         )
     }
 
+    /// Reads the autopilot's parameter `name` (PARAM_REQUEST_READ, resent a few times).
+    pub async fn read_param(&self, name: &str) -> anyhow::Result<ParamValue> {
+        let request = MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+            param_index: -1,
+            target_system: self.autopilot_system()?,
+            target_component: AUTOPILOT_COMPONENT_ID,
+            param_id: param_id(name)?,
+        });
+        self.param_exchange(&request, name, None).await
+    }
+
+    /// Sets the autopilot's parameter `name` (PARAM_SET) and waits for its echo; returns the value echoed.
+    pub async fn set_param(&self, name: &str, value: ParamValue) -> anyhow::Result<ParamValue> {
+        let (param_value, param_type) = value.to_wire();
+        let set = MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value,
+            target_system: self.autopilot_system()?,
+            target_component: AUTOPILOT_COMPONENT_ID,
+            param_id: param_id(name)?,
+            param_type,
+        });
+        let echoed = self.param_exchange(&set, name, Some(value)).await?;
+        if echoed != value {
+            bail!("the autopilot kept {name} at {echoed} when set to {value}");
+        }
+        Ok(echoed)
+    }
+
+    /// Sends `message` until a PARAM_VALUE for `name` comes back (with `expected`, when given).
+    async fn param_exchange(
+        &self,
+        message: &MavMessage,
+        name: &str,
+        expected: Option<ParamValue>,
+    ) -> anyhow::Result<ParamValue> {
+        let mut values = self.params.subscribe();
+        for _ in 0..COMMAND_ATTEMPTS {
+            self.send(message)?;
+            let deadline = tokio::time::Instant::now() + PARAM_TIMEOUT;
+            loop {
+                match tokio::time::timeout_at(deadline, values.recv()).await {
+                    Err(_) => break,
+                    Ok(Ok(value)) if value.param_id.to_str().ok() == Some(name) => {
+                        let value = ParamValue::from_wire(value.param_value, value.param_type);
+                        if expected.is_none_or(|e| e == value) {
+                            return Ok(value);
+                        }
+                    }
+                    Ok(Ok(_)) | Ok(Err(broadcast::error::RecvError::Lagged(_))) => {}
+                    Ok(Err(broadcast::error::RecvError::Closed)) => {
+                        bail!("link {} closed", self.autopilot_address())
+                    }
+                }
+            }
+        }
+        bail!(
+            "no PARAM_VALUE for {name} from the autopilot on {} after {COMMAND_ATTEMPTS} tries (does it \
+             have this parameter?)",
+            self.autopilot_address()
+        )
+    }
+
+    fn autopilot_system(&self) -> anyhow::Result<u8> {
+        self.with(|t| t.firmware.as_ref().map(|f| f.system_id))
+            .context("no HEARTBEAT from the autopilot (component 1) yet")
+    }
+
     /// Sends a sim-control command to the simulator and requires it accepted.
     pub async fn sim(&self, command: SimCommand) -> anyhow::Result<()> {
         let message = command.to_command_long(SIM_SYSTEM_ID, SIM_COMPONENT_ID);
@@ -376,6 +568,80 @@ impl Session {
             bail!("the simulator answered {command:?} with {result:?}");
         }
         Ok(())
+    }
+}
+
+/// Reads one link of a session into the shared telemetry.
+struct Reader {
+    shared: Arc<Shared>,
+    acks: broadcast::Sender<(u8, COMMAND_ACK_DATA)>,
+    params: broadcast::Sender<PARAM_VALUE_DATA>,
+    changes: Arc<watch::Sender<u64>>,
+    hears: Hears,
+}
+
+impl Reader {
+    /// Applies what has queued up under one lock and announces it with one change, until the link closes.
+    async fn run<F: FnMut(&LinkEvent) + Send>(self, mut link: Link, observe: Arc<Mutex<F>>) {
+        let mut events = Vec::with_capacity(READ_BATCH);
+        while link.recv_many(&mut events, READ_BATCH).await > 0 {
+            let now = Instant::now();
+            let mut telemetry = lock(&self.shared.telemetry);
+            for event in events.drain(..) {
+                if let LinkEvent::Frame(frame) = &event
+                    && !self.hears.accepts(frame.header.component_id)
+                {
+                    continue;
+                }
+                (lock(&observe))(&event);
+                let LinkEvent::Frame(frame) = event else {
+                    continue;
+                };
+                let Some(message) = &frame.message else {
+                    continue;
+                };
+                telemetry.apply(&frame.header, message, now);
+                match message {
+                    MavMessage::COMMAND_ACK(ack) => {
+                        let _ = self.acks.send((frame.header.component_id, ack.clone()));
+                    }
+                    MavMessage::PARAM_VALUE(value) => {
+                        let _ = self.params.send(value.clone());
+                    }
+                    _ => {}
+                }
+            }
+            drop(telemetry);
+            self.changes.send_modify(|n| *n = n.wrapping_add(1));
+        }
+    }
+}
+
+async fn open_link(address: &Address) -> anyhow::Result<Link> {
+    Link::open(address, &LinkOptions::default())
+        .await
+        .with_context(|| format!("opening the ground-station link {address}"))
+}
+
+/// A parameter name as PARAM_* messages carry it (at most 16 characters).
+fn param_id(name: &str) -> anyhow::Result<mavlink::types::CharArray<16>> {
+    if name.is_empty() || name.len() > 16 || !name.is_ascii() {
+        bail!("parameter name `{name}`: must be 1 to 16 ASCII characters");
+    }
+    Ok(name.into())
+}
+
+/// The component a message is addressed to, for the messages a ground station sends with one.
+fn target_component(message: &MavMessage) -> Option<u8> {
+    match message {
+        MavMessage::COMMAND_LONG(m) => Some(m.target_component),
+        MavMessage::COMMAND_INT(m) => Some(m.target_component),
+        MavMessage::PARAM_SET(m) => Some(m.target_component),
+        MavMessage::PARAM_REQUEST_READ(m) => Some(m.target_component),
+        MavMessage::PARAM_REQUEST_LIST(m) => Some(m.target_component),
+        MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) => Some(m.target_component),
+        MavMessage::SET_ATTITUDE_TARGET(m) => Some(m.target_component),
+        _ => None,
     }
 }
 

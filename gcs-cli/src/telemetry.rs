@@ -60,6 +60,15 @@ pub struct AttitudeTarget {
     pub thrust: f64,
 }
 
+/// The simulator's camera sighting of the mark (its LANDING_TARGET), as an off-board vision computer sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sighting {
+    /// Simulated time of the capture, s.
+    pub capture_time_s: f64,
+    /// Offsets from the optical axis along the image axes, rad (`vehicle_model::sensors::MarkObservation`).
+    pub angles_rad: [f64; 2],
+}
+
 /// The autopilot's (component 1) identity and state from its HEARTBEAT.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FirmwareState {
@@ -174,8 +183,11 @@ pub struct Telemetry {
     pub attitude: Option<Euler>,
     /// The firmware's attitude setpoint (ATTITUDE_TARGET).
     pub attitude_target: Option<AttitudeTarget>,
-    /// The firmware's position estimate NED, m (LOCAL_POSITION_NED, relative to the mark).
+    /// The firmware's position estimate NED, m (LOCAL_POSITION_NED: the reference firmware's is relative to the
+    /// mark, PX4's to its EKF origin).
     pub local_pos_ned_m: Option<[f64; 3]>,
+    /// The firmware's velocity estimate NED, m/s (LOCAL_POSITION_NED).
+    pub local_vel_ned_m_s: Option<[f64; 3]>,
     /// The firmware's position setpoint NED, m.
     pub position_target_ned_m: Option<[f64; 3]>,
     /// Truth attitude.
@@ -186,6 +198,10 @@ pub struct Telemetry {
     pub target_pos_ned_m: Option<[f64; 3]>,
     /// Motor commands the simulator received, normalised.
     pub motors: Option<[f64; ROTOR_COUNT]>,
+    /// The camera's latest sighting of the mark.
+    pub sighting: Option<Sighting>,
+    /// The autopilot's rangefinder reading (DISTANCE_SENSOR), m; `None` when out of range.
+    pub range_m: Option<f64>,
     /// EXTENDED_SYS_STATE landed state.
     pub landed_state: Option<MavLandedState>,
     /// SYS_STATUS battery voltage, V.
@@ -269,6 +285,12 @@ impl Telemetry {
                 }
                 self.sim_values.insert(name, value);
             }
+            MavMessage::LANDING_TARGET(m) => {
+                self.sighting = Some(Sighting {
+                    capture_time_s: usec(m.time_usec),
+                    angles_rad: [m.angle_x, m.angle_y].map(f64::from),
+                });
+            }
             MavMessage::STATUSTEXT(m) => self.status_chunk("sim: ", SIM_COMPONENT_ID, m),
             _ => {}
         }
@@ -307,11 +329,17 @@ impl Telemetry {
             }
             MavMessage::LOCAL_POSITION_NED(m) => {
                 self.local_pos_ned_m = Some([m.x, m.y, m.z].map(f64::from));
+                self.local_vel_ned_m_s = Some([m.vx, m.vy, m.vz].map(f64::from));
             }
             MavMessage::POSITION_TARGET_LOCAL_NED(m) => {
                 let v = [m.x, m.y, m.z].map(f64::from);
                 self.position_target_ned_m = Some(v);
                 self.record_now(|h, t| h.position_target_ned_m.push(t, v));
+            }
+            MavMessage::DISTANCE_SENSOR(m) => {
+                self.range_m = (m.current_distance <= m.max_distance
+                    && m.current_distance >= m.min_distance)
+                    .then(|| f64::from(m.current_distance) / 100.0);
             }
             MavMessage::EXTENDED_SYS_STATE(m) => self.landed_state = Some(m.landed_state),
             MavMessage::SYS_STATUS(m) if m.voltage_battery != u16::MAX => {

@@ -560,7 +560,11 @@ impl Server {
         if let Some(mark) = s.camera.and_then(|c| c.mark.map(|m| (c.capture_time_s, m))) {
             let (capture_s, mark) = mark;
             let capture_usec = mapping::time_usec(capture_s);
-            self.send_firmware(&mapping::landing_target(capture_usec, &mark));
+            let sighting = mapping::landing_target(capture_usec, &mark);
+            self.send_firmware(&sighting);
+            // A firmware without a camera of its own (PX4) is flown over the mark by a ground station that
+            // plays the off-board vision computer: it gets the sightings too.
+            self.send_gcs(&sighting, Origin::Derived);
             if self.config.vision_position {
                 self.send_firmware(&mapping::vision_position_estimate(capture_usec, &mark));
             }
