@@ -13,7 +13,7 @@
 //! - [`frames`]: typical samples and frames (what one lockstep cycle carries).
 //! - [`stats`]: medians, percentiles and spreads.
 //! - [`procfs`]: CPU time and peak RSS of a process from `/proc`.
-//! - [`spawn`]: child processes pinned with `taskset`, stopped by pid.
+//! - [`spawn`]: child processes pinned with `taskset` (`gcs_cli::process` owns them).
 //! - [`pingpong`]: the raw socket ping-pong floor.
 //! - [`echo`]: the minimal echo firmware (answers every HIL_SENSOR at once; records arrival intervals).
 //! - [`gcs`]: the loop runs' ground station, `gcs_cli`'s session and flight behind a thin adapter (arm,

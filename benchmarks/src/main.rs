@@ -2,7 +2,6 @@
 //! subcommand prints one JSON object on stdout; progress and child logs go to stderr and `--out`.
 
 use std::path::{Path, PathBuf};
-use std::process::Child;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
@@ -14,6 +13,7 @@ use benchmarks::spawn::{self, Cores};
 use benchmarks::stats::Spread;
 use benchmarks::{frames, procfs};
 use clap::{Parser, Subcommand, ValueEnum};
+use gcs_cli::process::{ChildProcess, sibling_binary};
 use hil_server::Config;
 use hil_server::budget::LinkBudget;
 use serde::Serialize;
@@ -370,18 +370,38 @@ struct LoopSample {
     record_bytes: Option<u64>,
 }
 
+/// How long the server gets to exit after SIGTERM (it prints its summary and finishes its recording).
+const SERVER_STOP_GRACE: Duration = Duration::from_secs(10);
+/// How long a firmware (reference or echo) gets to exit after SIGTERM.
+const FIRMWARE_STOP_GRACE: Duration = Duration::from_secs(5);
+
+/// The first whole line written to `path`, waiting up to `timeout` for it.
+fn first_line(path: &Path, timeout: Duration) -> Result<String> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        let text = std::fs::read_to_string(path).unwrap_or_default();
+        if let Some((line, _)) = text.split_once('\n') {
+            return Ok(line.to_string());
+        }
+        if Instant::now() > deadline {
+            bail!("nothing in {} after {timeout:?}", path.display());
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
 /// The server and firmware processes of a run.
 struct Processes {
-    server: Child,
-    firmware: Child,
+    server: ChildProcess,
+    firmware: ChildProcess,
     summary: PathBuf,
 }
 
 impl Processes {
     /// Stops both (server first, so that it prints its summary) and returns the server's summary text.
     fn stop(mut self) -> Result<String> {
-        spawn::stop(&mut self.server, "TERM", Duration::from_secs(10))?;
-        spawn::stop(&mut self.firmware, "INT", Duration::from_secs(5))?;
+        self.server.stop()?;
+        self.firmware.stop()?;
         Ok(std::fs::read_to_string(&self.summary).unwrap_or_default())
     }
 }
@@ -399,7 +419,7 @@ fn hover_command(airframe: &Path) -> Result<f64> {
 
 impl Ctx {
     fn bin(name: &str) -> Result<PathBuf> {
-        spawn::sibling(name)
+        sibling_binary(name)
     }
 
     /// Starts `hil-server` and a firmware on `socket`, the ground station listening on `gcs_port`.
@@ -448,8 +468,9 @@ impl Ctx {
             &Self::bin("hil-server")?,
             &args,
             &server_cores,
-            Some(&summary),
+            &summary,
             &self.out.join(format!("{tag}.server.log")),
+            SERVER_STOP_GRACE,
         )?;
         let firmware_out = self.out.join(format!("{tag}.firmware.out"));
         let firmware_log = self.out.join(format!("{tag}.firmware.log"));
@@ -465,8 +486,9 @@ impl Ctx {
                     "none".into(),
                 ],
                 &firmware_cores,
-                Some(&firmware_out),
+                &firmware_out,
                 &firmware_log,
+                FIRMWARE_STOP_GRACE,
             )?,
             FirmwareKind::Echo => {
                 let mut echo_args = vec![
@@ -486,8 +508,9 @@ impl Ctx {
                     &std::env::current_exe()?,
                     &echo_args,
                     &firmware_cores,
-                    Some(&firmware_out),
+                    &firmware_out,
                     &firmware_log,
+                    FIRMWARE_STOP_GRACE,
                 )?
             }
         };
@@ -550,7 +573,7 @@ impl Ctx {
             let now_usec = gcs.sim_usec().unwrap_or(0);
             gcs.wait_sim(now_usec + 2_000_000, Duration::from_secs(30))
                 .await;
-            let (server_pid, firmware_pid) = (processes.server.id(), processes.firmware.id());
+            let (server_pid, firmware_pid) = (processes.server.pid(), processes.firmware.pid());
             let cpu0 = (
                 procfs::cpu_time_s(server_pid),
                 procfs::cpu_time_s(firmware_pid),
@@ -627,8 +650,9 @@ impl Ctx {
                 imu_hz.to_string(),
             ],
             &server_cores,
-            Some(&summary_path),
+            &summary_path,
             &self.out.join(format!("{tag}.server.log")),
+            SERVER_STOP_GRACE,
         )?;
         let probe_path = self.out.join(format!("{tag}.probe.json"));
         let mut probe = spawn::spawn(
@@ -647,13 +671,14 @@ impl Ctx {
                 (1e6 / f64::from(imu_hz)).to_string(),
             ],
             &firmware_cores,
-            Some(&probe_path),
+            &probe_path,
             &self.out.join(format!("{tag}.probe.log")),
+            FIRMWARE_STOP_GRACE,
         )?;
         // The probe window opens at the first HIL_SENSOR (within a few ms of the start): measure the server's
         // CPU over the same window, from 0.5 s in.
         std::thread::sleep(Duration::from_millis(500));
-        let pid = server.id();
+        let pid = server.pid();
         let cpu0 = procfs::cpu_time_s(pid);
         let t0 = Instant::now();
         let deadline = Instant::now() + Duration::from_secs_f64(seconds + 30.0);
@@ -672,8 +697,8 @@ impl Ctx {
             .map_or(f64::NAN, |(b, a)| 100.0 * (b - a) / wall);
         let rss = procfs::peak_rss_mib(pid);
         let load = procfs::load_average();
-        spawn::stop(&mut server, "TERM", Duration::from_secs(10))?;
-        spawn::stop(&mut probe, "TERM", Duration::from_secs(5))?;
+        server.stop()?;
+        probe.stop()?;
         let summary = std::fs::read_to_string(&summary_path).unwrap_or_default();
         let probe: Value = serde_json::from_str(std::fs::read_to_string(&probe_path)?.trim())
             .context("parsing the probe's report")?;
@@ -729,7 +754,7 @@ impl Ctx {
             {
                 bail!("{tag}: the flight did not reach {sim_seconds} s of simulated time");
             }
-            let (s, f) = (processes.server.id(), processes.firmware.id());
+            let (s, f) = (processes.server.pid(), processes.firmware.pid());
             Ok((
                 procfs::peak_rss_mib(s).unwrap_or(f64::NAN),
                 procfs::peak_rss_mib(f).unwrap_or(f64::NAN),
@@ -800,18 +825,18 @@ fn floor(
     for i in 0..repeats {
         let tag = format!("floor-{}-{}-{i}", socket.name(), placement_name(placement));
         // As in the loop: the simulator's end asks (HIL_SENSOR), the firmware's end answers.
+        let pong_out = ctx.out.join(format!("{tag}.pong.out"));
         let mut pong = spawn::spawn(
             &exe,
             &["pong".into(), "--socket".into(), socket.name().into()],
             &firmware_cores,
-            None,
+            &pong_out,
             &ctx.out.join(format!("{tag}.pong.log")),
+            Duration::from_secs(2),
         )?;
         let port: u16 = {
-            use std::io::BufRead;
-            let stdout = pong.stdout.take().context("pong has no stdout")?;
-            let mut line = String::new();
-            std::io::BufReader::new(stdout).read_line(&mut line)?;
+            let line = first_line(&pong_out, Duration::from_secs(10))
+                .with_context(|| format!("{tag}: pong printed no port"))?;
             line.trim()
                 .parse()
                 .with_context(|| format!("{tag}: pong printed `{line}`, not a port"))?
@@ -829,11 +854,14 @@ fn floor(
                 seconds.to_string(),
             ],
             &server_cores,
-            Some(&out),
+            &out,
             &ctx.out.join(format!("{tag}.ping.log")),
+            Duration::from_secs(2),
         )?;
-        let status = ping.wait()?;
-        spawn::stop(&mut pong, "TERM", Duration::from_secs(2))?;
+        let status = ping
+            .wait_timeout(Duration::from_secs_f64(seconds + 60.0))?
+            .with_context(|| format!("{tag}: ping still running a minute after its {seconds} s"))?;
+        pong.stop()?;
         if !status.success() {
             bail!("{tag}: ping failed (see {})", ctx.out.display());
         }

@@ -1,11 +1,11 @@
-//! Child processes pinned to cores with `taskset`, and stopping children by pid.
+//! Child processes pinned to cores with `taskset`, owned as [`gcs_cli::process::ChildProcess`]es.
 
-use std::fs::File;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
+use gcs_cli::process::ChildProcess;
 
 /// Which cores a process may run on (`taskset -c LIST`), or anywhere.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -18,14 +18,16 @@ impl Cores {
     }
 }
 
-/// Spawns `program args` pinned to `cores`, stdout to `stdout` (piped when `None`), stderr to `log`.
+/// Spawns `program args` pinned to `cores`, stdout to `stdout`, stderr to `log`; stopped (SIGTERM, then
+/// SIGKILL after `stop_grace`) when dropped.
 pub fn spawn(
     program: &Path,
     args: &[String],
     cores: &Cores,
-    stdout: Option<&Path>,
+    stdout: &Path,
     log: &Path,
-) -> Result<Child> {
+    stop_grace: Duration,
+) -> Result<ChildProcess> {
     let mut command = match &cores.0 {
         Some(list) => {
             let mut c = Command::new("taskset");
@@ -34,60 +36,12 @@ pub fn spawn(
         }
         None => Command::new(program),
     };
-    command.args(args).stdin(Stdio::null());
-    command
-        .stderr(File::create(log).with_context(|| format!("creating log file {}", log.display()))?);
-    match stdout {
-        Some(path) => {
-            command.stdout(
-                File::create(path)
-                    .with_context(|| format!("creating output file {}", path.display()))?,
-            );
-        }
-        None => {
-            command.stdout(Stdio::piped());
-        }
-    }
-    command.spawn().with_context(|| {
-        format!(
-            "starting {} on cores {} (is taskset installed?)",
-            program.display(),
-            cores.describe()
-        )
-    })
-}
-
-/// Sends `signal` (e.g. `TERM`, `INT`) to `child` and waits up to `grace` for it to exit, then kills it.
-pub fn stop(child: &mut Child, signal: &str, grace: Duration) -> Result<()> {
-    if child.try_wait()?.is_some() {
-        return Ok(());
-    }
-    let _ = Command::new("kill")
-        .arg(format!("-{signal}"))
-        .arg(child.id().to_string())
-        .status();
-    let deadline = Instant::now() + grace;
-    while Instant::now() < deadline {
-        if child.try_wait()?.is_some() {
-            return Ok(());
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    child.kill()?;
-    child.wait()?;
-    Ok(())
-}
-
-/// A binary next to the running executable (`target/release/hil-server` beside `hil-bench-loops`).
-pub fn sibling(name: &str) -> Result<PathBuf> {
-    let exe = std::env::current_exe().context("locating the running executable")?;
-    let path = exe.with_file_name(name);
-    if !path.exists() {
-        bail!(
-            "{} not found next to {}: build the workspace first (cargo build --release --workspace)",
-            path.display(),
-            exe.display()
-        );
-    }
-    Ok(path)
+    command.args(args);
+    let name = program.file_name().map_or_else(
+        || program.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    let child = ChildProcess::spawn(&name, command, stdout, log)
+        .with_context(|| format!("on cores {} (is taskset installed?)", cores.describe()))?;
+    Ok(child.with_stop_grace(stop_grace))
 }

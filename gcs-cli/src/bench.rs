@@ -3,21 +3,21 @@
 //! every check and experiment, and writes the report directory: `summary.md`, `summary.json`, the figures,
 //! `run.mcap` and the children's logs.
 //!
-//! Child processes are owned by [`Children`]: dropped on every exit path (an error, a panic unwinding, Ctrl-C
-//! or SIGTERM ending the run), it stops each child by its PID — SIGTERM first so the server can finish its
-//! recording, then SIGKILL.
+//! Child processes are owned by [`Children`] ([`crate::process`]): dropped on every exit path (an error, a
+//! panic unwinding, Ctrl-C or SIGTERM ending the run), it stops each child by its PID — SIGTERM first so the
+//! server can finish its recording, then SIGKILL.
 
-use std::fs::File;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::{Context as _, bail};
 use protocol::address::Address;
 
 use crate::flight::Flight;
 use crate::ports::free_udp_port;
+use crate::process::{ChildProcess, sibling_binary};
 use crate::report::{Recording, RunInfo, Summary};
 use crate::run::{self, Plan};
 use crate::session::Session;
@@ -52,56 +52,6 @@ pub struct BenchOptions {
     pub plan: Plan,
 }
 
-/// One child process, stopped by PID when dropped.
-struct ChildProcess {
-    name: &'static str,
-    log: PathBuf,
-    child: Child,
-}
-
-impl ChildProcess {
-    /// Stops the child: SIGTERM (through `kill`), a grace period, then SIGKILL.
-    fn stop(&mut self) {
-        if matches!(self.child.try_wait(), Ok(Some(_))) {
-            return;
-        }
-        let terminated = Command::new("kill")
-            .args(["-TERM", &self.child.id().to_string()])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .status()
-            .is_ok_and(|s| s.success());
-        if terminated {
-            let deadline = Instant::now() + STOP_GRACE;
-            while Instant::now() < deadline {
-                if matches!(self.child.try_wait(), Ok(Some(_))) {
-                    return;
-                }
-                std::thread::sleep(Duration::from_millis(50));
-            }
-        }
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-
-    /// `Some(description)` once the child has exited.
-    fn exited(&mut self) -> Option<String> {
-        let status = self.child.try_wait().ok().flatten()?;
-        Some(format!(
-            "{} exited ({status}); its output is in {}{}",
-            self.name,
-            self.log.display(),
-            last_lines(&self.log)
-        ))
-    }
-}
-
-impl Drop for ChildProcess {
-    fn drop(&mut self) {
-        self.stop();
-    }
-}
-
 /// The bench's child processes; dropping it stops them all (server first, so it finishes its recording).
 #[derive(Default)]
 pub struct Children {
@@ -117,72 +67,39 @@ impl Children {
         args: &[String],
         log: PathBuf,
     ) -> anyhow::Result<()> {
-        let file = File::create(&log).with_context(|| format!("creating {}", log.display()))?;
-        let child = Command::new(program)
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(
-                file.try_clone()
-                    .with_context(|| format!("opening {}", log.display()))?,
-            )
-            .stderr(file)
-            .spawn()
-            .with_context(|| format!("starting {}", program.display()))?;
-        self.processes.push(ChildProcess { name, log, child });
+        let mut command = Command::new(program);
+        command.args(args);
+        let child = ChildProcess::spawn(name, command, &log, &log)?.with_stop_grace(STOP_GRACE);
+        self.processes.push(child);
         Ok(())
     }
 
-    /// The first child that exited, described.
+    /// The first child that exited, described with the end of its log.
     pub fn exited(&mut self) -> Option<String> {
-        self.processes.iter_mut().find_map(ChildProcess::exited)
+        self.processes.iter_mut().find_map(|child| {
+            let status = child.exit_status().ok().flatten()?;
+            let tail = child.last_lines(5);
+            let tail = if tail.is_empty() {
+                String::new()
+            } else {
+                format!(":\n    {}", tail.join("\n    "))
+            };
+            Some(format!(
+                "{} exited ({status}); its output is in {}{tail}",
+                child.name(),
+                child.stderr_log().display(),
+            ))
+        })
     }
 
     /// Stops every child, in start order.
     pub fn stop(&mut self) {
-        for p in &mut self.processes {
-            p.stop();
+        for child in &mut self.processes {
+            if let Err(e) = child.stop() {
+                tracing::warn!("{e:#}");
+            }
         }
     }
-}
-
-/// The last lines of a log, for error messages.
-fn last_lines(log: &Path) -> String {
-    let Ok(text) = std::fs::read_to_string(log) else {
-        return String::new();
-    };
-    let lines: Vec<&str> = text.lines().rev().take(5).collect();
-    if lines.is_empty() {
-        return String::new();
-    }
-    let tail: Vec<&str> = lines.into_iter().rev().collect();
-    format!(":\n    {}", tail.join("\n    "))
-}
-
-/// A program built into the same target directory as this executable (`target/<profile>/`; test binaries
-/// live one level down in `deps/`).
-pub fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
-    let exe = std::env::current_exe().context("locating the running executable")?;
-    let file = format!("{name}{}", std::env::consts::EXE_SUFFIX);
-    let mut dirs: Vec<PathBuf> = exe.parent().map(Path::to_path_buf).into_iter().collect();
-    if let Some(dir) = exe
-        .parent()
-        .filter(|d| d.ends_with("deps"))
-        .and_then(Path::parent)
-    {
-        dirs.push(dir.to_path_buf());
-    }
-    for dir in &dirs {
-        let candidate = dir.join(&file);
-        if candidate.is_file() {
-            return Ok(candidate);
-        }
-    }
-    let looked: Vec<String> = dirs.iter().map(|d| d.display().to_string()).collect();
-    bail!(
-        "{file} not found next to {} (looked in {}); build the workspace first: cargo build --release",
-        exe.display(),
-        looked.join(", ")
-    )
 }
 
 /// Reads the recording back and counts its messages.
@@ -351,18 +268,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn missing_binary_is_a_clear_error() {
-        let err = sibling_binary("no-such-hil-binary")
-            .unwrap_err()
-            .to_string();
-        assert!(
-            err.contains("no-such-hil-binary not found next to"),
-            "{err}"
-        );
-        assert!(err.contains("cargo build"), "{err}");
-    }
-
-    #[test]
     fn unreadable_recording_is_reported() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("run.mcap");
@@ -372,27 +277,5 @@ mod tests {
         std::fs::write(&path, b"not an mcap file").unwrap();
         let r = read_recording(&path, dir.path());
         assert!(r.messages.is_none() && r.error.is_some());
-    }
-
-    #[test]
-    fn children_are_stopped_on_drop() {
-        let dir = tempfile::tempdir().unwrap();
-        let mut children = Children::default();
-        children
-            .spawn(
-                "sleep",
-                Path::new("sleep"),
-                &["1000".to_string()],
-                dir.path().join("sleep.log"),
-            )
-            .unwrap();
-        assert!(children.exited().is_none());
-        let pid = children.processes[0].child.id();
-        drop(children);
-        let alive = Path::new(&format!("/proc/{pid}")).exists()
-            && !std::fs::read_to_string(format!("/proc/{pid}/stat"))
-                .unwrap_or_default()
-                .contains(") Z ");
-        assert!(!alive, "child {pid} still running");
     }
 }

@@ -23,7 +23,9 @@
 //! - [`ports`]: free loopback ports for child processes, from below the kernel's ephemeral range.
 //! - [`progress`]: progress bars that follow simulated time.
 //! - [`monitor`]: the live 80×24 terminal view.
-//! - [`bench`]: the child processes (`hil-server`, `hil-firmware`) and the whole bench run.
+//! - [`process`]: child processes owned by PID (log files, signals, stop on drop) and the workspace's
+//!   binaries next to the running one; the bench, the end-to-end tests and the benchmarks start theirs so.
+//! - [`bench`]: the whole bench run with its child processes (`hil-server`, `hil-firmware`).
 
 pub mod analysis;
 pub mod bench;
@@ -35,6 +37,7 @@ pub mod mode;
 pub mod monitor;
 pub mod plot;
 pub mod ports;
+pub mod process;
 pub mod progress;
 pub mod report;
 pub mod run;

@@ -1,7 +1,8 @@
 //! # end-to-end
 //!
 //! Helpers for the cross-process tests in `tests/tests/`: locating the workspace's binaries, picking free
-//! loopback ports, and running child processes that are killed (by PID) when the test lets go of them.
+//! loopback ports, and running child processes ([`gcs_cli::process`]) that are stopped by PID when the test
+//! lets go of them.
 //!
 //! The binaries are built by `cargo build --workspace --bins` (the README's test command does it first); the
 //! Python tools live in the pinned venv `.venv/` that `scripts/python-env.sh` creates (the README's test
@@ -10,12 +11,13 @@
 pub mod gcs;
 pub mod proxy;
 
-use std::fs::File;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Command, ExitStatus};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
+pub use gcs_cli::process::Signal;
+use gcs_cli::process::{ChildProcess, sibling_binary};
 use serde_json::Value;
 
 /// The workspace root (where `fixtures/` lives).
@@ -31,21 +33,9 @@ pub fn fixture(relative: &str) -> PathBuf {
     workspace_root().join("fixtures").join(relative)
 }
 
-/// Path of a workspace binary in the same target directory as the running test.
+/// Path of a workspace binary in the same target directory as the running test ([`sibling_binary`]).
 pub fn binary(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().expect("test executable path");
-    // target/<profile>/deps/<test> → target/<profile>/<name>
-    let dir = exe
-        .parent()
-        .and_then(Path::parent)
-        .expect("test executable lives in target/<profile>/deps");
-    let path = dir.join(name);
-    assert!(
-        path.exists(),
-        "{} is missing: run `cargo build --workspace --bins` first (scripts/test.sh does)",
-        path.display()
-    );
-    path
+    sibling_binary(name).unwrap_or_else(|e| panic!("{e:#}"))
 }
 
 /// The pinned venv's Python interpreter (`.venv/bin/python` in the workspace root).
@@ -135,13 +125,13 @@ pub fn strings(args: &[&str]) -> Vec<String> {
     args.iter().map(|s| (*s).to_string()).collect()
 }
 
-/// A child process killed by PID when dropped; its stdout and stderr go to files kept for diagnostics.
-pub struct Process {
-    name: String,
-    child: Child,
-    stdout_path: PathBuf,
-    stderr_path: PathBuf,
-}
+/// How long a test's child gets to exit after SIGTERM when the test lets go of it, before SIGKILL.
+const STOP_GRACE: Duration = Duration::from_secs(5);
+
+/// A child process of a test ([`ChildProcess`]), stopped by PID when dropped; its stdout and stderr go to
+/// files kept for diagnostics. Its methods panic, with the child's logs where they help, instead of
+/// returning errors.
+pub struct Process(ChildProcess);
 
 impl Process {
     /// Starts workspace binary `name` with `args`, logging into `log_dir`.
@@ -152,85 +142,58 @@ impl Process {
     }
 
     /// Starts `command` (any program: a Python tool, socat, …) under the label `name`, logging into `log_dir`.
-    pub fn spawn(name: &str, mut command: Command, log_dir: &Path) -> Process {
-        let stdout_path = log_dir.join(format!("{name}-{}.stdout", unique_suffix()));
-        let stderr_path = stdout_path.with_extension("stderr");
-        let child = command
-            .stdin(Stdio::null())
-            .stdout(File::create(&stdout_path).expect("create stdout log"))
-            .stderr(File::create(&stderr_path).expect("create stderr log"))
-            .spawn()
-            .unwrap_or_else(|e| panic!("start {name}: {e}"));
-        Process {
-            name: name.to_string(),
-            child,
-            stdout_path,
-            stderr_path,
-        }
+    pub fn spawn(name: &str, command: Command, log_dir: &Path) -> Process {
+        let stdout = log_dir.join(format!("{name}-{}.stdout", unique_suffix()));
+        let stderr = stdout.with_extension("stderr");
+        let child = ChildProcess::spawn(name, command, &stdout, &stderr)
+            .unwrap_or_else(|e| panic!("{e:#}"))
+            .with_stop_grace(STOP_GRACE);
+        Process(child)
     }
 
     /// The child's PID.
     pub fn pid(&self) -> u32 {
-        self.child.id()
+        self.0.pid()
     }
 
-    /// Sends a signal (e.g. `"INT"`, `"TERM"`, `"KILL"`) to the child.
-    pub fn signal(&self, signal: &str) {
-        let status = Command::new("kill")
-            .arg(format!("-{signal}"))
-            .arg(self.pid().to_string())
-            .status()
-            .expect("run kill");
-        assert!(status.success(), "kill -{signal} {} failed", self.pid());
+    /// Sends `signal` (e.g. [`Signal::INT`], [`Signal::KILL`]) to the child.
+    pub fn signal(&self, signal: Signal) {
+        self.0.signal(signal).unwrap_or_else(|e| panic!("{e:#}"));
     }
 
     /// Waits up to `timeout` for the child to exit; `None` if it is still running.
     pub fn wait_timeout(&mut self, timeout: Duration) -> Option<ExitStatus> {
-        let deadline = Instant::now() + timeout;
-        loop {
-            if let Some(status) = self.child.try_wait().expect("poll child") {
-                return Some(status);
-            }
-            if Instant::now() >= deadline {
-                return None;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        self.0
+            .wait_timeout(timeout)
+            .unwrap_or_else(|e| panic!("{e:#}"))
     }
 
     /// Whether the child is still running.
     pub fn is_running(&mut self) -> bool {
-        self.child.try_wait().expect("poll child").is_none()
+        self.0
+            .exit_status()
+            .unwrap_or_else(|e| panic!("{e:#}"))
+            .is_none()
     }
 
     /// What the child printed to stdout so far.
     pub fn stdout(&self) -> String {
-        std::fs::read_to_string(&self.stdout_path).unwrap_or_default()
+        std::fs::read_to_string(self.0.stdout_log()).unwrap_or_default()
     }
 
     /// What the child printed to stderr so far.
     pub fn stderr(&self) -> String {
-        std::fs::read_to_string(&self.stderr_path).unwrap_or_default()
+        std::fs::read_to_string(self.0.stderr_log()).unwrap_or_default()
     }
 
     /// Both logs, labelled, for assertion messages.
     pub fn logs(&self) -> String {
+        let name = self.0.name();
         format!(
-            "--- {} stdout ---\n{}\n--- {} stderr ---\n{}",
-            self.name,
+            "--- {name} stdout ---\n{}\n--- {name} stderr ---\n{}",
             self.stdout(),
-            self.name,
             self.stderr()
         )
-    }
-}
-
-impl Drop for Process {
-    fn drop(&mut self) {
-        if self.is_running() {
-            let _ = self.child.kill();
-        }
-        let _ = self.child.wait();
     }
 }
 
@@ -415,7 +378,7 @@ pub fn number(value: &Value, pointer: &str) -> f64 {
 /// Stops `hil-server` with SIGINT (it finishes its recording and prints its summary), waits up to `limit`
 /// for it to exit successfully, and returns the parsed summary.
 pub fn stop_server(server: &mut Process, limit: Duration) -> ServerSummary {
-    server.signal("INT");
+    server.signal(Signal::INT);
     let status = server.wait_timeout(limit).unwrap_or_else(|| {
         panic!(
             "hil-server still running {limit:?} after SIGINT\n{}",

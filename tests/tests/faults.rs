@@ -20,7 +20,8 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use end_to_end::gcs::{Gcs, TruthSample};
 use end_to_end::proxy::{DirectionStats, Faults, Injecting, SerialRelay, TcpRelay, UdpProxy};
 use end_to_end::{
-    Process, ServerSummary, fixture, free_tcp_port, free_udp_port, pty_pair, stop_server, strings,
+    Process, ServerSummary, Signal, fixture, free_tcp_port, free_udp_port, pty_pair, stop_server,
+    strings,
 };
 use gcs_cli::flight::TAKEOFF_HEIGHT_M;
 use mavlink::dialects::common::{
@@ -115,7 +116,7 @@ impl Bench {
     /// SIGKILLs the running firmware and waits for it to be gone.
     fn kill_firmware(&mut self) {
         let firmware = self.firmware.last_mut().expect("a firmware");
-        firmware.signal("KILL");
+        firmware.signal(Signal::KILL);
         assert!(firmware.wait_timeout(EXIT_LIMIT).is_some(), "SIGKILL");
     }
 
@@ -1031,7 +1032,7 @@ async fn sigkill_while_recording_loses_at_most_the_last_second() {
     tokio::time::sleep(Duration::from_secs(4)).await;
     let last_truth = bench.gcs.received().truth.last().copied().expect("truth");
     let killed_ns = wall_ns();
-    bench.server.signal("KILL");
+    bench.server.signal(Signal::KILL);
     assert!(bench.server.wait_timeout(EXIT_LIMIT).is_some());
 
     let recording = read_recording(&bench.record);
