@@ -14,8 +14,8 @@ use benchmarks::stats::Spread;
 use benchmarks::{frames, procfs};
 use clap::{Parser, Subcommand, ValueEnum};
 use gcs_cli::process::{ChildProcess, sibling_binary};
-use hil_server::Config;
 use hil_server::budget::LinkBudget;
+use hil_server::{Config, Summary};
 use serde::Serialize;
 use serde_json::{Value, json};
 use vehicle_model::Airframe;
@@ -394,16 +394,33 @@ fn first_line(path: &Path, timeout: Duration) -> Result<String> {
 struct Processes {
     server: ChildProcess,
     firmware: ChildProcess,
-    summary: PathBuf,
 }
 
 impl Processes {
-    /// Stops both (server first, so that it prints its summary) and returns the server's summary text.
+    /// Stops both (server first, so that it writes its summary) and returns the server's summary as it
+    /// printed it, for error messages.
     fn stop(mut self) -> Result<String> {
         self.server.stop()?;
         self.firmware.stop()?;
-        Ok(std::fs::read_to_string(&self.summary).unwrap_or_default())
+        Ok(std::fs::read_to_string(self.server.stdout_log()).unwrap_or_default())
     }
+}
+
+/// `--summary-json PATH` for `hil-server`, with PATH next to its printed summary `stdout`.
+fn summary_json_args(stdout: &Path) -> [String; 2] {
+    [
+        "--summary-json".into(),
+        stdout.with_extension("json").display().to_string(),
+    ]
+}
+
+/// The exit summary a server started with [`summary_json_args`] wrote next to its printed one.
+fn read_summary(stdout: &Path) -> Result<Summary> {
+    let path = stdout.with_extension("json");
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("reading the server's summary {}", path.display()))?;
+    serde_json::from_str(&text)
+        .with_context(|| format!("reading the server's summary {}", path.display()))
 }
 
 /// A current-thread tokio runtime for the ground station of a cross-process run.
@@ -464,6 +481,7 @@ impl Ctx {
         ];
         args.extend_from_slice(server_extra);
         let summary = self.out.join(format!("{tag}.server.summary"));
+        args.extend(summary_json_args(&summary));
         let server = spawn::spawn(
             &Self::bin("hil-server")?,
             &args,
@@ -514,11 +532,7 @@ impl Ctx {
                 )?
             }
         };
-        Ok(Processes {
-            server,
-            firmware,
-            summary,
-        })
+        Ok(Processes { server, firmware })
     }
 
     /// One lockstep run: start, fly (reference) or warm up (echo), measure, stop.
@@ -635,20 +649,22 @@ impl Ctx {
         let port = gcs_cli::ports::free_udp_port()?;
         let (server_cores, firmware_cores) = placement.cores();
         let summary_path = self.out.join(format!("{tag}.server.summary"));
+        let mut args = vec![
+            "--airframe".into(),
+            self.airframe.display().to_string(),
+            "--firmware".into(),
+            format!("udpin:127.0.0.1:{port}"),
+            "--gcs".into(),
+            format!("udpout:127.0.0.1:{gcs_port}"),
+            "--mode".into(),
+            "realtime".into(),
+            "--imu-hz".into(),
+            imu_hz.to_string(),
+        ];
+        args.extend(summary_json_args(&summary_path));
         let mut server = spawn::spawn(
             &Self::bin("hil-server")?,
-            &[
-                "--airframe".into(),
-                self.airframe.display().to_string(),
-                "--firmware".into(),
-                format!("udpin:127.0.0.1:{port}"),
-                "--gcs".into(),
-                format!("udpout:127.0.0.1:{gcs_port}"),
-                "--mode".into(),
-                "realtime".into(),
-                "--imu-hz".into(),
-                imu_hz.to_string(),
-            ],
+            &args,
             &server_cores,
             &summary_path,
             &self.out.join(format!("{tag}.server.log")),
@@ -699,10 +715,11 @@ impl Ctx {
         let load = procfs::load_average();
         server.stop()?;
         probe.stop()?;
-        let summary = std::fs::read_to_string(&summary_path).unwrap_or_default();
+        let summary = read_summary(&summary_path).with_context(|| tag.clone())?;
         let probe: Value = serde_json::from_str(std::fs::read_to_string(&probe_path)?.trim())
             .context("parsing the probe's report")?;
-        let server_jitter = parse_jitter(&summary);
+        // No paced send measured: no lateness figures (null), as before any send.
+        let server_jitter = Some(summary.jitter).filter(|jitter| jitter.samples > 0);
         drop(gcs);
         eprintln!(
             "{tag}: probe {probe}, server lateness {server_jitter:?}, server CPU {cpu:.1} % over {wall:.1} s"
@@ -714,7 +731,7 @@ impl Ctx {
             "placement": placement,
             "probe": probe,
             "server_lateness_us": server_jitter,
-            "clock_slips": parse_count(&summary, "clock slips"),
+            "clock_slips": summary.faults.clock_slips,
             "server_cpu_percent": cpu,
             "server_peak_rss_mib": rss,
             "load": load,
@@ -1130,61 +1147,4 @@ fn hot(ctx: &Ctx, path: HotPath, iterations: u64) -> Result<Value> {
     Ok(
         json!({"figure": "hot", "path": format!("{path:?}"), "iterations": iterations, "per_s": rate}),
     )
-}
-
-/// `send jitter over N paced sends: p50 A µs, p99 B µs, max C µs, L later than half a period` from the
-/// server's summary.
-fn parse_jitter(summary: &str) -> Option<Value> {
-    let line = summary
-        .lines()
-        .find(|l| l.starts_with("send jitter over"))?;
-    let number_after = |key: &str| -> Option<f64> {
-        let rest = &line[line.find(key)? + key.len()..];
-        rest.split_whitespace()
-            .next()?
-            .trim_end_matches(',')
-            .parse()
-            .ok()
-    };
-    Some(json!({
-        "samples": number_after("over ")?,
-        "p50_us": number_after("p50 ")?,
-        "p99_us": number_after("p99 ")?,
-        "max_us": number_after("max ")?,
-        "over_half_period": line
-            .rsplit_once("µs, ")?
-            .1
-            .split_whitespace()
-            .next()?
-            .parse::<f64>()
-            .ok()?,
-    }))
-}
-
-/// The count after `name ` in the summary's fault line.
-fn parse_count(summary: &str, name: &str) -> Option<u64> {
-    let key = format!("{name} ");
-    let rest = &summary[summary.find(&key)? + key.len()..];
-    rest.split(|c: char| !c.is_ascii_digit())
-        .next()?
-        .parse()
-        .ok()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn parses_the_server_summary() {
-        let summary = "simulated 1.000 s in 1.000 s wall (1.00× real time), 250 cycles, 0 lockstep answers\n\
-            faults: 0 (answer timeouts 0, stale 0, duplicate 0, unexpected 0, firmware lost 0, reconnects 0, \
-            clock slips 2, refused commands 0, CRC errors 0, seq lost 0, clamped 0); 3 frames not delivered\n\
-            send jitter over 250 paced sends: p50 12 µs, p99 80 µs, max 150 µs, 3 later than half a period\n";
-        let jitter = parse_jitter(summary).expect("jitter line");
-        assert_eq!(jitter["p99_us"], 80.0);
-        assert_eq!(jitter["samples"], 250.0);
-        assert_eq!(jitter["over_half_period"], 3.0);
-        assert_eq!(parse_count(summary, "clock slips"), Some(2));
-    }
 }

@@ -5,6 +5,7 @@
 //!
 //! ```text
 //! hil-firmware --airframe FILE [--gains FILE] [--sim ADDR] [--gcs ADDR|none] [--defect flip-north|flip-altitude]
+//!              [--summary-json FILE]
 //! ```
 //!
 //! `--sim` defaults to `tcpout:127.0.0.1:4560` (PX4 SITL's link, served by `hil-server`'s default),
@@ -18,7 +19,8 @@
 //! - [`commander`]: take-off heights as PX4 reads MAV_CMD_NAV_TAKEOFF, the land detector, failsafe timeouts.
 //! - [`messages`]: HEARTBEAT, STATUSTEXT (chunked), COMMAND_ACK and AUTOPILOT_VERSION builders.
 //! - [`schedule`]: [`schedule::Rate`], a periodic stream on the simulated clock.
-//! - [`runner`]: the async runner owning the links.
+//! - [`runner`]: the async runner owning the links, and the run's [`RunSummary`] (`hil-firmware` prints it
+//!   at exit, and writes it as JSON with `--summary-json FILE`).
 //! - [`defect`]: [`Defect`], deliberate sign errors (`--defect`) that prove a ground station's checks fail.
 //!
 //! Identity: system 1 (shared with the simulator, as PX4 SITL does), component 1 (MAV_COMP_ID_AUTOPILOT1),
@@ -84,4 +86,4 @@ pub use commander::CommanderConfig;
 pub use defect::Defect;
 pub use firmware::{Firmware, FirmwareConfig, Landed, Outgoing, Route};
 pub use mode::FlightMode;
-pub use runner::{RunError, run};
+pub use runner::{LinkTraffic, RunError, RunSummary, run};

@@ -1,4 +1,6 @@
 //! `hil-firmware`: the reference flight firmware as a MAVLink HIL peer (see the `firmware` crate docs).
+//! Logs go to stderr; at shutdown (SIGINT or SIGTERM) the exit summary goes to stdout, and as JSON to
+//! `--summary-json FILE`.
 
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
@@ -56,6 +58,9 @@ struct Cli {
     /// Plant a deliberate sign error in the position loop, to prove the ground station's checks fail.
     #[arg(long, value_enum, value_name = "DEFECT")]
     defect: Option<Defect>,
+    /// Also write the exit summary to FILE as JSON (the figures printed on stdout, for programs).
+    #[arg(long, value_name = "FILE.json")]
+    summary_json: Option<PathBuf>,
 }
 
 fn load_gains(path: &Path) -> anyhow::Result<Gains> {
@@ -112,13 +117,39 @@ async fn main() -> anyhow::Result<()> {
         .as_ref()
         .map_or("none (via the simulator)".to_owned(), |a| a.to_string());
     tracing::info!(airframe = %airframe.name, sim = %cli.sim, gcs = %gcs_name, "hil-firmware running");
-    let shutdown = async {
-        // If the signal handler cannot be installed the firmware runs until its simulator link closes.
+    let summary = firmware::run(firmware, sim, gcs, shutdown_signal()).await?;
+    tracing::info!("hil-firmware stopped");
+    print!("{summary}");
+    if let Some(path) = &cli.summary_json {
+        let json = serde_json::to_string_pretty(&summary).context("encoding the exit summary")?;
+        std::fs::write(path, json + "\n")
+            .with_context(|| format!("writing the exit summary to {}", path.display()))?;
+    }
+    Ok(())
+}
+
+/// Completes on SIGINT (Ctrl-C) or SIGTERM; a signal whose handler cannot be installed never completes it
+/// (the firmware then runs until its simulator link closes, or the other signal).
+async fn shutdown_signal() {
+    let interrupt = async {
         if tokio::signal::ctrl_c().await.is_err() {
             std::future::pending::<()>().await;
         }
     };
-    firmware::run(firmware, sim, gcs, shutdown).await?;
-    tracing::info!("hil-firmware stopped");
-    Ok(())
+    #[cfg(unix)]
+    let terminate = async {
+        use tokio::signal::unix::{SignalKind, signal};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                term.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let terminate = std::future::pending::<()>();
+    tokio::select! {
+        () = interrupt => {}
+        () = terminate => {}
+    }
 }

@@ -1,11 +1,15 @@
 //! The async runner: owns the simulator and ground-station links and drives a [`Firmware`] with what they
-//! receive, a wall-clock tick, and a shutdown signal.
+//! receive, a wall-clock tick, and a shutdown signal; at shutdown it returns the run's [`RunSummary`].
 
+use std::fmt;
 use std::future::Future;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use protocol::frame::FrameEncoder;
 use protocol::link::{Link, LinkEvent, LinkSender};
+use protocol::stats::{LinkStats, LinkStatsSnapshot};
+use serde::{Deserialize, Serialize};
 
 use crate::firmware::{COMPONENT_ID, Firmware, Outgoing, Route, SYSTEM_ID};
 
@@ -21,6 +25,40 @@ pub enum RunError {
         /// The link's address.
         address: String,
     },
+}
+
+/// What a run came to: printed by `hil-firmware` at exit and written as JSON with `--summary-json FILE`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunSummary {
+    /// Wall time from the start of the run to its shutdown, s.
+    pub wall_time_s: f64,
+    /// Each link's counters, the simulator link (`sim`) first, then the ground-station link (`gcs`) if any.
+    pub links: Vec<LinkTraffic>,
+}
+
+/// One link's counters at the end of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LinkTraffic {
+    /// `sim` or `gcs`.
+    pub name: String,
+    /// The address it was opened with.
+    pub address: String,
+    /// The link's own counters (frames in and out, CRC errors, bytes skipped, …).
+    pub stats: LinkStatsSnapshot,
+}
+
+impl fmt::Display for RunSummary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "ran {:.3} s wall", self.wall_time_s)?;
+        for link in &self.links {
+            writeln!(
+                f,
+                "{:<4} {:<28} frames in {:>8}, out {:>8}; {}",
+                link.name, link.address, link.stats.frames_in, link.stats.frames_out, link.stats
+            )?;
+        }
+        Ok(())
+    }
 }
 
 /// One link's sending side with its own MAVLink sequence numbers.
@@ -70,17 +108,33 @@ async fn recv_optional(link: &mut Option<Link>) -> Option<LinkEvent> {
     }
 }
 
-/// Runs the firmware on its links until `shutdown` completes (`Ok`) or the simulator link closes (`Err`).
-/// `gcs` is `None` when ground-station traffic shares the simulator link. The firmware speaks first: a
-/// HEARTBEAT on every link at once.
+/// Runs the firmware on its links until `shutdown` completes (`Ok`, with the run's summary) or the
+/// simulator link closes (`Err`). `gcs` is `None` when ground-station traffic shares the simulator link.
+/// The firmware speaks first: a HEARTBEAT on every link at once.
 pub async fn run(
     mut firmware: Firmware,
     mut sim: Link,
     mut gcs: Option<Link>,
     shutdown: impl Future<Output = ()>,
-) -> Result<(), RunError> {
+) -> Result<RunSummary, RunError> {
     let start = Instant::now();
     let wall_s = || start.elapsed().as_secs_f64();
+    // Taken now: the ground-station link is dropped if it closes, its counters are still reported.
+    let counters: Vec<(&str, String, Arc<LinkStats>)> = std::iter::once(("sim", &sim))
+        .chain(gcs.as_ref().map(|link| ("gcs", link)))
+        .map(|(name, link)| (name, link.address().to_string(), link.stats()))
+        .collect();
+    let summary = || RunSummary {
+        wall_time_s: wall_s(),
+        links: counters
+            .iter()
+            .map(|(name, address, stats)| LinkTraffic {
+                name: (*name).to_string(),
+                address: address.clone(),
+                stats: stats.snapshot(),
+            })
+            .collect(),
+    };
     let mut sim_out = Endpoint::new(&sim);
     let mut gcs_out = gcs.as_ref().map(Endpoint::new);
     let mut tick = tokio::time::interval(IDLE_TICK);
@@ -91,7 +145,7 @@ pub async fn run(
         // descheduled firmware does not mistake its own stall for a silent simulator.
         tokio::select! {
             biased;
-            () = &mut shutdown => return Ok(()),
+            () = &mut shutdown => return Ok(summary()),
             event = sim.recv() => match event {
                 Some(LinkEvent::Frame(frame)) => {
                     if let Some(message) = &frame.message {

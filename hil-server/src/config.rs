@@ -330,6 +330,10 @@ pub struct Cli {
     #[arg(long, value_name = "FILE.toml")]
     pub config: Option<PathBuf>,
 
+    /// Also write the exit summary to FILE as JSON (the figures printed on stdout, for programs)
+    #[arg(long, value_name = "FILE.json")]
+    pub summary_json: Option<PathBuf>,
+
     /// Everything else.
     #[command(flatten)]
     pub options: Options,

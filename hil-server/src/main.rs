@@ -1,5 +1,7 @@
-//! `hil-server`: the HIL simulator binary. Logs go to stderr, the exit summary to stdout.
+//! `hil-server`: the HIL simulator binary. Logs go to stderr, the exit summary to stdout (and as JSON to
+//! `--summary-json FILE`).
 
+use std::path::Path;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
@@ -19,10 +21,16 @@ async fn main() -> ExitCode {
             EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
         )
         .init();
-    match serve(Cli::parse()).await {
+    let cli = Cli::parse();
+    let summary_json = cli.summary_json.clone();
+    match serve(cli).await {
         Ok(summary) => {
             print!("{summary}");
-            if summary.record.as_ref().is_some_and(|r| r.error.is_some()) {
+            let written = summary_json.map_or(Ok(()), |path| write_json(&path, &summary));
+            if let Err(e) = &written {
+                eprintln!("hil-server: {e:#}");
+            }
+            if written.is_err() || summary.record.as_ref().is_some_and(|r| r.error.is_some()) {
                 ExitCode::FAILURE
             } else {
                 ExitCode::SUCCESS
@@ -33,6 +41,13 @@ async fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// Writes the exit summary to `path` as JSON.
+fn write_json(path: &Path, summary: &Summary) -> Result<()> {
+    let json = serde_json::to_string_pretty(summary).context("encoding the exit summary")?;
+    std::fs::write(path, json + "\n")
+        .with_context(|| format!("writing the exit summary to {}", path.display()))
 }
 
 async fn serve(cli: Cli) -> Result<Summary> {

@@ -47,7 +47,7 @@ use mcap::records::MessageHeader;
 use mcap::{WriteOptions, Writer};
 use nalgebra::{UnitQuaternion, Vector3};
 use protocol::frame::Frame;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use vehicle_model::Truth;
 use vehicle_model::sensors::SensorFrame;
 
@@ -160,7 +160,7 @@ pub struct SimControlRecord {
 }
 
 /// What the recording came to.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct RecordSummary {
     /// The file.
     pub path: PathBuf,

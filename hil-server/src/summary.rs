@@ -1,15 +1,16 @@
-//! What a run came to: returned by [`crate::run`] and printed by the binary at exit.
+//! What a run came to: returned by [`crate::run`], printed by the binary at exit and written as JSON with
+//! `--summary-json FILE` (read back with `serde_json::from_str::<Summary>`).
 
 use std::fmt;
 
 use protocol::stats::LinkStatsSnapshot;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::clock::JitterSnapshot;
 use crate::record::RecordSummary;
 
 /// Faults counted during a run.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Faults {
     /// Lockstep answers that did not come within the answer timeout (each followed by a resend).
     pub answer_timeouts: u64,
@@ -56,7 +57,7 @@ impl Faults {
 }
 
 /// One link's traffic.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LinkSummary {
     /// `firmware`, `gcs0`, `gcs1`, …
     pub name: String,
@@ -71,7 +72,7 @@ pub struct LinkSummary {
 }
 
 /// The exit summary.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
     /// Simulated time over all clocks of the run (a fresh clock after a reconnect adds on), s.
     pub sim_time_s: f64,
@@ -107,21 +108,10 @@ impl fmt::Display for Summary {
             self.lockstep_answers
         )?;
         for link in &self.links {
-            let stats = &link.stats;
             writeln!(
                 f,
-                "{:<9} {:<28} frames in {:>8}, out {:>8}; bytes in {} (skipped {}); CRC errors {}, \
-                 seq lost {}, unknown ids {}, decode errors {}",
-                link.name,
-                link.address,
-                link.frames_in,
-                link.frames_out,
-                stats.bytes_in,
-                stats.bytes_skipped,
-                stats.crc_errors,
-                stats.seq_lost,
-                stats.unknown_msg_ids,
-                stats.decode_errors
+                "{:<9} {:<28} frames in {:>8}, out {:>8}; {}",
+                link.name, link.address, link.frames_in, link.frames_out, link.stats
             )?;
         }
         let x = &self.faults;
@@ -173,5 +163,65 @@ impl fmt::Display for Summary {
             writeln!(f)?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeMap;
+
+    use super::*;
+
+    #[test]
+    fn the_json_summary_reads_back_as_it_was_written() {
+        let summary = Summary {
+            sim_time_s: 9.62,
+            wall_time_s: 2.434,
+            cycles: 2405,
+            lockstep_answers: 1408,
+            faults: Faults {
+                answer_timeouts: 1,
+                crc_errors: 2,
+                frames_unsent: 2039,
+                ..Faults::default()
+            },
+            jitter: JitterSnapshot {
+                samples: 250,
+                p50_us: 20,
+                p99_us: 110,
+                max_us: 118,
+                over_half_period: 3,
+            },
+            links: vec![LinkSummary {
+                name: "firmware".into(),
+                address: "udpin:127.0.0.1:53746".into(),
+                frames_in: 1995,
+                frames_out: 3512,
+                stats: LinkStatsSnapshot {
+                    bytes_in: 80311,
+                    bytes_skipped: 96,
+                    crc_errors: 2,
+                    ..LinkStatsSnapshot::default()
+                },
+            }],
+            record: Some(RecordSummary {
+                path: "run.mcap".into(),
+                bytes: 1517718,
+                messages: 28930,
+                channels: BTreeMap::from([("/truth/state".to_string(), 2405)]),
+                dropped: 0,
+                error: None,
+            }),
+        };
+        let json = serde_json::to_string(&summary).unwrap();
+        assert_eq!(serde_json::from_str::<Summary>(&json).unwrap(), summary);
+        let text = summary.to_string();
+        assert!(
+            text.contains(
+                "firmware  udpin:127.0.0.1:53746        frames in     1995, out     3512; bytes in 80311 \
+                 (skipped 96); CRC errors 2, seq lost 0, unknown ids 0, decode errors 0\n"
+            ),
+            "{text}"
+        );
     }
 }

@@ -2,7 +2,9 @@
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use serde::Serialize;
+use std::fmt;
+
+use serde::{Deserialize, Serialize};
 
 /// Live counters of one link (atomic, `Send + Sync`; share it in an `Arc`).
 ///
@@ -25,7 +27,7 @@ pub struct LinkStats {
 }
 
 /// A copy of every counter of a [`LinkStats`] at one moment.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct LinkStatsSnapshot {
     /// Frames received and handed to the application (signed frames the parser dropped are not included).
     pub frames_in: u64,
@@ -51,6 +53,23 @@ pub struct LinkStatsSnapshot {
     pub clamped_controls: u64,
     /// Frames the link could not deliver: queue full, no peer connected yet, or a write failed.
     pub frames_unsent: u64,
+}
+
+/// The receive side's health in one line, as the exit summaries print it: `bytes in N (skipped N); CRC
+/// errors N, seq lost N, unknown ids N, decode errors N`.
+impl fmt::Display for LinkStatsSnapshot {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "bytes in {} (skipped {}); CRC errors {}, seq lost {}, unknown ids {}, decode errors {}",
+            self.bytes_in,
+            self.bytes_skipped,
+            self.crc_errors,
+            self.seq_lost,
+            self.unknown_msg_ids,
+            self.decode_errors
+        )
+    }
 }
 
 fn add(counter: &AtomicU64, n: u64) {

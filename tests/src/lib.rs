@@ -16,8 +16,12 @@ use std::process::{Command, ExitStatus};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
+pub use firmware::RunSummary as FirmwareSummary;
 pub use gcs_cli::process::Signal;
 use gcs_cli::process::{ChildProcess, sibling_binary};
+pub use hil_server::Summary as ServerSummary;
+use hil_server::summary::LinkSummary;
+use serde::de::DeserializeOwned;
 use serde_json::Value;
 
 /// The workspace root (where `fixtures/` lives).
@@ -129,9 +133,13 @@ pub fn strings(args: &[&str]) -> Vec<String> {
 const STOP_GRACE: Duration = Duration::from_secs(5);
 
 /// A child process of a test ([`ChildProcess`]), stopped by PID when dropped; its stdout and stderr go to
-/// files kept for diagnostics. Its methods panic, with the child's logs where they help, instead of
-/// returning errors.
-pub struct Process(ChildProcess);
+/// files kept for diagnostics, and, when started with [`Process::start_with_summary`], its JSON exit
+/// summary to a third. Its methods panic, with the child's logs where they help, instead of returning
+/// errors.
+pub struct Process {
+    child: ChildProcess,
+    summary_json: Option<PathBuf>,
+}
 
 impl Process {
     /// Starts workspace binary `name` with `args`, logging into `log_dir`.
@@ -141,6 +149,17 @@ impl Process {
         Process::spawn(name, command, log_dir)
     }
 
+    /// Starts workspace binary `name` (`hil-server`, `hil-firmware`) with `args` and `--summary-json` to a
+    /// file in `log_dir`, logging into `log_dir`; [`Process::summary`] reads the summary once it has exited.
+    pub fn start_with_summary(name: &str, args: &[String], log_dir: &Path) -> Process {
+        let json = log_dir.join(format!("{name}-{}.summary.json", unique_suffix()));
+        let mut command = Command::new(binary(name));
+        command.args(args).arg("--summary-json").arg(&json);
+        let mut process = Process::spawn(name, command, log_dir);
+        process.summary_json = Some(json);
+        process
+    }
+
     /// Starts `command` (any program: a Python tool, socat, …) under the label `name`, logging into `log_dir`.
     pub fn spawn(name: &str, command: Command, log_dir: &Path) -> Process {
         let stdout = log_dir.join(format!("{name}-{}.stdout", unique_suffix()));
@@ -148,29 +167,58 @@ impl Process {
         let child = ChildProcess::spawn(name, command, &stdout, &stderr)
             .unwrap_or_else(|e| panic!("{e:#}"))
             .with_stop_grace(STOP_GRACE);
-        Process(child)
+        Process {
+            child,
+            summary_json: None,
+        }
+    }
+
+    /// The JSON exit summary it wrote (panics, with its logs, when it was not started with
+    /// [`Process::start_with_summary`] or wrote none that reads as a `T`).
+    pub fn summary<T: DeserializeOwned>(&self) -> T {
+        let path = self
+            .summary_json
+            .as_ref()
+            .unwrap_or_else(|| panic!("{} was not started with --summary-json", self.child.name()));
+        let text = std::fs::read_to_string(path).unwrap_or_else(|e| {
+            panic!(
+                "no exit summary from {} in {} ({e})\n{}",
+                self.child.name(),
+                path.display(),
+                self.logs()
+            )
+        });
+        serde_json::from_str(&text).unwrap_or_else(|e| {
+            panic!(
+                "{}'s exit summary {} does not read ({e}):\n{text}",
+                self.child.name(),
+                path.display()
+            )
+        })
     }
 
     /// The child's PID.
     pub fn pid(&self) -> u32 {
-        self.0.pid()
+        self.child.pid()
     }
 
     /// Sends `signal` (e.g. [`Signal::INT`], [`Signal::KILL`]) to the child.
     pub fn signal(&self, signal: Signal) {
-        self.0.signal(signal).unwrap_or_else(|e| panic!("{e:#}"));
+        self.child
+            .signal(signal)
+            .unwrap_or_else(|e| panic!("{e:#}"));
     }
 
     /// Waits up to `timeout` for the child to exit; `None` if it is still running.
     pub fn wait_timeout(&mut self, timeout: Duration) -> Option<ExitStatus> {
-        self.0
+        self.child
             .wait_timeout(timeout)
             .unwrap_or_else(|e| panic!("{e:#}"))
     }
 
     /// Whether the child is still running.
     pub fn is_running(&mut self) -> bool {
-        self.0
+        self.child
             .exit_status()
             .unwrap_or_else(|e| panic!("{e:#}"))
             .is_none()
@@ -178,17 +226,17 @@ impl Process {
 
     /// What the child printed to stdout so far.
     pub fn stdout(&self) -> String {
-        std::fs::read_to_string(self.0.stdout_log()).unwrap_or_default()
+        std::fs::read_to_string(self.child.stdout_log()).unwrap_or_default()
     }
 
     /// What the child printed to stderr so far.
     pub fn stderr(&self) -> String {
-        std::fs::read_to_string(self.0.stderr_log()).unwrap_or_default()
+        std::fs::read_to_string(self.child.stderr_log()).unwrap_or_default()
     }
 
     /// Both logs, labelled, for assertion messages.
     pub fn logs(&self) -> String {
-        let name = self.0.name();
+        let name = self.child.name();
         format!(
             "--- {name} stdout ---\n{}\n--- {name} stderr ---\n{}",
             self.stdout(),
@@ -207,130 +255,13 @@ fn unique_suffix() -> String {
     )
 }
 
-/// One link's line of the server's exit summary.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct LinkCounts {
-    /// `firmware`, `gcs0`, …
-    pub name: String,
-    /// Frames the server received on it.
-    pub frames_in: u64,
-    /// Frames the server sent on it.
-    pub frames_out: u64,
-    /// CRC failures on it.
-    pub crc_errors: u64,
-    /// Bytes skipped on it (garbage, false starts, broken frames).
-    pub bytes_skipped: u64,
-}
-
-/// What `hil-server` printed to stdout at exit (its summary), parsed.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ServerSummary {
-    /// Simulated seconds over all clocks of the run.
-    pub sim_time_s: f64,
-    /// IMU periods simulated.
-    pub cycles: u64,
-    /// Lockstep answers applied.
-    pub lockstep_answers: u64,
-    /// Per-link frame counts, the firmware link first.
-    pub links: Vec<LinkCounts>,
-    /// Named fault counters (`CRC errors`, `seq lost`, `answer timeouts`, …).
-    pub faults: Vec<(String, u64)>,
-    /// Messages and channels recorded, when the run was recorded.
-    pub recorded: Option<(u64, u64)>,
-}
-
-impl ServerSummary {
-    /// Parses the exit summary; `None` when `stdout` holds none (the server did not finish).
-    pub fn parse(stdout: &str) -> Option<ServerSummary> {
-        let number = |word: &str| word.trim_end_matches(',').parse::<u64>().ok();
-        let mut summary: Option<ServerSummary> = None;
-        for line in stdout.lines() {
-            let words: Vec<&str> = line.split_whitespace().collect();
-            if let ["simulated", sim, "s", ..] = words.as_slice() {
-                let before = |label: &str| {
-                    let i = words.iter().position(|w| w.starts_with(label))?;
-                    number(words.get(i.checked_sub(1)?)?)
-                };
-                summary = Some(ServerSummary {
-                    sim_time_s: sim.parse().ok()?,
-                    cycles: before("cycles")?,
-                    lockstep_answers: before("lockstep")?,
-                    links: Vec::new(),
-                    faults: Vec::new(),
-                    recorded: None,
-                });
-                continue;
-            }
-            let Some(summary) = summary.as_mut() else {
-                continue;
-            };
-            match words.as_slice() {
-                [
-                    name,
-                    _address,
-                    "frames",
-                    "in",
-                    frames_in,
-                    "out",
-                    frames_out,
-                    rest @ ..,
-                ] => {
-                    // "…; bytes in N (skipped N); CRC errors N, seq lost N, …"
-                    let after = |label: &[&str]| {
-                        rest.windows(label.len() + 1)
-                            .find(|w| w[..label.len()] == *label)
-                            .and_then(|w| number(w[label.len()].trim_end_matches([')', ';'])))
-                    };
-                    summary.links.push(LinkCounts {
-                        name: (*name).to_string(),
-                        frames_in: number(frames_in.trim_end_matches(';'))?,
-                        frames_out: number(frames_out.trim_end_matches(';'))?,
-                        crc_errors: after(&["CRC", "errors"]).unwrap_or(0),
-                        bytes_skipped: after(&["(skipped"]).unwrap_or(0),
-                    });
-                }
-                ["faults:", ..] => {
-                    let inner = line.split_once('(')?.1.split_once(')')?.0;
-                    for item in inner.split(", ") {
-                        let (name, count) = item.rsplit_once(' ')?;
-                        summary.faults.push((name.to_string(), number(count)?));
-                    }
-                }
-                [
-                    "recorded",
-                    messages,
-                    "messages",
-                    "on",
-                    channels,
-                    "channels",
-                    ..,
-                ] => {
-                    summary.recorded = Some((number(messages)?, number(channels)?));
-                }
-                _ => {}
-            }
-        }
-        summary
-    }
-
-    /// The counts of link `name` (panics when the summary has no such link).
-    pub fn link(&self, name: &str) -> &LinkCounts {
-        self.links
-            .iter()
-            .find(|l| l.name == name)
-            .unwrap_or_else(|| panic!("no link {name} in the server's summary: {self:?}"))
-    }
-
-    /// The fault counter `name`, e.g. `"CRC errors"` (panics when the summary has no such counter).
-    pub fn fault(&self, name: &str) -> u64 {
-        self.faults
-            .iter()
-            .find(|(n, _)| n == name)
-            .map(|(_, count)| *count)
-            .unwrap_or_else(|| {
-                panic!("no fault counter `{name}` in the server's summary: {self:?}")
-            })
-    }
+/// The link `name` (`firmware`, `gcs0`, …) of a server's summary (panics, with the summary, when it has none).
+pub fn summary_link<'a>(summary: &'a ServerSummary, name: &str) -> &'a LinkSummary {
+    summary
+        .links
+        .iter()
+        .find(|l| l.name == name)
+        .unwrap_or_else(|| panic!("no link {name} in the server's summary: {summary:?}"))
 }
 
 /// Runs `tests/python/SCRIPT` with the pinned venv's Python and `args` to its end, giving up (panicking with
@@ -375,47 +306,23 @@ pub fn number(value: &Value, pointer: &str) -> f64 {
         .unwrap_or_else(|| panic!("no number at {pointer} in {value:#}"))
 }
 
-/// Stops `hil-server` with SIGINT (it finishes its recording and prints its summary), waits up to `limit`
-/// for it to exit successfully, and returns the parsed summary.
-pub fn stop_server(server: &mut Process, limit: Duration) -> ServerSummary {
-    server.signal(Signal::INT);
-    let status = server.wait_timeout(limit).unwrap_or_else(|| {
+/// Stops a process started with [`Process::start_with_summary`] with SIGINT (the server finishes its
+/// recording first), waits up to `limit` for it to exit successfully, and returns its JSON exit summary
+/// ([`ServerSummary`] of `hil-server`, [`FirmwareSummary`] of `hil-firmware`).
+pub fn stop_with_summary<T: DeserializeOwned>(process: &mut Process, limit: Duration) -> T {
+    process.signal(Signal::INT);
+    let status = process.wait_timeout(limit).unwrap_or_else(|| {
         panic!(
-            "hil-server still running {limit:?} after SIGINT\n{}",
-            server.logs()
+            "{} still running {limit:?} after SIGINT\n{}",
+            process.child.name(),
+            process.logs()
         )
     });
     assert!(
         status.success(),
-        "hil-server exited with {status}\n{}",
-        server.logs()
+        "{} exited with {status}\n{}",
+        process.child.name(),
+        process.logs()
     );
-    ServerSummary::parse(&server.stdout())
-        .unwrap_or_else(|| panic!("no exit summary from hil-server\n{}", server.logs()))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_server_summary_parses() {
-        let text = "simulated 9.620 s in 2.434 s wall (3.95× real time), 2405 cycles, 1408 lockstep answers\n\
-            firmware  udpin:127.0.0.1:53746        frames in     1995, out     3512; bytes in 80311 (skipped 96); CRC errors 2, seq lost 0, unknown ids 0, decode errors 0\n\
-            gcs0      udpout:127.0.0.1:53747       frames in        7, out     2545; bytes in 231 (skipped 0); CRC errors 0, seq lost 0, unknown ids 0, decode errors 0\n\
-            faults: 3 (answer timeouts 1, stale 0, CRC errors 2, seq lost 0); 2039 frames not delivered\n\
-            recorded 28930 messages on 41 channels to run.mcap (1517718 bytes)\n";
-        let summary = ServerSummary::parse(text).expect("parses");
-        assert_eq!(summary.cycles, 2405);
-        assert_eq!(summary.lockstep_answers, 1408);
-        assert!((summary.sim_time_s - 9.62).abs() < 1e-9);
-        assert_eq!(summary.link("firmware").frames_in, 1995);
-        assert_eq!(summary.link("gcs0").frames_out, 2545);
-        let firmware = summary.link("firmware");
-        assert_eq!((firmware.crc_errors, firmware.bytes_skipped), (2, 96));
-        assert_eq!(summary.fault("CRC errors"), 2);
-        assert_eq!(summary.fault("answer timeouts"), 1);
-        assert_eq!(summary.recorded, Some((28930, 41)));
-        assert_eq!(ServerSummary::parse("hil-server: port in use\n"), None);
-    }
+    process.summary()
 }

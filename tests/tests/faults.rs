@@ -20,8 +20,8 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use end_to_end::gcs::{Gcs, TruthSample};
 use end_to_end::proxy::{DirectionStats, Faults, Injecting, SerialRelay, TcpRelay, UdpProxy};
 use end_to_end::{
-    Process, ServerSummary, Signal, fixture, free_tcp_port, free_udp_port, pty_pair, stop_server,
-    strings,
+    FirmwareSummary, Process, ServerSummary, Signal, fixture, free_tcp_port, free_udp_port,
+    pty_pair, stop_with_summary, strings, summary_link,
 };
 use gcs_cli::flight::TAKEOFF_HEIGHT_M;
 use mavlink::dialects::common::{
@@ -86,7 +86,7 @@ impl Bench {
             &record.display().to_string(),
         ]);
         args.extend(strings(extra));
-        let server = Process::start("hil-server", &args, dir.path());
+        let server = Process::start_with_summary("hil-server", &args, dir.path());
         Bench {
             dir,
             server,
@@ -109,8 +109,11 @@ impl Bench {
     fn start_firmware(&mut self, sim: &str) {
         let airframe = fixture("airframes/iris-x.toml").display().to_string();
         let args = strings(&["--airframe", &airframe, "--sim", sim, "--gcs", "none"]);
-        self.firmware
-            .push(Process::start("hil-firmware", &args, self.dir.path()));
+        self.firmware.push(Process::start_with_summary(
+            "hil-firmware",
+            &args,
+            self.dir.path(),
+        ));
     }
 
     /// SIGKILLs the running firmware and waits for it to be gone.
@@ -210,9 +213,15 @@ impl Bench {
         );
     }
 
-    /// SIGINT, wait for the exit, parse the summary.
+    /// SIGINT to the running firmware, wait for its exit, read its summary.
+    fn stop_firmware(&mut self) -> FirmwareSummary {
+        let firmware = self.firmware.last_mut().expect("a firmware");
+        stop_with_summary(firmware, EXIT_LIMIT)
+    }
+
+    /// SIGINT, wait for the exit, read the summary.
     fn stop(&mut self) -> ServerSummary {
-        let summary = stop_server(&mut self.server, EXIT_LIMIT);
+        let summary = stop_with_summary(&mut self.server, EXIT_LIMIT);
         for process in std::iter::once(&self.server).chain(&self.firmware) {
             assert!(!process.stderr().contains("panicked"), "{}", process.logs());
         }
@@ -370,9 +379,9 @@ async fn firmware_killed_mid_flight(tcp: bool) {
     assert!(bench.server.is_running());
 
     let summary = bench.stop();
-    assert_eq!(summary.fault("firmware lost"), 1, "{summary:?}");
-    assert_eq!(summary.fault("reconnects"), 1, "{summary:?}");
-    let (recorded, _) = summary.recorded.expect("recording summary");
+    assert_eq!(summary.faults.firmware_lost, 1, "{summary:?}");
+    assert_eq!(summary.faults.reconnects, 1, "{summary:?}");
+    let recorded = summary.record.as_ref().expect("recording summary").messages;
     let recording = read_recording(&bench.record);
     assert_eq!(recording.error, None);
     assert_eq!(recording.messages, recorded);
@@ -390,8 +399,8 @@ async fn firmware_killed_mid_flight(tcp: bool) {
         bench.gcs.received().truth.len(),
         killed_at_truth,
         again.altitude_m(),
-        summary.fault("firmware lost"),
-        summary.fault("reconnects"),
+        summary.faults.firmware_lost,
+        summary.faults.reconnects,
         size,
         grown,
         recording.messages
@@ -464,24 +473,24 @@ async fn lockstep_survives_loss_duplication_and_reordering() {
     }
 
     // Lockstep timeouts come only from lost datagrams (an answer or its HIL_SENSOR, or a resend).
-    assert!(summary.fault("answer timeouts") > 0, "{summary:?}");
+    assert!(summary.faults.answer_timeouts > 0, "{summary:?}");
     assert!(
-        summary.fault("answer timeouts") <= up.dropped + down.dropped,
+        summary.faults.answer_timeouts <= up.dropped + down.dropped,
         "{} timeouts but only {} datagrams dropped",
-        summary.fault("answer timeouts"),
+        summary.faults.answer_timeouts,
         up.dropped + down.dropped
     );
     // Extra answers come from duplicated answers, duplicated HIL_SENSORs (answered twice) and resends.
-    let extra = summary.fault("duplicate") + summary.fault("stale");
+    let extra = summary.faults.duplicate_answers + summary.faults.stale_answers;
     assert!(extra > 0, "{summary:?}");
     assert!(
-        extra <= up.duplicated + down.duplicated + summary.fault("answer timeouts"),
+        extra <= up.duplicated + down.duplicated + summary.faults.answer_timeouts,
         "{extra} duplicate/stale answers from {} + {} duplicates and {} resends",
         up.duplicated,
         down.duplicated,
-        summary.fault("answer timeouts")
+        summary.faults.answer_timeouts
     );
-    assert_eq!(summary.fault("unexpected"), 0, "{summary:?}");
+    assert_eq!(summary.faults.unexpected_answers, 0, "{summary:?}");
 
     // No step counted twice: every cycle is in /truth/state, each one IMU period after the one before on
     // its clock (the firmware connecting restarts it once); the applied answers answer consecutive
@@ -514,8 +523,8 @@ async fn lockstep_survives_loss_duplication_and_reordering() {
         );
     }
     let count = |verdict: &str| verdicts.iter().filter(|(_, _, v)| v == verdict).count() as u64;
-    assert_eq!(count("duplicate"), summary.fault("duplicate"));
-    assert_eq!(count("stale"), summary.fault("stale"));
+    assert_eq!(count("duplicate"), summary.faults.duplicate_answers);
+    assert_eq!(count("stale"), summary.faults.stale_answers);
     let freewheel = recording
         .truth
         .iter()
@@ -549,7 +558,7 @@ async fn lockstep_survives_loss_duplication_and_reordering() {
     );
 
     let (fw_in, fw_out) = {
-        let firmware = summary.link("firmware");
+        let firmware = summary_link(&summary, "firmware");
         (firmware.frames_in, firmware.frames_out)
     };
     println!(
@@ -560,11 +569,11 @@ async fn lockstep_survives_loss_duplication_and_reordering() {
         fw_out,
         up.injected() + down.injected(),
         up.dropped + down.dropped,
-        summary.fault("seq lost"),
-        summary.fault("answer timeouts"),
-        summary.fault("duplicate"),
-        summary.fault("stale"),
-        summary.fault("unexpected"),
+        summary.faults.seq_lost,
+        summary.faults.answer_timeouts,
+        summary.faults.duplicate_answers,
+        summary.faults.stale_answers,
+        summary.faults.unexpected_answers,
         summary.cycles,
         summary.lockstep_answers,
         summary.sim_time_s
@@ -688,7 +697,8 @@ impl GarbageLink {
 }
 
 /// Takes off cleanly, then hovers for a few simulated seconds with garbage on the firmware link (both
-/// ways) and, over UDP, on the ground-station link; checks the hover held and the server counted it.
+/// ways) and, over UDP, on the ground-station link; checks the hover held and the server and the firmware
+/// counted it.
 async fn garbage_on_every_link(kind: LinkKind) {
     let link = GarbageLink::open(kind);
     let injector = &link.injector;
@@ -733,6 +743,8 @@ async fn garbage_on_every_link(kind: LinkKind) {
         .await;
     assert!(fresh, "no fw_crc_err statistics");
     let firmware_crc = bench.gcs.received().named["fw_crc_err"].0 as u64;
+    // The firmware first: a server gone first would close a TCP firmware's link before its summary.
+    let firmware_summary = bench.stop_firmware();
     let summary = bench.stop();
     let injected = injector.stats();
     println!("  {injected}");
@@ -741,22 +753,27 @@ async fn garbage_on_every_link(kind: LinkKind) {
     }
 
     let up = injected.to_upstream;
-    let gcs_crc = summary.link("gcs0").crc_errors;
+    let down = injected.to_client;
+    let firmware_sim = &firmware_summary.links[0];
+    assert_eq!(firmware_sim.name, "sim", "{firmware_summary:?}");
+    let sim_crc = firmware_sim.stats.crc_errors;
+    let gcs_crc = summary_link(&summary, "gcs0").stats.crc_errors;
     assert_eq!(
-        summary.link("firmware").crc_errors,
+        summary_link(&summary, "firmware").stats.crc_errors,
         firmware_crc,
         "the exit summary's firmware-link CRC count is the one published in fw_crc_err"
     );
-    let fw_in = summary.link("firmware").frames_in;
-    let gcs_in = summary.link("gcs0").frames_in;
+    let fw_in = summary_link(&summary, "firmware").frames_in;
+    let gcs_in = summary_link(&summary, "gcs0").frames_in;
     // Frames with an unknown id reaching the ground station: the firmware sends none, so each is a frame
     // a parser made up from garbage and the server forwarded.
     let invented = bench.gcs.session().link_stats().unknown_msg_ids;
     println!(
         "  counts: {}/{} truth samples in the band under garbage, {} GCS frames checked; server got {fw_in} \
          firmware frames and {gcs_in} GCS frames; faults injected {} towards the server ({} garbage bursts, \
-         {} truncated, {} corrupted) + {} towards the firmware + {} on the GCS link; CRC errors: firmware \
-         link {firmware_crc}, GCS link {gcs_crc}; frames lost: {} answer timeouts, seq lost {}; {invented} \
+         {} truncated, {} corrupted) + {} towards the firmware ({} corrupted) + {} on the GCS link; CRC \
+         errors: firmware link {firmware_crc}, GCS link {gcs_crc}, the firmware's simulator link {sim_crc}; \
+         frames lost: {} answer timeouts, seq lost {}; {invented} \
          made-up frames (unknown ids) forwarded to the GCS",
         window.samples - window.outside,
         window.samples,
@@ -765,16 +782,22 @@ async fn garbage_on_every_link(kind: LinkKind) {
         up.garbage,
         up.truncated,
         up.corrupted,
-        injected.to_client.injected(),
+        down.injected(),
+        down.corrupted,
         sprayed.map_or(0, |s| s.injected()),
-        summary.fault("answer timeouts"),
-        summary.fault("seq lost")
+        summary.faults.answer_timeouts,
+        summary.faults.seq_lost
     );
     assert!(
         up.garbage > 0 && up.truncated > 0 && up.corrupted > 0,
         "{up}"
     );
     assert!(firmware_crc > 0, "firmware link CRC errors {firmware_crc}");
+    assert!(down.corrupted > 0, "{down}");
+    assert!(
+        sim_crc > 0,
+        "the firmware's simulator link CRC errors {sim_crc}"
+    );
     if let Some(sprayed) = &sprayed {
         assert!(sprayed.corrupted > 0);
         assert!(gcs_crc > 0, "GCS link CRC errors {gcs_crc}; {summary:?}");
@@ -909,10 +932,10 @@ async fn non_finite_and_out_of_range_actuators_are_clamped_and_counted() {
     // The statistics of the last second, then stop.
     tokio::time::sleep(Duration::from_millis(1500)).await;
     let summary = bench.stop();
-    let fw_in = summary.link("firmware").frames_in;
+    let fw_in = summary_link(&summary, "firmware").frames_in;
     // Loopback loses nothing: every bad value sent was counted, and each answer's count is in /motors.
     let recording = read_recording(&bench.record);
-    assert_eq!(summary.fault("clamped"), bad, "{summary:?}");
+    assert_eq!(summary.faults.clamped_controls, bad, "{summary:?}");
     let recorded: u64 = recording
         .motors
         .iter()
@@ -934,7 +957,7 @@ async fn non_finite_and_out_of_range_actuators_are_clamped_and_counted() {
         "  counts: {sent} answers with {bad} bad motor values injected, server clamped {}; {} truth messages \
          checked finite, {} SERVO_OUTPUT_RAW in 1000..2000 µs; server got {fw_in} firmware frames \
          (answers and heartbeats), {} answers recorded in /motors",
-        summary.fault("clamped"),
+        summary.faults.clamped_controls,
         t.truth_messages_checked,
         t.servo_messages,
         recording.motors.len()
@@ -972,8 +995,7 @@ async fn lockstep_goes_on_when_an_answer_precedes_the_first_sensor() {
     println!(
         "answer first: {sent} HIL_SENSORs answered after a first answer nobody asked for; unexpected {}, \
          lockstep answers {}",
-        summary.fault("unexpected"),
-        summary.lockstep_answers
+        summary.faults.unexpected_answers, summary.lockstep_answers
     );
     assert_eq!(summary.lockstep_answers, sent);
 }
@@ -991,7 +1013,8 @@ async fn sigint_while_recording_leaves_a_complete_mcap() {
     .await;
     bench.fly().await;
     let summary = bench.stop();
-    let (messages, channels) = summary.recorded.expect("recording summary");
+    let record = summary.record.as_ref().expect("recording summary");
+    let (messages, channels) = (record.messages, record.channels.len() as u64);
 
     let bytes = std::fs::read(&bench.record).expect("read the recording");
     let mcap_summary = mcap::Summary::read(&bytes)

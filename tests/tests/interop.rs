@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use end_to_end::{
     Process, ServerSummary, fixture, free_udp_port, number, one_flight_at_a_time, run_python,
-    script_result, stop_server, strings, venv_program,
+    script_result, stop_with_summary, strings, summary_link, venv_program,
 };
 use mavlink::MessageData;
 use mavlink::dialects::common::{HIL_ACTUATOR_CONTROLS_DATA, HIL_SENSOR_DATA};
@@ -56,7 +56,7 @@ impl Loopback {
             speed,
         ]);
         server_args.extend_from_slice(extra);
-        let server = Process::start("hil-server", &server_args, dir);
+        let server = Process::start_with_summary("hil-server", &server_args, dir);
         // The firmware's wall-clock HIL_SENSOR failsafe (default 0.5 s) also fires when the firmware itself
         // was descheduled on a loaded machine (see the report of issue 7); lockstep needs no such guard here.
         let firmware = Process::start(
@@ -81,7 +81,7 @@ impl Loopback {
 
     /// Stops the server with SIGINT and returns its exit summary.
     fn stop(&mut self) -> ServerSummary {
-        let summary = stop_server(&mut self.server, SERVER_STOP_LIMIT);
+        let summary = stop_with_summary(&mut self.server, SERVER_STOP_LIMIT);
         println!(
             "hil-server exit summary:\n{}",
             self.server.stdout().trim_end()
@@ -262,8 +262,8 @@ fn pymavlink_watches_and_commands_a_loopback_flight() {
     );
 
     // The server saw the same clean traffic.
-    assert_eq!(summary.fault("CRC errors"), 0);
-    assert!(summary.link("gcs0").frames_in > 0);
+    assert_eq!(summary.faults.crc_errors, 0);
+    assert!(summary_link(&summary, "gcs0").frames_in > 0);
 }
 
 #[test]
@@ -316,7 +316,7 @@ fn mavproxy_relays_the_ground_station_stream() {
         "WIND through MAVProxy ACCEPTED"
     );
     assert!(number(&r, "/observed_sim_s") >= 5.0);
-    assert_eq!(summary.fault("CRC errors"), 0);
+    assert_eq!(summary.faults.crc_errors, 0);
 }
 
 /// The topics every recording has, whatever happened in the run (one firmware and one GCS link here).
@@ -354,9 +354,11 @@ fn python_mcap_reads_the_recording_with_the_servers_counts() {
     // A ground station that speaks (heartbeats, one sim-control command) so every kind of channel fills.
     let gcs = listen_with_wind(gcs_port, dir.path());
     let summary = bench.stop();
-    let (messages, channels) = summary
-        .recorded
+    let recorded = summary
+        .record
+        .as_ref()
         .unwrap_or_else(|| panic!("no recording in the summary: {summary:?}"));
+    let (messages, channels) = (recorded.messages, recorded.channels.len() as u64);
     assert_eq!(number(&script_result(&gcs), "/wind_result"), 0.0);
 
     let reader = run_python(
@@ -411,7 +413,7 @@ fn python_mcap_reads_the_recording_with_the_servers_counts() {
     // Per channel: raw frames as the server counted them per link, one truth, target and IMU sample per
     // simulated cycle, and the decoded topics adding up to no more than the raw frames of their link.
     for link in ["firmware", "gcs0"] {
-        let counts = summary.link(link);
+        let counts = summary_link(&summary, link);
         assert_eq!(
             n(&format!("/link/{link}/rx")),
             counts.frames_in,

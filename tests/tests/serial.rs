@@ -10,8 +10,8 @@
 use std::time::Duration;
 
 use end_to_end::{
-    Process, fixture, free_udp_port, number, one_flight_at_a_time, pty_pair, run_python,
-    script_result, stop_server, strings,
+    Process, ServerSummary, fixture, free_udp_port, number, one_flight_at_a_time, pty_pair,
+    run_python, script_result, stop_with_summary, strings, summary_link,
 };
 
 const BAUD: u32 = 921_600;
@@ -34,7 +34,7 @@ fn realtime_hil_over_a_pty_pair_hovers_within_the_papers_bounds() {
 
     // Neither binary has a flag for protocol's serial bandwidth model (LinkOptions::bandwidth_model): the
     // server checks the link budget at start instead, and prints it.
-    let mut server = Process::start(
+    let mut server = Process::start_with_summary(
         "hil-server",
         &strings(&[
             "--mode",
@@ -81,7 +81,7 @@ fn realtime_hil_over_a_pty_pair_hovers_within_the_papers_bounds() {
         dir.path(),
         Duration::from_secs(150),
     );
-    let summary = stop_server(&mut server, Duration::from_secs(20));
+    let summary: ServerSummary = stop_with_summary(&mut server, Duration::from_secs(20));
     println!("hil-server exit summary:\n{}", server.stdout().trim_end());
     let stderr = server.stderr();
     if let Some((_, budget)) = stderr.split_once("serial link budget") {
@@ -145,6 +145,6 @@ fn realtime_hil_over_a_pty_pair_hovers_within_the_papers_bounds() {
     // The serial line itself: nothing broken arrived at either end of the UDP side, nor at the server's
     // end of the pty.
     assert_eq!(number(&r, "/receive_errors"), 0.0);
-    assert_eq!(summary.fault("CRC errors"), 0, "{summary:?}");
-    assert!(summary.link("firmware").frames_in > 0);
+    assert_eq!(summary.faults.crc_errors, 0, "{summary:?}");
+    assert!(summary_link(&summary, "firmware").frames_in > 0);
 }

@@ -146,7 +146,13 @@ async fn with_a_gcs_link_telemetry_and_hil_traffic_take_their_own_links() {
     next(&mut gcs, |m| matches!(m, MavMessage::COMMAND_ACK(_))).await;
 
     stop.send(()).unwrap();
-    runner.await.unwrap().unwrap();
+    let summary = runner.await.unwrap().unwrap();
+    let received: Vec<(&str, u64)> = summary
+        .links
+        .iter()
+        .map(|link| (link.name.as_str(), link.stats.frames_in))
+        .collect();
+    assert_eq!(received, [("sim", 20), ("gcs", 1)], "{summary:?}");
     while let Some(event) = sim.recv().await {
         if let LinkEvent::Frame(frame) = event {
             let message = frame.message.unwrap();
