@@ -1,4 +1,4 @@
-//! Flight modes and their PX4 `custom_mode` encoding.
+//! Flight modes and the PX4 modes they are ([`protocol::px4_mode`] has PX4's encoding).
 //!
 //! Ground stations decode the flight mode from HEARTBEAT `custom_mode` in PX4's layout when `base_mode` carries
 //! the custom-mode flag: `custom_mode = main_mode << 16 | sub_mode << 24`. MAV_CMD_DO_SET_MODE carries the
@@ -13,28 +13,11 @@
 //! | [`FlightMode::Land`] | descend, then disarm on touchdown | 4 | 6 | AUTO LAND |
 //! | [`FlightMode::Takeoff`] | climb to the take-off height, then hold in [`FlightMode::Position`] | 4 | 2 | AUTO TAKEOFF |
 
-/// PX4 main mode ALTCTL.
-const MAIN_ALTCTL: u8 = 2;
-/// PX4 main mode POSCTL.
-const MAIN_POSCTL: u8 = 3;
-/// PX4 main mode AUTO.
-const MAIN_AUTO: u8 = 4;
-/// PX4 main mode STABILIZED.
-const MAIN_STABILIZED: u8 = 7;
-/// PX4 AUTO sub mode TAKEOFF.
-const SUB_AUTO_TAKEOFF: u8 = 2;
-/// PX4 AUTO sub mode LAND.
-const SUB_AUTO_LAND: u8 = 6;
-/// PX4 AUTO sub mode FOLLOW_TARGET.
-const SUB_AUTO_FOLLOW_TARGET: u8 = 8;
-
-/// PX4's (main, sub) mode pair in a HEARTBEAT or SET_MODE `custom_mode` (`main << 16 | sub << 24`).
-pub fn px4_main_sub(custom_mode: u32) -> (u8, u8) {
-    (
-        ((custom_mode >> 16) & 0xff) as u8,
-        ((custom_mode >> 24) & 0xff) as u8,
-    )
-}
+pub use protocol::px4_mode::main_sub as px4_main_sub;
+use protocol::px4_mode::{
+    self, AUTO_FOLLOW_TARGET, AUTO_LAND, AUTO_TAKEOFF, MAIN_ALTCTL, MAIN_AUTO, MAIN_POSCTL,
+    MAIN_STABILIZED,
+};
 
 /// The firmware's flight modes (see the module docs for the PX4 encoding).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -70,16 +53,16 @@ impl FlightMode {
             FlightMode::Attitude => (MAIN_STABILIZED, 0),
             FlightMode::Altitude => (MAIN_ALTCTL, 0),
             FlightMode::Position => (MAIN_POSCTL, 0),
-            FlightMode::Track => (MAIN_AUTO, SUB_AUTO_FOLLOW_TARGET),
-            FlightMode::Land => (MAIN_AUTO, SUB_AUTO_LAND),
-            FlightMode::Takeoff => (MAIN_AUTO, SUB_AUTO_TAKEOFF),
+            FlightMode::Track => (MAIN_AUTO, AUTO_FOLLOW_TARGET),
+            FlightMode::Land => (MAIN_AUTO, AUTO_LAND),
+            FlightMode::Takeoff => (MAIN_AUTO, AUTO_TAKEOFF),
         }
     }
 
     /// HEARTBEAT `custom_mode` in PX4's layout: `main << 16 | sub << 24`.
     pub fn custom_mode(self) -> u32 {
         let (main, sub) = self.px4_main_sub();
-        (u32::from(main) << 16) | (u32::from(sub) << 24)
+        px4_mode::custom_mode(main, sub)
     }
 
     /// The mode a PX4 (main, sub) pair names, as MAV_CMD_DO_SET_MODE sends it; `None` for modes this firmware
@@ -89,9 +72,9 @@ impl FlightMode {
             (MAIN_STABILIZED, _) => Some(FlightMode::Attitude),
             (MAIN_ALTCTL, _) => Some(FlightMode::Altitude),
             (MAIN_POSCTL, _) => Some(FlightMode::Position),
-            (MAIN_AUTO, SUB_AUTO_FOLLOW_TARGET) => Some(FlightMode::Track),
-            (MAIN_AUTO, SUB_AUTO_LAND) => Some(FlightMode::Land),
-            (MAIN_AUTO, SUB_AUTO_TAKEOFF) => Some(FlightMode::Takeoff),
+            (MAIN_AUTO, AUTO_FOLLOW_TARGET) => Some(FlightMode::Track),
+            (MAIN_AUTO, AUTO_LAND) => Some(FlightMode::Land),
+            (MAIN_AUTO, AUTO_TAKEOFF) => Some(FlightMode::Takeoff),
             _ => None,
         }
     }

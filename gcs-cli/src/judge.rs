@@ -215,22 +215,23 @@ pub struct Geometry {
 }
 
 impl Geometry {
-    /// Builds the unit-free mixer from rotor positions and spins and inverts it.
+    /// The airframe's mixer ([`Airframe::mixer`]) made unit-free, and its inverse: the thrust and torque
+    /// rows divided by the thrust coefficient, the yaw row by the drag coefficient.
     pub fn from_airframe(airframe: &Airframe) -> Result<Geometry, GeometryError> {
-        let mut mixer = Matrix4::zeros();
-        let mut labels: [String; ROTOR_COUNT] = Default::default();
-        for (i, rotor) in airframe.rotors.iter().enumerate() {
-            let p = rotor.position_frd_m;
-            let spin = match rotor.spin {
-                Spin::Ccw => 1.0,
-                Spin::Cw => -1.0,
-            };
-            mixer[(0, i)] = 1.0;
-            mixer[(1, i)] = -p.y;
-            mixer[(2, i)] = p.x;
-            mixer[(3, i)] = spin;
-            labels[i] = format!("M{} {} {}", i + 1, place(p.x, p.y), spin_name(rotor.spin));
+        let mut mixer = airframe.mixer();
+        for row in 0..3 {
+            mixer
+                .row_mut(row)
+                .unscale_mut(airframe.thrust_coeff_n_per_rad2_s2);
         }
+        mixer
+            .row_mut(3)
+            .unscale_mut(airframe.drag_coeff_nm_per_rad2_s2);
+        let labels: [String; ROTOR_COUNT] = std::array::from_fn(|i| {
+            let rotor = &airframe.rotors[i];
+            let p = rotor.position_frd_m;
+            format!("M{} {} {}", i + 1, place(p.x, p.y), spin_name(rotor.spin))
+        });
         let singular = || GeometryError::Singular {
             name: airframe.name.clone(),
         };

@@ -1,4 +1,11 @@
-//! Flight modes in PX4's `custom_mode` layout (`main << 16 | sub << 24`), as the reference firmware uses them.
+//! Flight modes the ground station asks for, as the PX4 modes they are (PX4's `custom_mode` layout and the
+//! names of its modes are [`protocol::px4_mode`]'s), the same the reference firmware flies.
+
+pub use protocol::px4_mode::name as px4_mode_name;
+use protocol::px4_mode::{
+    self, AUTO_FOLLOW_TARGET, AUTO_LAND, AUTO_TAKEOFF, MAIN_ALTCTL, MAIN_AUTO, MAIN_POSCTL,
+    MAIN_STABILIZED,
+};
 
 /// A flight mode the checks and experiments ask for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -21,53 +28,20 @@ impl Mode {
     /// PX4 main and sub mode numbers.
     pub fn px4_main_sub(self) -> (u8, u8) {
         match self {
-            Mode::Attitude => (7, 0),
-            Mode::Altitude => (2, 0),
-            Mode::Position => (3, 0),
-            Mode::Track => (4, 8),
-            Mode::Land => (4, 6),
-            Mode::Takeoff => (4, 2),
+            Mode::Attitude => (MAIN_STABILIZED, 0),
+            Mode::Altitude => (MAIN_ALTCTL, 0),
+            Mode::Position => (MAIN_POSCTL, 0),
+            Mode::Track => (MAIN_AUTO, AUTO_FOLLOW_TARGET),
+            Mode::Land => (MAIN_AUTO, AUTO_LAND),
+            Mode::Takeoff => (MAIN_AUTO, AUTO_TAKEOFF),
         }
     }
 
     /// HEARTBEAT `custom_mode` value of this mode.
     pub fn custom_mode(self) -> u32 {
         let (main, sub) = self.px4_main_sub();
-        (u32::from(main) << 16) | (u32::from(sub) << 24)
+        px4_mode::custom_mode(main, sub)
     }
-}
-
-/// Name of a HEARTBEAT `custom_mode` in PX4's layout, e.g. `POSCTL` or `AUTO.FOLLOW_TARGET`.
-pub fn px4_mode_name(custom_mode: u32) -> String {
-    let main = (custom_mode >> 16) & 0xff;
-    let sub = (custom_mode >> 24) & 0xff;
-    let main_name = match main {
-        0 => "NONE",
-        1 => "MANUAL",
-        2 => "ALTCTL",
-        3 => "POSCTL",
-        4 => "AUTO",
-        5 => "ACRO",
-        6 => "OFFBOARD",
-        7 => "STABILIZED",
-        8 => "RATTITUDE",
-        _ => return format!("custom {custom_mode:#x}"),
-    };
-    if main != 4 {
-        return main_name.to_string();
-    }
-    let sub_name = match sub {
-        1 => "READY",
-        2 => "TAKEOFF",
-        3 => "LOITER",
-        4 => "MISSION",
-        5 => "RTL",
-        6 => "LAND",
-        8 => "FOLLOW_TARGET",
-        9 => "PRECLAND",
-        _ => return format!("AUTO.{sub}"),
-    };
-    format!("AUTO.{sub_name}")
 }
 
 #[cfg(test)]
@@ -86,6 +60,5 @@ mod tests {
         assert_eq!(px4_mode_name(Mode::Land.custom_mode()), "AUTO.LAND");
         assert_eq!(px4_mode_name(Mode::Takeoff.custom_mode()), "AUTO.TAKEOFF");
         assert_eq!(Mode::Track.custom_mode(), (4 << 16) | (8 << 24));
-        assert_eq!(px4_mode_name(0x00ff_0000), "custom 0xff0000");
     }
 }

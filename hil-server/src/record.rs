@@ -636,40 +636,85 @@ struct Channel {
     sequence: u32,
 }
 
-/// Static topics, registered at creation so every one is present even when empty.
-const TRUTH: usize = 0;
-const TRUTH_STATE: usize = 1;
-const TARGET: usize = 2;
-const IMU: usize = 3;
-const MAG: usize = 4;
-const BARO: usize = 5;
-const RANGE: usize = 6;
-const CAMERA: usize = 7;
-const GPS: usize = 8;
-const MOTORS: usize = 9;
-const EVENTS: usize = 10;
-const SIM_CONTROL: usize = 11;
-/// (topic, schema name, schema) of the static channels, indexed by the constants above.
-const STATIC_TOPICS: [(&str, Option<(&str, &str)>); 12] = [
-    (
-        "/truth",
-        Some(("foxglove.PoseInFrame", POSE_IN_FRAME_SCHEMA)),
-    ),
-    ("/truth/state", None),
-    (
-        "/target",
-        Some(("foxglove.PoseInFrame", POSE_IN_FRAME_SCHEMA)),
-    ),
-    ("/sensors/imu", None),
-    ("/sensors/mag", None),
-    ("/sensors/baro", None),
-    ("/sensors/range", None),
-    ("/sensors/camera", None),
-    ("/sensors/gps", None),
-    ("/motors", None),
-    ("/events", Some(("foxglove.Log", LOG_SCHEMA))),
-    ("/sim_control", None),
-];
+/// A recording's topics of its own records (not frames): every file has all of them, registered at
+/// creation in this order, even when empty.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Topic {
+    /// `/truth`: the vehicle's pose (foxglove.PoseInFrame).
+    Truth,
+    /// `/truth/state`: the full ground truth.
+    TruthState,
+    /// `/target`: the ground target's mark (foxglove.PoseInFrame).
+    Target,
+    /// `/sensors/imu`.
+    Imu,
+    /// `/sensors/mag`.
+    Mag,
+    /// `/sensors/baro`.
+    Baro,
+    /// `/sensors/range`.
+    Range,
+    /// `/sensors/camera`.
+    Camera,
+    /// `/sensors/gps`.
+    Gps,
+    /// `/motors`: every HIL_ACTUATOR_CONTROLS received and the server's verdict.
+    Motors,
+    /// `/events`: the server's reports (foxglove.Log).
+    Events,
+    /// `/sim_control`: each sim-control command and its outcome.
+    SimControl,
+}
+
+impl Topic {
+    /// Every topic, in registration order (that of the declaration).
+    pub const ALL: [Topic; 12] = [
+        Topic::Truth,
+        Topic::TruthState,
+        Topic::Target,
+        Topic::Imu,
+        Topic::Mag,
+        Topic::Baro,
+        Topic::Range,
+        Topic::Camera,
+        Topic::Gps,
+        Topic::Motors,
+        Topic::Events,
+        Topic::SimControl,
+    ];
+
+    /// The topic's name in the file.
+    pub fn name(self) -> &'static str {
+        match self {
+            Topic::Truth => "/truth",
+            Topic::TruthState => "/truth/state",
+            Topic::Target => "/target",
+            Topic::Imu => "/sensors/imu",
+            Topic::Mag => "/sensors/mag",
+            Topic::Baro => "/sensors/baro",
+            Topic::Range => "/sensors/range",
+            Topic::Camera => "/sensors/camera",
+            Topic::Gps => "/sensors/gps",
+            Topic::Motors => "/motors",
+            Topic::Events => "/events",
+            Topic::SimControl => "/sim_control",
+        }
+    }
+
+    /// (schema name, JSON Schema) of its channel, if it has one.
+    fn schema(self) -> Option<(&'static str, &'static str)> {
+        match self {
+            Topic::Truth | Topic::Target => Some(("foxglove.PoseInFrame", POSE_IN_FRAME_SCHEMA)),
+            Topic::Events => Some(("foxglove.Log", LOG_SCHEMA)),
+            _ => None,
+        }
+    }
+}
+
+/// The topic of link `link`'s raw frames in `direction`: `/link/{link}/{rx,tx}`.
+pub fn link_topic(link: &str, direction: Direction) -> String {
+    format!("/link/{link}/{}", direction.as_str())
+}
 
 struct WriterState {
     writer: Option<Writer<BufWriter<File>>>,
@@ -701,13 +746,14 @@ impl WriterState {
             error: None,
             last_flush: Instant::now(),
         };
-        for (topic, schema) in STATIC_TOPICS {
-            let channel = state.add_channel(topic, "json", schema, BTreeMap::new())?;
+        for topic in Topic::ALL {
+            let channel =
+                state.add_channel(topic.name(), "json", topic.schema(), BTreeMap::new())?;
             state.statics.push(channel);
         }
         for (link, name) in links.iter().enumerate() {
             for direction in [Direction::Rx, Direction::Tx] {
-                let topic = format!("/link/{name}/{}", direction.as_str());
+                let topic = link_topic(name, direction);
                 let metadata = BTreeMap::from([
                     (
                         "format".to_owned(),
@@ -808,13 +854,13 @@ impl WriterState {
             } => {
                 let pose =
                     pose_in_frame(log_ns, &truth.state.pos_ned_m, &truth.state.att_frd_to_ned);
-                self.write_static(TRUTH, log_ns, &pose)?;
-                self.write_static(TRUTH_STATE, log_ns, &TruthState::of(&truth))?;
+                self.write_static(Topic::Truth, log_ns, &pose)?;
+                self.write_static(Topic::TruthState, log_ns, &TruthState::of(&truth))?;
                 let target = pose_in_frame(log_ns, &target_ned_m, &UnitQuaternion::identity());
-                self.write_static(TARGET, log_ns, &target)
+                self.write_static(Topic::Target, log_ns, &target)
             }
             Item::Sensors { log_ns, frame } => self.write_sensors(log_ns, &frame),
-            Item::Motors { log_ns, record } => self.write_static(MOTORS, log_ns, &record),
+            Item::Motors { log_ns, record } => self.write_static(Topic::Motors, log_ns, &record),
             Item::Event {
                 log_ns,
                 level,
@@ -828,9 +874,11 @@ impl WriterState {
                     file: "",
                     line: 0,
                 };
-                self.write_static(EVENTS, log_ns, &log)
+                self.write_static(Topic::Events, log_ns, &log)
             }
-            Item::SimControl { log_ns, record } => self.write_static(SIM_CONTROL, log_ns, &record),
+            Item::SimControl { log_ns, record } => {
+                self.write_static(Topic::SimControl, log_ns, &record)
+            }
         }
     }
 
@@ -885,11 +933,11 @@ impl WriterState {
 
     fn write_static(
         &mut self,
-        index: usize,
+        topic: Topic,
         log_ns: u64,
         record: &impl Serialize,
     ) -> mcap::McapResult<()> {
-        let header = next_header(&mut self.statics[index], log_ns);
+        let header = next_header(&mut self.statics[topic as usize], log_ns);
         Self::write_json(
             self.writer.as_mut().expect("writer present until finish"),
             &mut self.json,
@@ -913,7 +961,7 @@ impl WriterState {
     fn write_sensors(&mut self, log_ns: u64, frame: &SensorFrame) -> mcap::McapResult<()> {
         let imu = &frame.imu;
         self.write_static(
-            IMU,
+            Topic::Imu,
             log_ns,
             &ImuJson {
                 time_s: imu.time_s,
@@ -923,7 +971,7 @@ impl WriterState {
         )?;
         if let Some(mag) = &frame.mag {
             self.write_static(
-                MAG,
+                Topic::Mag,
                 log_ns,
                 &MagJson {
                     time_s: mag.time_s,
@@ -933,7 +981,7 @@ impl WriterState {
         }
         if let Some(baro) = &frame.baro {
             self.write_static(
-                BARO,
+                Topic::Baro,
                 log_ns,
                 &BaroJson {
                     time_s: baro.time_s,
@@ -945,7 +993,7 @@ impl WriterState {
         }
         if let Some(range) = &frame.range {
             self.write_static(
-                RANGE,
+                Topic::Range,
                 log_ns,
                 &RangeJson {
                     time_s: range.time_s,
@@ -964,7 +1012,7 @@ impl WriterState {
                 pixel: [m.pixel.0 as f32, m.pixel.1 as f32],
             });
             self.write_static(
-                CAMERA,
+                Topic::Camera,
                 log_ns,
                 &CameraJson {
                     capture_time_s: camera.capture_time_s,
@@ -975,7 +1023,7 @@ impl WriterState {
         }
         if let Some(gps) = &frame.gps {
             self.write_static(
-                GPS,
+                Topic::Gps,
                 log_ns,
                 &GpsJson {
                     time_s: gps.time_s,
@@ -1038,6 +1086,13 @@ mod tests {
     use super::*;
     use mavlink::dialects::common::{HEARTBEAT_DATA, HIL_SENSOR_DATA};
     use serde_json::Value;
+
+    #[test]
+    fn the_topics_are_listed_in_the_order_of_their_channels() {
+        for (i, topic) in Topic::ALL.into_iter().enumerate() {
+            assert_eq!(topic as usize, i, "{topic:?}");
+        }
+    }
 
     #[test]
     fn the_queue_is_bounded_in_memory() {
@@ -1189,8 +1244,8 @@ mod tests {
             .values()
             .map(|c| c.topic.as_str())
             .collect();
-        for (topic, _) in STATIC_TOPICS {
-            assert!(topics.contains(&topic), "{topic} missing");
+        for topic in Topic::ALL {
+            assert!(topics.contains(&topic.name()), "{topic:?} missing");
         }
         let events: Vec<Value> = mcap::MessageStream::new(&bytes)
             .expect("stream")
@@ -1200,5 +1255,171 @@ mod tests {
             .collect();
         assert_eq!(events[0]["message"], "something happened");
         assert_eq!(events[0]["level"], 3);
+    }
+
+    /// One record of every kind, written and read back: the channels (topic, encoding, schema, metadata) and
+    /// every message's JSON as a reader sees them.
+    fn one_of_everything() -> (Vec<String>, Vec<String>) {
+        use vehicle_model::RigidBodyState;
+        use vehicle_model::sensors::{
+            BaroSample, CameraSample, GpsSample, ImuSample, MagSample, MarkObservation, RangeSample,
+        };
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("run.mcap");
+        let recorder =
+            Recorder::create(&path, &["firmware".into(), "gcs0".into()], WhenBehind::Wait)
+                .expect("create");
+        let header = MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 7,
+        };
+        let heartbeat = Frame::encode(header, &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
+        recorder.frame(1_500_000_000, 0, Direction::Rx, &heartbeat, true);
+        let v = |x: f64, y: f64, z: f64| Vector3::new(x, y, z);
+        let truth = Truth {
+            time_s: 1.5,
+            state: RigidBodyState {
+                pos_ned_m: v(1.0, -2.0, -0.5),
+                vel_ned_m_s: v(0.25, 0.5, -0.125),
+                att_frd_to_ned: UnitQuaternion::from_euler_angles(0.1, -0.2, 0.3),
+                rate_frd_rad_s: v(0.01, 0.02, -0.03),
+                rotor_speed_rad_s: [500.0, 501.5, 502.25, 503.0],
+            },
+            accel_ned_m_s2: v(0.0, 0.1, -0.2),
+            ang_accel_frd_rad_s2: v(0.0, 0.0, 0.0),
+            wind_ned_m_s: v(2.0, 0.0, 0.0),
+            on_ground: false,
+        };
+        recorder.truth(1_500_000_000, &truth, &v(3.0, 4.0, 0.0));
+        let frame = SensorFrame {
+            imu: ImuSample {
+                time_s: 1.5,
+                accel_frd_m_s2: v(0.1, -0.2, -9.80665),
+                gyro_frd_rad_s: v(0.001, 0.002, 0.003),
+            },
+            mag: Some(MagSample {
+                time_s: 1.5,
+                field_frd_gauss: v(0.2, 0.01, 0.4),
+            }),
+            baro: Some(BaroSample {
+                time_s: 1.5,
+                pressure_hpa: 1013.0,
+                pressure_alt_m: 0.5,
+                temperature_degc: 15.0,
+            }),
+            range: Some(RangeSample {
+                time_s: 1.5,
+                range_m: Some(0.5),
+                min_range_m: 0.2,
+                max_range_m: 4.0,
+                noise_sigma_m: 0.01,
+            }),
+            camera: Some(CameraSample {
+                capture_time_s: 1.46,
+                delivery_time_s: 1.5,
+                mark: Some(MarkObservation {
+                    angle_x_rad: 0.05,
+                    angle_y_rad: -0.05,
+                    distance_m: 0.6,
+                    rel_pos_ned_m: v(0.03, -0.03, 0.5),
+                    pixel: (330.0, 230.0),
+                }),
+            }),
+            gps: Some(GpsSample {
+                time_s: 1.5,
+                lat_deg: 47.397742,
+                lon_deg: 8.545594,
+                alt_msl_m: 488.5,
+                vel_ned_m_s: v(0.25, 0.5, -0.125),
+                eph_m: 0.3,
+                epv_m: 0.4,
+                satellites: 10,
+            }),
+        };
+        recorder.sensors(1_500_000_000, &frame);
+        recorder.motors(
+            1_500_000_000,
+            &MotorRecord {
+                time_usec: 1_500_000,
+                motors: [0.5, 0.5, 0.25, 1.0],
+                armed: true,
+                lockstep: true,
+                clamped: 1,
+                verdict: "applied",
+            },
+        );
+        recorder.event(1_500_000_001, Level::Warning, "firmware lost");
+        recorder.sim_control(
+            1_600_000_000,
+            &SimControlRecord {
+                link: "gcs0".into(),
+                from: (255, 190),
+                command: 31010,
+                params: [0.0, 10.0, 0.0, 2.0, 0.0, 0.0, 0.0],
+                result: "MAV_RESULT_ACCEPTED".into(),
+                detail: "holding".into(),
+            },
+        );
+        let summary = recorder.finish();
+        assert_eq!(summary.error, None);
+        let bytes = std::fs::read(&path).expect("read back");
+        let file = mcap::Summary::read(&bytes)
+            .expect("readable")
+            .expect("summary");
+        let mut channels: Vec<_> = file.channels.values().collect();
+        channels.sort_by_key(|c| c.id);
+        let channels = channels
+            .iter()
+            .map(|c| {
+                let schema = c
+                    .schema
+                    .as_ref()
+                    .map(|s| (s.name.as_str(), s.encoding.as_str()));
+                format!(
+                    "{} {} {} {schema:?} {:?}",
+                    c.id, c.topic, c.message_encoding, c.metadata
+                )
+            })
+            .collect();
+        let messages = mcap::MessageStream::new(&bytes)
+            .expect("stream")
+            .map(|m| m.expect("message"))
+            .filter(|m| m.channel.message_encoding == "json")
+            .map(|m| {
+                format!(
+                    "{} {} {} {}",
+                    m.channel.topic,
+                    m.sequence,
+                    m.log_time,
+                    String::from_utf8_lossy(&m.data)
+                )
+            })
+            .collect();
+        (channels, messages)
+    }
+
+    /// The channels (id, topic, encoding, schema name and encoding, metadata) and the JSON messages of
+    /// [`one_of_everything`], one a line, as `fixtures/golden/recording.txt` has them: the recording's format
+    /// as a reader sees it. A deliberate change of the format changes that file with it.
+    #[test]
+    fn what_a_reader_sees_is_the_recordings_format() {
+        let (channels, messages) = one_of_everything();
+        let golden = include_str!("../../fixtures/golden/recording.txt");
+        let seen: Vec<&str> = channels
+            .iter()
+            .chain(&messages)
+            .map(String::as_str)
+            .collect();
+        let expected: Vec<&str> = golden.lines().collect();
+        for (line, (seen, expected)) in seen.iter().zip(&expected).enumerate() {
+            assert_eq!(
+                seen,
+                expected,
+                "fixtures/golden/recording.txt line {}",
+                line + 1
+            );
+        }
+        assert_eq!(seen.len(), expected.len(), "{seen:#?}");
     }
 }

@@ -7,6 +7,7 @@ use std::collections::BTreeMap;
 
 use common::{Peer, iris_config, px4_steps, start};
 use hil_server::Speed;
+use hil_server::record::{Direction, Topic, link_topic};
 use mavlink::MessageData;
 use mavlink::dialects::common::{
     HIL_ACTUATOR_CONTROLS_DATA, HIL_SENSOR_DATA, HIL_STATE_QUATERNION_DATA, MavCmd, MavResult,
@@ -25,21 +26,6 @@ fn msg_id(frame: &[u8]) -> u32 {
         _ => u32::from(frame[5]),
     }
 }
-
-const STATIC_TOPICS: [&str; 12] = [
-    "/truth",
-    "/truth/state",
-    "/target",
-    "/sensors/imu",
-    "/sensors/mag",
-    "/sensors/baro",
-    "/sensors/range",
-    "/sensors/camera",
-    "/sensors/gps",
-    "/motors",
-    "/events",
-    "/sim_control",
-];
 
 #[tokio::test]
 async fn recording_has_every_channel_and_matches_the_summary() {
@@ -83,10 +69,10 @@ async fn recording_has_every_channel_and_matches_the_summary() {
         .values()
         .map(|c| c.topic.clone())
         .collect();
-    for topic in STATIC_TOPICS.iter().map(|t| t.to_string()).chain(
+    for topic in Topic::ALL.map(|t| t.name().to_string()).into_iter().chain(
         ["firmware", "gcs0"]
             .iter()
-            .flat_map(|l| [format!("/link/{l}/rx"), format!("/link/{l}/tx")]),
+            .flat_map(|l| [Direction::Rx, Direction::Tx].map(|d| link_topic(l, d))),
     ) {
         assert!(topics.contains(&topic), "{topic} missing from {topics:?}");
     }

@@ -16,6 +16,8 @@
 //! - [`mapping`]: model types ⇄ MAVLink messages (HIL_SENSOR, HIL_GPS, DISTANCE_SENSOR, LANDING_TARGET,
 //!   VISION_POSITION_ESTIMATE, HIL_OPTICAL_FLOW, HIL_STATE_QUATERNION, HIL_ACTUATOR_CONTROLS, HEARTBEAT).
 //! - [`sim_control`]: [`SimCommand`], the ground station's perturbation and control commands as COMMAND_LONG.
+//! - [`px4_mode`]: PX4's flight modes in HEARTBEAT `custom_mode` and MAV_CMD_DO_SET_MODE (main and sub mode
+//!   numbers, the layout, the names).
 //!
 //! Golden frames made by an independent encoder (pymavlink) live in `fixtures/golden/`; the tests check that
 //! this crate reproduces them byte for byte and reads them back field for field.
@@ -26,6 +28,7 @@ pub mod frame;
 pub mod ids;
 pub mod link;
 pub mod mapping;
+pub mod px4_mode;
 pub mod sim_control;
 pub mod stats;
 

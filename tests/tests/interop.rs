@@ -14,6 +14,7 @@ use end_to_end::{
     Process, ServerSummary, fixture, free_udp_port, number, one_flight_at_a_time, run_python,
     script_result, stop_with_summary, strings, summary_link, venv_program,
 };
+use hil_server::record::{Direction, Topic, link_topic};
 use mavlink::MessageData;
 use mavlink::dialects::common::{HIL_ACTUATOR_CONTROLS_DATA, HIL_SENSOR_DATA};
 use serde_json::Value;
@@ -319,26 +320,6 @@ fn mavproxy_relays_the_ground_station_stream() {
     assert_eq!(summary.faults.crc_errors, 0);
 }
 
-/// The topics every recording has, whatever happened in the run (one firmware and one GCS link here).
-const STATIC_TOPICS: [&str; 16] = [
-    "/truth",
-    "/truth/state",
-    "/target",
-    "/sensors/imu",
-    "/sensors/mag",
-    "/sensors/baro",
-    "/sensors/range",
-    "/sensors/camera",
-    "/sensors/gps",
-    "/motors",
-    "/events",
-    "/sim_control",
-    "/link/firmware/rx",
-    "/link/firmware/tx",
-    "/link/gcs0/rx",
-    "/link/gcs0/tx",
-];
-
 #[test]
 fn python_mcap_reads_the_recording_with_the_servers_counts() {
     let _flight = one_flight_at_a_time();
@@ -393,7 +374,14 @@ fn python_mcap_reads_the_recording_with_the_servers_counts() {
 
     // Every channel listed, the totals as the server's summary says.
     assert_eq!(topics.len() as u64, channels, "channels: {topics:?}");
-    for topic in STATIC_TOPICS {
+    // The topics every recording has, whatever happened in the run (one firmware and one GCS link here).
+    let links = ["firmware", "gcs0"]
+        .map(|link| [Direction::Rx, Direction::Tx].map(|d| link_topic(link, d)));
+    for topic in Topic::ALL
+        .map(Topic::name)
+        .into_iter()
+        .chain(links.iter().flatten().map(String::as_str))
+    {
         assert!(topics.contains(&topic), "{topic} missing: {topics:?}");
     }
     assert_eq!(number(&r, "/messages") as u64, messages);
