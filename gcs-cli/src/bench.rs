@@ -1,7 +1,12 @@
-//! `hil-gcs bench`: the one-command bench. Starts `hil-server` and (unless `--firmware` names an external one)
-//! `hil-firmware` from the same target directory as this executable, over UDP loopback on free ports, runs
-//! every check and experiment, and writes the report directory: `summary.md`, `summary.json`, the figures,
-//! `run.mcap` and the children's logs.
+//! `hil-gcs bench`: the one-command bench. Starts `hil-server` and the firmware under test — `hil-firmware`
+//! from the same target directory as this executable over UDP loopback on free ports, or PX4 SITL on a free
+//! instance (`--px4`), or none when `--firmware` names an external one — runs every check and experiment,
+//! and writes the report directory: `summary.md`, `summary.json`, the figures, `run.mcap` and the children's
+//! logs.
+//!
+//! PX4 (started here or beside it) is reached on its own API link, UDP 14540 + instance (its instance is the
+//! simulator port's offset from 4560), and flown in [`FlightStyle::Px4`]; the parameters the bench sets
+//! ([`px4_parameters`] and `--param`) are listed in the report with their old values.
 //!
 //! Child processes are owned by [`Children`] ([`crate::process`]): dropped on every exit path (an error, a
 //! panic unwinding, Ctrl-C or SIGTERM ending the run), it stops each child by its PID — SIGTERM first so the
@@ -15,15 +20,32 @@ use std::time::Duration;
 use anyhow::{Context as _, bail};
 use protocol::address::Address;
 
-use crate::flight::Flight;
+use crate::flight::{Flight, FlightStyle, TAKEOFF_HEIGHT_M};
 use crate::ports::free_udp_port;
 use crate::process::{ChildProcess, sibling_binary};
-use crate::report::{Recording, RunInfo, Summary};
+use crate::px4::{self, Px4Build, Px4Instance};
+use crate::report::{ParameterChange, Recording, RunInfo, Summary};
 use crate::run::{self, Plan};
-use crate::session::Session;
+use crate::session::{ParamValue, Session};
 
 /// Wall-clock time allowed for the children to start and both heartbeats to arrive.
 const STARTUP_TIMEOUT: Duration = Duration::from_secs(15);
+/// The same for PX4, which boots only once the simulator answers and takes seconds more at real time.
+const PX4_STARTUP_TIMEOUT: Duration = Duration::from_secs(90);
+/// The simulator's port for PX4 instance 0; an instance's port is this plus the instance.
+const PX4_SIMULATOR_PORT: u16 = 4560;
+/// PX4's speed factor when the bench runs it at `--speed max`: its wall-clock timeouts are scaled by it, and
+/// it keeps up with about this much on two cores (BENCHMARKS.md).
+const PX4_MAX_SPEED_FACTOR: f64 = 20.0;
+
+/// The PX4 parameters the bench sets before flying PX4: name, value and why.
+pub fn px4_parameters() -> [(&'static str, String, &'static str); 1] {
+    [(
+        "MIS_TAKEOFF_ALT",
+        TAKEOFF_HEIGHT_M.to_string(),
+        "take off to the bench's take-off height, the paper's hover height (PX4's default is 2.5 m)",
+    )]
+}
 /// Wall-clock time a child gets to exit after SIGTERM before it is killed: the server drains its recording
 /// queue and writes the MCAP summary first, which takes seconds on a loaded machine.
 const STOP_GRACE: Duration = Duration::from_secs(60);
@@ -32,8 +54,16 @@ const STOP_GRACE: Duration = Duration::from_secs(60);
 #[derive(Debug, Clone, PartialEq)]
 pub struct BenchOptions {
     /// External firmware link for the server (PX4 SITL `tcpin:…`, HITL `serial:…`); `None` starts
-    /// `hil-firmware`.
+    /// `hil-firmware` (or PX4, with `px4`).
     pub firmware: Option<Address>,
+    /// Start PX4 SITL from this build as the firmware, on a free instance (or `px4_instance`).
+    pub px4: Option<Px4Build>,
+    /// The PX4 instance to start (with `px4`); `None`: the first free one.
+    pub px4_instance: Option<u16>,
+    /// The autopilot's own MAVLink link for an external PX4 SITL; `None`: its API link by its instance.
+    pub autopilot: Option<Address>,
+    /// Firmware parameters to set before flying (`NAME=VALUE`), after the bench's own.
+    pub parameters: Vec<(String, String)>,
     /// Seed of the simulator's random processes.
     pub seed: u64,
     /// Simulated seconds per wall second (`max`: as fast as the firmware answers in lockstep).
@@ -132,6 +162,109 @@ pub fn read_recording(path: &Path, out: &Path) -> Recording {
     }
 }
 
+/// The firmware under test, as the bench runs it.
+enum UnderTest {
+    /// `hil-firmware`, started here.
+    Reference(PathBuf),
+    /// PX4 SITL, started here.
+    Px4(Px4Build, px4::Ports),
+    /// Whatever answers on the given link (PX4 SITL beside the bench, or HITL on a board).
+    External(Address),
+}
+
+impl UnderTest {
+    fn from_options(options: &BenchOptions) -> anyhow::Result<UnderTest> {
+        Ok(match (&options.px4, &options.firmware) {
+            (Some(_), Some(address)) => bail!(
+                "--px4 starts PX4 on a simulator port of its own instance; leave out --firmware {address}"
+            ),
+            (Some(build), None) => {
+                let ports = match options.px4_instance {
+                    Some(instance) => px4::Ports { instance },
+                    None => px4::free_instance(0)?,
+                };
+                UnderTest::Px4(build.clone(), ports)
+            }
+            (None, Some(address)) => UnderTest::External(address.clone()),
+            (None, None) => UnderTest::Reference(sibling_binary("hil-firmware")?),
+        })
+    }
+
+    fn style(&self) -> FlightStyle {
+        match self {
+            UnderTest::Reference(_) => FlightStyle::Reference,
+            UnderTest::Px4(..) | UnderTest::External(_) => FlightStyle::Px4,
+        }
+    }
+
+    /// The server's firmware link.
+    fn firmware_link(&self) -> anyhow::Result<Address> {
+        Ok(match self {
+            UnderTest::Reference(_) => format!(
+                "udpin:127.0.0.1:{}",
+                free_udp_port().context("finding a free UDP port for the firmware link")?
+            )
+            .parse()?,
+            UnderTest::Px4(_, ports) => format!("tcpin:127.0.0.1:{}", ports.simulator()).parse()?,
+            UnderTest::External(address) => address.clone(),
+        })
+    }
+
+    /// The autopilot's own MAVLink link, for PX4 SITL (HITL and the reference firmware go through the
+    /// simulator's).
+    fn autopilot_link(&self, given: Option<&Address>) -> anyhow::Result<Option<Address>> {
+        if let Some(address) = given {
+            return Ok(Some(address.clone()));
+        }
+        let instance = match self {
+            UnderTest::Px4(_, ports) => ports.instance,
+            UnderTest::External(address @ Address::TcpIn { .. }) => {
+                let port = address.port().unwrap_or(PX4_SIMULATOR_PORT);
+                port.checked_sub(PX4_SIMULATOR_PORT)
+                    .filter(|i| *i <= px4::MAX_INSTANCE)
+                    .with_context(|| {
+                        format!(
+                            "{address} is not the simulator port of a PX4 instance (4560 + 0..={}): give \
+                             the autopilot's MAVLink link with --autopilot udpin:127.0.0.1:PORT",
+                            px4::MAX_INSTANCE
+                        )
+                    })?
+            }
+            UnderTest::Reference(_) | UnderTest::External(_) => return Ok(None),
+        };
+        Ok(Some(
+            format!("udpin:127.0.0.1:{}", px4::Ports { instance }.api()).parse()?,
+        ))
+    }
+
+    fn describe(&self) -> String {
+        match self {
+            UnderTest::Reference(_) => "reference firmware (hil-firmware)".to_string(),
+            UnderTest::Px4(_, ports) => format!(
+                "PX4 SITL instance {} started by the bench (simulator TCP {}, API UDP {})",
+                ports.instance,
+                ports.simulator(),
+                ports.api()
+            ),
+            UnderTest::External(address) => {
+                format!("external, through hil-server --firmware {address}")
+            }
+        }
+    }
+}
+
+/// PX4's speed factor for the bench's `--speed`.
+fn px4_speed_factor(speed: &str) -> anyhow::Result<f64> {
+    if speed == "max" {
+        return Ok(PX4_MAX_SPEED_FACTOR);
+    }
+    speed
+        .parse::<f64>()
+        .ok()
+        .filter(|f| f.is_finite() && *f > 0.0)
+        .with_context(|| format!("--speed `{speed}`: a positive number or `max`"))
+}
+
 /// Runs the bench; returns the summary (already written and printed).
 pub async fn run(options: BenchOptions) -> anyhow::Result<Summary> {
     let (airframe, geometry) = run::load_geometry(&options.airframe)?;
@@ -140,25 +273,20 @@ pub async fn run(options: BenchOptions) -> anyhow::Result<Summary> {
     std::fs::create_dir_all(out)
         .with_context(|| format!("creating report directory {}", out.display()))?;
     let server = sibling_binary("hil-server")?;
-    let firmware_binary = match options.firmware {
-        Some(_) => None,
-        None => Some(sibling_binary("hil-firmware")?),
-    };
+    let under_test = UnderTest::from_options(&options)?;
+    let firmware_link = under_test.firmware_link()?;
     let listen: Address = "udpin:127.0.0.1:0".parse()?;
-    let session = Arc::new(Session::open(&listen, true).await?);
+    let session = Arc::new(
+        match under_test.autopilot_link(options.autopilot.as_ref())? {
+            Some(autopilot) => Session::open_with_autopilot(&listen, &autopilot, true).await?,
+            None => Session::open(&listen, true).await?,
+        },
+    );
     let gcs_port = session
         .local_addr()
         .context("the ground-station socket has no local address")?
         .port();
     let recording = out.join("run.mcap");
-    let firmware_link: Address = match &options.firmware {
-        Some(address) => address.clone(),
-        None => format!(
-            "udpin:127.0.0.1:{}",
-            free_udp_port().context("finding a free UDP port for the firmware link")?
-        )
-        .parse()?,
-    };
     let mut server_args = vec![
         "--airframe".to_string(),
         airframe.display().to_string(),
@@ -187,69 +315,143 @@ pub async fn run(options: BenchOptions) -> anyhow::Result<Summary> {
         &server_args,
         out.join("hil-server.log"),
     )?;
-    if let Some(binary) = &firmware_binary {
-        let sim = match &firmware_link {
-            Address::UdpIn { .. } => {
-                format!("udpout:127.0.0.1:{}", firmware_link.port().unwrap_or(0))
+    let mut px4: Option<Px4Instance> = None;
+    match &under_test {
+        UnderTest::Reference(binary) => {
+            let firmware_airframe = options.firmware_airframe.as_deref().unwrap_or(&airframe);
+            let mut args = vec![
+                "--airframe".to_string(),
+                firmware_airframe.display().to_string(),
+                "--sim".to_string(),
+                format!("udpout:127.0.0.1:{}", firmware_link.port().unwrap_or(0)),
+                "--gcs".to_string(),
+                "none".to_string(),
+            ];
+            if let Some(defect) = &options.firmware_defect {
+                args.extend(["--defect".to_string(), defect.clone()]);
             }
-            other => other.to_string(),
-        };
-        let firmware_airframe = options.firmware_airframe.as_deref().unwrap_or(&airframe);
-        let mut args = vec![
-            "--airframe".to_string(),
-            firmware_airframe.display().to_string(),
-            "--sim".to_string(),
-            sim,
-            "--gcs".to_string(),
-            "none".to_string(),
-        ];
-        if let Some(defect) = &options.firmware_defect {
-            args.extend(["--defect".to_string(), defect.clone()]);
+            lock().spawn("hil-firmware", binary, &args, out.join("hil-firmware.log"))?;
         }
-        lock().spawn("hil-firmware", binary, &args, out.join("hil-firmware.log"))?;
+        UnderTest::Px4(build, ports) => {
+            let workdir = out.join("px4");
+            let _ = std::fs::remove_dir_all(&workdir);
+            let speed_factor = px4_speed_factor(&options.speed)?;
+            px4 = Some(build.start(*ports, &workdir, speed_factor, None)?);
+        }
+        UnderTest::External(_) => {}
     }
-    let liveness = || lock().exited();
+    let px4_exited = |px4: &mut Option<Px4Instance>| -> Option<String> {
+        let instance = px4.as_mut()?;
+        let status = instance.process().exit_status().ok().flatten()?;
+        Some(format!(
+            "PX4 exited ({status}); its output is in {}",
+            instance.workdir().join("px4.log").display()
+        ))
+    };
+    let px4 = Mutex::new(px4);
+    let liveness = || {
+        lock()
+            .exited()
+            .or_else(|| px4_exited(&mut px4.lock().unwrap_or_else(|p| p.into_inner())))
+    };
+    let startup = match under_test.style() {
+        FlightStyle::Reference => STARTUP_TIMEOUT,
+        FlightStyle::Px4 => PX4_STARTUP_TIMEOUT,
+    };
     let started = tokio::select! {
-        r = session.wait_for_vehicle(STARTUP_TIMEOUT) => r,
+        r = session.wait_for_vehicle(startup) => r,
         reason = watch_children(&liveness) => Err(anyhow::anyhow!(reason)),
     };
     if let Err(e) = started {
         if let Some(reason) = liveness() {
             bail!("{reason}");
         }
-        return Err(e.context("the bench's simulator and firmware did not come up"));
+        let hint = match &under_test {
+            UnderTest::External(address @ Address::TcpIn { .. }) => format!(
+                "hil-server waits for PX4 on {address}: start PX4 SITL beside the bench with the same speed \
+                 factor (`PX4_SIM_SPEED_FACTOR={} run-px4 -i {}`), with a none_* airframe (a PX4 running a \
+                 simulator of its own never connects), or let the bench start it (--px4 BIN or {})",
+                px4_speed_factor(&options.speed).unwrap_or(1.0),
+                firmware_link
+                    .port()
+                    .map_or(0, |p| p.saturating_sub(PX4_SIMULATOR_PORT)),
+                px4::PX4_SITL_BIN_ENV
+            ),
+            _ => "the bench's simulator and firmware did not come up".to_string(),
+        };
+        return Err(e.context(hint));
     }
+    let parameters = match under_test.style() {
+        FlightStyle::Reference => options.parameters.clone(),
+        FlightStyle::Px4 => px4_parameters()
+            .into_iter()
+            .map(|(name, value, _)| (name.to_string(), value))
+            .chain(options.parameters.iter().cloned())
+            .collect(),
+    };
+    let changes = set_parameters(&session, &parameters).await?;
     let run = RunInfo {
         airframe: airframe.display().to_string(),
-        firmware: match &options.firmware {
-            Some(address) => format!("external, through hil-server --firmware {address}"),
-            None => "reference firmware (hil-firmware)".to_string(),
-        },
+        firmware: under_test.describe(),
         seed: Some(options.seed),
+        parameters: changes,
         ..RunInfo::default()
     };
-    let mut summary = run::execute(
-        Arc::clone(&session),
-        &geometry,
-        &options.plan,
-        out,
-        run,
-        &liveness,
-    )
-    .await;
+    let flight = Flight::with_style(Arc::clone(&session), under_test.style());
+    let mut summary = run::execute(&flight, &geometry, &options.plan, out, run, &liveness).await;
     if liveness().is_none() {
         // Bring it down gently for the recording's sake; the verdict does not depend on it.
-        if let Err(e) = Flight::new(Arc::clone(&session)).land().await {
+        if let Err(e) = flight.land().await {
             tracing::warn!("landing at the end of the bench: {e:#}");
         }
     }
+    drop(flight);
     drop(session);
+    // PX4 first: stopped after the simulator, it would wait for it and need killing.
+    if let Some(mut instance) = px4.lock().unwrap_or_else(|p| p.into_inner()).take()
+        && let Err(e) = instance.stop()
+    {
+        tracing::warn!("stopping PX4: {e:#}");
+    }
     lock().stop();
     summary.recording = Some(read_recording(&recording, out));
     summary.write(out)?;
     print!("{}", summary.text());
     println!("report: {}", out.join("summary.md").display());
     Ok(summary)
+}
+
+/// Sets each `NAME=VALUE` on the autopilot (typed as the autopilot reports the parameter) and returns what
+/// changed, with the old values.
+async fn set_parameters(
+    session: &Session,
+    parameters: &[(String, String)],
+) -> anyhow::Result<Vec<ParameterChange>> {
+    let mut changes = Vec::new();
+    for (name, text) in parameters {
+        let old = session
+            .read_param(name)
+            .await
+            .with_context(|| format!("--param {name}={text}"))?;
+        let value = ParamValue::parse_like(old, text).with_context(|| {
+            format!("--param {name}={text}: `{text}` is not a value of {name}'s type (now {old})")
+        })?;
+        let new = session
+            .set_param(name, value)
+            .await
+            .with_context(|| format!("--param {name}={text}"))?;
+        let why = px4_parameters()
+            .into_iter()
+            .find(|(n, _, _)| n == name)
+            .map_or("asked for (--param)", |(_, _, why)| why);
+        changes.push(ParameterChange {
+            name: name.clone(),
+            old: old.to_string(),
+            new: new.to_string(),
+            why: why.to_string(),
+        });
+    }
+    Ok(changes)
 }
 
 /// Resolves when a child has exited, with its description.

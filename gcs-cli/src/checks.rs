@@ -15,7 +15,7 @@
 use protocol::sim_control::SimCommand;
 use serde::Serialize;
 
-use crate::flight::Flight;
+use crate::flight::{Flight, FlightStyle};
 use crate::judge::{Axis, CheckRow, Geometry, Observation, Perturbation, judge};
 use crate::mode::Mode;
 use crate::progress::StepBar;
@@ -280,6 +280,17 @@ async fn hold_in_hover(flight: &Flight, mode: Mode) -> anyhow::Result<(Vec<Strin
         Ok(notes) => {
             hold_at_setpoint(session).await?;
             (notes, true)
+        }
+        Err(e) if flight.style() == FlightStyle::Px4 && flight.not_armed().is_none() => {
+            // PX4 flies on (its estimator would take a reset vehicle for a failure and refuse to arm): the
+            // hand takes it where it should be.
+            hold_at_setpoint(session).await?;
+            (
+                vec![format!(
+                    "the vehicle did not settle over the mark ({e:#}): the hand carried it there"
+                )],
+                false,
+            )
         }
         Err(e) => {
             let mut notes = vec![format!(

@@ -1,8 +1,9 @@
 //! The off-board computer a ground station plays for a firmware that has no camera of its own (PX4), as the
 //! paper's ground computer did for its vehicle: the simulator's camera sightings of the mark, projected with
 //! the autopilot's own attitude and rangefinder, put the mark into the autopilot's local frame, where the
-//! position setpoints go; and while the autopilot flies on attitude setpoints, a height hold sets the thrust.
-//! Pure functions of the [`Telemetry`]; [`crate::flight`] streams what they give.
+//! position setpoints go, with the mark's velocity ([`MarkTracker`]) as their feed-forward; and while the
+//! autopilot flies on attitude setpoints, a height hold sets the thrust. Pure functions of the [`Telemetry`];
+//! [`crate::flight`] streams what they give.
 
 use nalgebra::{UnitQuaternion, Vector3};
 use vehicle_model::sensors::body_ray;
@@ -11,6 +12,10 @@ use crate::telemetry::Telemetry;
 
 /// A sighting older than this (simulated) is not used: the mark has left the image, s.
 pub const SIGHTING_TIMEOUT_S: f64 = 0.5;
+/// Share of a sighting's innovation taken into the tracked position.
+const TRACK_POSITION_GAIN: f64 = 0.25;
+/// Share of a sighting's innovation (per second) taken into the tracked velocity.
+const TRACK_VELOCITY_GAIN: f64 = 0.02;
 /// Height hold on attitude setpoints: thrust per metre of height error.
 const HEIGHT_GAIN_PER_M: f64 = 0.15;
 /// Height hold on attitude setpoints: thrust per m/s of vertical speed.
@@ -35,6 +40,53 @@ pub fn mark_in_local_frame(t: &Telemetry) -> Option<[f64; 3]> {
     let rel: Vector3<f64> = ray_ned * (height_m / ray_ned.z);
     let local = t.local_pos_ned_m?;
     Some([local[0] + rel.x, local[1] + rel.y, local[2] + rel.z])
+}
+
+/// The mark followed over successive sightings: an alpha-beta filter of its horizontal position and velocity
+/// in the autopilot's local frame (the velocity is the setpoints' feed-forward, so a moving mark is followed
+/// without a lag; the slow wander of the autopilot's own frame stays in it too).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MarkTracker {
+    /// Latest estimate: time (simulated s), position NED (m, z the floor's) and horizontal velocity (m/s).
+    state: Option<(f64, [f64; 3], [f64; 2])>,
+}
+
+impl MarkTracker {
+    /// Takes the mark seen at `time_s` at `mark_local_m` (from [`mark_in_local_frame`]); repeats of one
+    /// sighting (the same time) are ignored.
+    pub fn update(&mut self, time_s: f64, mark_local_m: [f64; 3]) {
+        self.state = Some(match self.state {
+            Some((then_s, pos, vel)) if time_s > then_s => {
+                let dt = time_s - then_s;
+                let predicted = [pos[0] + vel[0] * dt, pos[1] + vel[1] * dt];
+                let innovation = [
+                    mark_local_m[0] - predicted[0],
+                    mark_local_m[1] - predicted[1],
+                ];
+                (
+                    time_s,
+                    [
+                        predicted[0] + TRACK_POSITION_GAIN * innovation[0],
+                        predicted[1] + TRACK_POSITION_GAIN * innovation[1],
+                        mark_local_m[2],
+                    ],
+                    [
+                        vel[0] + TRACK_VELOCITY_GAIN * innovation[0] / dt,
+                        vel[1] + TRACK_VELOCITY_GAIN * innovation[1] / dt,
+                    ],
+                )
+            }
+            Some(state) => state,
+            None => (time_s, mark_local_m, [0.0, 0.0]),
+        });
+    }
+
+    /// The mark's position predicted at `time_s` (m) and its velocity (m/s), once it has been seen.
+    pub fn at(&self, time_s: f64) -> Option<([f64; 3], [f64; 2])> {
+        let (then_s, pos, vel) = self.state?;
+        let dt = (time_s - then_s).clamp(0.0, SIGHTING_TIMEOUT_S);
+        Some(([pos[0] + vel[0] * dt, pos[1] + vel[1] * dt, pos[2]], vel))
+    }
 }
 
 /// The collective thrust (0..1) that holds the autopilot's local height at `z_hold_m` (NED) while it flies
@@ -103,6 +155,31 @@ mod tests {
         t.sim_time_s = Some(10.0);
         t.range_m = None;
         assert!(mark_in_local_frame(&t).is_none(), "no range");
+    }
+
+    #[test]
+    fn the_tracker_learns_a_moving_marks_velocity_and_ignores_repeats() {
+        let mut tracker = MarkTracker::default();
+        assert_eq!(tracker.at(0.0), None);
+        // 0.3 m/s north, seen at 25 Hz for 10 s.
+        for k in 0..250 {
+            let t = f64::from(k) * 0.04;
+            tracker.update(t, [0.3 * t, 1.0, 0.1]);
+            tracker.update(t, [99.0, 99.0, 99.0]);
+        }
+        let (pos, vel) = tracker.at(9.96).unwrap();
+        assert!(
+            (vel[0] - 0.3).abs() < 0.01 && vel[1].abs() < 0.01,
+            "{vel:?}"
+        );
+        assert!(
+            (pos[0] - 0.3 * 9.96).abs() < 0.02 && (pos[1] - 1.0).abs() < 1e-6,
+            "{pos:?}"
+        );
+        assert_eq!(pos[2], 0.1);
+        // Predicted ahead by its velocity, at most the sighting timeout's worth.
+        let (ahead, _) = tracker.at(20.0).unwrap();
+        assert!((ahead[0] - pos[0] - 0.3 * SIGHTING_TIMEOUT_S).abs() < 0.01);
     }
 
     #[test]

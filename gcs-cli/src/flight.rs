@@ -18,10 +18,11 @@ use mavlink::dialects::common::{
 };
 use nalgebra::UnitQuaternion;
 use protocol::ids::AUTOPILOT_COMPONENT_ID;
+use protocol::px4_mode;
 use protocol::sim_control::SimCommand;
 use tokio::task::JoinHandle;
 
-use crate::companion;
+use crate::companion::{self, MarkTracker};
 use crate::mode::{Mode, px4_mode_name};
 use crate::session::Session;
 use crate::telemetry::{Euler, Telemetry};
@@ -73,7 +74,9 @@ impl FlightStyle {
     /// PX4 main and sub mode numbers that realise `mode` in this style.
     fn main_sub(self, mode: Mode) -> (u8, u8) {
         match (self, mode) {
-            (FlightStyle::Px4, Mode::Attitude | Mode::Position | Mode::Track) => (6, 0),
+            (FlightStyle::Px4, Mode::Attitude | Mode::Position | Mode::Track) => {
+                (px4_mode::MAIN_OFFBOARD, 0)
+            }
             _ => mode.px4_main_sub(),
         }
     }
@@ -81,7 +84,7 @@ impl FlightStyle {
     /// HEARTBEAT `custom_mode` that shows `mode` in this style.
     fn custom_mode(self, mode: Mode) -> u32 {
         let (main, sub) = self.main_sub(mode);
-        (u32::from(main) << 16) | (u32::from(sub) << 24)
+        px4_mode::custom_mode(main, sub)
     }
 
     /// What drives each flight, for the report.
@@ -109,12 +112,12 @@ impl FlightStyle {
 enum Setpoints {
     /// Nothing (yet).
     Idle,
-    /// OFFBOARD position: over the mark, at `offset_ned_m` from it (the last mark seen is kept while the
-    /// camera sees none).
+    /// OFFBOARD position: over the mark, at `offset_ned_m` from it, moving with it (the mark followed by
+    /// `tracker` while the camera sees it, predicted on from the last sighting while it does not).
     OverMark {
         offset_ned_m: [f64; 3],
         yaw_rad: f64,
-        mark_local_m: Option<[f64; 3]>,
+        tracker: MarkTracker,
     },
     /// OFFBOARD attitude, the height held at `z_hold_m` of the autopilot's local frame.
     Attitude {
@@ -140,18 +143,33 @@ impl Setpoints {
             Setpoints::OverMark {
                 offset_ned_m,
                 yaw_rad,
-                mark_local_m,
+                tracker,
             } => {
-                if let Some(mark) = companion::mark_in_local_frame(t) {
-                    *mark_local_m = Some(mark);
+                if let (Some(mark), Some(sighting)) =
+                    (companion::mark_in_local_frame(t), t.sighting)
+                {
+                    if let (Some(local), Some(truth), Some(target)) =
+                        (t.local_pos_ned_m, t.truth_pos_ned_m, t.target_pos_ned_m)
+                    {
+                        let error: [f64; 2] =
+                            std::array::from_fn(|i| mark[i] - (local[i] + target[i] - truth[i]));
+                        tracing::debug!(
+                            "vision computer: mark at {mark:.2?} in the autopilot's frame, off by \
+                             {error:.3?} m from the truth"
+                        );
+                    }
+                    tracker.update(sighting.capture_time_s, mark);
                 }
+                let now_s = t.sim_time_s.unwrap_or_default();
                 // Before any sighting: hold where the autopilot believes it is.
-                let target = match (*mark_local_m, t.local_pos_ned_m) {
-                    (Some(mark), _) => std::array::from_fn(|i| mark[i] + offset_ned_m[i]),
-                    (None, Some(here)) => here,
+                let (target, velocity) = match (tracker.at(now_s), t.local_pos_ned_m) {
+                    (Some((mark, velocity)), _) => {
+                        (std::array::from_fn(|i| mark[i] + offset_ned_m[i]), velocity)
+                    }
+                    (None, Some(here)) => (here, [0.0, 0.0]),
                     (None, None) => return messages,
                 };
-                messages.push(position_target(system, target, *yaw_rad));
+                messages.push(position_target(system, target, Some(velocity), *yaw_rad));
             }
             Setpoints::Attitude {
                 attitude,
@@ -219,19 +237,31 @@ fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {
         .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
-fn position_target(system: u8, pos_ned_m: [f64; 3], yaw_rad: f64) -> MavMessage {
-    let ignore = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VX_IGNORE
-        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VY_IGNORE
-        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VZ_IGNORE
-        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AX_IGNORE
+/// SET_POSITION_TARGET_LOCAL_NED of a position, a horizontal velocity feed-forward when given (vertical 0;
+/// velocity ignored otherwise) and a heading.
+fn position_target(
+    system: u8,
+    pos_ned_m: [f64; 3],
+    vel_ne_m_s: Option<[f64; 2]>,
+    yaw_rad: f64,
+) -> MavMessage {
+    let mut ignore = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AX_IGNORE
         | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AY_IGNORE
         | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AZ_IGNORE
         | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
+    if vel_ne_m_s.is_none() {
+        ignore |= PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VX_IGNORE
+            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VY_IGNORE
+            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VZ_IGNORE;
+    }
     let [x, y, z] = pos_ned_m.map(|v| v as f32);
+    let [vx, vy] = vel_ne_m_s.unwrap_or_default().map(|v| v as f32);
     MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
         x,
         y,
         z,
+        vx,
+        vy,
         yaw: yaw_rad as f32,
         type_mask: ignore,
         target_system: system,
@@ -412,12 +442,19 @@ impl Flight {
     }
 
     /// Takes off to the default height and waits until the vehicle holds it.
+    ///
+    /// PX4 climbs to MIS_TAKEOFF_ALT by its own height estimate, which follows the GPS's (and is metres off
+    /// where the GPS is): its take-off is done once it has left AUTO.TAKEOFF in the air; its position
+    /// flights then hold the height over the mark by the rangefinder.
     pub async fn takeoff(&self) -> anyhow::Result<()> {
         self.command_takeoff().await?;
+        let style = self.style;
         let done = |t: &Telemetry| {
             !Self::taking_off(t)
-                && t.truth_altitude_m()
-                    .is_some_and(|a| (a - TAKEOFF_HEIGHT_M).abs() < HEIGHT_TOLERANCE_M)
+                && t.truth_altitude_m().is_some_and(|a| match style {
+                    FlightStyle::Reference => (a - TAKEOFF_HEIGHT_M).abs() < HEIGHT_TOLERANCE_M,
+                    FlightStyle::Px4 => a > ON_FLOOR_M,
+                })
         };
         if !self.session.wait_sim(done, TAKEOFF_TIMEOUT_S).await? {
             let altitude = self.session.with(Telemetry::truth_altitude_m);
@@ -520,7 +557,7 @@ impl Flight {
             Mode::Position | Mode::Track => Setpoints::OverMark {
                 offset_ned_m: [0.0, 0.0, -TAKEOFF_HEIGHT_M],
                 yaw_rad,
-                mark_local_m: None,
+                tracker: MarkTracker::default(),
             },
             Mode::Altitude | Mode::Land | Mode::Takeoff => return Ok(()),
         };
@@ -565,6 +602,7 @@ impl Flight {
             FlightStyle::Reference => self.session.send(&position_target(
                 self.firmware_system()?,
                 pos_ned_m,
+                None,
                 yaw_rad,
             )),
             FlightStyle::Px4 => {

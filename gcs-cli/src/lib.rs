@@ -40,6 +40,7 @@ pub mod plot;
 pub mod ports;
 pub mod process;
 pub mod progress;
+pub mod px4;
 pub mod report;
 pub mod run;
 pub mod session;

@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use gcs_cli::bench::{self, BenchOptions};
 use gcs_cli::checks::CheckKind;
 use gcs_cli::experiments::ExperimentKind;
+use gcs_cli::px4::{PX4_SITL_BIN_ENV, Px4Build};
 use gcs_cli::run::{self, DEFAULT_AIRFRAME, Plan};
 use protocol::address::Address;
 
@@ -46,6 +47,9 @@ enum Command {
         /// Link to listen on.
         #[arg(long, value_name = "ADDR", default_value = DEFAULT_LINK)]
         link: Address,
+        /// PX4 SITL's own MAVLink link (its API link, udpin:127.0.0.1:14540 for instance 0): fly PX4 its way.
+        #[arg(long, value_name = "ADDR")]
+        autopilot: Option<Address>,
         /// Airframe whose geometry the responses are judged against.
         #[arg(long, value_name = "FILE", default_value = DEFAULT_AIRFRAME)]
         airframe: PathBuf,
@@ -60,6 +64,9 @@ enum Command {
         /// Link to listen on.
         #[arg(long, value_name = "ADDR", default_value = DEFAULT_LINK)]
         link: Address,
+        /// PX4 SITL's own MAVLink link (its API link, udpin:127.0.0.1:14540 for instance 0): fly PX4 its way.
+        #[arg(long, value_name = "ADDR")]
+        autopilot: Option<Address>,
         /// Airframe file (for the report).
         #[arg(long, value_name = "FILE", default_value = DEFAULT_AIRFRAME)]
         airframe: PathBuf,
@@ -70,10 +77,25 @@ enum Command {
     /// Start hil-server and hil-firmware on free loopback ports, run every check and experiment, write the
     /// report (summary.md, summary.json, figures, run.mcap). Exit status 0 only if everything passes.
     Bench {
-        /// Fly external firmware instead (PX4 SITL: tcpin:127.0.0.1:4560; HITL: serial:/dev/ttyACM0:921600);
-        /// only hil-server is started.
+        /// Fly external firmware instead (PX4 SITL started beside the bench: tcpin:127.0.0.1:4560 for its
+        /// instance 0, 4561 for 1…; HITL: serial:/dev/ttyACM0:921600); only hil-server is started.
         #[arg(long, value_name = "ADDR")]
         firmware: Option<Address>,
+        /// Start PX4 SITL as the firmware: the build's bin/px4 (or PX4_SITL_BIN when no path follows), on
+        /// the first free instance, with the bench's speed factor (20 at --speed max).
+        #[arg(long, value_name = "BIN", num_args = 0..=1)]
+        px4: Option<Option<PathBuf>>,
+        /// The PX4 instance --px4 starts (0..=9) [default: the first whose ports are free].
+        #[arg(long, value_name = "N")]
+        px4_instance: Option<u16>,
+        /// PX4 SITL's own MAVLink link, where the bench reaches the autopilot [default: its API link,
+        /// udpin:127.0.0.1:14540 + the instance of --firmware's port]. QGroundControl keeps 14550.
+        #[arg(long, value_name = "ADDR")]
+        autopilot: Option<Address>,
+        /// Set a firmware parameter before flying (PARAM_SET, repeatable): NAME=VALUE, typed as the
+        /// firmware reports it; listed in the report with its old value.
+        #[arg(long = "param", value_name = "NAME=VALUE", value_parser = parse_parameter)]
+        parameters: Vec<(String, String)>,
         /// Seed of the simulator's noise and gusts.
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -166,17 +188,23 @@ async fn dispatch(command: Command) -> anyhow::Result<bool> {
         Command::Check {
             which,
             link,
+            autopilot,
             airframe,
             out,
-        } => run::connect_and_run(&link, &airframe, &which.plan(), &out).await,
+        } => run::connect_and_run(&link, autopilot.as_ref(), &airframe, &which.plan(), &out).await,
         Command::Experiment {
             which,
             link,
+            autopilot,
             airframe,
             out,
-        } => run::connect_and_run(&link, &airframe, &which.plan(), &out).await,
+        } => run::connect_and_run(&link, autopilot.as_ref(), &airframe, &which.plan(), &out).await,
         Command::Bench {
             firmware,
+            px4,
+            px4_instance,
+            autopilot,
+            parameters,
             seed,
             speed,
             out,
@@ -185,8 +213,21 @@ async fn dispatch(command: Command) -> anyhow::Result<bool> {
             firmware_defect,
             gust_sigma,
         } => {
+            let px4 = match px4 {
+                None => None,
+                Some(None) => Some(Px4Build::from_env().unwrap_or_else(|| {
+                    Err(anyhow::anyhow!(
+                        "--px4 without a path needs {PX4_SITL_BIN_ENV} (the build's bin/px4)"
+                    ))
+                })?),
+                Some(Some(path)) => Some(Px4Build::at(&path)?),
+            };
             let options = BenchOptions {
                 firmware,
+                px4,
+                px4_instance,
+                autopilot,
+                parameters,
                 seed,
                 speed,
                 out,
@@ -198,6 +239,18 @@ async fn dispatch(command: Command) -> anyhow::Result<bool> {
             };
             bench::run(options).await.map(|summary| summary.pass)
         }
+    }
+}
+
+/// `NAME=VALUE` of `--param`.
+fn parse_parameter(text: &str) -> Result<(String, String), String> {
+    match text.split_once('=') {
+        Some((name, value)) if !name.trim().is_empty() && !value.trim().is_empty() => {
+            Ok((name.trim().to_string(), value.trim().to_string()))
+        }
+        _ => Err(format!(
+            "`{text}`: expected NAME=VALUE, e.g. MPC_XY_VEL_MAX=5"
+        )),
     }
 }
 

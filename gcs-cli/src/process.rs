@@ -11,7 +11,7 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, bail};
-use rustix::process::{Pid, kill_process};
+use rustix::process::{Pid, kill_process, kill_process_group};
 
 pub use rustix::process::Signal;
 
@@ -28,6 +28,8 @@ pub struct ChildProcess {
     stdout_log: PathBuf,
     stderr_log: PathBuf,
     stop_grace: Duration,
+    /// Signals go to its whole process group (it leads one of its own).
+    group: bool,
 }
 
 impl ChildProcess {
@@ -67,7 +69,23 @@ impl ChildProcess {
             stdout_log: stdout_log.to_path_buf(),
             stderr_log: stderr_log.to_path_buf(),
             stop_grace: DEFAULT_STOP_GRACE,
+            group: false,
         })
+    }
+
+    /// As [`ChildProcess::spawn`], in a process group of its own that every signal (and the stop) reaches
+    /// whole: for a program whose own children must end with it (PX4's start-up shell and client commands).
+    pub fn spawn_group(
+        name: &str,
+        mut command: Command,
+        stdout_log: &Path,
+        stderr_log: &Path,
+    ) -> anyhow::Result<ChildProcess> {
+        use std::os::unix::process::CommandExt as _;
+        command.process_group(0);
+        let mut child = ChildProcess::spawn(name, command, stdout_log, stderr_log)?;
+        child.group = true;
+        Ok(child)
     }
 
     /// Sets how long [`ChildProcess::stop`] (and dropping) waits after SIGTERM before SIGKILL.
@@ -96,9 +114,15 @@ impl ChildProcess {
         &self.stderr_log
     }
 
-    /// Sends `signal` to it by PID.
+    /// Sends `signal` to it by PID (to its process group when it leads one, [`ChildProcess::spawn_group`]).
     pub fn signal(&self, signal: Signal) -> anyhow::Result<()> {
-        kill_process(Pid::from_child(&self.child), signal).with_context(|| {
+        let pid = Pid::from_child(&self.child);
+        let sent = if self.group {
+            kill_process_group(pid, signal)
+        } else {
+            kill_process(pid, signal)
+        };
+        sent.with_context(|| {
             format!(
                 "signalling {} (PID {}) with {signal:?}",
                 self.name,
@@ -128,8 +152,18 @@ impl ChildProcess {
         }
     }
 
-    /// Stops it: SIGTERM, up to the stop grace for it to exit, then SIGKILL; returns how it ended.
+    /// Stops it: SIGTERM, up to the stop grace for it to exit, then SIGKILL; returns how it ended. A group
+    /// leader's stragglers are killed after it.
     pub fn stop(&mut self) -> anyhow::Result<ExitStatus> {
+        let status = self.stop_leader();
+        if self.group {
+            // What is left of its group (none left: the signal finds no one, which is fine).
+            let _ = kill_process_group(Pid::from_child(&self.child), Signal::KILL);
+        }
+        status
+    }
+
+    fn stop_leader(&mut self) -> anyhow::Result<ExitStatus> {
         if let Some(status) = self.exit_status()? {
             return Ok(status);
         }

@@ -11,7 +11,7 @@ use vehicle_model::Airframe;
 
 use crate::checks::{self, CheckKind};
 use crate::experiments::{self, ExperimentKind};
-use crate::flight::Flight;
+use crate::flight::{Flight, FlightStyle};
 use crate::judge::Geometry;
 use crate::plot;
 use crate::progress::StepBar;
@@ -74,21 +74,22 @@ pub fn load_geometry(path: &Path) -> anyhow::Result<(PathBuf, Geometry)> {
     Ok((path, geometry))
 }
 
-/// Runs `plan` through `session` and assembles the summary, writing the figures into `out`. `liveness` is
+/// Runs `plan` with `flight` and assembles the summary, writing the figures into `out`. `liveness` is
 /// asked after every step whether the run can go on (`Some(reason)` stops it: a child process died).
 /// Nothing here fails the whole run: errors become failing rows, metrics or notes.
 pub async fn execute(
-    session: Arc<Session>,
+    flight: &Flight,
     geometry: &Geometry,
     plan: &Plan,
     out: &Path,
     mut run: RunInfo,
     liveness: &dyn Fn() -> Option<String>,
 ) -> Summary {
+    let session = flight.session();
     let wall_start = Instant::now();
     let sim_start = session.sim_time();
     let multi = MultiProgress::new();
-    let flight = Flight::new(Arc::clone(&session));
+    run.flown_with = flight.style().describe().to_string();
     let mut notes = Vec::new();
     let mut check_outcomes = Vec::new();
     let mut experiment_outcomes = Vec::new();
@@ -104,11 +105,11 @@ pub async fn execute(
     for &kind in &plan.experiments {
         let bar = StepBar::start(
             &multi,
-            &session,
+            session,
             &format!("experiment {}", kind.name()),
             kind.planned_s(),
         );
-        let outcome = experiments::run(&flight, kind, &bar).await;
+        let outcome = experiments::run(flight, kind, &bar).await;
         bar.finish(outcome.pass());
         experiment_outcomes.push(outcome);
         if !alive() {
@@ -119,11 +120,11 @@ pub async fn execute(
         for &kind in &plan.checks {
             let bar = StepBar::start(
                 &multi,
-                &session,
+                session,
                 &format!("check {}", kind.name()),
                 kind.planned_s(),
             );
-            let outcome = checks::run(&flight, geometry, kind, &bar).await;
+            let outcome = checks::run(flight, geometry, kind, &bar).await;
             bar.finish(outcome.pass);
             check_outcomes.push(outcome);
             if !alive() {
@@ -164,10 +165,11 @@ fn file_name(path: &Path) -> String {
     )
 }
 
-/// `hil-gcs check` / `hil-gcs experiment`: connect to `address`, run `plan`, write the report into `out`,
-/// print the tables; returns the verdict.
+/// `hil-gcs check` / `hil-gcs experiment`: connect to `address` (and to PX4 SITL's own MAVLink `autopilot`,
+/// which flies it PX4's way), run `plan`, write the report into `out`, print the tables; returns the verdict.
 pub async fn connect_and_run(
     address: &protocol::address::Address,
+    autopilot: Option<&protocol::address::Address>,
     airframe: &Path,
     plan: &Plan,
     out: &Path,
@@ -175,14 +177,22 @@ pub async fn connect_and_run(
     let (airframe, geometry) = load_geometry(airframe)?;
     std::fs::create_dir_all(out)
         .with_context(|| format!("creating report directory {}", out.display()))?;
-    let session = Arc::new(Session::open(address, true).await?);
+    let (session, style) = match autopilot {
+        Some(autopilot) => (
+            Session::open_with_autopilot(address, autopilot, true).await?,
+            FlightStyle::Px4,
+        ),
+        None => (Session::open(address, true).await?, FlightStyle::Reference),
+    };
+    let session = Arc::new(session);
     session.wait_for_vehicle(HEARTBEAT_TIMEOUT).await?;
     let run = RunInfo {
         airframe: airframe.display().to_string(),
         firmware: format!("connected through {address}"),
         ..RunInfo::default()
     };
-    let summary = execute(session, &geometry, plan, out, run, &|| None).await;
+    let flight = Flight::with_style(session, style);
+    let summary = execute(&flight, &geometry, plan, out, run, &|| None).await;
     summary.write(out)?;
     print!("{}", summary.text());
     println!("report: {}", out.join("summary.md").display());

@@ -1321,6 +1321,7 @@ mod tests {
                 mark: Some(MarkObservation {
                     angle_x_rad: 0.05,
                     angle_y_rad: -0.05,
+                    size_rad: 0.3,
                     distance_m: 0.6,
                     rel_pos_ned_m: v(0.03, -0.03, 0.5),
                     pixel: (330.0, 230.0),
