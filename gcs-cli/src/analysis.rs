@@ -227,25 +227,40 @@ pub fn attitude(history: &History, segments: &[AttitudeSegment]) -> ExperimentOu
     }
 }
 
-/// Altitude hold: truth altitude against the firmware's altitude setpoint (POSITION_TARGET_LOCAL_NED z, in its
-/// own frame: height above the floor), or against `fallback_m` (the altitude at the mode switch) where the
-/// firmware publishes no setpoint. `plot_from_s` shows the lead-in (the manual phase) before `window`.
+/// What an altitude setpoint is measured from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SetpointFrame {
+    /// The floor, as the truth's altitude is (the reference firmware: its height is the rangefinder's).
+    Floor,
+    /// The firmware's own origin, somewhere unknown to the judge (PX4: its EKF's, which follows the GPS):
+    /// only the setpoint's changes since the switch count.
+    Own,
+}
+
+/// Altitude hold: truth altitude against the firmware's altitude setpoint (POSITION_TARGET_LOCAL_NED z), or
+/// against `at_switch_m` (the true altitude at the mode switch, `switch_s`) where the firmware publishes no
+/// setpoint. A setpoint in the firmware's `Own` frame is taken as `at_switch_m` plus its change since the
+/// switch. `plot_from_s` shows the lead-in (the manual phase) before `window`.
 pub fn altitude(
     history: &History,
     plot_from_s: f64,
     window: [f64; 2],
-    fallback_m: f64,
+    (switch_s, at_switch_m): (f64, f64),
+    frame: SetpointFrame,
 ) -> ExperimentOutcome {
+    let fallback_m = at_switch_m;
     let published = !history
         .position_target_ned_m
         .window(window[0], window[1])
         .is_empty();
+    let setpoint_at = |t: f64| history.position_target_ned_m.at(t).map(|p| -p[2]);
+    let offset_m = match (frame, setpoint_at(switch_s)) {
+        (SetpointFrame::Own, Some(setpoint)) => at_switch_m - setpoint,
+        _ => 0.0,
+    };
     let reference_at = |t: f64| -> f64 {
         if published {
-            history
-                .position_target_ned_m
-                .at(t)
-                .map_or(fallback_m, |p| -p[2])
+            setpoint_at(t).map_or(fallback_m, |setpoint| setpoint + offset_m)
         } else {
             fallback_m
         }
@@ -447,7 +462,7 @@ mod tests {
             let t = f64::from(i) * 0.1;
             h.truth_pos_ned_m.push(t, [0.0, 0.0, -1.52]);
         }
-        let out = altitude(&h, 0.0, [1.0, 5.0], 1.5);
+        let out = altitude(&h, 0.0, [1.0, 5.0], (1.0, 1.5), SetpointFrame::Floor);
         assert!(
             (out.metrics[0].value - 2.0).abs() < 1e-6,
             "{:?}",
@@ -458,10 +473,30 @@ mod tests {
             h.position_target_ned_m
                 .push(f64::from(i) * 0.1, [0.0, 0.0, -1.6]);
         }
-        let out = altitude(&h, 0.0, [1.0, 5.0], 1.5);
+        let out = altitude(&h, 0.0, [1.0, 5.0], (1.0, 1.5), SetpointFrame::Floor);
         assert!((out.metrics[0].value - 8.0).abs() < 1e-6);
         assert!(!out.pass());
         assert!(out.notes.is_empty());
+        // In the firmware's own frame only the setpoint's change counts: held, the reference is the
+        // altitude at the switch (1.5 m, 2 cm off); a setpoint 10 cm higher from 3 s on moves it up.
+        let out = altitude(&h, 0.0, [1.0, 5.0], (1.0, 1.5), SetpointFrame::Own);
+        assert!(
+            (out.metrics[0].value - 2.0).abs() < 1e-6,
+            "{:?}",
+            out.metrics
+        );
+        h.position_target_ned_m = Series::default();
+        for i in 0..50 {
+            let up = if i < 30 { 1.6 } else { 1.7 };
+            h.position_target_ned_m
+                .push(f64::from(i) * 0.1, [0.0, 0.0, -up]);
+        }
+        let out = altitude(&h, 0.0, [1.0, 5.0], (1.0, 1.5), SetpointFrame::Own);
+        assert!(
+            (out.metrics[0].value - 8.0).abs() < 1e-6,
+            "{:?}",
+            out.metrics
+        );
     }
 
     #[test]

@@ -290,7 +290,13 @@ async fn altitude(flight: &Flight, bar: &StepBar) -> anyhow::Result<ExperimentOu
     bar.message("holding altitude");
     let end = session.sleep_sim(MEASURE_S).await?;
     let mut outcome = history_of(flight, |h| {
-        analysis::altitude(h, manual_from, [start, end], at_switch)
+        analysis::altitude(
+            h,
+            manual_from,
+            [start, end],
+            (switched, at_switch),
+            flight.style().setpoint_frame(),
+        )
     });
     outcome.notes.push(format!(
         "switched from attitude to altitude mode at {switched:.1} s"

@@ -22,6 +22,7 @@ use protocol::px4_mode;
 use protocol::sim_control::SimCommand;
 use tokio::task::JoinHandle;
 
+use crate::analysis::SetpointFrame;
 use crate::companion::{self, MarkTracker};
 use crate::mode::{Mode, px4_mode_name};
 use crate::session::Session;
@@ -85,6 +86,14 @@ impl FlightStyle {
     fn custom_mode(self, mode: Mode) -> u32 {
         let (main, sub) = self.main_sub(mode);
         px4_mode::custom_mode(main, sub)
+    }
+
+    /// What the firmware's position setpoints are measured from.
+    pub fn setpoint_frame(self) -> SetpointFrame {
+        match self {
+            FlightStyle::Reference => SetpointFrame::Floor,
+            FlightStyle::Px4 => SetpointFrame::Own,
+        }
     }
 
     /// What drives each flight, for the report.
@@ -657,8 +666,19 @@ impl Flight {
             return Ok(notes);
         }
         if armed {
-            notes.push("the vehicle was on the floor while armed: simulator reset".to_string());
-            self.session.sim(SimCommand::Reset).await?;
+            match self.style {
+                FlightStyle::Reference => {
+                    notes.push(
+                        "the vehicle was on the floor while armed: simulator reset".to_string(),
+                    );
+                    self.session.sim(SimCommand::Reset).await?;
+                }
+                FlightStyle::Px4 => {
+                    // PX4's estimator would take a reset vehicle for a failure and refuse to arm.
+                    notes.push("the vehicle was on the floor while armed: disarmed".to_string());
+                    self.force_disarm().await?;
+                }
+            }
             self.session.sleep_sim(1.0).await?;
         }
         self.arm().await?;

@@ -141,6 +141,11 @@ impl Px4Build {
         Ok(Px4Build { binary, etc })
     }
 
+    /// Its `bin/px4`.
+    pub fn binary(&self) -> &Path {
+        &self.binary
+    }
+
     /// The build named by `PX4_SITL_BIN`, if it is set.
     pub fn from_env() -> Option<anyhow::Result<Px4Build>> {
         let path = std::env::var_os(PX4_SITL_BIN_ENV)?;
@@ -272,9 +277,9 @@ impl Px4Instance {
         let program = self.bin.join(format!("px4-{name}"));
         let output = Command::new(&program)
             .current_dir(&self.workdir)
-            .args(args)
             .arg("--instance")
             .arg(self.ports.instance.to_string())
+            .args(args)
             .output()
             .with_context(|| format!("running {}", program.display()))?;
         Ok(format!(

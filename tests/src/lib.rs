@@ -10,6 +10,7 @@
 
 pub mod gcs;
 pub mod proxy;
+pub mod px4;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitStatus};

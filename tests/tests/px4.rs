@@ -1,0 +1,348 @@
+//! Real PX4 v1.14 SITL (unmodified) against hil-server: it flies on the simulator's defaults with a clean log
+//! and honest counters, `hil-gcs bench` judges it, and a PX4 misconfigured through its parameters fails the
+//! rows it must. PX4 comes from `PX4_SITL_BIN` or the build beside the workspace (`end_to_end::px4`); without
+//! one these tests say so and skip.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+
+use end_to_end::gcs::Gcs;
+use end_to_end::{Process, binary, number, one_flight_at_a_time, px4, run_python, script_result};
+use end_to_end::{stop_with_summary, strings};
+use gcs_cli::px4::Px4Instance;
+use hil_server::Summary as ServerSummary;
+use serde_json::Value;
+
+/// PX4's speed factor in these tests, with the simulator at `--speed max` (PX4 keeps up with about 20 on
+/// two cores; its wall-clock timeouts are scaled by the factor).
+const SPEED_FACTOR: f64 = 20.0;
+/// Simulated seconds of hover after the take-off (issue: 60 s of take-off and hover).
+const HOVER_S: f64 = 60.0;
+/// Give-up limit for one PX4 flight or bench run (wall clock; PX4's boot included).
+const LIMIT: Duration = Duration::from_secs(600);
+/// PX4's own start-up lines that are WARN or ERROR and harmless: optional parameters this build lacks
+/// (the uXRCE-DDS client and the gyro FFT are left out of it).
+const PX4_STARTUP_NOISE: [&str; 3] = [
+    "ERROR [param] Parameter UXRCE_DDS_KEY not found.",
+    "ERROR [param] Parameter UXRCE_DDS_DOM_ID not found.",
+    "ERROR [param] Parameter IMU_GYRO_FFT_EN not found.",
+];
+/// The PX4 modules whose warnings and errors speak about the simulator's contract: its simulator module,
+/// the sensor pipeline, the estimator and the commander (with its arming checks).
+const CONTRACT_MODULES: [&str; 5] = [
+    "[simulator_mavlink]",
+    "[sensors]",
+    "[ekf2]",
+    "[commander]",
+    "[health_and_arming_checks]",
+];
+
+/// A `timestamp:` of `px4-listener TOPIC` output.
+fn listener_timestamp(output: &str) -> Option<u64> {
+    output
+        .lines()
+        .find_map(|line| line.trim().strip_prefix("timestamp:"))
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+}
+
+/// Whether `topic` is published and updating: two listens a little apart show different timestamps.
+fn topic_updates(px4: &Px4Instance, topic: &str) -> Result<(), String> {
+    let listen = || {
+        px4.command("listener", [topic])
+            .unwrap_or_else(|e| panic!("px4-listener {topic}: {e:#}"))
+    };
+    let first = listen();
+    std::thread::sleep(Duration::from_millis(300));
+    let second = listen();
+    match (listener_timestamp(&first), listener_timestamp(&second)) {
+        (Some(a), Some(b)) if a != b => Ok(()),
+        _ => Err(format!("{topic} not updating:\n{first}\n{second}")),
+    }
+}
+
+/// PX4's WARN and ERROR lines, but for its documented start-up noise.
+fn px4_complaints(log: &str) -> Vec<String> {
+    log.lines()
+        .map(str::trim)
+        .filter(|line| line.starts_with("WARN") || line.starts_with("ERROR"))
+        .filter(|line| !PX4_STARTUP_NOISE.contains(line))
+        .map(str::to_string)
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn px4_arms_takes_off_and_hovers_on_the_simulators_defaults_with_a_clean_log() {
+    let Some(build) = px4::build("px4_arms_takes_off_and_hovers_on_the_simulators_defaults") else {
+        return;
+    };
+    let _flight = one_flight_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let gcs = Gcs::listen().await;
+    let ports = px4::free_instance();
+    // hil-server on its defaults (airframe, sensors with GPS, home), but for the ports of this instance.
+    let mut server = Process::start_with_summary(
+        "hil-server",
+        &strings(&[
+            "--firmware",
+            &format!("tcpin:127.0.0.1:{}", ports.simulator()),
+            "--gcs",
+            &format!("udpout:127.0.0.1:{}", gcs.port()),
+            "--speed",
+            "max",
+        ]),
+        dir.path(),
+    );
+    let mut px4 = px4::start(&build, ports, dir.path(), SPEED_FACTOR);
+    let log_dir = dir.path().to_path_buf();
+    let api = ports.api().to_string();
+    let hover = HOVER_S.to_string();
+    let script = tokio::task::spawn_blocking(move || {
+        run_python(
+            "px4_takeoff.py",
+            &strings(&["--port", &api, "--hover-s", &hover]),
+            &log_dir,
+            LIMIT,
+        )
+    })
+    .await
+    .expect("the pymavlink script ran");
+    let result = script_result(&script);
+    println!("PX4 flight: {result}");
+    let fail = |what: &str| -> ! {
+        panic!(
+            "{what}\nscript: {result:#}\n--- PX4 ---\n{}\n{}",
+            px4.log(),
+            server.logs()
+        )
+    };
+    if result.get("gave_up").is_some() {
+        fail("the pymavlink script gave up");
+    }
+    // PX4 armed (after refusing while its estimator settled, if it did) and took off.
+    let arms = result["arm_results"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default();
+    if arms.last().and_then(Value::as_u64) != Some(0) || number(&result, "/takeoff_result") != 0.0 {
+        fail("PX4 did not accept arming and take-off");
+    }
+    let modes: Vec<&str> = result["modes"]
+        .as_array()
+        .map(|m| m.iter().filter_map(Value::as_str).collect())
+        .unwrap_or_default();
+    if !(modes.contains(&"AUTO.TAKEOFF") && modes.last() == Some(&"AUTO.LOITER")) {
+        fail("PX4 did not take off into its hold");
+    }
+    if result["armed"] != Value::Bool(true) {
+        fail("PX4 disarmed during the hover");
+    }
+    // Its own height estimate above home is steady over the second half of the hover.
+    let (low, high) = (
+        number(&result, "/height_min_m"),
+        number(&result, "/height_max_m"),
+    );
+    if !(low > 1.0 && high - low < 0.3) {
+        fail("PX4's own height above home was not a steady hover in the second half");
+    }
+    // Judged from the simulator's truth: hovering, within the GPS's wander of where PX4 believes it is.
+    let truth = gcs.received().truth;
+    let end_usec = truth.last().map_or(0, |s| s.time_usec);
+    let late: Vec<_> = truth
+        .iter()
+        .filter(|s| s.time_usec + 20_000_000 >= end_usec)
+        .collect();
+    let altitudes: Vec<f64> = late.iter().map(|s| s.altitude_m()).collect();
+    let (lowest, highest) = (
+        altitudes.iter().copied().fold(f64::INFINITY, f64::min),
+        altitudes.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+    );
+    if late.len() < 500
+        || lowest < 1.0
+        || highest - lowest > 0.5
+        || late
+            .iter()
+            .any(|s| s.pos_ned_m[0].hypot(s.pos_ned_m[1]) > 3.0)
+    {
+        fail(
+            "the truth over the last 20 s was no hover (at least 1 m up, within 0.5 m of height, within \
+             3 m of home)",
+        );
+    }
+    println!(
+        "truth over the last 20 s: altitude {:.2}–{:.2} m",
+        late.iter()
+            .map(|s| s.altitude_m())
+            .fold(f64::INFINITY, f64::min),
+        late.iter()
+            .map(|s| s.altitude_m())
+            .fold(f64::NEG_INFINITY, f64::max)
+    );
+    // PX4 takes the rangefinder and the camera's sightings.
+    for topic in ["distance_sensor", "irlock_report"] {
+        if let Err(e) = topic_updates(&px4, topic) {
+            fail(&e);
+        }
+    }
+    // PX4's own log: nothing from the modules that judge the contract but its documented start-up lines.
+    let log = px4.log();
+    let complaints: Vec<String> = px4_complaints(&log)
+        .into_iter()
+        .filter(|line| CONTRACT_MODULES.iter().any(|m| line.contains(m)))
+        .collect();
+    if !complaints.is_empty() {
+        fail(&format!("PX4 complained: {complaints:#?}"));
+    }
+    println!(
+        "PX4's warnings and errors (all modules): {:#?}",
+        px4_complaints(&log)
+    );
+    // The server's counters: a healthy PX4 flight has no fault, one connection, lockstep without a timeout
+    // or a double step.
+    let connections = gcs
+        .received()
+        .texts
+        .iter()
+        .filter(|t| t.contains("firmware connected") || t.contains("firmware reconnected"))
+        .count();
+    let summary: ServerSummary = stop_with_summary(&mut server, Duration::from_secs(60));
+    println!(
+        "server: {} cycles, {} lockstep answers, {:.1} s simulated, faults {:?}",
+        summary.cycles, summary.lockstep_answers, summary.sim_time_s, summary.faults
+    );
+    assert_eq!(summary.faults.total(), 0, "{summary:#?}");
+    assert_eq!(connections, 1, "{:#?}", gcs.received().texts);
+    assert!(
+        (summary.sim_time_s - summary.cycles as f64 * 0.004).abs() < 1e-6,
+        "one IMU period per cycle: {summary:#?}"
+    );
+    assert!(summary.lockstep_answers <= summary.cycles, "{summary:#?}");
+    px4.stop().unwrap_or_else(|e| panic!("stopping PX4: {e:#}"));
+}
+
+/// Runs `hil-gcs bench --px4 BIN --speed max` with `args` into `out`; its exit code and summary.json.
+fn bench_px4(bin: &Path, out: &Path, args: &[&str]) -> (i32, Value) {
+    let mut command = Command::new(binary("hil-gcs"));
+    command
+        .arg("bench")
+        .arg("--px4")
+        .arg(bin)
+        .args(["--speed", "max", "--out"])
+        .arg(out)
+        .args(args);
+    let mut process = Process::spawn("hil-gcs", command, out.parent().expect("out has a parent"));
+    let status = process
+        .wait_timeout(LIMIT)
+        .unwrap_or_else(|| panic!("hil-gcs bench did not finish\n{}", process.logs()));
+    let json = std::fs::read_to_string(out.join("summary.json"))
+        .unwrap_or_else(|e| panic!("no summary.json ({e})\n{}", process.logs()));
+    let summary: Value = serde_json::from_str(&json).expect("summary.json is JSON");
+    println!("{}", process.stdout());
+    (status.code().unwrap_or(-1), summary)
+}
+
+/// The check `name` of a summary.
+fn check<'a>(summary: &'a Value, name: &str) -> &'a Value {
+    summary["checks"]
+        .as_array()
+        .and_then(|checks| checks.iter().find(|c| c["name"] == name))
+        .unwrap_or_else(|| panic!("no check {name} in {summary:#}"))
+}
+
+#[test]
+fn the_bench_flies_px4_and_every_check_passes() {
+    let Some(build) = px4::build("the_bench_flies_px4_and_every_check_passes") else {
+        return;
+    };
+    let _flight = one_flight_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("report");
+    let (_, summary) = bench_px4(build.binary(), &out, &[]);
+    for name in ["attitude", "altitude", "position"] {
+        let check = check(&summary, name);
+        assert_eq!(check["pass"], Value::Bool(true), "check {name}: {check:#}");
+    }
+    // Every experiment flown and measured; its values are printed (stock PX4 is judged honestly against the
+    // paper's bounds, so a row may fail).
+    for metric in summary["experiments"].as_array().expect("experiments") {
+        let value = metric["value"].as_f64();
+        assert!(
+            value.is_some_and(f64::is_finite),
+            "not measured: {metric:#}"
+        );
+        println!(
+            "PX4 {:<22} {:>8.2} {} (bound {}) {}",
+            metric["metric"].as_str().unwrap_or("?"),
+            value.unwrap_or(f64::NAN),
+            metric["unit"].as_str().unwrap_or(""),
+            metric["bound"],
+            if metric["pass"] == Value::Bool(true) {
+                "PASS"
+            } else {
+                "FAIL"
+            }
+        );
+    }
+    let run = &summary["run"];
+    assert!(
+        run["flown_with"]
+            .as_str()
+            .is_some_and(|s| s.contains("OFFBOARD")),
+        "{run:#}"
+    );
+    let parameters = run["parameters"].as_array().expect("parameters");
+    assert!(
+        parameters
+            .iter()
+            .any(|p| p["name"] == "MIS_TAKEOFF_ALT" && p["old"] == "2.5" && p["new"] == "1.5"),
+        "{parameters:#?}"
+    );
+}
+
+#[test]
+fn a_px4_with_two_motor_outputs_swapped_fails_the_attitude_check() {
+    let Some(build) = px4::build("a_px4_with_two_motor_outputs_swapped_fails_the_attitude_check")
+    else {
+        return;
+    };
+    let _flight = one_flight_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("report");
+    // Motor 1 (front right) drives output 2 (rear left) and the other way round: a wiring mistake made
+    // only through PX4's parameters.
+    let (code, summary) = bench_px4(
+        build.binary(),
+        &out,
+        &[
+            "--param",
+            "PWM_MAIN_FUNC1=102",
+            "--param",
+            "PWM_MAIN_FUNC2=101",
+        ],
+    );
+    assert_ne!(code, 0, "the bench must fail");
+    let attitude = check(&summary, "attitude");
+    assert_eq!(attitude["pass"], Value::Bool(false), "{attitude:#}");
+    let wrong: Vec<&Value> = attitude["rows"]
+        .as_array()
+        .expect("rows")
+        .iter()
+        .filter(|row| row["pass"] == Value::Bool(false))
+        .collect();
+    let motors = |name: &str| {
+        wrong
+            .iter()
+            .any(|row| row["signal"].as_str().is_some_and(|s| s.contains(name)))
+    };
+    assert!(
+        motors("M1") && motors("M2"),
+        "the swapped motors' rows fail: {wrong:#?}"
+    );
+    let parameters = summary["run"]["parameters"].as_array().expect("parameters");
+    assert!(
+        parameters
+            .iter()
+            .any(|p| p["name"] == "PWM_MAIN_FUNC1" && p["new"] == "102")
+    );
+}
