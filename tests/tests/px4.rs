@@ -10,7 +10,7 @@ use std::time::Duration;
 use end_to_end::gcs::Gcs;
 use end_to_end::{Process, binary, number, one_flight_at_a_time, px4, run_python, script_result};
 use end_to_end::{stop_with_summary, strings};
-use gcs_cli::px4::Px4Instance;
+use gcs_cli::px4::{Px4Build, Px4Instance};
 use hil_server::Summary as ServerSummary;
 use serde_json::Value;
 
@@ -72,12 +72,21 @@ fn px4_complaints(log: &str) -> Vec<String> {
         .collect()
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn px4_arms_takes_off_and_hovers_on_the_simulators_defaults_with_a_clean_log() {
+#[test]
+fn px4_arms_takes_off_and_hovers_on_the_simulators_defaults_with_a_clean_log() {
     let Some(build) = px4::build("px4_arms_takes_off_and_hovers_on_the_simulators_defaults") else {
         return;
     };
     let _flight = one_flight_at_a_time();
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .expect("a tokio runtime")
+        .block_on(fly_px4_on_the_simulators_defaults(build));
+}
+
+async fn fly_px4_on_the_simulators_defaults(build: Px4Build) {
     let dir = tempfile::tempdir().unwrap();
     let gcs = Gcs::listen().await;
     let ports = px4::free_instance();
