@@ -1,14 +1,18 @@
 //! The server loop: one task owns the simulation; link readers feed it events; it steps the world on the
 //! lockstep answers or the wall clock, routes traffic, answers sim control, publishes and records.
 //!
-//! Lockstep (PX4-HIL-CONTRACT.md):
+//! Lockstep (docs/px4-contract.md):
 //! - **Freewheel** until the firmware answers the last HIL_SENSOR sent on the current clock: one HIL_SENSOR
 //!   per IMU period, paced by the speed factor (real time under `--speed max`: nobody is answering yet),
 //!   zero motor commands, a HEARTBEAT before every HIL_SENSOR. Any other answer (to an older sensor, or to
 //!   one of a clock before a restart) is counted stale or unexpected and freewheel goes on.
-//! - Then **one IMU period per answer**: the answer whose `time_usec` is the last HIL_SENSOR's applies its
-//!   motor commands and steps once; stale (older), duplicate (answered already) and unexpected answers are
-//!   counted and ignored. `--speed X` caps the pace at X × real time; `max` steps as soon as the answer is in.
+//! - Then **one IMU period per answer**: the first answer whose `time_usec` is the last HIL_SENSOR's
+//!   applies its motor commands and steps once. PX4 answers only once its lockstep components have finished
+//!   the step, stamped with the time of the HIL_SENSOR it took, and sends HIL_ACTUATOR_CONTROLS again
+//!   whenever its outputs are published within the same step: such a repeat (and a second answer to a
+//!   resent HIL_SENSOR) is counted as a duplicate, which is not a fault; stale (older) and unexpected
+//!   answers are faults; all three are ignored. `--speed X` caps the pace at X × real time; `max` steps as
+//!   soon as the answer is in.
 //! - No answer within the answer timeout: a warning naming the HIL_SENSOR and a resend of it (a lost UDP
 //!   datagram must not deadlock), never a step.
 //! - The firmware (re)connecting — a TCP client or a new UDP peer, reported by the link as `Connected` —

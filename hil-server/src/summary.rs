@@ -16,7 +16,10 @@ pub struct Faults {
     pub answer_timeouts: u64,
     /// Answers to an older HIL_SENSOR than the one awaited (ignored).
     pub stale_answers: u64,
-    /// Second answers to a HIL_SENSOR already answered (ignored).
+    /// Answers repeating the `time_usec` of the one already applied (ignored; not in [`Faults::total`]): PX4
+    /// sends HIL_ACTUATOR_CONTROLS each time its outputs are published, so a mixer that runs twice in one
+    /// step answers twice with that step's time, and any firmware answers a resent HIL_SENSOR again — the
+    /// timeout that caused the resend is the fault, counted once.
     pub duplicate_answers: u64,
     /// Answers carrying a `time_usec` the server never sent (ignored).
     pub unexpected_answers: u64,
@@ -40,11 +43,10 @@ pub struct Faults {
 }
 
 impl Faults {
-    /// Sum of the fault counters (all but `frames_unsent`).
+    /// Sum of the fault counters (all but `duplicate_answers` and `frames_unsent`, which are not faults).
     pub fn total(&self) -> u64 {
         self.answer_timeouts
             + self.stale_answers
-            + self.duplicate_answers
             + self.unexpected_answers
             + self.firmware_lost
             + self.reconnects
@@ -117,13 +119,12 @@ impl fmt::Display for Summary {
         let x = &self.faults;
         writeln!(
             f,
-            "faults: {} (answer timeouts {}, stale {}, duplicate {}, unexpected {}, firmware lost {}, \
-             reconnects {}, clock slips {}, refused commands {}, CRC errors {}, seq lost {}, clamped {}); \
-             {} frames not delivered (no peer yet, or queue full)",
+            "faults: {} (answer timeouts {}, stale {}, unexpected {}, firmware lost {}, reconnects {}, \
+             clock slips {}, refused commands {}, CRC errors {}, seq lost {}, clamped {}); {} repeated \
+             answers; {} frames not delivered (no peer yet, or queue full)",
             x.total(),
             x.answer_timeouts,
             x.stale_answers,
-            x.duplicate_answers,
             x.unexpected_answers,
             x.firmware_lost,
             x.reconnects,
@@ -132,6 +133,7 @@ impl fmt::Display for Summary {
             x.crc_errors,
             x.seq_lost,
             x.clamped_controls,
+            x.duplicate_answers,
             x.frames_unsent
         )?;
         if self.jitter.samples > 0 {
