@@ -1,16 +1,21 @@
 #!/usr/bin/env bash
-# Runs every test of the bench on a fresh machine: installs what the tests need (socat, a pinned Python venv
-# with pymavlink, MAVProxy and mcap), checks formatting and clippy, builds the binaries the cross-process tests
-# start, then runs the suite.
+# Runs every test of the bench on a fresh machine: installs what the tests need (socat, tmux, a pinned Python
+# venv with pymavlink, MAVProxy and mcap), checks formatting and clippy, builds the binaries the cross-process
+# tests start, then runs the suite (the real-PX4 tests fly the PX4 SITL build PX4_SITL_BIN names, if any).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-if ! command -v socat >/dev/null 2>&1; then
+# socat: cross-process pty pairs for the serial tests; tmux: a real terminal for the monitor's tests.
+missing=()
+for tool in socat tmux; do
+    command -v "$tool" >/dev/null 2>&1 || missing+=("$tool")
+done
+if [ ${#missing[@]} -gt 0 ]; then
     if [ "$(id -u)" = 0 ]; then
-        echo "test.sh: installing socat (cross-process pty pairs for the serial tests)"
-        apt-get update -qq && apt-get install -y -qq socat >/dev/null
+        echo "test.sh: installing ${missing[*]}"
+        apt-get update -qq && apt-get install -y -qq "${missing[@]}" >/dev/null
     else
-        echo "test.sh: socat is missing and this is not root: install it (apt-get install socat)" >&2
+        echo "test.sh: ${missing[*]} missing and this is not root: install them (apt-get install ${missing[*]})" >&2
         exit 1
     fi
 fi

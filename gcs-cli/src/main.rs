@@ -38,6 +38,10 @@ enum Command {
         /// Link to listen on (hil-server's --gcs sends here).
         #[arg(long, value_name = "ADDR", default_value = DEFAULT_LINK)]
         link: Address,
+        /// PX4 SITL's own MAVLink link (its API link, udpin:127.0.0.1:14540 for instance 0), where PX4's mode,
+        /// arming and position come from.
+        #[arg(long, value_name = "ADDR")]
+        autopilot: Option<Address>,
     },
     /// The paper's HIL checks: perturb through sim control, judge motor and setpoint responses against the
     /// airframe's geometry. Exit status 0 only if every row passes.
@@ -184,7 +188,9 @@ impl ExperimentChoice {
 
 async fn dispatch(command: Command) -> anyhow::Result<bool> {
     match command {
-        Command::Monitor { link } => gcs_cli::monitor::run(link).await.map(|()| true),
+        Command::Monitor { link, autopilot } => {
+            gcs_cli::monitor::run(link, autopilot).await.map(|()| true)
+        }
         Command::Check {
             which,
             link,

@@ -309,9 +309,13 @@ fn wrap(text: &str, width: usize) -> Vec<String> {
     lines
 }
 
-/// Listens on `address` and redraws the view until Ctrl-C.
-pub async fn run(address: Address) -> anyhow::Result<()> {
-    let session = Session::open(&address, false).await?;
+/// Listens on `address` (and on PX4 SITL's own MAVLink `autopilot`, when given) and redraws the view until
+/// Ctrl-C.
+pub async fn run(address: Address, autopilot: Option<Address>) -> anyhow::Result<()> {
+    let session = match &autopilot {
+        Some(autopilot) => Session::open_with_autopilot(&address, autopilot, false).await?,
+        None => Session::open(&address, false).await?,
+    };
     let started = Instant::now();
     let mut last_sample: Option<(Instant, f64)> = None;
     let mut measured_rtf = None;

@@ -11,6 +11,7 @@
 pub mod gcs;
 pub mod proxy;
 pub mod px4;
+pub mod terminal;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitStatus};

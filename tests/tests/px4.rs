@@ -8,8 +8,9 @@ use std::process::Command;
 use std::time::Duration;
 
 use end_to_end::gcs::Gcs;
+use end_to_end::terminal::Terminal;
 use end_to_end::{Process, binary, number, one_flight_at_a_time, px4, run_python, script_result};
-use end_to_end::{stop_with_summary, strings};
+use end_to_end::{free_udp_port, stop_with_summary, strings};
 use gcs_cli::px4::{Px4Build, Px4Instance};
 use hil_server::Summary as ServerSummary;
 use serde_json::Value;
@@ -353,5 +354,80 @@ fn a_px4_with_two_motor_outputs_swapped_fails_the_attitude_check() {
         parameters
             .iter()
             .any(|p| p["name"] == "PWM_MAIN_FUNC1" && p["new"] == "102")
+    );
+}
+
+#[test]
+fn the_monitor_shows_px4s_mode_arming_and_position() {
+    let Some(build) = px4::build("the_monitor_shows_px4s_mode_arming_and_position") else {
+        return;
+    };
+    let _flight = one_flight_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let ports = px4::free_instance();
+    let gcs_port = free_udp_port();
+    let _server = Process::start(
+        "hil-server",
+        &strings(&[
+            "--firmware",
+            &format!("tcpin:127.0.0.1:{}", ports.simulator()),
+            "--gcs",
+            &format!("udpout:127.0.0.1:{gcs_port}"),
+            "--speed",
+            "max",
+        ]),
+        dir.path(),
+    );
+    let px4 = px4::start(&build, ports, dir.path(), SPEED_FACTOR);
+    // The monitor holds PX4's API link; PX4 is flown from its payload link (14030 + instance), which takes
+    // commands as any of its MAVLink links does.
+    let terminal = Terminal::run(
+        &format!(
+            "{} monitor --link udpin:127.0.0.1:{gcs_port} --autopilot udpin:127.0.0.1:{}",
+            binary("hil-gcs").display(),
+            ports.api()
+        ),
+        80,
+        24,
+    );
+    let before = terminal.screen_until(LIMIT, |s| {
+        s.contains("disarmed") && s.contains("AUTO.LOITER")
+    });
+    assert!(
+        before.contains("disarmed") && before.contains("AUTO.LOITER"),
+        "PX4 disarmed in its hold:\n{before}\n{}",
+        px4.log()
+    );
+    let payload = ports.sent_to_by_px4()[0].to_string();
+    let script = run_python(
+        "px4_takeoff.py",
+        &strings(&["--port", &payload, "--hover-s", "10"]),
+        dir.path(),
+        LIMIT,
+    );
+    let result = script_result(&script);
+    assert_eq!(result["armed"], Value::Bool(true), "{result:#}");
+    let flying = terminal.screen_until(Duration::from_secs(30), |s| {
+        s.contains("ARMED") && s.contains("AUTO.LOITER") && s.contains("in air")
+    });
+    println!("{flying}");
+    assert!(
+        flying.contains("ARMED") && flying.contains("AUTO.LOITER") && flying.contains("in air"),
+        "{flying}"
+    );
+    // PX4's own position estimate: the estimate row carries numbers, its height up in the air.
+    let estimate = flying
+        .lines()
+        .skip_while(|l| !l.starts_with("Position"))
+        .find(|l| l.trim_start().starts_with("estimate"))
+        .unwrap_or_else(|| panic!("no position estimate row:\n{flying}"));
+    let down: f64 = estimate
+        .split_whitespace()
+        .nth(3)
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no down value in `{estimate}`"));
+    assert!(
+        down < -0.5,
+        "PX4's position estimate is up in the air: {estimate}"
     );
 }
