@@ -15,7 +15,8 @@
 //! - [`router`]: which frames go to the firmware, to the ground stations, or to the simulator itself.
 //! - [`control`]: sim-control commands carried out, and the COMMAND_ACK result of each.
 //! - [`publish`]: the simulator's own telemetry to ground stations (truth, motors received, statistics).
-//! - [`record`]: the MCAP recorder thread and its channels.
+//! - [`record`]: the MCAP recorder: its queue and thread, its channels ([`record::Topic`]) with schemas
+//!   derived from the record types, and the writing of each record.
 //! - [`budget`]: the serial link budget check.
 //! - [`server`]: [`run`], the loop: lockstep (freewheel start, one IMU period per answer, timeouts,
 //!   reconnects) and real time.
