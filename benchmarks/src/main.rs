@@ -439,6 +439,26 @@ impl Ctx {
         sibling_binary(name)
     }
 
+    /// Starts `hil-server args` pinned to `cores`: its printed summary to `{tag}.server.summary`, its JSON
+    /// summary next to that ([`read_summary`]), its log to `{tag}.server.log`.
+    fn spawn_server(
+        &self,
+        tag: &str,
+        mut args: Vec<String>,
+        cores: &Cores,
+    ) -> Result<ChildProcess> {
+        let summary = self.out.join(format!("{tag}.server.summary"));
+        args.extend(summary_json_args(&summary));
+        spawn::spawn(
+            &Self::bin("hil-server")?,
+            &args,
+            cores,
+            &summary,
+            &self.out.join(format!("{tag}.server.log")),
+            SERVER_STOP_GRACE,
+        )
+    }
+
     /// Starts `hil-server` and a firmware on `socket`, the ground station listening on `gcs_port`.
     fn start(
         &self,
@@ -480,16 +500,7 @@ impl Ctx {
             "0".into(),
         ];
         args.extend_from_slice(server_extra);
-        let summary = self.out.join(format!("{tag}.server.summary"));
-        args.extend(summary_json_args(&summary));
-        let server = spawn::spawn(
-            &Self::bin("hil-server")?,
-            &args,
-            &server_cores,
-            &summary,
-            &self.out.join(format!("{tag}.server.log")),
-            SERVER_STOP_GRACE,
-        )?;
+        let server = self.spawn_server(tag, args, &server_cores)?;
         let firmware_out = self.out.join(format!("{tag}.firmware.out"));
         let firmware_log = self.out.join(format!("{tag}.firmware.log"));
         let firmware = match firmware {
@@ -648,8 +659,7 @@ impl Ctx {
         let gcs_port = gcs.local_addr()?.port();
         let port = gcs_cli::ports::free_udp_port()?;
         let (server_cores, firmware_cores) = placement.cores();
-        let summary_path = self.out.join(format!("{tag}.server.summary"));
-        let mut args = vec![
+        let args = vec![
             "--airframe".into(),
             self.airframe.display().to_string(),
             "--firmware".into(),
@@ -661,15 +671,7 @@ impl Ctx {
             "--imu-hz".into(),
             imu_hz.to_string(),
         ];
-        args.extend(summary_json_args(&summary_path));
-        let mut server = spawn::spawn(
-            &Self::bin("hil-server")?,
-            &args,
-            &server_cores,
-            &summary_path,
-            &self.out.join(format!("{tag}.server.log")),
-            SERVER_STOP_GRACE,
-        )?;
+        let mut server = self.spawn_server(&tag, args, &server_cores)?;
         let probe_path = self.out.join(format!("{tag}.probe.json"));
         let mut probe = spawn::spawn(
             &std::env::current_exe()?,
@@ -715,7 +717,7 @@ impl Ctx {
         let load = procfs::load_average();
         server.stop()?;
         probe.stop()?;
-        let summary = read_summary(&summary_path).with_context(|| tag.clone())?;
+        let summary = read_summary(server.stdout_log()).with_context(|| tag.clone())?;
         let probe: Value = serde_json::from_str(std::fs::read_to_string(&probe_path)?.trim())
             .context("parsing the probe's report")?;
         // No paced send measured: no lateness figures (null), as before any send.

@@ -15,7 +15,7 @@
 //! Layout:
 //! - [`firmware`]: [`Firmware`], the pure state machine: one primary HIL_SENSOR in, exactly one
 //!   HIL_ACTUATOR_CONTROLS out, commands answered in the same call, telemetry on the simulated clock.
-//! - [`mode`]: [`FlightMode`] and its PX4 `custom_mode` encoding (the table ground stations need).
+//! - [`mode`]: [`FlightMode`], the bench's flight modes as PX4 modes (from `protocol::px4_mode`).
 //! - [`commander`]: take-off heights as PX4 reads MAV_CMD_NAV_TAKEOFF, the land detector, failsafe timeouts.
 //! - [`messages`]: HEARTBEAT, STATUSTEXT (chunked), COMMAND_ACK and AUTOPILOT_VERSION builders.
 //! - [`schedule`]: [`schedule::Rate`], a periodic stream on the simulated clock.

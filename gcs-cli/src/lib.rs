@@ -10,7 +10,7 @@
 //! - [`session`]: one MAVLink connection — telemetry folded in the background, commands with their ACKs,
 //!   waiting in simulated time, the "no heartbeat" diagnosis.
 //! - [`telemetry`]: what has been received, latest values and time series ([`telemetry::History`]), pure.
-//! - [`mode`]: flight modes in PX4's `custom_mode` layout.
+//! - [`mode`]: the flight modes it asks for, the bench's as PX4 modes (from `protocol::px4_mode`).
 //! - [`flight`]: arm, take off, modes, setpoints, back over the mark.
 //! - [`judge`]: the expected response to each perturbation from the airframe's geometry, and verdicts.
 //! - [`checks`]: the perturbation checks (attitude, altitude, position) flown and judged.

@@ -17,7 +17,7 @@
 //!   VISION_POSITION_ESTIMATE, HIL_OPTICAL_FLOW, HIL_STATE_QUATERNION, HIL_ACTUATOR_CONTROLS, HEARTBEAT).
 //! - [`sim_control`]: [`SimCommand`], the ground station's perturbation and control commands as COMMAND_LONG.
 //! - [`px4_mode`]: PX4's flight modes in HEARTBEAT `custom_mode` and MAV_CMD_DO_SET_MODE (main and sub mode
-//!   numbers, the layout, the names).
+//!   numbers, the layout, the names) and [`px4_mode::FlightMode`], the bench's flight modes as PX4 modes.
 //!
 //! Golden frames made by an independent encoder (pymavlink) live in `fixtures/golden/`; the tests check that
 //! this crate reproduces them byte for byte and reads them back field for field.

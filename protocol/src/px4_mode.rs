@@ -1,6 +1,18 @@
 //! PX4's flight modes as MAVLink carries them: HEARTBEAT `custom_mode` (with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 //! in `base_mode`) is `main_mode << 16 | sub_mode << 24`, and MAV_CMD_DO_SET_MODE carries the same pair as
 //! param2 (main) and param3 (sub). Sub modes are those of AUTO (PX4's `px4_custom_mode.h`).
+//!
+//! The bench's own flight modes ([`FlightMode`]: what the reference firmware flies, what its ground station
+//! asks for) are these PX4 modes:
+//!
+//! | mode | what it flies | PX4 main | PX4 sub | PX4 name |
+//! |---|---|---|---|---|
+//! | [`FlightMode::Attitude`] | roll/pitch/yaw from SET_ATTITUDE_TARGET, altitude held by the vertical loop | 7 | 0 | STABILIZED |
+//! | [`FlightMode::Altitude`] | level attitude, held yaw, altitude setpoint | 2 | 0 | ALTCTL |
+//! | [`FlightMode::Position`] | position setpoint in the estimator's mark frame (SET_POSITION_TARGET_LOCAL_NED) | 3 | 0 | POSCTL |
+//! | [`FlightMode::Track`] | hold the altitude right over the camera's mark, following it | 4 | 8 | AUTO FOLLOW_TARGET |
+//! | [`FlightMode::Land`] | descend, then disarm on touchdown | 4 | 6 | AUTO LAND |
+//! | [`FlightMode::Takeoff`] | climb to the take-off height, then hold in [`FlightMode::Position`] | 4 | 2 | AUTO TAKEOFF |
 
 /// PX4 main mode MANUAL.
 pub const MAIN_MANUAL: u8 = 1;
@@ -82,6 +94,86 @@ pub fn name(custom_mode: u32) -> String {
     format!("AUTO.{sub_name}")
 }
 
+/// The bench's flight modes: what the reference firmware flies and its ground station asks for, as PX4
+/// modes (the table of the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FlightMode {
+    /// Attitude from SET_ATTITUDE_TARGET; the vertical loop holds the altitude.
+    Attitude,
+    /// Level attitude and held yaw; the vertical loop holds the altitude setpoint.
+    Altitude,
+    /// Position hold at a setpoint in the estimator's mark frame.
+    Position,
+    /// Hold the altitude over the camera's mark, following it when it moves.
+    Track,
+    /// Descend and disarm on touchdown.
+    Land,
+    /// Climb to the take-off height, then switch to [`FlightMode::Position`].
+    Takeoff,
+}
+
+impl FlightMode {
+    /// Every mode, in the order of the module docs' table.
+    pub const ALL: [FlightMode; 6] = [
+        FlightMode::Attitude,
+        FlightMode::Altitude,
+        FlightMode::Position,
+        FlightMode::Track,
+        FlightMode::Land,
+        FlightMode::Takeoff,
+    ];
+
+    /// PX4's (main, sub) mode pair for this mode.
+    pub fn px4_main_sub(self) -> (u8, u8) {
+        match self {
+            FlightMode::Attitude => (MAIN_STABILIZED, 0),
+            FlightMode::Altitude => (MAIN_ALTCTL, 0),
+            FlightMode::Position => (MAIN_POSCTL, 0),
+            FlightMode::Track => (MAIN_AUTO, AUTO_FOLLOW_TARGET),
+            FlightMode::Land => (MAIN_AUTO, AUTO_LAND),
+            FlightMode::Takeoff => (MAIN_AUTO, AUTO_TAKEOFF),
+        }
+    }
+
+    /// HEARTBEAT `custom_mode` in PX4's layout: `main << 16 | sub << 24`.
+    pub fn custom_mode(self) -> u32 {
+        let (main, sub) = self.px4_main_sub();
+        custom_mode(main, sub)
+    }
+
+    /// The mode a PX4 (main, sub) pair names, as MAV_CMD_DO_SET_MODE sends it; `None` for modes the bench
+    /// does not fly. The sub mode is ignored for the non-AUTO main modes, as PX4 does.
+    pub fn from_px4(main: u8, sub: u8) -> Option<FlightMode> {
+        match (main, sub) {
+            (MAIN_STABILIZED, _) => Some(FlightMode::Attitude),
+            (MAIN_ALTCTL, _) => Some(FlightMode::Altitude),
+            (MAIN_POSCTL, _) => Some(FlightMode::Position),
+            (MAIN_AUTO, AUTO_FOLLOW_TARGET) => Some(FlightMode::Track),
+            (MAIN_AUTO, AUTO_LAND) => Some(FlightMode::Land),
+            (MAIN_AUTO, AUTO_TAKEOFF) => Some(FlightMode::Takeoff),
+            _ => None,
+        }
+    }
+
+    /// Whether the mode flies on the camera's horizontal position estimate (the reference firmware refuses it,
+    /// TEMPORARILY_REJECTED, until the mark is in view).
+    pub fn needs_position(self) -> bool {
+        matches!(self, FlightMode::Position | FlightMode::Track)
+    }
+
+    /// Short name for STATUSTEXT and logs.
+    pub fn name(self) -> &'static str {
+        match self {
+            FlightMode::Attitude => "attitude",
+            FlightMode::Altitude => "altitude",
+            FlightMode::Position => "position",
+            FlightMode::Track => "track",
+            FlightMode::Land => "land",
+            FlightMode::Takeoff => "takeoff",
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -114,5 +206,31 @@ mod tests {
         assert_eq!(name(custom_mode(MAIN_AUTO, AUTO_TAKEOFF)), "AUTO.TAKEOFF");
         assert_eq!(name(custom_mode(MAIN_AUTO, 7)), "AUTO.7");
         assert_eq!(name(0x00ff_0000), "custom 0xff0000");
+    }
+
+    #[test]
+    fn custom_mode_matches_px4_layout() {
+        assert_eq!(FlightMode::Position.custom_mode(), 3 << 16);
+        assert_eq!(FlightMode::Altitude.custom_mode(), 2 << 16);
+        assert_eq!(FlightMode::Attitude.custom_mode(), 7 << 16);
+        assert_eq!(FlightMode::Land.custom_mode(), (4 << 16) | (6 << 24));
+        assert_eq!(FlightMode::Takeoff.custom_mode(), (4 << 16) | (2 << 24));
+        assert_eq!(FlightMode::Track.custom_mode(), (4 << 16) | (8 << 24));
+    }
+
+    #[test]
+    fn custom_mode_round_trips() {
+        for mode in FlightMode::ALL {
+            let (main, sub) = main_sub(mode.custom_mode());
+            assert_eq!((main, sub), mode.px4_main_sub());
+            assert_eq!(FlightMode::from_px4(main, sub), Some(mode));
+        }
+    }
+
+    #[test]
+    fn unsupported_px4_modes_are_none() {
+        assert_eq!(FlightMode::from_px4(1, 0), None); // MANUAL
+        assert_eq!(FlightMode::from_px4(6, 0), None); // OFFBOARD
+        assert_eq!(FlightMode::from_px4(4, 4), None); // AUTO MISSION
     }
 }

@@ -4,7 +4,9 @@
 use std::time::Duration;
 
 use mavlink::MavHeader;
-use mavlink::dialects::common::{COMMAND_LONG_DATA, MavCmd, MavMessage, MavResult};
+use mavlink::dialects::common::{
+    COMMAND_LONG_DATA, HIL_ACTUATOR_CONTROLS_DATA, MavCmd, MavMessage, MavResult,
+};
 use nalgebra::Vector3;
 use protocol::frame::{Frame, FrameEncoder};
 use protocol::link::{Link, LinkEvent, LinkOptions};
@@ -69,31 +71,49 @@ fn is_heartbeat(m: &MavMessage) -> bool {
     matches!(m, MavMessage::HEARTBEAT(_))
 }
 
-#[tokio::test]
-async fn without_a_gcs_link_everything_shares_the_simulator_link() {
-    let (firmware_end, mut sim) = Link::pair();
+/// The runner on `sim_end` (and `gcs_end`), until a message on the returned sender.
+fn start(
+    sim_end: Link,
+    gcs_end: Option<Link>,
+) -> (
+    oneshot::Sender<()>,
+    tokio::task::JoinHandle<Result<RunSummary, RunError>>,
+) {
     let (stop, stopped) = oneshot::channel::<()>();
-    let runner = tokio::spawn(run(firmware(), firmware_end, None, async {
+    let runner = tokio::spawn(run(firmware(), sim_end, gcs_end, async {
         stopped.await.ok();
     }));
-    let heartbeat = next(&mut sim, is_heartbeat).await;
+    (stop, runner)
+}
+
+/// Waits for the firmware's first HEARTBEAT on `sim`, which must come from the autopilot (1, 1).
+async fn first_heartbeat(sim: &mut Link) {
+    let heartbeat = next(sim, is_heartbeat).await;
     assert_eq!(
         (heartbeat.header.system_id, heartbeat.header.component_id),
         (1, 1)
     );
+}
 
+/// Sends one HIL_SENSOR at `time_usec` from the simulator (1, 51) and returns the firmware's answer.
+async fn answer_to_one_sensor(sim: &mut Link, time_usec: u64) -> HIL_ACTUATOR_CONTROLS_DATA {
     let mut simulator = FrameEncoder::new(1, 51);
     sim.sender()
-        .send(&simulator.encode(&hil_sensor(4_000)))
+        .send(&simulator.encode(&hil_sensor(time_usec)))
         .unwrap();
-    let answer = next(&mut sim, |m| {
-        matches!(m, MavMessage::HIL_ACTUATOR_CONTROLS(_))
-    })
-    .await;
+    let answer = next(sim, |m| matches!(m, MavMessage::HIL_ACTUATOR_CONTROLS(_))).await;
     let Some(MavMessage::HIL_ACTUATOR_CONTROLS(controls)) = answer.message else {
         unreachable!()
     };
-    assert_eq!(controls.time_usec, 4_000);
+    controls
+}
+
+#[tokio::test]
+async fn without_a_gcs_link_everything_shares_the_simulator_link() {
+    let (firmware_end, mut sim) = Link::pair();
+    let (stop, runner) = start(firmware_end, None);
+    first_heartbeat(&mut sim).await;
+    assert_eq!(answer_to_one_sensor(&mut sim, 4_000).await.time_usec, 4_000);
 
     // A ground station's command routed through the simulator is answered on the simulator link.
     let gcs_header = MavHeader {
@@ -119,10 +139,7 @@ async fn without_a_gcs_link_everything_shares_the_simulator_link() {
 async fn with_a_gcs_link_telemetry_and_hil_traffic_take_their_own_links() {
     let (firmware_sim, mut sim) = Link::pair();
     let (firmware_gcs, mut gcs) = Link::pair();
-    let (stop, stopped) = oneshot::channel::<()>();
-    let runner = tokio::spawn(run(firmware(), firmware_sim, Some(firmware_gcs), async {
-        stopped.await.ok();
-    }));
+    let (stop, runner) = start(firmware_sim, Some(firmware_gcs));
     // Both peers hear the vehicle first.
     next(&mut sim, is_heartbeat).await;
     next(&mut gcs, is_heartbeat).await;
@@ -190,24 +207,10 @@ async fn speaks_first_over_udp() {
     )
     .await
     .unwrap();
-    let (stop, stopped) = oneshot::channel::<()>();
-    let runner = tokio::spawn(run(firmware(), firmware_end, None, async {
-        stopped.await.ok();
-    }));
-    let heartbeat = next(&mut sim, is_heartbeat).await;
-    assert_eq!(
-        (heartbeat.header.system_id, heartbeat.header.component_id),
-        (1, 1)
-    );
+    let (stop, runner) = start(firmware_end, None);
+    first_heartbeat(&mut sim).await;
     // The udpin side now knows the firmware's address and can answer.
-    let mut simulator = FrameEncoder::new(1, 51);
-    sim.sender()
-        .send(&simulator.encode(&hil_sensor(4_000)))
-        .unwrap();
-    next(&mut sim, |m| {
-        matches!(m, MavMessage::HIL_ACTUATOR_CONTROLS(_))
-    })
-    .await;
+    assert_eq!(answer_to_one_sensor(&mut sim, 4_000).await.time_usec, 4_000);
     stop.send(()).unwrap();
     runner.await.unwrap().unwrap();
 }

@@ -327,6 +327,16 @@ mod tests {
     use super::*;
     use crate::record::{Level, MotorRecord, Recorder, SimControlRecord, WhenBehind};
 
+    /// A HEARTBEAT frame from the autopilot (system 1, component 1) numbered `sequence`.
+    fn heartbeat(sequence: u8) -> Frame {
+        let header = MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence,
+        };
+        Frame::encode(header, &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()))
+    }
+
     #[test]
     fn hil_sensor_frames_are_recorded_raw_only() {
         let dir = tempfile::tempdir().expect("temp dir");
@@ -384,12 +394,7 @@ mod tests {
         let recorder =
             Recorder::create(&path, &["firmware".into(), "gcs0".into()], WhenBehind::Drop)
                 .expect("create");
-        let header = MavHeader {
-            system_id: 1,
-            component_id: 1,
-            sequence: 0,
-        };
-        let frame = Frame::encode(header, &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
+        let frame = heartbeat(0);
         recorder.frame(1, 0, Direction::Rx, &frame, true);
         recorder.frame(2, 1, Direction::Tx, &frame, true);
         recorder.frame(3, 1, Direction::Tx, &frame, false);
@@ -442,13 +447,7 @@ mod tests {
         let recorder =
             Recorder::create(&path, &["firmware".into(), "gcs0".into()], WhenBehind::Wait)
                 .expect("create");
-        let header = MavHeader {
-            system_id: 1,
-            component_id: 1,
-            sequence: 7,
-        };
-        let heartbeat = Frame::encode(header, &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
-        recorder.frame(1_500_000_000, 0, Direction::Rx, &heartbeat, true);
+        recorder.frame(1_500_000_000, 0, Direction::Rx, &heartbeat(7), true);
         let v = |x: f64, y: f64, z: f64| Vector3::new(x, y, z);
         let truth = Truth {
             time_s: 1.5,
