@@ -30,6 +30,7 @@
 pub mod analysis;
 pub mod bench;
 pub mod checks;
+pub mod companion;
 pub mod experiments;
 pub mod flight;
 pub mod judge;
@@ -39,6 +40,7 @@ pub mod plot;
 pub mod ports;
 pub mod process;
 pub mod progress;
+pub mod px4;
 pub mod report;
 pub mod run;
 pub mod session;
