@@ -2,7 +2,7 @@
 //!
 //! Everything that crosses the wire between the simulator, the flight firmware and ground stations:
 //! MAVLink 2 frames, the mapping between model types and messages, links, and honest link statistics.
-//! It knows no physics. The facts it implements are in `PX4-HIL-CONTRACT.md`.
+//! It knows no physics. The facts it implements are in the repository's `docs/px4-contract.md`.
 //!
 //! Layout:
 //! - [`ids`]: the system and component ids the bench uses.

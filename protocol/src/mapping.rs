@@ -1,4 +1,4 @@
-//! Model types ⇄ MAVLink messages, field by field and unit by unit as `PX4-HIL-CONTRACT.md` has them.
+//! Model types ⇄ MAVLink messages, field by field and unit by unit as `docs/px4-contract.md` has them.
 //!
 //! Times: MAVLink carries microseconds (`time_usec`) or milliseconds (`time_boot_ms`) of simulated time;
 //! the model uses seconds ([`time_usec`], [`time_s`]). Integer fields are rounded and saturate at their
