@@ -72,7 +72,34 @@ impl Frame {
     /// same bytes as `mavlink::MAVLinkV2MessageRaw::serialize_message` gives (a system id above 255 sets
     /// [`IFLAG_SYSID32`]).
     pub fn encode(header: MavHeader, message: &MavMessage) -> Frame {
-        let msg_id = message.message_id();
+        let mut frame = Frame::encode_with(header, message.message_id(), |buf| {
+            message.ser(MavlinkVersion::V2, buf)
+        });
+        frame.message = Some(message.clone());
+        frame
+    }
+
+    /// Encodes a payload given as bytes (message `msg_id`'s fields in wire order) as a MAVLink 2 frame,
+    /// trailing zero bytes truncated (one byte at least), for what the dialect's types cannot hold (a
+    /// COMMAND_ACK for a command id `MavCmd` lacks). `message` is `None`; the CRC uses `msg_id`'s
+    /// CRC_EXTRA, so the id must be one the dialect has.
+    pub fn encode_raw(header: MavHeader, msg_id: u32, payload: &[u8]) -> Frame {
+        Frame::encode_with(header, msg_id, |buf| {
+            let len = payload.len().min(usize::from(u8::MAX));
+            buf[..len].copy_from_slice(&payload[..len]);
+            payload[..len]
+                .iter()
+                .rposition(|&b| b != 0)
+                .map_or(1, |last| last + 1)
+        })
+    }
+
+    /// Header, the payload `write_payload` puts in the buffer it is given (returning its length), CRC.
+    fn encode_with(
+        header: MavHeader,
+        msg_id: u32,
+        write_payload: impl FnOnce(&mut [u8]) -> usize,
+    ) -> Frame {
         let mut buf = [0u8; MAX_FRAME_LEN];
         let [id0, id1, id2, _] = msg_id.to_le_bytes();
         let header_len = match u8::try_from(header.system_id) {
@@ -111,10 +138,7 @@ impl Frame {
                 13
             }
         };
-        let payload_len = message.ser(
-            MavlinkVersion::V2,
-            &mut buf[header_len..header_len + usize::from(u8::MAX)],
-        );
+        let payload_len = write_payload(&mut buf[header_len..header_len + usize::from(u8::MAX)]);
         buf[1] = u8::try_from(payload_len).expect("a MAVLink payload fits 255 bytes");
         let crc_at = header_len + payload_len;
         let crc = crate::crc::calculate(&buf[1..crc_at], MavMessage::extra_crc(msg_id));
@@ -124,7 +148,7 @@ impl Frame {
             version: MavlinkVersion::V2,
             msg_id,
             raw: Arc::from(&buf[..crc_at + 2]),
-            message: Some(message.clone()),
+            message: None,
             signed: false,
         }
     }
@@ -163,6 +187,13 @@ impl FrameEncoder {
     /// Encodes the next frame and advances the sequence number (wrapping at 255).
     pub fn encode(&mut self, message: &MavMessage) -> Frame {
         let frame = Frame::encode(self.header, message);
+        self.header.sequence = self.header.sequence.wrapping_add(1);
+        frame
+    }
+
+    /// Encodes the next frame from a raw payload ([`Frame::encode_raw`]) and advances the sequence number.
+    pub fn encode_raw(&mut self, msg_id: u32, payload: &[u8]) -> Frame {
+        let frame = Frame::encode_raw(self.header, msg_id, payload);
         self.header.sequence = self.header.sequence.wrapping_add(1);
         frame
     }

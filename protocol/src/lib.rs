@@ -14,13 +14,17 @@
 //! - [`stats`]: [`LinkStats`], atomic per-link counters, and their [`LinkStatsSnapshot`].
 //! - [`link`]: [`Link`], async links over UDP, TCP, serial (with a line-rate model) and in process.
 //! - [`mapping`]: model types ⇄ MAVLink messages (HIL_SENSOR, HIL_GPS, DISTANCE_SENSOR, LANDING_TARGET,
-//!   VISION_POSITION_ESTIMATE, HIL_OPTICAL_FLOW, HIL_STATE_QUATERNION, HIL_ACTUATOR_CONTROLS, HEARTBEAT).
+//!   VISION_POSITION_ESTIMATE, HIL_OPTICAL_FLOW, HIL_STATE_QUATERNION, HIL_ACTUATOR_CONTROLS, HEARTBEAT;
+//!   STATUSTEXT in ASCII, chunked on word boundaries).
 //! - [`sim_control`]: [`SimCommand`], the ground station's perturbation and control commands as COMMAND_LONG.
+//! - [`command`]: COMMAND_LONG / COMMAND_INT read by number from the raw payload and COMMAND_ACK written raw,
+//!   so that a command id the dialect lacks is still answered.
 //!
 //! Golden frames made by an independent encoder (pymavlink) live in `fixtures/golden/`; the tests check that
 //! this crate reproduces them byte for byte and reads them back field for field.
 
 pub mod address;
+pub mod command;
 pub mod crc;
 pub mod frame;
 pub mod ids;

@@ -556,9 +556,38 @@ pub fn heartbeat(kind: HeartbeatKind) -> MavMessage {
 /// Length of STATUSTEXT's text field, bytes.
 const STATUSTEXT_LEN: usize = 50;
 
-/// `text` as STATUSTEXT messages: one when it fits 50 bytes (id 0), else 50-byte chunks sharing `id`
-/// (≠ 0) with `chunk_seq` 0, 1, …; the last chunk is shorter than 50 bytes (an empty terminator when the
-/// text fills its chunks exactly), which is how receivers know the text is complete.
+/// `text` in ASCII, as every ground station displays it: the units and symbols the bench's texts use are
+/// spelled out (`°` → ` deg`, `σ` → `sigma`, `±` → `+/-`, `µ` → `u`, `²` → `^2`, `·` → `*`, `×` → `x`,
+/// `→` → `->`, `≥` → `>=`, `≤` → `<=`, dashes → `-`), anything else outside ASCII becomes `?`.
+pub fn ascii_text(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        match c {
+            c if c.is_ascii() => out.push(c),
+            '°' => out.push_str(" deg"),
+            'σ' => out.push_str("sigma"),
+            '±' => out.push_str("+/-"),
+            'µ' | 'μ' => out.push('u'),
+            '²' => out.push_str("^2"),
+            '³' => out.push_str("^3"),
+            '·' => out.push('*'),
+            '×' => out.push('x'),
+            '→' => out.push_str("->"),
+            '≥' => out.push_str(">="),
+            '≤' => out.push_str("<="),
+            '–' | '—' | '−' => out.push('-'),
+            _ => out.push('?'),
+        }
+    }
+    out
+}
+
+/// `text` as STATUSTEXT messages, in ASCII ([`ascii_text`]): one when it fits 50 bytes (id 0), else chunks
+/// sharing `id` (≠ 0) with `chunk_seq` 0, 1, … as MAVLink 2 defines them. Chunks end on a word boundary
+/// (the space stays at the end of the chunk before it, so joining the chunks gives the text back), and a
+/// word longer than a chunk is cut at 50 bytes. The last chunk is shorter than 50 bytes (an empty
+/// terminator when the text fills its chunks exactly), which is how receivers know the text is complete;
+/// a receiver that shows each chunk as its own line still reads whole words.
 pub fn statustext(severity: MavSeverity, text: &str, id: u16) -> Vec<MavMessage> {
     let message = |bytes: &[u8], id: u16, chunk_seq: u8| {
         let mut data = [0u8; STATUSTEXT_LEN];
@@ -570,13 +599,24 @@ pub fn statustext(severity: MavSeverity, text: &str, id: u16) -> Vec<MavMessage>
             chunk_seq,
         })
     };
-    let bytes = text.as_bytes();
-    if bytes.len() <= STATUSTEXT_LEN {
-        return vec![message(bytes, 0, 0)];
+    let ascii = ascii_text(text);
+    let mut rest = ascii.as_bytes();
+    if rest.len() <= STATUSTEXT_LEN {
+        return vec![message(rest, 0, 0)];
     }
     let id = id.max(1);
-    let mut chunks: Vec<&[u8]> = bytes.chunks(STATUSTEXT_LEN).collect();
-    if bytes.len().is_multiple_of(STATUSTEXT_LEN) {
+    let mut chunks: Vec<&[u8]> = Vec::new();
+    while rest.len() > STATUSTEXT_LEN {
+        // The chunk ends after the last space it can hold (at 50 bytes when it holds none).
+        let cut = rest[..STATUSTEXT_LEN]
+            .iter()
+            .rposition(|&b| b == b' ')
+            .map_or(STATUSTEXT_LEN, |space| space + 1);
+        chunks.push(&rest[..cut]);
+        rest = &rest[cut..];
+    }
+    chunks.push(rest);
+    if rest.len() == STATUSTEXT_LEN {
         chunks.push(&[]);
     }
     chunks
@@ -652,17 +692,27 @@ mod tests {
     }
 
     #[test]
-    fn long_statustext_is_chunked_and_reassembles() {
-        let text = format!("{}é{}", "a".repeat(49), "b".repeat(60));
-        let out = statustext(MavSeverity::MAV_SEVERITY_WARNING, &text, 3);
+    fn long_statustext_is_chunked_on_word_boundaries_and_reassembles() {
+        let text = "lockstep timeout: no HIL_ACTUATOR_CONTROLS for HIL_SENSOR t = 12.345 s within 500 ms; \
+                    the firmware is not a simulator peer";
+        let out = statustext(MavSeverity::MAV_SEVERITY_WARNING, text, 3);
         let parts: Vec<_> = out.iter().map(text_of).collect();
-        assert_eq!(parts.len(), 3);
+        assert!(parts.len() >= 3, "{parts:?}");
         assert!(parts.iter().all(|(_, id, _)| *id == 3));
-        assert_eq!(parts.iter().map(|p| p.2).collect::<Vec<_>>(), [0, 1, 2]);
-        assert!(parts[..2].iter().all(|p| p.0.len() == 50));
+        let seqs: Vec<u8> = parts.iter().map(|p| p.2).collect();
+        assert_eq!(seqs, (0..parts.len() as u8).collect::<Vec<_>>());
+        for (bytes, _, _) in &parts[..parts.len() - 1] {
+            assert!(bytes.len() <= 50);
+            assert!(
+                bytes.ends_with(b" "),
+                "a chunk ends on a word boundary: {bytes:?}"
+            );
+        }
+        assert!(parts.last().expect("chunks").0.len() < 50);
         let joined: Vec<u8> = parts.iter().flat_map(|p| p.0.clone()).collect();
-        assert_eq!(String::from_utf8(joined).expect("utf-8"), text);
+        assert_eq!(String::from_utf8(joined).expect("ascii"), text);
 
+        // A word longer than a chunk is cut at 50 bytes; a text filling its chunks gets an empty terminator.
         let exact = "x".repeat(100);
         let out = statustext(MavSeverity::MAV_SEVERITY_WARNING, &exact, 4);
         assert_eq!(
@@ -676,6 +726,21 @@ mod tests {
             statustext(MavSeverity::MAV_SEVERITY_INFO, &exact, 0)
                 .iter()
                 .all(|m| text_of(m).1 == 1)
+        );
+    }
+
+    #[test]
+    fn statustext_is_ascii_with_units_spelled_out() {
+        let out = statustext(
+            MavSeverity::MAV_SEVERITY_INFO,
+            "hold 8.0° for 2 s, gust σ 0.3 m/s, ±1 µs → ok, é",
+            0,
+        );
+        let bytes: Vec<u8> = out.iter().flat_map(|m| text_of(m).0).collect();
+        assert!(bytes.is_ascii());
+        assert_eq!(
+            String::from_utf8(bytes).expect("ascii"),
+            "hold 8.0 deg for 2 s, gust sigma 0.3 m/s, +/-1 us -> ok, ?"
         );
     }
 
