@@ -28,6 +28,10 @@ pub struct CommanderConfig {
     pub sensor_timeout_wall_s: f64,
     /// Failsafe: no rangefinder or camera sample for this long (simulated time) while flying on it, s.
     pub aiding_timeout_s: f64,
+    /// Horizontal speed between mission waypoints (PX4's MPC_XY_CRUISE), m/s.
+    pub cruise_speed_m_s: f64,
+    /// A mission waypoint is reached within this distance (PX4's NAV_ACC_RAD), m.
+    pub acceptance_radius_m: f64,
 }
 
 impl Default for CommanderConfig {
@@ -45,6 +49,8 @@ impl Default for CommanderConfig {
             liftoff_margin_m: 0.2,
             sensor_timeout_wall_s: 2.0,
             aiding_timeout_s: 0.5,
+            cruise_speed_m_s: 0.5,
+            acceptance_radius_m: 0.15,
         }
     }
 }

@@ -10,6 +10,8 @@
 //! answered within the message that brought them.
 
 mod commands;
+mod missions;
+mod parameters;
 mod telemetry;
 
 use mavlink::MavHeader;
@@ -18,6 +20,7 @@ use mavlink::dialects::common::{
     MavMessage, MavSeverity, VISION_POSITION_ESTIMATE_DATA,
 };
 use nalgebra::{UnitQuaternion, Vector3};
+use protocol::command::RawCommand;
 use protocol::ids::{AUTOPILOT_COMPONENT_ID, SIM_SYSTEM_ID};
 use protocol::mapping;
 use vehicle_model::control::{
@@ -28,10 +31,14 @@ use vehicle_model::estimate::{Estimator, EstimatorConfig};
 use vehicle_model::sensors::{GpsSample, MarkObservation};
 use vehicle_model::{Airframe, MotorCommands, ROTOR_COUNT};
 
+use crate::battery::{BatteryConfig, BatteryState};
 use crate::commander::{CommanderConfig, LandDetector};
 use crate::defect::Defect;
+use crate::mission::Plans;
 use crate::mode::FlightMode;
+use crate::params::Settings;
 
+use self::missions::{MissionProgress, MissionStep, Upload};
 use self::telemetry::Streams;
 
 /// The firmware's MAVLink system id: the simulated vehicle's (shared with the simulator, like PX4 SITL).
@@ -47,6 +54,9 @@ const MAX_DT_S: f64 = 0.05;
 const MIN_TILT_COS: f64 = 0.5;
 /// Home altitude low-pass gain per barometer sample while disarmed.
 const HOME_ALT_FILTER_GAIN: f64 = 0.1;
+/// Home latitude, longitude and altitude low-pass gain per GPS fix while disarmed (a 10 Hz fix: a time
+/// constant of 5 s, so home is known to a few centimetres though each fix is off by decimetres).
+const HOME_GPS_FILTER_GAIN: f64 = 0.02;
 /// A GPS fix older than this (simulated time) is not used, s.
 const GPS_TIMEOUT_S: f64 = 1.0;
 /// Longest wall-clock gap between heartbeats (and, without HIL_SENSOR, between SYS_STATUS), s.
@@ -164,7 +174,9 @@ struct Clock {
 /// The reference flight firmware: estimator, commander and the paper's cascade behind PX4's HIL messages.
 #[derive(Debug, Clone)]
 pub struct Firmware {
-    config: CommanderConfig,
+    /// What a ground station may tune (PARAM_SET), [`crate::params`].
+    settings: Settings,
+    settings_revision: u64,
     defect: Option<Defect>,
     cascade: Cascade,
     estimator: Estimator,
@@ -189,6 +201,17 @@ pub struct Firmware {
     clock: Clock,
     arrivals: Arrivals,
     streams: Streams,
+    /// The stored mission, fence and rally plans.
+    plans: Plans,
+    /// A plan being uploaded.
+    upload: Option<Upload>,
+    /// Where the mission flown in [`FlightMode::Mission`] is.
+    mission: MissionProgress,
+    /// Tangent of the camera's narrower half field of view (how far off the mark a leg may go per metre).
+    mark_view_tan: f64,
+    battery: BatteryState,
+    /// The motor commands of the latest cycle.
+    motors: MotorCommands,
     statustext_chunk_id: u16,
     out: Vec<Outgoing>,
 }
@@ -201,8 +224,14 @@ impl Firmware {
             .motor
             .max_speed_rad_s
             .min(airframe.motor.gain_rad_s);
+        let camera = &airframe.sensors.camera;
         Firmware {
-            config: config.commander,
+            settings: Settings {
+                gains: *gains,
+                commander: config.commander,
+                battery: BatteryConfig::default(),
+            },
+            settings_revision: 0,
             defect: config.defect,
             cascade: Cascade::new(airframe, gains, STANDARD_GRAVITY_M_S2),
             estimator: Estimator::new(airframe, &config.estimator),
@@ -233,6 +262,14 @@ impl Firmware {
             clock: Clock::default(),
             arrivals: Arrivals::default(),
             streams: Streams::default(),
+            plans: Plans::default(),
+            upload: None,
+            mission: MissionProgress::default(),
+            mark_view_tan: (0.5 * camera.fov_x_deg.min(camera.fov_y_deg))
+                .to_radians()
+                .tan(),
+            battery: BatteryState::default(),
+            motors: [0.0; ROTOR_COUNT],
             statustext_chunk_id: 0,
             out: Vec::new(),
         }
@@ -318,12 +355,75 @@ impl Firmware {
             }
             #[allow(deprecated)] // Ground stations still send PING unasked.
             MavMessage::PING(data) if data.target_system == 0 => self.on_ping(origin, header, data),
+            MavMessage::PARAM_REQUEST_LIST(data)
+                if addressed(data.target_system, data.target_component) =>
+            {
+                self.on_param_request_list(origin);
+            }
+            MavMessage::PARAM_REQUEST_READ(data)
+                if addressed(data.target_system, data.target_component) =>
+            {
+                self.on_param_request_read(origin, data);
+            }
+            MavMessage::PARAM_SET(data) if addressed(data.target_system, data.target_component) => {
+                self.on_param_set(origin, data);
+            }
+            MavMessage::MISSION_COUNT(data)
+                if addressed(data.target_system, data.target_component) =>
+            {
+                self.on_mission_count(origin, header, data);
+            }
+            MavMessage::MISSION_ITEM_INT(data)
+                if addressed(data.target_system, data.target_component) =>
+            {
+                self.on_mission_item(origin, header, data);
+            }
+            #[allow(deprecated)] // Older tools still upload MISSION_ITEM.
+            MavMessage::MISSION_ITEM(data)
+                if addressed(data.target_system, data.target_component) =>
+            {
+                self.on_mission_item_float(origin, header, data);
+            }
+            MavMessage::MISSION_REQUEST_LIST(data)
+                if addressed(data.target_system, data.target_component) =>
+            {
+                self.on_mission_request_list(origin, header, data);
+            }
+            MavMessage::MISSION_REQUEST_INT(data)
+                if addressed(data.target_system, data.target_component) =>
+            {
+                self.on_mission_request_int(origin, header, data);
+            }
+            #[allow(deprecated)] // Older tools still download with MISSION_REQUEST.
+            MavMessage::MISSION_REQUEST(data)
+                if addressed(data.target_system, data.target_component) =>
+            {
+                self.on_mission_request_float(origin, header, data);
+            }
+            MavMessage::MISSION_CLEAR_ALL(data)
+                if addressed(data.target_system, data.target_component) =>
+            {
+                self.on_mission_clear_all(origin, header, data);
+            }
+            #[allow(deprecated)] // Superseded by MAV_CMD_DO_SET_MISSION_CURRENT, still sent.
+            MavMessage::MISSION_SET_CURRENT(data)
+                if addressed(data.target_system, data.target_component) =>
+            {
+                self.on_mission_set_current_message(origin, data.seq);
+            }
             MavMessage::TIMESYNC(data) if addressed(data.target_system, data.target_component) => {
                 self.on_timesync(origin, header, data);
             }
             _ => {}
         }
         std::mem::take(&mut self.out)
+    }
+
+    /// A COMMAND_LONG or COMMAND_INT whose command id the dialect lacks (the frame did not decode; `command`
+    /// was read from its raw payload by [`protocol::command::raw_command`]): whether it is addressed to this
+    /// autopilot, which the runner then answers UNSUPPORTED by number.
+    pub fn takes_undecoded_command(&self, command: &RawCommand) -> bool {
+        addressed(command.target_system, command.target_component)
     }
 
     /// The wall-clock tick (call it every 100 ms or so, and once at start): a heartbeat whenever none went
@@ -334,7 +434,7 @@ impl Firmware {
         let since_sensor_s = self.clock.sensor_wall_s.map(|t| wall_s - t);
         if self.armed
             && !self.clock.stall_reported
-            && since_sensor_s.is_some_and(|gap| gap > self.config.sensor_timeout_wall_s)
+            && since_sensor_s.is_some_and(|gap| gap > self.settings.commander.sensor_timeout_wall_s)
         {
             self.clock.stall_reported = true;
             let gap = since_sensor_s.unwrap_or_default();
@@ -394,7 +494,7 @@ impl Firmware {
         self.clock.time_usec = Some(data.time_usec);
         self.clock.sensor_wall_s = Some(wall_s);
         let gap_s = sim_gap_s.unwrap_or(0.0).max(wall_gap_s.unwrap_or(0.0));
-        if self.armed && gap_s > self.config.sensor_timeout_wall_s {
+        if self.armed && gap_s > self.settings.commander.sensor_timeout_wall_s {
             self.trigger_failsafe(&format!("HIL_SENSOR gap {gap_s:.1} s"));
         }
         self.clock.stall_reported = false;
@@ -413,6 +513,8 @@ impl Firmware {
             .unwrap_or(DEFAULT_DT_S);
         let nav = self.estimator.nav_state();
         let motors = self.cycle(&nav, dt_s);
+        self.motors = motors;
+        self.battery.update(&self.settings.battery, &motors, dt_s);
         let controls = mapping::hil_actuator_controls(data.time_usec, &motors, self.armed, true);
         self.send(Route::Sim, controls);
         self.stream_telemetry(wall_s);
@@ -461,7 +563,7 @@ impl Firmware {
         let landing_targets = self
             .arrivals
             .landing_target_s
-            .is_some_and(|t| now - t <= self.config.aiding_timeout_s);
+            .is_some_and(|t| now - t <= self.settings.commander.aiding_timeout_s);
         if self.clock.time_usec.is_none() || landing_targets {
             return;
         }
@@ -477,11 +579,22 @@ impl Firmware {
         self.arrivals.mark_s = Some(now);
     }
 
+    /// HIL_GPS: the fix kept for telemetry; while disarmed home follows the fixes, low-passed.
     fn on_gps(&mut self, data: &HIL_GPS_DATA) {
         let fix = mapping::read_hil_gps(data);
         if !self.armed {
-            self.home.alt_amsl_m = Some(fix.alt_msl_m);
-            self.home.lat_lon_deg = Some((fix.lat_deg, fix.lon_deg));
+            let follow = |home: f64, fix: f64| home + HOME_GPS_FILTER_GAIN * (fix - home);
+            // The first fix after the barometer's home altitude starts the GPS one over.
+            let (lat, lon, alt) = match (self.home.lat_lon_deg, self.home.alt_amsl_m) {
+                (Some((lat, lon)), Some(alt)) => (
+                    follow(lat, fix.lat_deg),
+                    follow(lon, fix.lon_deg),
+                    follow(alt, fix.alt_msl_m),
+                ),
+                _ => (fix.lat_deg, fix.lon_deg, fix.alt_msl_m),
+            };
+            self.home.lat_lon_deg = Some((lat, lon));
+            self.home.alt_amsl_m = Some(alt);
         }
         self.arrivals.gps = Some(fix);
     }
@@ -517,6 +630,7 @@ impl Firmware {
         self.cascade.reset();
         self.arrivals = Arrivals::default();
         self.home.alt_amsl_m = None;
+        self.home.lat_lon_deg = None;
     }
 
     fn on_non_finite_estimate(&mut self) {
@@ -535,10 +649,15 @@ impl Firmware {
             return;
         }
         let now = self.now_s();
-        let stale = |t: Option<f64>| t.is_some_and(|t| now - t > self.config.aiding_timeout_s);
+        let stale =
+            |t: Option<f64>| t.is_some_and(|t| now - t > self.settings.commander.aiding_timeout_s);
+        let flies_on_mark = self.mode.needs_position()
+            || (self.mode == FlightMode::Mission
+                && self.landed == Landed::InAir
+                && !self.mission_climbing());
         if stale(self.arrivals.range_s) {
             self.trigger_failsafe("rangefinder stale");
-        } else if self.mode.needs_position() && stale(self.arrivals.mark_s) {
+        } else if flies_on_mark && stale(self.arrivals.mark_s) {
             self.trigger_failsafe("camera mark lost");
         }
     }
@@ -624,8 +743,19 @@ impl Firmware {
                     self.landed = Landed::InAir;
                 }
             }
+            FlightMode::Mission => {
+                if matches!(self.landed, Landed::Takeoff | Landed::Landing) {
+                    self.landed = Landed::InAir;
+                }
+                self.resume_mission();
+            }
         }
+        let changed = self.mode != mode;
         self.mode = mode;
+        if changed {
+            let current = self.mission_current();
+            self.send(Route::Gcs, current);
+        }
     }
 
     /// Disarms (motors to zero), with a STATUSTEXT; a landing or take-off mode falls back to the hold mode.
@@ -646,8 +776,12 @@ impl Firmware {
     fn wants_liftoff(&self, nav: &NavState) -> bool {
         match self.mode {
             FlightMode::Takeoff => true,
+            FlightMode::Mission => self.mission_wants_liftoff(),
             FlightMode::Land => false,
-            _ => self.setpoint.pos_ned_m.z < nav.pos_ned_m.z - self.config.liftoff_margin_m,
+            _ => {
+                self.setpoint.pos_ned_m.z
+                    < nav.pos_ned_m.z - self.settings.commander.liftoff_margin_m
+            }
         }
     }
 
@@ -667,7 +801,7 @@ impl Firmware {
                 return bounded(self.cascade.actuator(&idle, dt_s));
             }
             self.cascade.reset();
-            self.landed = if self.mode == FlightMode::Takeoff {
+            self.landed = if matches!(self.mode, FlightMode::Takeoff | FlightMode::Mission) {
                 Landed::Takeoff
             } else {
                 Landed::InAir
@@ -706,6 +840,13 @@ impl Firmware {
                 self.fly_position(nav, hold_or_brake, dt_s)
             }
             FlightMode::Position => self.fly_position(nav, hold_or_brake, dt_s),
+            FlightMode::Mission => {
+                if self.mission_step(nav, dt_s) == MissionStep::Touchdown {
+                    self.disarm(MavSeverity::MAV_SEVERITY_INFO, "landed: disarmed");
+                    return [0.0; ROTOR_COUNT];
+                }
+                self.fly_position(nav, hold_or_brake, dt_s)
+            }
             FlightMode::Track => {
                 self.setpoint.pos_ned_m.x = 0.0;
                 self.setpoint.pos_ned_m.y = 0.0;
@@ -736,12 +877,12 @@ impl Firmware {
     /// estimate is within tolerance, the vehicle holds in the hold mode.
     fn ramp_takeoff(&mut self, nav: &NavState, dt_s: f64) {
         let target_z = self.takeoff_target_z();
-        let step = self.config.takeoff_speed_m_s * dt_s;
+        let step = self.settings.commander.takeoff_speed_m_s * dt_s;
         let to_go = target_z - self.setpoint.pos_ned_m.z;
         if to_go.abs() <= step {
             self.setpoint.pos_ned_m.z = target_z;
             self.setpoint.vel_ned_m_s.z = 0.0;
-            if (nav.pos_ned_m.z - target_z).abs() <= self.config.takeoff_tolerance_m {
+            if (nav.pos_ned_m.z - target_z).abs() <= self.settings.commander.takeoff_tolerance_m {
                 let mode = self.hold_mode();
                 self.enter_mode(mode);
                 let text = format!(
@@ -753,25 +894,25 @@ impl Firmware {
             }
         } else {
             self.setpoint.pos_ned_m.z += step.copysign(to_go);
-            self.setpoint.vel_ned_m_s.z = self.config.takeoff_speed_m_s.copysign(to_go);
+            self.setpoint.vel_ned_m_s.z = self.settings.commander.takeoff_speed_m_s.copysign(to_go);
         }
     }
 
     /// Landing: the height setpoint descends at the land speed, leading the estimate by at most the land lead;
     /// returns `true` on touchdown.
     fn ramp_landing(&mut self, nav: &NavState, dt_s: f64) -> bool {
-        let lowest = nav.pos_ned_m.z + self.config.land_setpoint_lead_m;
-        let next = self.setpoint.pos_ned_m.z + self.config.land_speed_m_s * dt_s;
+        let lowest = nav.pos_ned_m.z + self.settings.commander.land_setpoint_lead_m;
+        let next = self.setpoint.pos_ned_m.z + self.settings.commander.land_speed_m_s * dt_s;
         if next >= lowest {
             self.setpoint.pos_ned_m.z = lowest;
             self.setpoint.vel_ned_m_s.z = 0.0;
         } else {
             self.setpoint.pos_ned_m.z = next;
-            self.setpoint.vel_ned_m_s.z = self.config.land_speed_m_s;
+            self.setpoint.vel_ned_m_s.z = self.settings.commander.land_speed_m_s;
         }
         let lead = self.setpoint.pos_ned_m.z - nav.pos_ned_m.z;
         self.land_detector
-            .update(&self.config, lead, nav.vel_ned_m_s.z, dt_s)
+            .update(&self.settings.commander, lead, nav.vel_ned_m_s.z, dt_s)
     }
 
     /// The position layer on the setpoint, horizontally as `horizontal` says.

@@ -4,7 +4,8 @@
 //! the HIL messages PX4 speaks, so whatever works with it works with PX4. The binary is `hil-firmware`:
 //!
 //! ```text
-//! hil-firmware --airframe FILE [--gains FILE] [--sim ADDR] [--gcs ADDR|none] [--defect flip-north|flip-altitude]
+//! hil-firmware --airframe FILE [--gains FILE] [--params FILE] [--sim ADDR] [--gcs ADDR|none]
+//!              [--defect flip-north|flip-altitude]
 //! ```
 //!
 //! `--sim` defaults to `tcpout:127.0.0.1:4560` (PX4 SITL's link, served by `hil-server`'s default),
@@ -15,8 +16,12 @@
 //! - [`firmware`]: [`Firmware`], the pure state machine: one primary HIL_SENSOR in, exactly one
 //!   HIL_ACTUATOR_CONTROLS out, commands answered in the same call, telemetry on the simulated clock.
 //! - [`mode`]: [`FlightMode`] and its PX4 `custom_mode` encoding (the table ground stations need).
-//! - [`commander`]: take-off heights as PX4 reads MAV_CMD_NAV_TAKEOFF, the land detector, failsafe timeouts.
-//! - [`messages`]: HEARTBEAT, STATUSTEXT (chunked), COMMAND_ACK and AUTOPILOT_VERSION builders.
+//! - [`commander`]: take-off heights as PX4 reads MAV_CMD_NAV_TAKEOFF, the land detector, failsafe timeouts,
+//!   mission speeds.
+//! - [`params`]: the parameters ground stations tune ([`params::Settings`], the table, the file format).
+//! - [`mission`]: the stored mission, fence and rally plans and which items each accepts.
+//! - [`battery`]: the battery the firmware reports, estimated from its motor commands.
+//! - [`messages`]: HEARTBEAT and AUTOPILOT_VERSION builders.
 //! - [`schedule`]: [`schedule::Rate`], a periodic stream on the simulated clock.
 //! - [`runner`]: the async runner owning the links.
 //! - [`defect`]: [`Defect`], deliberate sign errors (`--defect`) that prove a ground station's checks fail.
@@ -70,11 +75,14 @@
 //! touchdown (on the floor: disarm at once). A non-finite estimate disarms at once with a STATUSTEXT. Mode
 //! changes other than land are refused during a failsafe landing.
 
+pub mod battery;
 pub mod commander;
 pub mod defect;
 pub mod firmware;
 pub mod messages;
+pub mod mission;
 pub mod mode;
+pub mod params;
 pub mod runner;
 pub mod schedule;
 #[cfg(any(test, feature = "testing"))]

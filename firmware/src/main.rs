@@ -56,6 +56,10 @@ struct Cli {
     /// Plant a deliberate sign error in the position loop, to prove the ground station's checks fail.
     #[arg(long, value_enum, value_name = "DEFECT")]
     defect: Option<Defect>,
+    /// Parameter file (QGroundControl's format): loaded at start when it exists, written after every
+    /// change a ground station makes (PARAM_SET).
+    #[arg(long, value_name = "FILE")]
+    params: Option<PathBuf>,
 }
 
 fn load_gains(path: &Path) -> anyhow::Result<Gains> {
@@ -89,7 +93,22 @@ async fn main() -> anyhow::Result<()> {
     if let Some(defect) = cli.defect {
         tracing::warn!(?defect, "deliberately defective firmware (--defect)");
     }
-    let firmware = Firmware::new(&airframe, &gains, &config);
+    let mut firmware = Firmware::new(&airframe, &gains, &config);
+    if let Some(path) = cli.params.as_ref().filter(|path| path.exists()) {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read parameter file {}", path.display()))?;
+        let loaded = firmware::params::apply_file_text(
+            &text,
+            firmware.settings(),
+            &path.display().to_string(),
+        )
+        .map_err(anyhow::Error::msg)?;
+        if !loaded.unknown.is_empty() {
+            tracing::warn!(file = %path.display(), skipped = ?loaded.unknown, "parameters this firmware does not have");
+        }
+        firmware.set_settings(loaded.settings);
+        tracing::info!(file = %path.display(), "parameters loaded");
+    }
 
     let options = LinkOptions {
         bandwidth_model: cli.bandwidth_model,
@@ -118,7 +137,7 @@ async fn main() -> anyhow::Result<()> {
             std::future::pending::<()>().await;
         }
     };
-    firmware::run(firmware, sim, gcs, shutdown).await?;
+    firmware::runner::run_with_params_file(firmware, sim, gcs, cli.params, shutdown).await?;
     tracing::info!("hil-firmware stopped");
     Ok(())
 }

@@ -9,7 +9,6 @@ use crate::mode::FlightMode;
 
 /// MAVLink's version field in HEARTBEAT (PX4 on USB insists on 3).
 const MAVLINK_VERSION: u8 = 3;
-/// STATUSTEXT carries at most this many bytes per message; longer texts go in chunks.
 /// FIRMWARE_VERSION_TYPE_OFFICIAL, the low byte of AUTOPILOT_VERSION.flight_sw_version.
 const FIRMWARE_VERSION_TYPE_OFFICIAL: u32 = 255;
 
@@ -28,7 +27,7 @@ pub fn heartbeat(mode: FlightMode, armed: bool, system_status: MavState) -> MavM
             MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
                 | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
         }
-        FlightMode::Track | FlightMode::Land | FlightMode::Takeoff => {
+        FlightMode::Track | FlightMode::Land | FlightMode::Takeoff | FlightMode::Mission => {
             MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
         }
     };
@@ -45,8 +44,11 @@ pub fn heartbeat(mode: FlightMode, armed: bool, system_status: MavState) -> MavM
     })
 }
 
-/// AUTOPILOT_VERSION: MAVLink 2, COMMAND_INT and the offboard setpoints; the crate version in PX4's
-/// `major << 24 | minor << 16 | patch << 8 | type` layout; `uid` identifies this vehicle.
+/// AUTOPILOT_VERSION with the capabilities this firmware answers to: MAVLink 2, COMMAND_INT, the mission
+/// protocol (MISSION_ITEM_INT and MISSION_ITEM, with fence and rally plans), the parameter protocol with
+/// INT32 values encoded bytewise (as PX4), SET_ATTITUDE_TARGET and SET_POSITION_TARGET_LOCAL_NED; the
+/// crate version in PX4's `major << 24 | minor << 16 | patch << 8 | type` layout; `uid` identifies this
+/// vehicle.
 pub fn autopilot_version(uid: u64) -> MavMessage {
     let part = |s: &str| s.parse::<u32>().unwrap_or(0) & 0xff;
     let version = (part(env!("CARGO_PKG_VERSION_MAJOR")) << 24)
@@ -56,6 +58,11 @@ pub fn autopilot_version(uid: u64) -> MavMessage {
     MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
         capabilities: MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
             | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_INT
+            | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+            | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+            | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+            | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
             | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
             | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
         uid,

@@ -12,6 +12,7 @@
 //! | [`FlightMode::Track`] | hold the altitude right over the camera's mark, following it | 4 | 8 | AUTO FOLLOW_TARGET |
 //! | [`FlightMode::Land`] | descend, then disarm on touchdown | 4 | 6 | AUTO LAND |
 //! | [`FlightMode::Takeoff`] | climb to the take-off height, then hold in [`FlightMode::Position`] | 4 | 2 | AUTO TAKEOFF |
+//! | [`FlightMode::Mission`] | fly the uploaded mission (take-off, waypoints, land), see `crate::mission` | 4 | 4 | AUTO MISSION |
 
 /// PX4 main mode ALTCTL.
 const MAIN_ALTCTL: u8 = 2;
@@ -23,6 +24,8 @@ const MAIN_AUTO: u8 = 4;
 const MAIN_STABILIZED: u8 = 7;
 /// PX4 AUTO sub mode TAKEOFF.
 const SUB_AUTO_TAKEOFF: u8 = 2;
+/// PX4 AUTO sub mode MISSION.
+const SUB_AUTO_MISSION: u8 = 4;
 /// PX4 AUTO sub mode LAND.
 const SUB_AUTO_LAND: u8 = 6;
 /// PX4 AUTO sub mode FOLLOW_TARGET.
@@ -51,17 +54,20 @@ pub enum FlightMode {
     Land,
     /// Climb to the take-off height, then switch to [`FlightMode::Position`].
     Takeoff,
+    /// Fly the uploaded mission.
+    Mission,
 }
 
 impl FlightMode {
     /// Every mode, in the order of the module docs' table.
-    pub const ALL: [FlightMode; 6] = [
+    pub const ALL: [FlightMode; 7] = [
         FlightMode::Attitude,
         FlightMode::Altitude,
         FlightMode::Position,
         FlightMode::Track,
         FlightMode::Land,
         FlightMode::Takeoff,
+        FlightMode::Mission,
     ];
 
     /// PX4's (main, sub) mode pair for this mode.
@@ -73,6 +79,7 @@ impl FlightMode {
             FlightMode::Track => (MAIN_AUTO, SUB_AUTO_FOLLOW_TARGET),
             FlightMode::Land => (MAIN_AUTO, SUB_AUTO_LAND),
             FlightMode::Takeoff => (MAIN_AUTO, SUB_AUTO_TAKEOFF),
+            FlightMode::Mission => (MAIN_AUTO, SUB_AUTO_MISSION),
         }
     }
 
@@ -92,6 +99,7 @@ impl FlightMode {
             (MAIN_AUTO, SUB_AUTO_FOLLOW_TARGET) => Some(FlightMode::Track),
             (MAIN_AUTO, SUB_AUTO_LAND) => Some(FlightMode::Land),
             (MAIN_AUTO, SUB_AUTO_TAKEOFF) => Some(FlightMode::Takeoff),
+            (MAIN_AUTO, SUB_AUTO_MISSION) => Some(FlightMode::Mission),
             _ => None,
         }
     }
@@ -110,6 +118,7 @@ impl FlightMode {
             FlightMode::Track => "track",
             FlightMode::Land => "land",
             FlightMode::Takeoff => "takeoff",
+            FlightMode::Mission => "mission",
         }
     }
 }
@@ -126,6 +135,7 @@ mod tests {
         assert_eq!(FlightMode::Land.custom_mode(), (4 << 16) | (6 << 24));
         assert_eq!(FlightMode::Takeoff.custom_mode(), (4 << 16) | (2 << 24));
         assert_eq!(FlightMode::Track.custom_mode(), (4 << 16) | (8 << 24));
+        assert_eq!(FlightMode::Mission.custom_mode(), (4 << 16) | (4 << 24));
     }
 
     #[test]
@@ -141,6 +151,6 @@ mod tests {
     fn unsupported_px4_modes_are_none() {
         assert_eq!(FlightMode::from_px4(1, 0), None); // MANUAL
         assert_eq!(FlightMode::from_px4(6, 0), None); // OFFBOARD
-        assert_eq!(FlightMode::from_px4(4, 4), None); // AUTO MISSION
+        assert_eq!(FlightMode::from_px4(4, 3), None); // AUTO LOITER
     }
 }

@@ -1,9 +1,14 @@
 //! The async runner: owns the simulator and ground-station links and drives a [`Firmware`] with what they
-//! receive, a wall-clock tick, and a shutdown signal.
+//! receive, a wall-clock tick, and a shutdown signal. It also answers COMMAND_LONG / COMMAND_INT frames
+//! whose command id the dialect lacks (UNSUPPORTED, by number: [`protocol::command`]) and keeps the
+//! parameter file ([`crate::params`]) up to date with every change a ground station makes.
 
 use std::future::Future;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use mavlink::dialects::common::MavResult;
+use protocol::Frame;
 use protocol::frame::FrameEncoder;
 use protocol::link::{Link, LinkEvent, LinkSender};
 
@@ -41,9 +46,47 @@ impl Endpoint {
 
     fn send(&mut self, message: &mavlink::dialects::common::MavMessage) {
         let frame = self.encoder.encode(message);
-        if let Err(error) = self.sender.send(&frame) {
+        self.send_frame(&frame);
+    }
+
+    fn send_frame(&mut self, frame: &Frame) {
+        if let Err(error) = self.sender.send(frame) {
             tracing::debug!(link = %self.name, "not sent: {error}");
         }
+    }
+
+    /// Answers a frame that did not decode when it is a command to this autopilot with an id the dialect
+    /// lacks: COMMAND_ACK UNSUPPORTED with the command's number, to its sender.
+    fn answer_undecoded(&mut self, firmware: &Firmware, frame: &Frame) {
+        let Some(command) = protocol::command::raw_command(frame) else {
+            return;
+        };
+        if !firmware.takes_undecoded_command(&command) {
+            return;
+        }
+        tracing::debug!(
+            command = command.command_id,
+            "command unknown to the dialect: UNSUPPORTED"
+        );
+        let ack = protocol::command::command_ack_frame(
+            &mut self.encoder,
+            command.command_id,
+            MavResult::MAV_RESULT_UNSUPPORTED,
+            frame.header.system_id as u8,
+            frame.header.component_id,
+        );
+        self.send_frame(&ack);
+    }
+}
+
+/// Writes the firmware's parameters to `path` (through a temporary file beside it, renamed over it).
+fn save_params(firmware: &Firmware, path: &Path) {
+    let text = crate::params::to_file_text(firmware.settings(), SYSTEM_ID, COMPONENT_ID);
+    let temporary = path.with_extension("params.tmp");
+    let written = std::fs::write(&temporary, text).and_then(|()| std::fs::rename(&temporary, path));
+    match written {
+        Ok(()) => tracing::info!(file = %path.display(), "parameters saved"),
+        Err(error) => tracing::warn!(file = %path.display(), "parameters not saved: {error}"),
     }
 }
 
@@ -74,11 +117,24 @@ async fn recv_optional(link: &mut Option<Link>) -> Option<LinkEvent> {
 /// `gcs` is `None` when ground-station traffic shares the simulator link. The firmware speaks first: a
 /// HEARTBEAT on every link at once.
 pub async fn run(
+    firmware: Firmware,
+    sim: Link,
+    gcs: Option<Link>,
+    shutdown: impl Future<Output = ()>,
+) -> Result<(), RunError> {
+    run_with_params_file(firmware, sim, gcs, None, shutdown).await
+}
+
+/// [`run`], saving the parameters to `params_file` (QGroundControl's format) whenever a ground station
+/// changes one.
+pub async fn run_with_params_file(
     mut firmware: Firmware,
     mut sim: Link,
     mut gcs: Option<Link>,
+    params_file: Option<PathBuf>,
     shutdown: impl Future<Output = ()>,
 ) -> Result<(), RunError> {
+    let mut saved_revision = firmware.settings_revision();
     let start = Instant::now();
     let wall_s = || start.elapsed().as_secs_f64();
     let mut sim_out = Endpoint::new(&sim);
@@ -93,12 +149,13 @@ pub async fn run(
             biased;
             () = &mut shutdown => return Ok(()),
             event = sim.recv() => match event {
-                Some(LinkEvent::Frame(frame)) => {
-                    if let Some(message) = &frame.message {
+                Some(LinkEvent::Frame(frame)) => match &frame.message {
+                    Some(message) => {
                         let out = firmware.handle(Route::Sim, &frame.header, message, wall_s());
                         dispatch(out, &mut sim_out, &mut gcs_out);
                     }
-                }
+                    None => sim_out.answer_undecoded(&firmware, &frame),
+                },
                 Some(LinkEvent::Connected { peer }) => tracing::info!(%peer, "simulator connected"),
                 Some(LinkEvent::Disconnected { peer }) => tracing::warn!(%peer, "simulator disconnected"),
                 None => {
@@ -107,12 +164,14 @@ pub async fn run(
             },
             _ = tick.tick() => dispatch(firmware.idle(wall_s()), &mut sim_out, &mut gcs_out),
             event = recv_optional(&mut gcs) => match event {
-                Some(LinkEvent::Frame(frame)) => {
-                    if let Some(message) = &frame.message {
+                Some(LinkEvent::Frame(frame)) => match (&frame.message, gcs_out.as_mut()) {
+                    (Some(message), _) => {
                         let out = firmware.handle(Route::Gcs, &frame.header, message, wall_s());
                         dispatch(out, &mut sim_out, &mut gcs_out);
                     }
-                }
+                    (None, Some(gcs_out)) => gcs_out.answer_undecoded(&firmware, &frame),
+                    (None, None) => {}
+                },
                 Some(LinkEvent::Connected { peer }) => tracing::info!(%peer, "ground station connected"),
                 Some(LinkEvent::Disconnected { peer }) => tracing::warn!(%peer, "ground station disconnected"),
                 None => {
@@ -120,6 +179,12 @@ pub async fn run(
                     gcs = None;
                 }
             },
+        }
+        if firmware.settings_revision() != saved_revision {
+            saved_revision = firmware.settings_revision();
+            if let Some(path) = &params_file {
+                save_params(&firmware, path);
+            }
         }
     }
 }

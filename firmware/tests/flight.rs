@@ -7,7 +7,8 @@ use firmware::testing::{GCS, SIM, actuator_answers, gcs_ack, iris_x, statustexts
 use firmware::{Firmware, FlightMode, Landed, Outgoing, Route};
 use mavlink::MavHeader;
 use mavlink::dialects::common::{
-    MavCmd, MavMessage, MavModeFlag, MavResult, SET_ATTITUDE_TARGET_DATA,
+    MISSION_COUNT_DATA, MISSION_ITEM_INT_DATA, MavCmd, MavFrame, MavMessage, MavMissionResult,
+    MavMissionType, MavModeFlag, MavResult, SET_ATTITUDE_TARGET_DATA,
     SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
 use nalgebra::UnitQuaternion;
@@ -44,7 +45,17 @@ struct Bench {
 
 impl Bench {
     fn new(seed: u64) -> Bench {
-        let airframe = iris_x();
+        Bench::for_airframe(iris_x(), seed)
+    }
+
+    /// The shipped airframe with its GPS switched on (HIL_GPS at 10 Hz).
+    fn with_gps(seed: u64) -> Bench {
+        let mut airframe = iris_x();
+        airframe.sensors.gps.enabled = true;
+        Bench::for_airframe(airframe, seed)
+    }
+
+    fn for_airframe(airframe: vehicle_model::Airframe, seed: u64) -> Bench {
         let environment = Environment::default();
         let firmware = firmware::testing::firmware();
         Bench {
@@ -119,6 +130,10 @@ impl Bench {
             assert_eq!(controls.motors, [0.0; 4], "zeros while disarmed");
         }
         self.motors = controls.motors;
+        if let Some(gps) = &frame.gps {
+            let message = mapping::hil_gps(time_usec, gps);
+            self.deliver(Route::Sim, &SIM, &message);
+        }
         if let Some(range) = frame.range.filter(|_| self.range_on) {
             let message = mapping::distance_sensor((time_usec / 1000) as u32, &range);
             self.deliver(Route::Sim, &SIM, &message);
@@ -602,4 +617,114 @@ fn vision_position_estimate_alone_gives_the_position() {
         horizontal < 0.1 && vertical < 0.05,
         "error {horizontal:.3} m / {vertical:.3} m"
     );
+}
+
+/// A mission item at `north_m`, `east_m` from `home` (latitude, longitude in degrees), `height_m` above it.
+fn mission_item(
+    seq: u16,
+    command: MavCmd,
+    home: (f64, f64),
+    (north_m, east_m): (f64, f64),
+    height_m: f32,
+) -> MISSION_ITEM_INT_DATA {
+    let radius = mapping::EARTH_RADIUS_M;
+    let lat = home.0 + (north_m / radius).to_degrees();
+    let lon = home.1 + (east_m / (radius * home.0.to_radians().cos())).to_degrees();
+    MISSION_ITEM_INT_DATA {
+        seq,
+        command,
+        target_system: 1,
+        target_component: 1,
+        #[allow(deprecated)] // What MISSION_ITEM_INT carries from ground stations.
+        frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        x: (lat * 1e7).round() as i32,
+        y: (lon * 1e7).round() as i32,
+        z: height_m,
+        autocontinue: 1,
+        mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        ..MISSION_ITEM_INT_DATA::default()
+    }
+}
+
+#[test]
+fn a_mission_of_take_off_waypoints_and_land_is_flown_in_auto_mission() {
+    let mut bench = Bench::with_gps(21);
+    bench.run(3.0);
+    let home = bench
+        .gcs
+        .iter()
+        .rev()
+        .find_map(|m| match m {
+            MavMessage::HOME_POSITION(h) => {
+                Some((f64::from(h.latitude) * 1e-7, f64::from(h.longitude) * 1e-7))
+            }
+            _ => None,
+        })
+        .expect("HOME_POSITION with GPS");
+    let items = [
+        mission_item(0, MavCmd::MAV_CMD_NAV_TAKEOFF, home, (0.0, 0.0), 2.0),
+        mission_item(1, MavCmd::MAV_CMD_NAV_WAYPOINT, home, (0.5, 0.0), 2.0),
+        mission_item(2, MavCmd::MAV_CMD_NAV_WAYPOINT, home, (0.5, 0.5), 2.5),
+        mission_item(3, MavCmd::MAV_CMD_NAV_LAND, home, (0.0, 0.0), 0.0),
+    ];
+    // Upload: MISSION_COUNT, then each item as it is asked for, then the ACK.
+    let count = MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+        count: items.len() as u16,
+        target_system: 1,
+        target_component: 1,
+        mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        opaque_id: 0,
+    });
+    let mut out = bench.deliver(Route::Gcs, &GCS, &count);
+    for item in &items {
+        let asked = out.iter().find_map(|o| match &o.message {
+            MavMessage::MISSION_REQUEST_INT(r) => Some(r.seq),
+            _ => None,
+        });
+        assert_eq!(asked, Some(item.seq), "{out:?}");
+        out = bench.deliver(
+            Route::Gcs,
+            &GCS,
+            &MavMessage::MISSION_ITEM_INT(item.clone()),
+        );
+    }
+    let accepted = out.iter().any(|o| {
+        matches!(&o.message, MavMessage::MISSION_ACK(a) if a.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED)
+    });
+    assert!(accepted, "{out:?}");
+
+    assert_eq!(
+        bench.set_mode(FlightMode::Mission),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    bench.arm_when_ready();
+    let mut highest = 0.0f64;
+    let mut reached = Vec::new();
+    let mut largest_off_path = 0.0f64;
+    for _ in 0..(60.0 * IMU_RATE_HZ) as usize {
+        bench.step();
+        highest = highest.max(bench.height_m());
+        let truth = bench.vehicle.truth().state.pos_ned_m;
+        largest_off_path = largest_off_path.max(truth.x - 0.5).max(truth.y - 0.5);
+        for message in std::mem::take(&mut bench.gcs) {
+            if let MavMessage::MISSION_ITEM_REACHED(r) = message {
+                reached.push(r.seq);
+            }
+        }
+        if reached.len() == items.len() && !bench.firmware.armed() {
+            break;
+        }
+    }
+    println!(
+        "mission: items reached {reached:?}, highest {highest:.2} m, largest overshoot past the waypoints {largest_off_path:.3} m, \
+         landed at {:?}",
+        bench.vehicle.truth().state.pos_ned_m
+    );
+    assert_eq!(reached, [0, 1, 2, 3], "{:?}", bench.statustexts);
+    assert!(!bench.firmware.armed(), "disarmed after the landing");
+    assert!(bench.said("mission complete"), "{:?}", bench.statustexts);
+    assert!((2.3..2.8).contains(&highest), "highest {highest} m");
+    let landed = bench.vehicle.truth().state.pos_ned_m;
+    assert!(landed.xy().norm() < 0.25, "landed at {landed:?}, not home");
+    assert!(largest_off_path < 0.2, "overshoot {largest_off_path} m");
 }

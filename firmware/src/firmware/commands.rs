@@ -63,7 +63,7 @@ impl Command {
 }
 
 /// A refusal: the result and the STATUSTEXT reason.
-type Refusal = (MavResult, String);
+pub(super) type Refusal = (MavResult, String);
 
 /// The outcome of a command: accepted, or refused with a reason.
 type Outcome = Result<(), Refusal>;
@@ -90,6 +90,19 @@ impl Firmware {
                 Err(denied(format!("arm/disarm: param1 {p1} not 0 or 1")))
             }
             MavCmd::MAV_CMD_NAV_TAKEOFF => self.takeoff(origin, p7),
+            MavCmd::MAV_CMD_MISSION_START => self.start_mission(p1),
+            MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT => {
+                if self.on_mission_set_current(p1 as u16) {
+                    Ok(())
+                } else {
+                    Err(denied(format!("mission: no item {p1}")))
+                }
+            }
+            #[allow(deprecated)]
+            // Superseded by REQUEST_MESSAGE 242, still sent by ground stations.
+            MavCmd::MAV_CMD_GET_HOME_POSITION => {
+                self.request_message(MSG_HOME_POSITION as f32, &mut replies)
+            }
             MavCmd::MAV_CMD_NAV_LAND => self.request_mode(FlightMode::Land),
             MavCmd::MAV_CMD_DO_SET_MODE => self.set_px4_mode(p1, p2, p3),
             MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => self.set_message_interval(p1, p2),
@@ -174,13 +187,10 @@ impl Firmware {
                 "arming refused: not at rest (level calibration)",
             ));
         }
-        // The estimator's z is the height above the floor: home is on the floor under the vehicle.
+        // The estimator's z is the height above the floor: home is on the floor under the vehicle (its
+        // latitude, longitude and altitude are the low-passed fixes of the time on the floor).
         let nav = self.estimator.nav_state();
         self.home.pos_ned_m = Vector3::new(nav.pos_ned_m.x, nav.pos_ned_m.y, 0.0);
-        if let Some(fix) = self.fresh_gps() {
-            self.home.alt_amsl_m = Some(fix.alt_msl_m);
-            self.home.lat_lon_deg = Some((fix.lat_deg, fix.lon_deg));
-        }
         self.armed = true;
         self.landed = Landed::OnGround;
         self.cascade.reset();
@@ -206,16 +216,19 @@ impl Firmware {
         Ok(())
     }
 
-    /// MAV_CMD_NAV_TAKEOFF as PX4 reads it (param7 AMSL altitude, NaN = default height). Accepted while
-    /// disarmed too, like PX4: the climb starts on arming.
+    /// MAV_CMD_NAV_TAKEOFF as PX4 reads it (param7 AMSL altitude, NaN = default height). Refused while
+    /// disarmed (PX4 1.14 accepts it and climbs at the next arming, which surprises whoever arms next).
     fn takeoff(&mut self, origin: Route, param7: f32) -> Outcome {
+        if !self.armed {
+            return Err(denied("takeoff refused: disarmed (arm first)"));
+        }
         let Some(home_alt) = self.home.alt_amsl_m else {
             return Err(temporarily_rejected(
                 "takeoff refused: no home altitude yet",
             ));
         };
         self.check_mode_change(FlightMode::Takeoff)?;
-        let height = self.config.takeoff_height(param7, home_alt);
+        let height = self.settings.commander.takeoff_height(param7, home_alt);
         if let Some(notice) = &height.notice {
             self.say(origin, MavSeverity::MAV_SEVERITY_WARNING, notice);
         }
@@ -244,14 +257,28 @@ impl Firmware {
                 "takeoff refused: no home altitude yet",
             ));
         }
+        if mode == FlightMode::Mission
+            && let Some(refusal) = self.mission_refusal()
+        {
+            return Err(refusal);
+        }
         Ok(())
+    }
+
+    /// MAV_CMD_MISSION_START: the mission from item `first` (param1) in mission mode.
+    fn start_mission(&mut self, first: f32) -> Outcome {
+        self.check_mode_change(FlightMode::Mission)?;
+        if !self.on_mission_set_current(first.max(0.0) as u16) {
+            return Err(denied(format!("mission: no item {first}")));
+        }
+        self.request_mode(FlightMode::Mission)
     }
 
     /// Enters a mode after the checks; entering take-off this way climbs to the default height.
     fn request_mode(&mut self, mode: FlightMode) -> Outcome {
         self.check_mode_change(mode)?;
         if mode == FlightMode::Takeoff && self.mode != FlightMode::Takeoff {
-            self.takeoff_height_m = self.config.default_takeoff_height_m;
+            self.takeoff_height_m = self.settings.commander.default_takeoff_height_m;
         }
         if mode != self.mode {
             self.enter_mode(mode);
@@ -331,7 +358,7 @@ impl Firmware {
         let mask = data.type_mask;
         let use_field =
             |flag: PositionTargetTypemask, value: f32| !mask.contains(flag) && value.is_finite();
-        let ceiling_z = self.home.pos_ned_m.z - self.config.max_height_m;
+        let ceiling_z = self.home.pos_ned_m.z - self.settings.commander.max_height_m;
         let setpoint = &mut self.setpoint;
         match self.mode {
             FlightMode::Position => {

@@ -11,13 +11,18 @@
 //! | LOCAL_POSITION_NED | 32 | 50 Hz |
 //! | POSITION_TARGET_LOCAL_NED | 85 | 25 Hz (while armed) |
 //! | GLOBAL_POSITION_INT | 33 | 5 Hz (with a GPS fix) |
+//! | GPS_RAW_INT | 24 | 5 Hz (once a GPS is heard) |
+//! | VFR_HUD | 74 | 5 Hz |
+//! | BATTERY_STATUS | 147 | 1 Hz |
+//! | MISSION_CURRENT | 42 | 1 Hz (and on every change) |
 //! | HOME_POSITION | 242 | 0.5 Hz (once home is known) |
 
 use mavlink::dialects::common::{
-    ATTITUDE_DATA, ATTITUDE_TARGET_DATA, AttitudeTargetTypemask, EXTENDED_SYS_STATE_DATA,
-    GLOBAL_POSITION_INT_DATA, HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA, MavFrame, MavMessage,
-    MavState, MavSysStatusSensor, MavVtolState, POSITION_TARGET_LOCAL_NED_DATA,
-    PositionTargetTypemask, SYS_STATUS_DATA,
+    ATTITUDE_DATA, ATTITUDE_TARGET_DATA, AttitudeTargetTypemask, BATTERY_STATUS_DATA,
+    EXTENDED_SYS_STATE_DATA, GLOBAL_POSITION_INT_DATA, GPS_RAW_INT_DATA, GpsFixType,
+    HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA, MavBatteryChargeState, MavBatteryFunction,
+    MavBatteryType, MavFrame, MavMessage, MavState, MavSysStatusSensor, MavVtolState,
+    POSITION_TARGET_LOCAL_NED_DATA, PositionTargetTypemask, SYS_STATUS_DATA, VFR_HUD_DATA,
 };
 
 use super::{Firmware, Route};
@@ -39,11 +44,15 @@ enum Stream {
     LocalPositionNed,
     PositionTargetLocalNed,
     GlobalPositionInt,
+    GpsRawInt,
+    VfrHud,
+    BatteryStatus,
+    MissionCurrent,
     HomePosition,
 }
 
 impl Stream {
-    const ALL: [Stream; 9] = [
+    const ALL: [Stream; 13] = [
         Stream::Heartbeat,
         Stream::SysStatus,
         Stream::ExtendedSysState,
@@ -52,6 +61,10 @@ impl Stream {
         Stream::LocalPositionNed,
         Stream::PositionTargetLocalNed,
         Stream::GlobalPositionInt,
+        Stream::GpsRawInt,
+        Stream::VfrHud,
+        Stream::BatteryStatus,
+        Stream::MissionCurrent,
         Stream::HomePosition,
     ];
 
@@ -65,16 +78,24 @@ impl Stream {
             Stream::LocalPositionNed => 32,
             Stream::PositionTargetLocalNed => 85,
             Stream::GlobalPositionInt => 33,
+            Stream::GpsRawInt => 24,
+            Stream::VfrHud => 74,
+            Stream::BatteryStatus => 147,
+            Stream::MissionCurrent => 42,
             Stream::HomePosition => 242,
         }
     }
 
     fn default_hz(self) -> f64 {
         match self {
-            Stream::Heartbeat | Stream::SysStatus | Stream::ExtendedSysState => 1.0,
+            Stream::Heartbeat
+            | Stream::SysStatus
+            | Stream::ExtendedSysState
+            | Stream::BatteryStatus
+            | Stream::MissionCurrent => 1.0,
             Stream::Attitude | Stream::AttitudeTarget | Stream::LocalPositionNed => 50.0,
             Stream::PositionTargetLocalNed => 25.0,
-            Stream::GlobalPositionInt => 5.0,
+            Stream::GlobalPositionInt | Stream::GpsRawInt | Stream::VfrHud => 5.0,
             Stream::HomePosition => 0.5,
         }
     }
@@ -147,6 +168,10 @@ impl Firmware {
             Stream::LocalPositionNed => Some(self.local_position()),
             Stream::PositionTargetLocalNed => self.position_target(),
             Stream::GlobalPositionInt => self.global_position(),
+            Stream::GpsRawInt => self.gps_raw(),
+            Stream::VfrHud => Some(self.vfr_hud()),
+            Stream::BatteryStatus => Some(self.battery_status()),
+            Stream::MissionCurrent => Some(self.mission_current()),
             Stream::HomePosition => self.home_position(),
         }
     }
@@ -166,8 +191,8 @@ impl Firmware {
     }
 
     /// SYS_STATUS: sensors present, enabled and healthy (healthy = a sample within the last second of
-    /// simulated time; the IMU only while HIL_SENSOR flows), the control loops, and the pre-arm bit. No
-    /// battery is simulated: voltage and remaining are reported unknown.
+    /// simulated time; the IMU only while HIL_SENSOR flows), the control loops, the pre-arm bit and the
+    /// battery (voltage, current, remaining: [`crate::battery`]).
     pub(super) fn sys_status(&self, imu_flowing: bool) -> MavMessage {
         use MavSysStatusSensor as S;
         let now = self.now_s();
@@ -187,6 +212,7 @@ impl Firmware {
             | S::MAV_SYS_STATUS_AHRS
             | S::MAV_SYS_STATUS_PREARM_CHECK
             | S::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+            | S::MAV_SYS_STATUS_SENSOR_BATTERY
             | control;
         if self.arrivals.gps.is_some() {
             present |= S::MAV_SYS_STATUS_SENSOR_GPS;
@@ -198,7 +224,9 @@ impl Firmware {
                 enabled |= S::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL;
             }
         }
-        let mut health = control | S::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL;
+        let mut health = control
+            | S::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+            | S::MAV_SYS_STATUS_SENSOR_BATTERY;
         let checks = [
             (
                 S::MAV_SYS_STATUS_SENSOR_3D_GYRO | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL,
@@ -236,9 +264,9 @@ impl Firmware {
             onboard_control_sensors_present: present,
             onboard_control_sensors_enabled: enabled,
             onboard_control_sensors_health: health & present,
-            voltage_battery: u16::MAX,
-            current_battery: -1,
-            battery_remaining: -1,
+            voltage_battery: millivolts(self.battery.voltage_v(&self.settings.battery)),
+            current_battery: centiamps(self.battery.current_a),
+            battery_remaining: self.battery_percent(),
             ..SYS_STATUS_DATA::DEFAULT
         })
     }
@@ -346,6 +374,100 @@ impl Firmware {
         }))
     }
 
+    /// GPS_RAW_INT of the latest fix (NO_FIX once it is older than the GPS timeout); `None` before any.
+    fn gps_raw(&self) -> Option<MavMessage> {
+        let fix = self.arrivals.gps?;
+        let fresh = self.fresh_gps().is_some();
+        let ground_speed = fix.vel_ned_m_s.xy().norm();
+        let course_deg = fix
+            .vel_ned_m_s
+            .y
+            .atan2(fix.vel_ned_m_s.x)
+            .to_degrees()
+            .rem_euclid(360.0);
+        let cm = |m: f64| (m * 100.0).round().clamp(0.0, f64::from(u16::MAX - 1)) as u16;
+        let mm = |m: f64| (m * 1000.0).round().clamp(0.0, f64::from(u32::MAX)) as u32;
+        Some(MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
+            time_usec: protocol::mapping::time_usec(fix.time_s),
+            lat: (fix.lat_deg * 1e7).round() as i32,
+            lon: (fix.lon_deg * 1e7).round() as i32,
+            alt: (fix.alt_msl_m * 1000.0).round() as i32,
+            eph: cm(fix.eph_m),
+            epv: cm(fix.epv_m),
+            vel: cm(ground_speed),
+            cog: if ground_speed > 0.2 {
+                (course_deg * 100.0).round() as u16 % 36000
+            } else {
+                u16::MAX
+            },
+            fix_type: if fresh {
+                GpsFixType::GPS_FIX_TYPE_3D_FIX
+            } else {
+                GpsFixType::GPS_FIX_TYPE_NO_FIX
+            },
+            satellites_visible: fix.satellites,
+            alt_ellipsoid: (fix.alt_msl_m * 1000.0).round() as i32,
+            h_acc: mm(fix.eph_m),
+            v_acc: mm(fix.epv_m),
+            vel_acc: 0,
+            hdg_acc: 0,
+            yaw: 0,
+        }))
+    }
+
+    /// VFR_HUD: ground speed from the estimate (no airspeed sensor: 0), heading, throttle as the mean motor
+    /// command, altitude AMSL (home plus the height estimate), climb rate.
+    fn vfr_hud(&self) -> MavMessage {
+        let nav = self.estimator.nav_state();
+        let yaw_deg = nav
+            .att_frd_to_ned
+            .euler_angles()
+            .2
+            .to_degrees()
+            .rem_euclid(360.0);
+        let throttle = self.motors.iter().sum::<f64>() / self.motors.len() as f64;
+        let height = self.home.pos_ned_m.z - nav.pos_ned_m.z;
+        MavMessage::VFR_HUD(VFR_HUD_DATA {
+            airspeed: 0.0,
+            groundspeed: nav.vel_ned_m_s.xy().norm() as f32,
+            alt: (self.home.alt_amsl_m.unwrap_or(0.0) + height) as f32,
+            climb: (-nav.vel_ned_m_s.z) as f32,
+            heading: yaw_deg.round() as i16 % 360,
+            throttle: (throttle * 100.0).round() as u16,
+        })
+    }
+
+    /// Charge left, percent.
+    fn battery_percent(&self) -> i8 {
+        (self.battery.remaining(&self.settings.battery) * 100.0).round() as i8
+    }
+
+    /// BATTERY_STATUS: the pack's voltage (cell voltages unknown), current, charge used and left.
+    fn battery_status(&self) -> MavMessage {
+        let config = &self.settings.battery;
+        let mut voltages = [u16::MAX; 10];
+        voltages[0] = millivolts(self.battery.voltage_v(config));
+        let remaining = self.battery_percent();
+        MavMessage::BATTERY_STATUS(BATTERY_STATUS_DATA {
+            current_consumed: self.battery.consumed_mah.round() as i32,
+            energy_consumed: -1,
+            temperature: i16::MAX,
+            voltages,
+            current_battery: centiamps(self.battery.current_a),
+            id: 0,
+            battery_function: MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
+            mavtype: MavBatteryType::MAV_BATTERY_TYPE_LIPO,
+            battery_remaining: remaining,
+            time_remaining: 0,
+            charge_state: match remaining {
+                r if r > 30 => MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_OK,
+                r if r > 15 => MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_LOW,
+                _ => MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_CRITICAL,
+            },
+            ..BATTERY_STATUS_DATA::DEFAULT
+        })
+    }
+
     /// HOME_POSITION once the home altitude is known: altitude AMSL (barometer or GPS), the local position
     /// where the vehicle armed, latitude and longitude only with GPS (0 otherwise).
     pub(super) fn home_position(&self) -> Option<MavMessage> {
@@ -365,4 +487,14 @@ impl Firmware {
             time_usec: self.clock.time_usec.unwrap_or(0),
         }))
     }
+}
+
+/// Volts as MAVLink's millivolts (u16::MAX is "unknown", so the largest value is one below).
+fn millivolts(volts: f64) -> u16 {
+    (volts * 1000.0).round().clamp(0.0, f64::from(u16::MAX - 1)) as u16
+}
+
+/// Amperes as MAVLink's centiamperes (−1 is "unknown").
+fn centiamps(amps: f64) -> i16 {
+    (amps * 100.0).round().clamp(0.0, f64::from(i16::MAX)) as i16
 }

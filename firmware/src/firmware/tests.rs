@@ -3,8 +3,11 @@
 //! `tests/flight.rs`.
 
 use mavlink::dialects::common::{
-    HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult, MavState,
-    MavSysStatusSensor, MavType, TIMESYNC_DATA,
+    HEARTBEAT_DATA, MISSION_CLEAR_ALL_DATA, MISSION_COUNT_DATA, MISSION_ITEM_INT_DATA,
+    MISSION_REQUEST_INT_DATA, MISSION_REQUEST_LIST_DATA, MavAutopilot, MavCmd, MavFrame,
+    MavMessage, MavMissionResult, MavMissionType, MavModeFlag, MavParamType, MavResult, MavState,
+    MavSysStatusSensor, MavType, PARAM_REQUEST_LIST_DATA, PARAM_REQUEST_READ_DATA, PARAM_SET_DATA,
+    TIMESYNC_DATA,
 };
 use nalgebra::Vector3;
 use protocol::mapping;
@@ -329,27 +332,21 @@ fn set_mode_message_is_acknowledged_like_do_set_mode() {
 }
 
 #[test]
-fn takeoff_needs_a_home_altitude() {
-    let mut fw = firmware();
+fn takeoff_is_refused_while_disarmed_and_accepted_once_armed() {
     let nan = f32::NAN;
-    let (result, out) = ask(
-        &mut fw,
-        MavCmd::MAV_CMD_NAV_TAKEOFF,
-        [0.0, 0.0, 0.0, nan, nan, nan, nan],
-    );
-    assert_eq!(result, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
-    assert_eq!(statustexts(&out), ["takeoff refused: no home altitude yet"]);
-    run(&mut fw, 0, 0.1);
-    let (result, _) = ask(
-        &mut fw,
-        MavCmd::MAV_CMD_NAV_TAKEOFF,
-        [0.0, 0.0, 0.0, nan, nan, nan, nan],
-    );
+    let takeoff = [0.0, 0.0, 0.0, nan, nan, nan, nan];
+    let mut fw = firmware();
+    let (result, out) = ask(&mut fw, MavCmd::MAV_CMD_NAV_TAKEOFF, takeoff);
+    assert_eq!(result, MavResult::MAV_RESULT_DENIED);
+    assert_eq!(statustexts(&out), ["takeoff refused: disarmed (arm first)"]);
     assert_eq!(
-        result,
-        MavResult::MAV_RESULT_ACCEPTED,
-        "accepted while disarmed, as PX4 does"
+        fw.mode(),
+        FlightMode::Position,
+        "no take-off waits for the next arming"
     );
+    let (mut fw, _) = armed_at_rest(3.5);
+    let (result, _) = ask(&mut fw, MavCmd::MAV_CMD_NAV_TAKEOFF, takeoff);
+    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
     assert_eq!(fw.mode(), FlightMode::Takeoff);
 }
 
@@ -563,4 +560,384 @@ fn bounded_clamps_and_zeroes_non_finite_commands() {
         bounded([f64::INFINITY, f64::NEG_INFINITY, 0.0, 1.0]),
         [0.0, 0.0, 0.0, 1.0]
     );
+}
+
+/// The PARAM_VALUEs in `out`, in order.
+fn param_values(out: &[Outgoing]) -> Vec<mavlink::dialects::common::PARAM_VALUE_DATA> {
+    out.iter()
+        .filter_map(|o| match &o.message {
+            MavMessage::PARAM_VALUE(p) => Some(p.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+fn param_set(name: &str, value: f32, param_type: MavParamType) -> MavMessage {
+    MavMessage::PARAM_SET(PARAM_SET_DATA {
+        param_value: value,
+        target_system: 1,
+        target_component: 1,
+        param_id: name.into(),
+        param_type,
+    })
+}
+
+#[test]
+fn every_parameter_is_listed_with_its_index_and_count_read_and_set_live() {
+    let mut fw = firmware();
+    let list = MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
+        target_system: 1,
+        target_component: 1,
+    });
+    let values = param_values(&fw.handle(Route::Gcs, &GCS, &list, 0.0));
+    assert_eq!(values.len(), crate::params::PARAMS.len());
+    for (index, value) in values.iter().enumerate() {
+        assert_eq!(usize::from(value.param_index), index);
+        assert_eq!(usize::from(value.param_count), values.len());
+    }
+    let flap = values
+        .iter()
+        .find(|v| v.param_id.to_str() == Ok("ATT_FLAP_COMP"))
+        .expect("ATT_FLAP_COMP");
+    assert_eq!(flap.param_type, MavParamType::MAV_PARAM_TYPE_INT32);
+    assert_eq!(
+        flap.param_value.to_le_bytes(),
+        1i32.to_le_bytes(),
+        "INT32 bytewise"
+    );
+
+    // Set, echoed, in force; read back by name and by index.
+    let out = fw.handle(
+        Route::Gcs,
+        &GCS,
+        &param_set("MIS_TAKEOFF_ALT", 2.5, MavParamType::MAV_PARAM_TYPE_REAL32),
+        0.0,
+    );
+    let echo = param_values(&out);
+    assert_eq!(echo.len(), 1);
+    assert_eq!(
+        (echo[0].param_id.to_str(), echo[0].param_value),
+        (Ok("MIS_TAKEOFF_ALT"), 2.5)
+    );
+    assert_eq!(fw.settings().commander.default_takeoff_height_m, 2.5);
+    assert_eq!(fw.settings_revision(), 1);
+    let read = MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+        param_index: -1,
+        target_system: 1,
+        target_component: 1,
+        param_id: "MIS_TAKEOFF_ALT".into(),
+    });
+    let by_name = param_values(&fw.handle(Route::Gcs, &GCS, &read, 0.0));
+    assert_eq!(by_name[0].param_value, 2.5);
+    let read = MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+        param_index: i16::try_from(by_name[0].param_index).unwrap(),
+        target_system: 1,
+        target_component: 1,
+        param_id: "".into(),
+    });
+    assert_eq!(
+        param_values(&fw.handle(Route::Gcs, &GCS, &read, 0.0)),
+        by_name
+    );
+
+    // Refused: the value in force echoed, the reason said; unknown names are not answered (as PX4).
+    let out = fw.handle(
+        Route::Gcs,
+        &GCS,
+        &param_set("POS_Z_P", -1.0, MavParamType::MAV_PARAM_TYPE_REAL32),
+        0.0,
+    );
+    assert_eq!(param_values(&out)[0].param_value, 14.0);
+    assert!(
+        statustexts(&out)[0].contains("outside"),
+        "{:?}",
+        statustexts(&out)
+    );
+    let out = fw.handle(
+        Route::Gcs,
+        &GCS,
+        &param_set("POS_Z_P", 3.0, MavParamType::MAV_PARAM_TYPE_INT32),
+        0.0,
+    );
+    assert_eq!(param_values(&out)[0].param_value, 14.0);
+    assert!(
+        statustexts(&out)[0].contains("type"),
+        "{:?}",
+        statustexts(&out)
+    );
+    let out = fw.handle(
+        Route::Gcs,
+        &GCS,
+        &param_set("NO_SUCH_PARAM", 1.0, MavParamType::MAV_PARAM_TYPE_REAL32),
+        0.0,
+    );
+    assert!(out.is_empty(), "{out:?}");
+    assert_eq!(fw.settings_revision(), 1, "refusals change nothing");
+}
+
+fn mission_count(kind: MavMissionType, count: u16) -> MavMessage {
+    MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+        count,
+        target_system: 1,
+        target_component: 1,
+        mission_type: kind,
+        opaque_id: 0,
+    })
+}
+
+#[allow(deprecated)] // The `_INT` frame is what MISSION_ITEM_INT carries from ground stations.
+fn waypoint(kind: MavMissionType, seq: u16, command: MavCmd) -> MISSION_ITEM_INT_DATA {
+    MISSION_ITEM_INT_DATA {
+        seq,
+        command,
+        target_system: 1,
+        target_component: 1,
+        frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        x: 473_977_420 + i32::from(seq),
+        y: 85_455_940,
+        z: 2.0,
+        mission_type: kind,
+        ..MISSION_ITEM_INT_DATA::default()
+    }
+}
+
+fn mission_acks(out: &[Outgoing]) -> Vec<MavMissionResult> {
+    out.iter()
+        .filter_map(|o| match &o.message {
+            MavMessage::MISSION_ACK(a) => Some(a.mavtype),
+            _ => None,
+        })
+        .collect()
+}
+
+fn requested(out: &[Outgoing]) -> Vec<u16> {
+    out.iter()
+        .filter_map(|o| match &o.message {
+            MavMessage::MISSION_REQUEST_INT(r) => Some(r.seq),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Uploads `items` of plan `kind`; returns the final MISSION_ACK results.
+fn upload(
+    fw: &mut Firmware,
+    kind: MavMissionType,
+    items: &[MISSION_ITEM_INT_DATA],
+) -> Vec<MavMissionResult> {
+    let mut out = fw.handle(
+        Route::Gcs,
+        &GCS,
+        &mission_count(kind, items.len() as u16),
+        0.0,
+    );
+    for item in items {
+        assert_eq!(requested(&out), [item.seq]);
+        out = fw.handle(
+            Route::Gcs,
+            &GCS,
+            &MavMessage::MISSION_ITEM_INT(item.clone()),
+            0.0,
+        );
+    }
+    mission_acks(&out)
+}
+
+#[test]
+fn mission_fence_and_rally_upload_and_download_with_their_acks() {
+    let mut fw = firmware();
+    let mission = MavMissionType::MAV_MISSION_TYPE_MISSION;
+    let rally = MavMissionType::MAV_MISSION_TYPE_RALLY;
+    let fence = MavMissionType::MAV_MISSION_TYPE_FENCE;
+    let items = [
+        waypoint(mission, 0, MavCmd::MAV_CMD_NAV_TAKEOFF),
+        waypoint(mission, 1, MavCmd::MAV_CMD_NAV_WAYPOINT),
+        waypoint(mission, 2, MavCmd::MAV_CMD_NAV_LAND),
+    ];
+    assert_eq!(
+        upload(&mut fw, mission, &items),
+        [MavMissionResult::MAV_MISSION_ACCEPTED]
+    );
+    assert_eq!(
+        upload(
+            &mut fw,
+            rally,
+            &[waypoint(rally, 0, MavCmd::MAV_CMD_NAV_RALLY_POINT)]
+        ),
+        [MavMissionResult::MAV_MISSION_ACCEPTED]
+    );
+    // Each list has its own count; items come back as uploaded, the current one flagged.
+    for (kind, count) in [(mission, 3), (fence, 0), (rally, 1)] {
+        let list = MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+            mission_type: kind,
+        });
+        let out = fw.handle(Route::Gcs, &GCS, &list, 0.0);
+        let counts: Vec<(u16, MavMissionType)> = out
+            .iter()
+            .filter_map(|o| match &o.message {
+                MavMessage::MISSION_COUNT(c) => Some((c.count, c.mission_type)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(counts, [(count, kind)]);
+    }
+    let ask_item = |seq| {
+        MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
+            seq,
+            target_system: 1,
+            target_component: 1,
+            mission_type: mission,
+        })
+    };
+    let out = fw.handle(Route::Gcs, &GCS, &ask_item(1), 0.0);
+    let MavMessage::MISSION_ITEM_INT(item) = &out[0].message else {
+        panic!("{out:?}");
+    };
+    assert_eq!(
+        (item.command, item.x, item.current),
+        (MavCmd::MAV_CMD_NAV_WAYPOINT, items[1].x, 0)
+    );
+    assert_eq!((item.target_system, item.target_component), (255, 190));
+    let out = fw.handle(Route::Gcs, &GCS, &ask_item(3), 0.0);
+    assert_eq!(
+        mission_acks(&out),
+        [MavMissionResult::MAV_MISSION_INVALID_SEQUENCE]
+    );
+
+    // An item out of turn is asked for again; a bad one ends the upload with its fault, the old plan kept.
+    let out = fw.handle(Route::Gcs, &GCS, &mission_count(mission, 2), 0.0);
+    assert_eq!(requested(&out), [0]);
+    let out = fw.handle(
+        Route::Gcs,
+        &GCS,
+        &MavMessage::MISSION_ITEM_INT(waypoint(mission, 1, MavCmd::MAV_CMD_NAV_WAYPOINT)),
+        0.0,
+    );
+    assert_eq!(requested(&out), [0], "out of turn: asked again");
+    let out = fw.handle(
+        Route::Gcs,
+        &GCS,
+        &MavMessage::MISSION_ITEM_INT(waypoint(mission, 0, MavCmd::MAV_CMD_DO_SET_SERVO)),
+        0.0,
+    );
+    assert_eq!(
+        mission_acks(&out),
+        [MavMissionResult::MAV_MISSION_UNSUPPORTED]
+    );
+    assert_eq!(
+        fw.plans.items(mission).len(),
+        3,
+        "the stored mission is kept"
+    );
+    assert_eq!(
+        upload(
+            &mut fw,
+            fence,
+            &[waypoint(fence, 0, MavCmd::MAV_CMD_NAV_RALLY_POINT)]
+        ),
+        [MavMissionResult::MAV_MISSION_UNSUPPORTED],
+        "a rally point is not a fence item"
+    );
+
+    // Clearing.
+    let clear = MavMessage::MISSION_CLEAR_ALL(MISSION_CLEAR_ALL_DATA {
+        target_system: 1,
+        target_component: 1,
+        mission_type: MavMissionType::MAV_MISSION_TYPE_ALL,
+    });
+    let out = fw.handle(Route::Gcs, &GCS, &clear, 0.0);
+    assert_eq!(mission_acks(&out), [MavMissionResult::MAV_MISSION_ACCEPTED]);
+    assert!(fw.plans.items(mission).is_empty() && fw.plans.items(rally).is_empty());
+    assert_eq!(
+        upload(&mut fw, mission, &[]),
+        [MavMissionResult::MAV_MISSION_ACCEPTED]
+    );
+}
+
+#[test]
+fn mission_mode_needs_a_mission_and_a_gps_home() {
+    let mut fw = firmware();
+    let (main, sub) = FlightMode::Mission.px4_main_sub();
+    let base = f32::from(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits());
+    let params = [base, f32::from(main), f32::from(sub), 0.0, 0.0, 0.0, 0.0];
+    let (result, out) = ask(&mut fw, MavCmd::MAV_CMD_DO_SET_MODE, params);
+    assert_eq!(result, MavResult::MAV_RESULT_DENIED);
+    assert_eq!(statustexts(&out), ["mission: none uploaded"]);
+    let mission = MavMissionType::MAV_MISSION_TYPE_MISSION;
+    upload(
+        &mut fw,
+        mission,
+        &[waypoint(mission, 0, MavCmd::MAV_CMD_NAV_TAKEOFF)],
+    );
+    let (result, out) = ask(&mut fw, MavCmd::MAV_CMD_MISSION_START, [0.0; 7]);
+    assert_eq!(result, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+    assert_eq!(statustexts(&out), ["mission: no GPS home yet"]);
+}
+
+#[test]
+fn home_position_is_answered_on_get_home_position_and_the_version_names_the_protocols() {
+    let mut fw = firmware();
+    run(&mut fw, 0, 0.5);
+    #[allow(deprecated)] // Still sent by ground stations.
+    let (result, out) = ask(&mut fw, MavCmd::MAV_CMD_GET_HOME_POSITION, [0.0; 7]);
+    assert_eq!(result, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(
+        out.iter()
+            .any(|o| matches!(o.message, MavMessage::HOME_POSITION(_)))
+    );
+    let (_, out) = request(&mut fw, 148);
+    let version = out
+        .iter()
+        .find_map(|o| match &o.message {
+            MavMessage::AUTOPILOT_VERSION(v) => Some(v.capabilities),
+            _ => None,
+        })
+        .expect("AUTOPILOT_VERSION");
+    use mavlink::dialects::common::MavProtocolCapability as C;
+    for capability in [
+        C::MAV_PROTOCOL_CAPABILITY_MISSION_INT,
+        C::MAV_PROTOCOL_CAPABILITY_MISSION_FENCE,
+        C::MAV_PROTOCOL_CAPABILITY_MISSION_RALLY,
+        C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
+        C::MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
+    ] {
+        assert!(version.contains(capability), "{capability:?}");
+    }
+    assert!(
+        !version.contains(C::MAV_PROTOCOL_CAPABILITY_FTP),
+        "no FTP here"
+    );
+}
+
+#[test]
+fn battery_and_hud_are_streamed() {
+    let mut fw = firmware();
+    let (out, _) = run(&mut fw, 0, 2.0);
+    let battery = out
+        .iter()
+        .find_map(|o| match &o.message {
+            MavMessage::BATTERY_STATUS(b) => Some(b.clone()),
+            _ => None,
+        })
+        .expect("BATTERY_STATUS");
+    assert!(
+        (16_000..16_300).contains(&battery.voltages[0]),
+        "{battery:?}"
+    );
+    assert_eq!(battery.battery_remaining, 100);
+    assert!(
+        out.iter()
+            .any(|o| matches!(o.message, MavMessage::VFR_HUD(_)))
+    );
+    let status = out
+        .iter()
+        .find_map(|o| match &o.message {
+            MavMessage::SYS_STATUS(s) => Some(s.clone()),
+            _ => None,
+        })
+        .expect("SYS_STATUS");
+    assert_eq!(status.voltage_battery, battery.voltages[0]);
+    assert_eq!(status.battery_remaining, 100);
 }

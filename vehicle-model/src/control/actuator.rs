@@ -55,6 +55,11 @@ impl ActuatorController {
         }
     }
 
+    /// New gains in flight (the filter and the motor model keep their state).
+    pub fn set_gains(&mut self, gains: &ActuatorGains) {
+        self.gains = *gains;
+    }
+
     /// Collective thrust with every rotor at its top speed, N.
     pub fn max_thrust_n(&self) -> f64 {
         self.max_thrust_n

@@ -37,6 +37,16 @@ impl AttitudeController {
         }
     }
 
+    /// New gains in flight (the integrators keep what they learned, see [`Pid::set_gains`]).
+    pub fn set_gains(&mut self, gains: &AttitudeGains) {
+        self.flapping_compensation = gains.flapping_compensation;
+        self.max_yaw_error_rad = gains.max_yaw_error_deg.to_radians();
+        let [roll, pitch, yaw] = &mut self.pid;
+        roll.set_gains(&gains.roll_pitch);
+        pitch.set_gains(&gains.roll_pitch);
+        yaw.set_gains(&gains.yaw);
+    }
+
     /// One step: thrust passed through, body torques for the desired attitude.
     pub fn update(
         &mut self,

@@ -152,6 +152,14 @@ impl Cascade {
         self.actuator.set_rotor_speed_estimate(rotor_speed_rad_s);
     }
 
+    /// New gains in flight, every layer's state kept (integrators within their new limits): what a
+    /// ground station's PARAM_SET does to a flying vehicle.
+    pub fn set_gains(&mut self, gains: &Gains) {
+        self.position.set_gains(&gains.position);
+        self.attitude.set_gains(&gains.attitude);
+        self.actuator.set_gains(&gains.actuator);
+    }
+
     /// Empties every integrator and filter; the rotors are assumed at rest.
     pub fn reset(&mut self) {
         self.position.reset();

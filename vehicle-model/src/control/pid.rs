@@ -60,6 +60,15 @@ impl Pid {
         (unclamped_without_i + self.integral).clamp(-g.output_limit, g.output_limit)
     }
 
+    /// New gains in flight: the integral term is kept (within the new integral limit), so a retune does not
+    /// drop what the integrator has learned.
+    pub fn set_gains(&mut self, gains: &PidGains) {
+        self.gains = *gains;
+        self.integral = self
+            .integral
+            .clamp(-gains.integral_limit, gains.integral_limit);
+    }
+
     /// Empties the integrator and forgets the previous error.
     pub fn reset(&mut self) {
         self.integral = 0.0;
@@ -80,6 +89,28 @@ mod tests {
             integral_limit: 0.3,
             output_limit: 1.0,
         }
+    }
+
+    #[test]
+    fn new_gains_keep_the_integral_within_the_new_limit() {
+        let mut pid = Pid::new(&gains());
+        for _ in 0..100 {
+            pid.update(0.5, Some(0.0), 0.0, 0.1);
+        }
+        assert!((pid.integral() - 0.3).abs() < 1e-12, "at its limit");
+        pid.set_gains(&PidGains { kp: 3.0, ..gains() });
+        assert!(
+            (pid.integral() - 0.3).abs() < 1e-12,
+            "a retune keeps what was learned"
+        );
+        pid.set_gains(&PidGains {
+            integral_limit: 0.1,
+            ..gains()
+        });
+        assert!((pid.integral() - 0.1).abs() < 1e-12, "within the new limit");
+        // The new proportional gain acts at once: 3·0.0 + integral.
+        let u = pid.update(0.0, Some(0.0), 0.0, 0.1);
+        assert!((u - 0.1).abs() < 1e-12);
     }
 
     #[test]

@@ -14,6 +14,8 @@ use super::{AttitudeSetpoint, NavState, Pid, PositionSetpoint};
 pub struct PositionController {
     mass_kg: f64,
     gravity_m_s2: f64,
+    /// Collective thrust with every rotor at its top speed, N (the thrust fractions' reference).
+    top_thrust_n: f64,
     max_thrust_n: f64,
     min_thrust_n: f64,
     tan_max_tilt: f64,
@@ -26,6 +28,7 @@ impl PositionController {
         Self {
             mass_kg,
             gravity_m_s2,
+            top_thrust_n: max_thrust_n,
             max_thrust_n: gains.max_thrust_fraction * max_thrust_n,
             min_thrust_n: gains.min_thrust_fraction * mass_kg * gravity_m_s2,
             tan_max_tilt: gains.max_tilt_deg.to_radians().tan(),
@@ -35,6 +38,17 @@ impl PositionController {
                 Pid::new(&gains.vertical),
             ],
         }
+    }
+
+    /// New gains and limits in flight (the integrators keep what they learned, see [`Pid::set_gains`]).
+    pub fn set_gains(&mut self, gains: &PositionGains) {
+        self.max_thrust_n = gains.max_thrust_fraction * self.top_thrust_n;
+        self.min_thrust_n = gains.min_thrust_fraction * self.mass_kg * self.gravity_m_s2;
+        self.tan_max_tilt = gains.max_tilt_deg.to_radians().tan();
+        let [north, east, down] = &mut self.pid;
+        north.set_gains(&gains.horizontal);
+        east.set_gains(&gains.horizontal);
+        down.set_gains(&gains.vertical);
     }
 
     /// One step: the attitude setpoint (desired attitude, zero rate feedforward, thrust) for the reference.
