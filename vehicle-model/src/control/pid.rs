@@ -95,7 +95,7 @@ mod tests {
     fn new_gains_keep_the_integral_within_the_new_limit() {
         let mut pid = Pid::new(&gains());
         for _ in 0..100 {
-            pid.update(0.5, Some(0.0), 0.0, 0.1);
+            pid.update(0.1, Some(0.0), 0.0, 0.1);
         }
         assert!((pid.integral() - 0.3).abs() < 1e-12, "at its limit");
         pid.set_gains(&PidGains { kp: 3.0, ..gains() });
