@@ -1,12 +1,15 @@
 //! Where each received frame goes.
 //!
-//! - From the firmware: HIL_ACTUATOR_CONTROLS drives the simulation and also goes to every GCS link (so
-//!   the firmware's sequence numbers arrive without gaps, as on a board's USB link); a SET_MESSAGE_INTERVAL for
+//! - From the firmware: HIL_ACTUATOR_CONTROLS drives the simulation (and goes to the GCS links only at the
+//!   interval a ground station asked for, [`FromGcs::ActuatorInterval`]; ground stations then see gaps in
+//!   the firmware's sequence numbers where the HIL answers were, as PX4 SITL's own link would); a SET_MESSAGE_INTERVAL for
 //!   HIL_STATE_QUATERNION (PX4 sends it broadcast) is the simulator's; any other COMMAND_LONG addressed to
 //!   component 51 is a sim-control attempt from the wrong side (refused); other HIL traffic stays on the
 //!   firmware link; everything else (telemetry, unknown message ids too) goes to every GCS link.
 //! - From a GCS: COMMAND_LONG / COMMAND_INT addressed to component 51 are the simulator's (a
-//!   SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION among them sets the truth's interval); other traffic
+//!   SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION among them sets the truth's interval, one for
+//!   HIL_ACTUATOR_CONTROLS the forwarded answers'; a command whose id the dialect lacks is answered
+//!   UNSUPPORTED by number); other traffic
 //!   addressed to component 51 is dropped; HIL messages never reach the firmware from a ground station
 //!   (they would corrupt lockstep); everything else is forwarded to the firmware.
 
@@ -14,11 +17,14 @@ use mavlink::Message;
 use mavlink::dialects::common::{
     COMMAND_INT_DATA, COMMAND_LONG_DATA, HIL_ACTUATOR_CONTROLS_DATA, MavCmd, MavMessage,
 };
+use protocol::command::{RawCommand, raw_command};
 use protocol::frame::Frame;
 use protocol::ids::{SIM_COMPONENT_ID, SIM_SYSTEM_ID};
 
 /// MAVLink id of HIL_STATE_QUATERNION, as SET_MESSAGE_INTERVAL's param1 names it.
 pub const HIL_STATE_QUATERNION_ID: u32 = 115;
+/// MAVLink id of HIL_ACTUATOR_CONTROLS, as SET_MESSAGE_INTERVAL's param1 names it.
+pub const HIL_ACTUATOR_CONTROLS_ID: u32 = 93;
 
 /// A frame from the firmware.
 #[derive(Debug, Clone, PartialEq)]
@@ -42,6 +48,12 @@ pub enum FromGcs {
     SimCommand(COMMAND_LONG_DATA),
     /// SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION addressed to the simulator: the truth's interval.
     TruthInterval(COMMAND_LONG_DATA),
+    /// SET_MESSAGE_INTERVAL for HIL_ACTUATOR_CONTROLS addressed to the simulator: how often the
+    /// firmware's answers are forwarded to ground stations (never by default).
+    ActuatorInterval(COMMAND_LONG_DATA),
+    /// A COMMAND_LONG / COMMAND_INT to the simulator whose command id the dialect lacks (read from the raw
+    /// payload): answered UNSUPPORTED.
+    UnknownSimCommand(RawCommand),
     /// A COMMAND_INT to the simulator (answered COMMAND_LONG_ONLY).
     SimCommandInt(COMMAND_INT_DATA),
     /// Other traffic addressed to the simulator: dropped.
@@ -66,10 +78,14 @@ fn for_simulator(message: &MavMessage) -> bool {
         && matches!(message.target_system_id(), Some(0) | Some(SIM_SYSTEM_ID))
 }
 
+/// A SET_MESSAGE_INTERVAL for message `id`.
+fn is_interval_of(cmd: &COMMAND_LONG_DATA, id: u32) -> bool {
+    cmd.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL && cmd.param1 == id as f32
+}
+
 /// A SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION.
 fn is_state_interval(cmd: &COMMAND_LONG_DATA) -> bool {
-    cmd.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL
-        && cmd.param1 == HIL_STATE_QUATERNION_ID as f32
+    is_interval_of(cmd, HIL_STATE_QUATERNION_ID)
 }
 
 /// Classifies a frame from the firmware link.
@@ -99,6 +115,11 @@ pub fn from_firmware(frame: &Frame) -> FromFirmware {
 /// Classifies a frame from a GCS link.
 pub fn from_gcs(frame: &Frame) -> FromGcs {
     let Some(message) = &frame.message else {
+        if let Some(command) = raw_command(frame).filter(|c| {
+            c.target_component == SIM_COMPONENT_ID && matches!(c.target_system, 0 | SIM_SYSTEM_ID)
+        }) {
+            return FromGcs::UnknownSimCommand(command);
+        }
         return if is_hil(frame) {
             FromGcs::Hil
         } else {
@@ -108,6 +129,11 @@ pub fn from_gcs(frame: &Frame) -> FromGcs {
     match message {
         MavMessage::COMMAND_LONG(cmd) if for_simulator(message) && is_state_interval(cmd) => {
             FromGcs::TruthInterval(cmd.clone())
+        }
+        MavMessage::COMMAND_LONG(cmd)
+            if for_simulator(message) && is_interval_of(cmd, HIL_ACTUATOR_CONTROLS_ID) =>
+        {
+            FromGcs::ActuatorInterval(cmd.clone())
         }
         MavMessage::COMMAND_LONG(cmd) if for_simulator(message) => FromGcs::SimCommand(cmd.clone()),
         MavMessage::COMMAND_INT(cmd) if for_simulator(message) => {
@@ -187,6 +213,20 @@ mod tests {
         ));
         let to_firmware = command(1, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, 115.0);
         assert_eq!(from_gcs(&frame(190, to_firmware)), FromGcs::ToFirmware);
+        let actuators = command(SIM_COMPONENT_ID, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, 93.0);
+        assert!(matches!(
+            from_gcs(&frame(190, actuators)),
+            FromGcs::ActuatorInterval(_)
+        ));
+        // A command id the dialect lacks, read from the raw payload.
+        let mut unknown = frame(190, command(SIM_COMPONENT_ID, MavCmd::MAV_CMD_USER_1, 0.0));
+        let mut raw = unknown.raw.to_vec();
+        raw[10 + 28..10 + 30].copy_from_slice(&42_000u16.to_le_bytes());
+        unknown = Frame::encode_raw(unknown.header, unknown.msg_id, &raw[10..raw.len() - 2]);
+        match from_gcs(&unknown) {
+            FromGcs::UnknownSimCommand(c) => assert_eq!(c.command_id, 42_000),
+            other => panic!("{other:?}"),
+        }
         let other = command(SIM_COMPONENT_ID, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, 30.0);
         assert!(matches!(
             from_gcs(&frame(190, other)),

@@ -240,6 +240,10 @@ struct Server {
     /// Simulated µs between truth messages to ground stations; `None`: off.
     truth_interval_us: Option<u64>,
     truth_next_usec: u64,
+    /// Simulated µs between the firmware's HIL_ACTUATOR_CONTROLS forwarded to ground stations; `None`
+    /// (the default): none forwarded.
+    actuators_interval_us: Option<u64>,
+    actuators_next_usec: u64,
     firmware_heartbeat_next_usec: u64,
     firmware_heartbeat_next_wall: Instant,
     housekeeping_next: Instant,
@@ -287,6 +291,8 @@ impl Server {
             state_next_usec: 0,
             truth_interval_us: Some(TRUTH_INTERVAL_US),
             truth_next_usec: 0,
+            actuators_interval_us: None,
+            actuators_next_usec: 0,
             firmware_heartbeat_next_usec: 0,
             firmware_heartbeat_next_wall: now,
             housekeeping_next: now,
@@ -892,9 +898,15 @@ impl Server {
         match router::from_firmware(frame) {
             FromFirmware::Actuators(data) => {
                 self.on_actuators(now, &data);
-                // Ground stations see it as they would on a board's USB link, and the firmware's
-                // sequence numbers reach them without the gaps a filtered stream would show.
-                self.send_every_gcs(frame, Origin::Forwarded);
+                // Only at the interval a ground station asked for (at the IMU rate, and × speed, they
+                // would crowd out everything else on its link).
+                let t = self.sim.time_usec();
+                if let Some(interval_us) = self.actuators_interval_us
+                    && t >= self.actuators_next_usec
+                {
+                    self.actuators_next_usec = next_due(self.actuators_next_usec, interval_us, t);
+                    self.send_every_gcs(frame, Origin::Forwarded);
+                }
             }
             FromFirmware::StateInterval(command) => {
                 let outcome = control::set_interval(
@@ -970,6 +982,39 @@ impl Server {
                 }
                 self.answer_gcs_command(index, frame, command.command, &outcome);
                 self.record_command(index, frame, &command, &outcome);
+            }
+            FromGcs::ActuatorInterval(command) => {
+                let outcome = control::set_interval(
+                    &mut self.actuators_interval_us,
+                    &command,
+                    None,
+                    "HIL_ACTUATOR_CONTROLS to ground stations",
+                );
+                if outcome.is_accepted() {
+                    self.actuators_next_usec = self.sim.time_usec();
+                }
+                self.answer_gcs_command(index, frame, command.command, &outcome);
+                self.record_command(index, frame, &command, &outcome);
+            }
+            FromGcs::UnknownSimCommand(command) => {
+                let (system, component) = sender(frame);
+                let ack = protocol::command::command_ack_frame(
+                    &mut self.to_gcs,
+                    command.command_id,
+                    MavResult::MAV_RESULT_UNSUPPORTED,
+                    system,
+                    component,
+                );
+                self.send_every_gcs(&ack, Origin::Own);
+                self.faults.refused_commands += 1;
+                let name = self.ports[index].name.clone();
+                self.report(
+                    Level::Warning,
+                    format!(
+                        "sim control from {name}: command {} unsupported",
+                        command.command_id
+                    ),
+                );
             }
             FromGcs::SimCommandInt(command) => {
                 let outcome = Outcome {

@@ -177,3 +177,80 @@ async fn a_ground_station_sets_the_truth_interval() {
     assert_eq!(every(&truth_times(&mut gcs, 5).await), [20_000; 3]);
     server.stop().await;
 }
+
+/// Answers the firmware's next `n` HIL_SENSOR (lockstep), then counts the HIL_ACTUATOR_CONTROLS the ground
+/// station received before the third truth message that followed.
+async fn actuators_forwarded(gcs: &mut Peer, firmware: &mut Peer, n: usize) -> usize {
+    for _ in 0..n {
+        let sensor = firmware.next_sensor().await;
+        firmware.answer(sensor.time_usec, &[0.5; 4]);
+    }
+    let (mut forwarded, mut truths) = (0, 0);
+    while truths < 3 {
+        gcs.next(|f| match (&f.message, f.header.component_id) {
+            (Some(MavMessage::HIL_ACTUATOR_CONTROLS(_)), 1) => {
+                forwarded += 1;
+                Some(())
+            }
+            (Some(MavMessage::HIL_STATE_QUATERNION(_)), 51) => {
+                truths += 1;
+                Some(())
+            }
+            _ => None,
+        })
+        .await;
+    }
+    forwarded
+}
+
+#[tokio::test]
+async fn hil_actuator_controls_reach_ground_stations_only_when_asked() {
+    let (server, mut gcs, mut firmware) = start_with_a_udp_ground_station().await;
+    assert_eq!(
+        actuators_forwarded(&mut gcs, &mut firmware, 20).await,
+        0,
+        "not forwarded by default"
+    );
+    gcs.command(
+        51,
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [93.0, 1.0, 0.0, 0.0],
+    );
+    let ack = gcs.next_ack().await;
+    assert_eq!(
+        (ack.command, ack.result),
+        (
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            MavResult::MAV_RESULT_ACCEPTED
+        )
+    );
+    let forwarded = actuators_forwarded(&mut gcs, &mut firmware, 20).await;
+    assert!(forwarded > 0, "forwarded once asked");
+
+    // A command id the dialect lacks is answered UNSUPPORTED by number.
+    let unknown = protocol::command::command_ack_frame(
+        &mut protocol::FrameEncoder::new(255, 190),
+        42_000,
+        MavResult::MAV_RESULT_UNSUPPORTED,
+        1,
+        51,
+    );
+    let mut payload = [0u8; 33];
+    payload[28..30].copy_from_slice(&42_000u16.to_le_bytes());
+    payload[30..32].copy_from_slice(&[1, 51]);
+    let header = mavlink::MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    let command = protocol::Frame::encode_raw(header, protocol::command::COMMAND_LONG_ID, &payload);
+    gcs.link.sender().send(&command).expect("sent");
+    let answered = gcs
+        .next(|f| {
+            (f.msg_id == protocol::command::COMMAND_ACK_ID && f.message.is_none())
+                .then(|| f.payload()[..3].to_vec())
+        })
+        .await;
+    assert_eq!(answered, unknown.payload()[..3].to_vec());
+    server.stop().await;
+}
