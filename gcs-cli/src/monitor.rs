@@ -4,8 +4,12 @@
 //! most [`ROWS`] lines of at most [`COLUMNS`] visible characters, so it fits a standard 80×24 terminal and is
 //! tested without one. [`run`] redraws it a few times a second with plain ANSI (cursor home, clear to end of
 //! line) until Ctrl-C.
+//!
+//! A link whose heartbeats stop for [`LINK_LOST_AFTER`] is shown lost at once: a red banner under the title
+//! with the wall-clock time of the last heartbeat and how long ago it was, and the component's line says
+//! "LINK LOST" with what it last reported (armed, in air) marked as such, until heartbeats come back.
 
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 
 use protocol::address::Address;
 use protocol::stats::LinkStatsSnapshot;
@@ -21,6 +25,8 @@ pub const ROWS: usize = 24;
 const REFRESH: Duration = Duration::from_millis(250);
 /// A heartbeat older than this is shown as stale.
 const STALE: Duration = Duration::from_secs(3);
+/// No heartbeat for this long (one and a half periods of the 1 Hz heartbeat) is a lost link.
+pub const LINK_LOST_AFTER: Duration = Duration::from_millis(1500);
 /// After this long with no heartbeat the view shows the likely causes.
 const SILENCE_HINT_AFTER: Duration = Duration::from_secs(5);
 
@@ -46,6 +52,29 @@ pub struct MonitorView<'a> {
     pub started: Instant,
     /// The instant being drawn.
     pub now: Instant,
+    /// The same instant on the wall clock (for "since when").
+    pub now_wall: SystemTime,
+}
+
+/// When a heartbeat last came, if it is longer ago than [`LINK_LOST_AFTER`]: how long ago, and the wall-clock
+/// time it came as `HH:MM:SS` UTC.
+fn lost_since(view: &MonitorView, last_heartbeat: Instant) -> Option<(Duration, String)> {
+    let age = view.now.saturating_duration_since(last_heartbeat);
+    if age <= LINK_LOST_AFTER {
+        return None;
+    }
+    let then = view.now_wall.checked_sub(age).unwrap_or(view.now_wall);
+    let seconds = then
+        .duration_since(SystemTime::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs())
+        % 86_400;
+    let clock = format!(
+        "{:02}:{:02}:{:02}",
+        seconds / 3600,
+        seconds / 60 % 60,
+        seconds % 60
+    );
+    Some((age, clock))
 }
 
 /// The view's lines: at most [`ROWS`], each at most [`COLUMNS`] visible characters (ANSI colour codes aside).
@@ -65,7 +94,24 @@ pub fn render(view: &MonitorView) -> Vec<String> {
         "{BOLD}hil-gcs monitor{RESET}  {:<32} {sim}  {rtf}",
         clip(&view.address.to_string(), 32)
     ));
-    lines.push("-".repeat(COLUMNS));
+    let firmware_lost = t
+        .firmware
+        .as_ref()
+        .and_then(|fw| lost_since(view, fw.last_heartbeat));
+    let simulator_lost = t
+        .simulator_heartbeat
+        .and_then(|seen| lost_since(view, seen));
+    lines.push(match (&firmware_lost, &simulator_lost) {
+        (Some((age, clock)), _) => format!(
+            "{RED}{BOLD}LINK LOST{RESET}{RED} to the firmware since {clock} UTC ({:.1} s): last values below{RESET}",
+            age.as_secs_f64()
+        ),
+        (None, Some((age, clock))) => format!(
+            "{RED}{BOLD}LINK LOST{RESET}{RED} to the simulator since {clock} UTC ({:.1} s){RESET}",
+            age.as_secs_f64()
+        ),
+        (None, None) => "-".repeat(COLUMNS),
+    });
     lines.push(firmware_line(view));
     lines.push(simulator_line(view));
     lines.push(String::new());
@@ -142,6 +188,14 @@ fn firmware_line(view: &MonitorView) -> String {
                 }
                 _ => "",
             };
+            if age > LINK_LOST_AFTER {
+                let last = if fw.armed { "ARMED" } else { "disarmed" };
+                return format!(
+                    "Firmware   {RED}{BOLD}LINK LOST{RESET}  hb {}  last: {last} {landed}, {}",
+                    age_text(age),
+                    clip(&fw.mode_name(), 18)
+                );
+            }
             format!(
                 "Firmware   sys {:<3} hb {}  {armed}  mode {:<18} {landed}",
                 fw.system_id,
@@ -156,6 +210,10 @@ fn simulator_line(view: &MonitorView) -> String {
     let t = view.telemetry;
     match t.simulator_heartbeat {
         None => format!("Simulator  {YELLOW}no heartbeat from component 51 yet{RESET}"),
+        Some(seen) if view.now.saturating_duration_since(seen) > LINK_LOST_AFTER => format!(
+            "Simulator  {RED}{BOLD}LINK LOST{RESET}  comp 51 hb {}",
+            age_text(view.now.saturating_duration_since(seen))
+        ),
         Some(seen) => {
             let value = |name: &str| {
                 t.sim_values
@@ -344,6 +402,7 @@ pub async fn run(address: Address) -> anyhow::Result<()> {
             measured_rtf,
             started,
             now,
+            now_wall: SystemTime::now(),
         };
         // Home, each line cleared to its end; no newline after the last (it would scroll a 24-row terminal).
         let frame = format!("\x1b[H{}\x1b[K\x1b[J", render(&view).join("\x1b[K\r\n"));
@@ -448,6 +507,7 @@ mod tests {
             measured_rtf: None,
             started: now,
             now: now + Duration::from_secs(2000),
+            now_wall: SystemTime::UNIX_EPOCH + Duration::from_secs(2000),
         };
         let lines = render(&view);
         assert_fits(&lines);
@@ -470,6 +530,7 @@ mod tests {
             measured_rtf: Some(3.0),
             started: now,
             now: now + Duration::from_secs(10),
+            now_wall: SystemTime::now(),
         };
         let lines = render(&view);
         assert_fits(&lines);
@@ -477,6 +538,49 @@ mod tests {
         assert!(text.contains("no heartbeat from component 1"));
         assert!(text.contains("14550"), "{text}");
         assert!(text.contains("rtf    3.0x"));
+    }
+
+    #[test]
+    fn link_lost_shows_at_once_with_since_when_and_recovers() {
+        let start = Instant::now();
+        let mut t = full_telemetry(start);
+        let address = address();
+        let at = |t: &Telemetry, after: Duration| {
+            let view = MonitorView {
+                address: &address,
+                telemetry: t,
+                link: LinkStatsSnapshot::default(),
+                measured_rtf: None,
+                started: start,
+                now: start + after,
+                // The last heartbeat (at `start`) was at 12:00:00 UTC.
+                now_wall: SystemTime::UNIX_EPOCH + Duration::from_secs(12 * 3600) + after,
+            };
+            let lines = render(&view);
+            assert_fits(&lines);
+            lines.join("\n")
+        };
+        let live = at(&t, Duration::from_millis(900));
+        assert!(!live.contains("LINK LOST"), "{live}");
+        assert!(live.contains("ARMED"));
+        let lost = at(&t, Duration::from_secs(2));
+        assert!(lost.contains("LINK LOST"), "{lost}");
+        assert!(lost.contains("since 12:00:00 UTC (2.0 s)"), "{lost}");
+        assert!(
+            lost.contains("last: ARMED"),
+            "what it last said is marked so: {lost}"
+        );
+        // Heartbeats again: back to normal.
+        let later = start + Duration::from_secs(5);
+        t.apply(
+            &header(1),
+            &heartbeat(crate::mode::Mode::Track.custom_mode(), true),
+            later,
+        );
+        t.apply(&header(51), &heartbeat(0, false), later);
+        let back = at(&t, Duration::from_millis(5200));
+        assert!(!back.contains("LINK LOST"), "{back}");
+        assert!(back.contains("ARMED"));
     }
 
     #[test]
