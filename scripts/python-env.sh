@@ -35,6 +35,15 @@ fi
     echo "python-env: an installed package does not import (see above)" >&2
     exit 1
 }
+# MAVSDK's native library must load here (the wheel bundles it; a libc or CPU it was not built for fails now).
+"$venv/bin/python" -c '
+from mavsdk.mavsdk import Configuration, Mavsdk
+from mavsdk.component_type import ComponentType
+Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)).version()
+' 2>/dev/null || {
+    echo "python-env: MAVSDK's native library does not load (see above)" >&2
+    exit 1
+}
 "$venv/bin/mavproxy.py" --version >/dev/null || {
     echo "python-env: mavproxy.py does not run (see above)" >&2
     exit 1

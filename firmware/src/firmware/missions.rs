@@ -10,7 +10,8 @@
 //!
 //! Flying: positions are the items' latitude and longitude relative to the GPS home, flown in the
 //! estimator's frame (the camera's mark): home is where the vehicle armed, over the mark when it starts
-//! there. Heights are above home (relative frames) or AMSL. Each item is a leg: NAV_TAKEOFF climbs at
+//! there. Heights are above home (relative frames) or AMSL; waypoints are flown no lower than
+//! CMD_TKO_ALT_MIN (MAVSDK puts one at 0 m before each landing). Each item is a leg: NAV_TAKEOFF climbs at
 //! MPC_TKO_SPEED; NAV_WAYPOINT and NAV_LOITER_TIME fly straight at MPC_XY_CRUISE (DO_CHANGE_SPEED changes
 //! it), are reached within NAV_ACC_RAD (or the item's param2) and held for param1 s; NAV_LAND (at its
 //! position, if it has one) and NAV_RETURN_TO_LAUNCH (over home) descend at MPC_LAND_SPEED and disarm on
@@ -382,11 +383,18 @@ impl Firmware {
         } else {
             self.setpoint.pos_ned_m.xy()
         };
-        let height = if mission::is_relative_alt(item.frame) {
+        let mut height = if mission::is_relative_alt(item.frame) {
             f64::from(item.z)
         } else {
             f64::from(item.z) - home_alt
         };
+        if matches!(
+            item.command,
+            MavCmd::MAV_CMD_NAV_WAYPOINT | MavCmd::MAV_CMD_NAV_LOITER_TIME
+        ) {
+            // MAVSDK puts a waypoint at 0 m before each landing: waypoints are flown no lower than this.
+            height = height.max(self.settings.commander.min_takeoff_height_m);
+        }
         Some(Vector3::new(
             horizontal.x,
             horizontal.y,

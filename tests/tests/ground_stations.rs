@@ -1,0 +1,278 @@
+//! The ground stations people use, unmodified, against the reference firmware on the bench (hil-server and
+//! hil-firmware over UDP loopback, lockstep, the shipped airframe with its GPS switched on): MAVSDK 4 (the
+//! native Python binding, pinned in scripts/requirements.txt) lists and sets parameters, reads home, the GPS
+//! fix and the battery, downloads and uploads a mission of take-off, waypoints and land and flies it to its
+//! end; a QGroundControl-style connection (pymavlink, QGroundControl's order of requests) completes, and
+//! every command it sends is answered.
+//!
+//! The Python side lives in tests/python/ and prints one `RESULT {json}` line these tests assert on. The
+//! simulator's truth comes to a second ground-station link of the test's own. Wall-clock limits only decide
+//! when to give up; the connection script's wall time is printed, not asserted.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use end_to_end::gcs::Gcs;
+use end_to_end::{
+    Process, fixture, free_udp_port, number, one_flight_at_a_time, run_python, script_result,
+    stop_server, strings,
+};
+use serde_json::Value;
+
+/// Simulated seconds per wall second (MAVSDK's timeouts are on the wall clock).
+const SPEED: &str = "2";
+/// Wall-clock limit for the server to finish after SIGINT.
+const SERVER_STOP_LIMIT: Duration = Duration::from_secs(20);
+/// MAV_RESULT_DENIED and MAV_RESULT_UNSUPPORTED.
+const DENIED: f64 = 2.0;
+const UNSUPPORTED: f64 = 3.0;
+
+/// `fixtures/airframes/iris-x.toml` with `[sensors.gps] enabled = true`, written into `dir`.
+fn airframe_with_gps(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(fixture("airframes/iris-x.toml")).expect("iris-x.toml");
+    let path = dir.join("iris-x-gps.toml");
+    std::fs::write(&path, text + "\n[sensors.gps]\nenabled = true\n").expect("write the airframe");
+    path
+}
+
+/// hil-server (ground-station links to each of `gcs_ports`) and the reference firmware, which sends its
+/// ground-station traffic through the server.
+struct Bench {
+    server: Process,
+    /// Held so that the firmware is killed (by PID) when the test ends.
+    _firmware: Process,
+}
+
+impl Bench {
+    fn start(dir: &Path, gcs_ports: &[u16]) -> Bench {
+        let airframe = airframe_with_gps(dir).display().to_string();
+        let firmware_port = free_udp_port();
+        let mut server_args = strings(&[
+            "--airframe",
+            &airframe,
+            "--firmware",
+            &format!("udpin:127.0.0.1:{firmware_port}"),
+            "--speed",
+            SPEED,
+        ]);
+        for port in gcs_ports {
+            server_args.extend(strings(&["--gcs", &format!("udpout:127.0.0.1:{port}")]));
+        }
+        let server = Process::start("hil-server", &server_args, dir);
+        let firmware = Process::start(
+            "hil-firmware",
+            &strings(&[
+                "--airframe",
+                &airframe,
+                "--sim",
+                &format!("udpout:127.0.0.1:{firmware_port}"),
+                "--gcs",
+                "none",
+                "--sensor-timeout-s",
+                "3",
+            ]),
+            dir,
+        );
+        Bench {
+            server,
+            _firmware: firmware,
+        }
+    }
+
+    fn stop(&mut self) {
+        stop_server(&mut self.server, SERVER_STOP_LIMIT);
+    }
+}
+
+fn assert_no_error(r: &Value, script: &Process) {
+    assert!(
+        r["error"].is_null(),
+        "the script gave up: {}\n{r:#}\n{}",
+        r["error"],
+        script.logs()
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn mavsdk_reads_telemetry_sets_a_parameter_and_flies_a_mission_to_its_end() {
+    let _flight = one_flight_at_a_time();
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mavsdk_port = free_udp_port();
+    let watcher = Gcs::listen().await;
+    let mut bench = Bench::start(dir.path(), &[mavsdk_port, watcher.port()]);
+    let log_dir = dir.path().to_path_buf();
+    let mavsdk = tokio::task::spawn_blocking(move || {
+        run_python(
+            "mavsdk_check.py",
+            &strings(&["--port", &mavsdk_port.to_string(), "--give-up-s", "150"]),
+            &log_dir,
+            Duration::from_secs(200),
+        )
+    })
+    .await
+    .expect("the script ran");
+    bench.stop();
+    let r = script_result(&mavsdk);
+    println!("MAVSDK: {r}");
+    assert_no_error(&r, &mavsdk);
+
+    // Identity and telemetry, as MAVSDK decodes them.
+    assert_eq!(
+        r["autopilot"], "1",
+        "MAVSDK takes it for PX4 (Autopilot.PX4 = 1)"
+    );
+    assert_eq!(r["gps"]["fix_type"], "3", "a 3D fix");
+    assert!(number(&r, "/gps/satellites") > 0.0);
+    let voltage = number(&r, "/battery/voltage_v");
+    assert!((14.0..16.8).contains(&voltage), "a 4S pack: {voltage} V");
+    assert!(number(&r, "/battery/remaining_percent") > 90.0);
+    let home_alt = number(&r, "/home/absolute_altitude_m");
+    assert!(
+        (486.0..490.0).contains(&home_alt),
+        "home at the simulator's 488 m: {home_alt}"
+    );
+    assert!((number(&r, "/home/latitude_deg") - 47.397742).abs() < 1e-4);
+
+    // Parameters: all listed with their types, one set and read back.
+    let names: Vec<&str> = r["params"]["names"]
+        .as_array()
+        .expect("names")
+        .iter()
+        .filter_map(Value::as_str)
+        .collect();
+    for name in [
+        "POS_XY_P",
+        "ATT_RP_P",
+        "MIS_TAKEOFF_ALT",
+        "MPC_XY_CRUISE",
+        "BAT1_N_CELLS",
+    ] {
+        assert!(names.contains(&name), "{name} not listed: {names:?}");
+    }
+    assert!(number(&r, "/params/int") >= 2.0 && number(&r, "/params/float") >= 40.0);
+    assert_eq!(number(&r, "/params/cruise_before"), 0.5);
+    assert!((number(&r, "/params/cruise_after") - 0.4).abs() < 1e-6);
+    assert_eq!(number(&r, "/params/cells"), 4.0);
+
+    // The mission: none at first, four items up and down again, flown item by item to its end.
+    assert_eq!(number(&r, "/mission/downloaded_before"), 0.0);
+    assert_eq!(number(&r, "/mission/downloaded_after"), 4.0);
+    assert_eq!(r["mission"]["finished"], true);
+    assert_eq!(r["mission"]["in_air_seen"], true);
+    let progress = r["mission"]["progress"].as_array().expect("progress");
+    let last = progress.last().expect("progress reported");
+    assert_eq!(
+        last[0], last[1],
+        "MAVSDK saw the last item done: {progress:?}"
+    );
+
+    // In truth: climbed to the mission's heights, flew the legs, landed back at home.
+    let truth = watcher.received().truth;
+    let highest = truth
+        .iter()
+        .map(|s| s.altitude_m())
+        .fold(f64::MIN, f64::max);
+    let furthest_north = truth
+        .iter()
+        .map(|s| s.pos_ned_m[0])
+        .fold(f64::MIN, f64::max);
+    let furthest_east = truth
+        .iter()
+        .map(|s| s.pos_ned_m[1])
+        .fold(f64::MIN, f64::max);
+    let landed = truth.last().expect("truth from the simulator");
+    println!(
+        "truth: {} samples, highest {highest:.2} m, furthest north {furthest_north:.2} m, east \
+         {furthest_east:.2} m, landed at {:?}",
+        truth.len(),
+        landed.pos_ned_m
+    );
+    assert!(
+        (2.2..2.9).contains(&highest),
+        "highest {highest} m (legs at 2 and 2.5 m)"
+    );
+    assert!(
+        (0.35..0.7).contains(&furthest_north),
+        "north leg: {furthest_north} m"
+    );
+    assert!(
+        (0.35..0.7).contains(&furthest_east),
+        "east leg: {furthest_east} m"
+    );
+    assert!(
+        landed.altitude_m() < 0.1,
+        "on the floor at the end: {landed:?}"
+    );
+    let off_home = landed.pos_ned_m[0].hypot(landed.pos_ned_m[1]);
+    assert!(off_home < 0.3, "landed {off_home} m from home");
+}
+
+#[test]
+fn a_qgroundcontrol_style_connection_completes_and_every_command_is_answered() {
+    let _flight = one_flight_at_a_time();
+    let dir = tempfile::tempdir().expect("temp dir");
+    let gcs_port = free_udp_port();
+    let mut bench = Bench::start(dir.path(), &[gcs_port]);
+    let qgc = run_python(
+        "qgc_connect.py",
+        &strings(&["--port", &gcs_port.to_string(), "--give-up-s", "60"]),
+        dir.path(),
+        Duration::from_secs(90),
+    );
+    bench.stop();
+    let r = script_result(&qgc);
+    println!(
+        "QGroundControl-style connection: {}",
+        qgc.stdout().trim_end()
+    );
+    assert_no_error(&r, &qgc);
+    println!(
+        "connection (heartbeat → AUTOPILOT_VERSION → {} parameters → mission, fence, rally → home): {:.3} s wall",
+        r["params"]["declared"],
+        number(&r, "/connect_wall_s")
+    );
+    assert_eq!(number(&r, "/heartbeat/type"), 2.0, "MAV_TYPE_QUADROTOR");
+    assert_eq!(
+        number(&r, "/heartbeat/autopilot"),
+        12.0,
+        "MAV_AUTOPILOT_PX4"
+    );
+    // Capabilities: MISSION_INT 4, COMMAND_INT 8, PARAM_ENCODE_BYTEWISE 16, MAVLINK2 8192, MISSION_FENCE
+    // 16384, MISSION_RALLY 32768; no FTP (32), which it does not answer.
+    let capabilities = number(&r, "/capabilities") as u64;
+    for bit in [4, 8, 16, 8192, 16384, 32768] {
+        assert_ne!(capabilities & bit, 0, "capability {bit} in {capabilities}");
+    }
+    assert_eq!(capabilities & 32, 0, "no FTP");
+    let declared = number(&r, "/params/declared");
+    assert!(declared >= 40.0);
+    assert_eq!(
+        number(&r, "/params/received"),
+        declared,
+        "the count is right"
+    );
+    assert_eq!(number(&r, "/params/names"), declared, "one name per index");
+    for plan in ["mission", "fence", "rally"] {
+        assert_eq!(
+            r["plans"][plan],
+            serde_json::json!([]),
+            "{plan}: empty at start"
+        );
+    }
+    assert!(number(&r, "/home/altitude_mm") > 480_000.0);
+    for key in [
+        "long/1/31015",
+        "long/1/42000",
+        "long/51/31015",
+        "long/51/42000",
+        "int/1/42000",
+    ] {
+        assert_eq!(
+            r["acks"][key].as_f64(),
+            Some(UNSUPPORTED),
+            "{key}: {}",
+            r["acks"]
+        );
+    }
+    assert_eq!(r["acks"]["takeoff_disarmed"].as_f64(), Some(DENIED));
+}
