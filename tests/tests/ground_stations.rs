@@ -93,24 +93,25 @@ fn assert_no_error(r: &Value, script: &Process) {
     );
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn mavsdk_reads_telemetry_sets_a_parameter_and_flies_a_mission_to_its_end() {
+#[test]
+fn mavsdk_reads_telemetry_sets_a_parameter_and_flies_a_mission_to_its_end() {
     let _flight = one_flight_at_a_time();
     let dir = tempfile::tempdir().expect("temp dir");
     let mavsdk_port = free_udp_port();
-    let watcher = Gcs::listen().await;
+    // The truth watcher's session runs on this runtime's threads while the script runs.
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .expect("a tokio runtime");
+    let watcher = runtime.block_on(Gcs::listen());
     let mut bench = Bench::start(dir.path(), &[mavsdk_port, watcher.port()]);
-    let log_dir = dir.path().to_path_buf();
-    let mavsdk = tokio::task::spawn_blocking(move || {
-        run_python(
-            "mavsdk_check.py",
-            &strings(&["--port", &mavsdk_port.to_string(), "--give-up-s", "150"]),
-            &log_dir,
-            Duration::from_secs(200),
-        )
-    })
-    .await
-    .expect("the script ran");
+    let mavsdk = run_python(
+        "mavsdk_check.py",
+        &strings(&["--port", &mavsdk_port.to_string(), "--give-up-s", "150"]),
+        dir.path(),
+        Duration::from_secs(200),
+    );
     bench.stop();
     let r = script_result(&mavsdk);
     println!("MAVSDK: {r}");
