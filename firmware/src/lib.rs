@@ -11,6 +11,8 @@
 //! `--sim` defaults to `tcpout:127.0.0.1:4560` (PX4 SITL's link, served by `hil-server`'s default),
 //! `--gcs` to `udpout:127.0.0.1:14550`; `--gcs none` sends the ground-station traffic on the simulator link,
 //! which routes it to its ground stations (one path: each message reaches a ground station once).
+//! `--params FILE` (QGroundControl's parameter-file format) is loaded at start when it exists and written
+//! after every PARAM_SET a ground station makes.
 //!
 //! Layout:
 //! - [`firmware`]: [`Firmware`], the pure state machine: one primary HIL_SENSOR in, exactly one
@@ -23,7 +25,8 @@
 //! - [`battery`]: the battery the firmware reports, estimated from its motor commands.
 //! - [`messages`]: HEARTBEAT and AUTOPILOT_VERSION builders.
 //! - [`schedule`]: [`schedule::Rate`], a periodic stream on the simulated clock.
-//! - [`runner`]: the async runner owning the links.
+//! - [`runner`]: the async runner owning the links (it also answers command ids the dialect lacks, and saves
+//!   the parameter file).
 //! - [`defect`]: [`Defect`], deliberate sign errors (`--defect`) that prove a ground station's checks fail.
 //!
 //! Identity: system 1 (shared with the simulator, as PX4 SITL does), component 1 (MAV_COMP_ID_AUTOPILOT1),
@@ -41,10 +44,20 @@
 //!
 //! ## Toward the ground station (rates on the simulated clock; MAV_CMD_SET_MESSAGE_INTERVAL changes them)
 //! HEARTBEAT 1 Hz on every link (and at least once per wall-clock second), SYS_STATUS 1 Hz (sensor present /
-//! enabled / health bits, pre-arm bit 1<<28, battery unknown), EXTENDED_SYS_STATE 1 Hz, ATTITUDE 50 Hz,
+//! enabled / health bits, pre-arm bit 1<<28, the battery), EXTENDED_SYS_STATE 1 Hz, ATTITUDE 50 Hz,
 //! LOCAL_POSITION_NED 50 Hz (estimator frame: horizontally relative to the mark, z above the floor),
 //! ATTITUDE_TARGET 50 Hz while flying, POSITION_TARGET_LOCAL_NED 25 Hz while armed, GLOBAL_POSITION_INT 5 Hz
-//! with a GPS fix, HOME_POSITION 0.5 Hz once known, STATUSTEXT on events.
+//! with a GPS fix, GPS_RAW_INT 5 Hz once a GPS is heard, VFR_HUD 5 Hz, BATTERY_STATUS 1 Hz ([`battery`]),
+//! MISSION_CURRENT 1 Hz and on every change, HOME_POSITION 0.5 Hz once known (latitude, longitude and
+//! altitude low-passed from the GPS fixes while on the floor), STATUSTEXT on events (ASCII; longer texts in
+//! MAVLink 2 chunks ending on word boundaries).
+//!
+//! ## Parameters and missions
+//! The parameter protocol over [`params`] (PARAM_REQUEST_LIST, PARAM_REQUEST_READ by name or index,
+//! PARAM_SET applied live and echoed, refusals echoed unchanged with a reason, unknown names unanswered as
+//! PX4 does) and the mission protocol over [`mission`] for the mission, fence and rally plans (upload,
+//! download, clear, set current; MISSION_ACK with the first fault). The mission is flown in
+//! [`FlightMode::Mission`]: see `firmware::missions` for the legs and the camera-view check at start.
 //!
 //! ## Commands (one COMMAND_ACK each from component 1, in the same call; refusals with a STATUSTEXT reason)
 //! - MAV_CMD_COMPONENT_ARM_DISARM (400): arming is TEMPORARILY_REJECTED until HIL_SENSOR flows, the attitude
@@ -52,15 +65,19 @@
 //!   succeeds; DENIED in land mode. Disarm in flight only with param2 = 21196.
 //! - MAV_CMD_NAV_TAKEOFF (22): param7 an AMSL altitude as PX4 reads it; NaN → the default height (1.5 m);
 //!   below home + the minimum height (0.5 m) → the minimum height, with a STATUSTEXT; capped at 3.5 m (the
-//!   rangefinder's range). Accepted while disarmed (the climb starts on arming). After the climb the
-//!   vehicle holds in position mode (altitude mode while the mark is not in view).
+//!   rangefinder's range). DENIED while disarmed (PX4 1.14 accepts it and climbs at the next arming, which
+//!   surprises whoever arms next). After the climb the vehicle holds in position mode (altitude mode while
+//!   the mark is not in view).
 //! - MAV_CMD_NAV_LAND (21): descends at 0.5 m/s and disarms on touchdown.
 //! - MAV_CMD_DO_SET_MODE (176) and SET_MODE: PX4 custom modes, see [`mode`]; position and track need the
 //!   mark in view (TEMPORARILY_REJECTED until then), other PX4 modes are DENIED.
 //! - MAV_CMD_REQUEST_MESSAGE (512): AUTOPILOT_VERSION (148), HOME_POSITION (242), any streamed message;
-//!   MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES (520); MAV_CMD_SET_MESSAGE_INTERVAL (511) for the streams above.
-//! - Anything else: UNSUPPORTED (with a debug-severity STATUSTEXT). PING and TIMESYNC are answered; other
-//!   systems' heartbeats are ignored.
+//!   MAV_CMD_GET_HOME_POSITION (410); MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES (520);
+//!   MAV_CMD_SET_MESSAGE_INTERVAL (511) for the streams above.
+//! - MAV_CMD_MISSION_START (300: param1 the first item) and MAV_CMD_DO_SET_MISSION_CURRENT (224).
+//! - Anything else: UNSUPPORTED (with a debug-severity STATUSTEXT), also a command id the common dialect
+//!   lacks (the runner reads it from the raw payload, [`protocol::command`]). PING and TIMESYNC are
+//!   answered; other systems' heartbeats are ignored.
 //!
 //! Setpoints: SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED = the estimator's mark frame) sets the
 //! position (and velocity / acceleration feedforward, yaw) in position mode and the height in altitude

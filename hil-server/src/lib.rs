@@ -29,8 +29,10 @@
 //! COMMAND_LONG to system 1, component 51 ([`protocol::ids::SIM_COMPONENT_ID`]), from a ground-station
 //! link only (from the firmware link: DENIED). Each is answered with COMMAND_ACK for the same command:
 //! ACCEPTED, DENIED (a parameter out of range — the STATUSTEXT names it — or an action impossible now) or
-//! UNSUPPORTED (not a simulator command); every refusal comes with a STATUSTEXT saying why. COMMAND_INT to
-//! component 51 is answered COMMAND_LONG_ONLY.
+//! UNSUPPORTED (not a simulator command, also one whose id the common dialect lacks: read from the raw
+//! payload); every refusal comes with a STATUSTEXT saying why. COMMAND_INT to component 51 is answered
+//! COMMAND_LONG_ONLY. SET_MESSAGE_INTERVAL (511) sets the truth's interval (param1 115) and how often the
+//! firmware's HIL_ACTUATOR_CONTROLS are forwarded to ground stations (param1 93; never by default).
 //!
 //! | id | MAV_CMD | command | param1 | param2 | param3 | param4 |
 //! |---|---|---|---|---|---|---|
@@ -52,7 +54,8 @@
 //! interval the firmware asks for with SET_MESSAGE_INTERVAL (PX4 asks for 5000 µs).
 //!
 //! ## What the ground stations get
-//! All non-HIL firmware traffic and HIL_ACTUATOR_CONTROLS, unchanged, leaving with the server's next own
+//! All non-HIL firmware traffic, unchanged (HIL_ACTUATOR_CONTROLS only at the interval a ground station sets
+//! with SET_MESSAGE_INTERVAL 93 to component 51: none by default), leaving with the server's next own
 //! frames (the truth, every 20 ms simulated unless a ground station sets another interval, and the 1 Hz
 //! heartbeat: one datagram per truth period, not one per cycle, at max speed); and from component 51 what
 //! [`publish`] lists: HEARTBEAT, truth (HIL_STATE_QUATERNION, DEBUG_VECT `truth_pos` / `target_pos`),
