@@ -21,7 +21,7 @@ use mavlink::dialects::common::{
 };
 use nalgebra::{UnitQuaternion, Vector3};
 use protocol::command::RawCommand;
-use protocol::ids::{AUTOPILOT_COMPONENT_ID, SIM_SYSTEM_ID};
+use protocol::ids::{AUTOPILOT_COMPONENT_ID, SIM_COMPONENT_ID, SIM_SYSTEM_ID};
 use protocol::mapping;
 use vehicle_model::control::{
     AttitudeSetpoint, Cascade, Gains, NavState, PositionSetpoint, TorqueThrust,
@@ -207,6 +207,8 @@ pub struct Firmware {
     upload: Option<Upload>,
     /// Where the mission flown in [`FlightMode::Mission`] is.
     mission: MissionProgress,
+    /// Who asked for the MAV_CMD_INJECT_FAILURE passed on to the simulator, awaiting its answer.
+    pending_failure: Option<(Route, MavHeader)>,
     /// Tangent of the camera's narrower half field of view (how far off the mark a leg may go per metre).
     mark_view_tan: f64,
     battery: BatteryState,
@@ -230,6 +232,7 @@ impl Firmware {
                 gains: *gains,
                 commander: config.commander,
                 battery: BatteryConfig::default(),
+                failure_injection: false,
             },
             settings_revision: 0,
             defect: config.defect,
@@ -265,6 +268,7 @@ impl Firmware {
             plans: Plans::default(),
             upload: None,
             mission: MissionProgress::default(),
+            pending_failure: None,
             mark_view_tan: (0.5 * camera.fov_x_deg.min(camera.fov_y_deg))
                 .to_radians()
                 .tan(),
@@ -329,6 +333,11 @@ impl Firmware {
                 self.on_vision_position(data);
             }
             MavMessage::HIL_GPS(data) if origin == Route::Sim => self.on_gps(data),
+            MavMessage::COMMAND_ACK(data)
+                if origin == Route::Sim && header.component_id == SIM_COMPONENT_ID =>
+            {
+                self.on_simulator_ack(data);
+            }
             MavMessage::COMMAND_LONG(data)
                 if addressed(data.target_system, data.target_component) =>
             {
@@ -655,8 +664,11 @@ impl Firmware {
             || (self.mode == FlightMode::Mission
                 && self.landed == Landed::InAir
                 && !self.mission_climbing());
+        let gps_lost = self.arrivals.gps.is_some() && self.fresh_gps().is_none();
         if stale(self.arrivals.range_s) {
             self.trigger_failsafe("rangefinder stale");
+        } else if self.mode == FlightMode::Mission && gps_lost {
+            self.trigger_failsafe("GPS lost");
         } else if flies_on_mark && stale(self.arrivals.mark_s) {
             self.trigger_failsafe("camera mark lost");
         }

@@ -3,7 +3,7 @@
 //!
 //! | plan | commands accepted | frames |
 //! |---|---|---|
-//! | mission | NAV_WAYPOINT (16: param1 hold s, param2 acceptance radius m), NAV_LOITER_TIME (19: param1 s), NAV_RETURN_TO_LAUNCH (20), NAV_LAND (21), NAV_TAKEOFF (22), DO_CHANGE_SPEED (178: param2 m/s) | GLOBAL, GLOBAL_RELATIVE_ALT, their `_INT` forms; MISSION for RTL and DO items |
+//! | mission | NAV_WAYPOINT (16: param1 hold s, param2 acceptance radius m), NAV_LOITER_TIME (19: param1 s), NAV_RETURN_TO_LAUNCH (20), NAV_LAND (21), NAV_TAKEOFF (22), NAV_DELAY (93: param1 s, what MAVSDK sends for a loiter time), DO_CHANGE_SPEED (178: param2 m/s) | GLOBAL, GLOBAL_RELATIVE_ALT, their `_INT` forms; MISSION for RTL, DELAY and DO items |
 //! | fence | NAV_FENCE_RETURN_POINT (5000), NAV_FENCE_POLYGON_VERTEX_INCLUSION / _EXCLUSION (5001, 5002), NAV_FENCE_CIRCLE_INCLUSION / _EXCLUSION (5003, 5004) | GLOBAL, GLOBAL_INT (and the relative-altitude forms) |
 //! | rally | NAV_RALLY_POINT (5100) | GLOBAL, GLOBAL_RELATIVE_ALT, their `_INT` forms |
 //!
@@ -100,7 +100,7 @@ pub fn check_item(
         ) => true,
         (
             MavMissionType::MAV_MISSION_TYPE_MISSION,
-            MAV_CMD_NAV_RETURN_TO_LAUNCH | MAV_CMD_DO_CHANGE_SPEED,
+            MAV_CMD_NAV_RETURN_TO_LAUNCH | MAV_CMD_NAV_DELAY | MAV_CMD_DO_CHANGE_SPEED,
         ) => false,
         (
             MavMissionType::MAV_MISSION_TYPE_FENCE,
@@ -129,7 +129,9 @@ pub fn check_item(
     }
     let param_ok = |p: f32| p.is_finite() && p >= 0.0;
     match item.command {
-        MAV_CMD_NAV_WAYPOINT | MAV_CMD_NAV_LOITER_TIME if !param_ok(item.param1) => {
+        MAV_CMD_NAV_WAYPOINT | MAV_CMD_NAV_LOITER_TIME | MAV_CMD_NAV_DELAY
+            if !param_ok(item.param1) =>
+        {
             Err(MavMissionResult::MAV_MISSION_INVALID_PARAM1)
         }
         MAV_CMD_NAV_WAYPOINT if !(item.param2.is_nan() || param_ok(item.param2)) => {

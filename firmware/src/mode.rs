@@ -13,6 +13,9 @@
 //! | [`FlightMode::Land`] | descend, then disarm on touchdown | 4 | 6 | AUTO LAND |
 //! | [`FlightMode::Takeoff`] | climb to the take-off height, then hold in [`FlightMode::Position`] | 4 | 2 | AUTO TAKEOFF |
 //! | [`FlightMode::Mission`] | fly the uploaded mission (take-off, waypoints, land), see `crate::mission` | 4 | 4 | AUTO MISSION |
+//!
+//! AUTO LOITER (4 / 3, PX4's hold) is accepted and flown as position hold (altitude hold while the mark is
+//! not in view), reported as that mode.
 
 /// PX4 main mode ALTCTL.
 const MAIN_ALTCTL: u8 = 2;
@@ -24,12 +27,20 @@ const MAIN_AUTO: u8 = 4;
 const MAIN_STABILIZED: u8 = 7;
 /// PX4 AUTO sub mode TAKEOFF.
 const SUB_AUTO_TAKEOFF: u8 = 2;
+/// PX4 AUTO sub mode LOITER (hold).
+const SUB_AUTO_LOITER: u8 = 3;
 /// PX4 AUTO sub mode MISSION.
 const SUB_AUTO_MISSION: u8 = 4;
 /// PX4 AUTO sub mode LAND.
 const SUB_AUTO_LAND: u8 = 6;
 /// PX4 AUTO sub mode FOLLOW_TARGET.
 const SUB_AUTO_FOLLOW_TARGET: u8 = 8;
+
+/// Whether a PX4 (main, sub) pair is AUTO.LOITER, PX4's hold: flown as [`FlightMode::Position`] (or
+/// [`FlightMode::Altitude`] while the mark is not in view) and reported as that.
+pub fn is_px4_hold(main: u8, sub: u8) -> bool {
+    (main, sub) == (MAIN_AUTO, SUB_AUTO_LOITER)
+}
 
 /// PX4's (main, sub) mode pair in a HEARTBEAT or SET_MODE `custom_mode` (`main << 16 | sub << 24`).
 pub fn px4_main_sub(custom_mode: u32) -> (u8, u8) {

@@ -3,7 +3,7 @@
 //! (REAL32, or INT32 encoded bytewise in PARAM_VALUE's float, as PX4 does and announces with
 //! MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), with its range. Names follow PX4's where the meaning
 //! is PX4's (`MIS_TAKEOFF_ALT`, `MPC_TKO_SPEED`, `MPC_LAND_SPEED`, `MPC_XY_CRUISE`, `NAV_ACC_RAD`,
-//! `BAT1_*`), the firmware's own otherwise (`POS_*`, `ATT_*`, `ACT_*` the cascade, `CMD_*` the commander).
+//! `BAT1_*`, `SYS_FAILURE_EN`), the firmware's own otherwise (`POS_*`, `ATT_*`, `ACT_*` the cascade, `CMD_*` the commander).
 //!
 //! [`Settings`] holds the values the flight stack reads; [`PARAMS`] lists every parameter with how to read
 //! and write it there. Files use QGroundControl's parameter-file format (`# …` comments, then one
@@ -27,6 +27,9 @@ pub struct Settings {
     pub commander: CommanderConfig,
     /// The battery the firmware estimates.
     pub battery: BatteryConfig,
+    /// MAV_CMD_INJECT_FAILURE is passed on to the simulator (PX4's SYS_FAILURE_EN; off by default, as in
+    /// PX4).
+    pub failure_injection: bool,
 }
 
 /// How a parameter's value is typed on the wire.
@@ -298,6 +301,15 @@ pub static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             battery.motor_max_current_a
         ),
         real!("BAT_IDLE_I", 0.0, 20.0, "A", battery.idle_current_a),
+        ParamSpec {
+            name: "SYS_FAILURE_EN",
+            kind: ParamKind::Int,
+            min: 0.0,
+            max: 1.0,
+            unit: "",
+            get: |s| f64::from(u8::from(s.failure_injection)),
+            set: |s, v| s.failure_injection = v != 0.0,
+        },
     ];
     params.extend(pid!("POS_XY", "m", "m/s^2", position.horizontal));
     params.extend(pid!("POS_Z", "m", "m/s^2", position.vertical));
@@ -384,6 +396,7 @@ mod tests {
             gains: Gains::default(),
             commander: CommanderConfig::default(),
             battery: BatteryConfig::default(),
+            failure_injection: false,
         }
     }
 

@@ -6,7 +6,7 @@
 //! HIL_STATE_QUATERNION — from the firmware for its state stream, from a ground station for the truth it
 //! gets — is carried out by [`set_interval`].
 
-use mavlink::dialects::common::{COMMAND_LONG_DATA, MavResult};
+use mavlink::dialects::common::{COMMAND_LONG_DATA, MavCmd, MavResult};
 use nalgebra::Vector3;
 use protocol::sim_control::{SimCommand, TargetPathKind};
 use vehicle_model::environment::WindConfig;
@@ -46,6 +46,9 @@ impl Outcome {
 
 /// Carries out a COMMAND_LONG from a ground station.
 pub fn execute(sim: &mut Simulation, mode: Mode, command: &COMMAND_LONG_DATA) -> Outcome {
+    if command.command == MavCmd::MAV_CMD_INJECT_FAILURE {
+        return inject_failure(sim, command);
+    }
     match SimCommand::from_command_long(command) {
         Ok(Some(sim_command)) => apply(sim, mode, sim_command),
         Ok(None) => Outcome {
@@ -60,8 +63,29 @@ pub fn execute(sim: &mut Simulation, mode: Mode, command: &COMMAND_LONG_DATA) ->
     }
 }
 
+/// MAV_CMD_INJECT_FAILURE: ACCEPTED with what was injected, UNSUPPORTED for a combination not realised.
+fn inject_failure(sim: &mut Simulation, command: &COMMAND_LONG_DATA) -> Outcome {
+    match sim.inject_failure(command) {
+        Ok(done) => Outcome::accepted(format!("failure injected: {done}")),
+        Err(reason) => Outcome {
+            result: MavResult::MAV_RESULT_UNSUPPORTED,
+            detail: reason,
+        },
+    }
+}
+
+/// A COMMAND_LONG to component 51 from the firmware link: MAV_CMD_INJECT_FAILURE is carried out (the
+/// reference firmware passes on what a ground station asked of it, as PX4 SITL accepts it), anything else
+/// refused.
+pub fn from_firmware(sim: &mut Simulation, command: &COMMAND_LONG_DATA) -> Outcome {
+    if command.command == MavCmd::MAV_CMD_INJECT_FAILURE {
+        return inject_failure(sim, command);
+    }
+    refuse_from_firmware(command)
+}
+
 /// The refusal of a COMMAND_LONG to component 51 that came from the firmware link.
-pub fn refuse_from_firmware(command: &COMMAND_LONG_DATA) -> Outcome {
+fn refuse_from_firmware(command: &COMMAND_LONG_DATA) -> Outcome {
     Outcome::denied(format!(
         "{:?} refused: sim control is accepted only from ground-station links",
         command.command

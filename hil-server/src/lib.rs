@@ -14,6 +14,7 @@
 //!   physics substeps ≤ 4 ms), holds and perturbations.
 //! - [`router`]: which frames go to the firmware, to the ground stations, or to the simulator itself.
 //! - [`control`]: sim-control commands carried out, and the COMMAND_ACK result of each.
+//! - [`failure`]: MAV_CMD_INJECT_FAILURE realised on the sensor samples and the motor commands.
 //! - [`publish`]: the simulator's own telemetry to ground stations (truth, motors received, statistics).
 //! - [`record`]: the MCAP recorder thread and its channels.
 //! - [`budget`]: the serial link budget check.
@@ -67,6 +68,7 @@ pub mod budget;
 pub mod clock;
 pub mod config;
 pub mod control;
+pub mod failure;
 pub mod publish;
 pub mod record;
 pub mod router;

@@ -921,8 +921,10 @@ impl Server {
                 self.answer_firmware_command(frame, &command, outcome);
             }
             FromFirmware::SimCommand(command) => {
-                self.faults.refused_commands += 1;
-                let outcome = control::refuse_from_firmware(&command);
+                let outcome = control::from_firmware(&mut self.sim, &command);
+                if !outcome.is_accepted() {
+                    self.faults.refused_commands += 1;
+                }
                 self.answer_firmware_command(frame, &command, outcome);
             }
             FromFirmware::Hil => {

@@ -3,7 +3,8 @@
 //!
 //! Simulated time is `steps × period_us` in whole microseconds, so every HIL_SENSOR's `time_usec` is
 //! exact; physics runs in substeps of at most [`PHYSICS_MAX_STEP_S`] within each period. All physics and
-//! sensor models are vehicle-model's: this module only schedules them.
+//! sensor models are vehicle-model's: this module only schedules them, and passes the motor commands and
+//! the sensor samples through the injected failures ([`crate::failure`]).
 
 use nalgebra::{UnitQuaternion, Vector3};
 use vehicle_model::environment::WindConfig;
@@ -13,6 +14,7 @@ use vehicle_model::vehicle::{Hold, Vehicle};
 use vehicle_model::{Environment, MotorCommands, RigidBodyState, Truth};
 
 use crate::config::{Config, TargetKind, TargetSetup};
+use crate::failure::Failures;
 
 /// Longest physics substep, s: one RK4 step per 250 Hz IMU period (vehicle-model's step-accuracy test
 /// bounds the error of a 4 ms step far inside one IMU sample's noise).
@@ -45,6 +47,9 @@ pub struct Simulation {
     hold_until_usec: Option<u64>,
     paused: bool,
     jumped: bool,
+    failures: Failures,
+    /// The motor commands of the latest step (what a STUCK motor keeps).
+    last_commands: MotorCommands,
 }
 
 impl Simulation {
@@ -71,6 +76,8 @@ impl Simulation {
             hold_until_usec: None,
             paused: false,
             jumped: true,
+            failures: Failures::default(),
+            last_commands: [0.0; 4],
         }
     }
 
@@ -106,8 +113,10 @@ impl Simulation {
 
     /// Advances one IMU period with `commands` held, then samples the sensors.
     pub fn step(&mut self, commands: &MotorCommands) -> Step {
+        self.last_commands = *commands;
+        let commands = self.failures.motors(commands);
         self.vehicle
-            .advance(self.period_us as f64 * 1e-6, commands, PHYSICS_MAX_STEP_S);
+            .advance(self.period_us as f64 * 1e-6, &commands, PHYSICS_MAX_STEP_S);
         self.steps += 1;
         let time_usec = self.time_usec();
         let hold_released = self.hold_until_usec.is_some_and(|until| time_usec >= until);
@@ -115,9 +124,10 @@ impl Simulation {
             self.release();
         }
         let truth = self.vehicle.truth();
-        let sensors = self
+        let mut sensors = self
             .sensors
             .sample(&truth, self.vehicle.environment(), &self.target);
+        self.failures.sensors(&mut sensors);
         Step {
             time_usec,
             truth,
@@ -140,6 +150,15 @@ impl Simulation {
         self.hold_until_usec = None;
         self.paused = false;
         self.jumped = true;
+        self.failures = Failures::default();
+    }
+
+    /// MAV_CMD_INJECT_FAILURE ([`crate::failure`]): what was injected, or why it is not realised.
+    pub fn inject_failure(
+        &mut self,
+        command: &mavlink::dialects::common::COMMAND_LONG_DATA,
+    ) -> Result<String, String> {
+        self.failures.inject(command, &self.last_commands)
     }
 
     /// True while paused (the server then stops stepping).

@@ -116,7 +116,7 @@ async def check(port, give_up_s, out):
         )
         print(f"params {len(out['params']['names'])}, MPC_XY_CRUISE {before} -> {after}", flush=True)
 
-        # The mission: download (empty), upload, download again, fly.
+        # The mission: download (empty), upload, download again; armed, then started (MAVSDK's order), flown.
         out["mission"] = {"downloaded_before": len((await mission.download_mission()).mission_items)}
         action_none = MissionItem.VehicleAction.NONE
         plan = MissionPlan(
@@ -131,7 +131,6 @@ async def check(port, give_up_s, out):
         back = await mission.download_mission()
         out["mission"]["uploaded"] = len(plan.mission_items)
         out["mission"]["downloaded_after"] = len(back.mission_items)
-        await mission.start_mission()
         arm_tries = 0
         while True:
             arm_tries += 1
@@ -143,7 +142,8 @@ async def check(port, give_up_s, out):
                     raise RuntimeError(f"arming refused to the end: {error}") from None
                 await asyncio.sleep(1.0)
         out["mission"]["arm_tries"] = arm_tries
-        print(f"mission uploaded and started, armed after {arm_tries} tries", flush=True)
+        await mission.start_mission()
+        print(f"mission uploaded, armed after {arm_tries} tries, started", flush=True)
         progress = []
         in_air_seen = False
         while True:

@@ -277,3 +277,79 @@ fn a_qgroundcontrol_style_connection_completes_and_every_command_is_answered() {
     }
     assert_eq!(r["acks"]["takeoff_disarmed"].as_f64(), Some(DENIED));
 }
+
+/// The fastest descent in `truth` over any 0.2 s of simulated time, m/s.
+fn fastest_descent_m_s(truth: &[end_to_end::gcs::TruthSample]) -> f64 {
+    let mut fastest = 0.0f64;
+    for (i, later) in truth.iter().enumerate() {
+        let earlier = truth[..i]
+            .iter()
+            .rev()
+            .find(|s| later.time_usec.saturating_sub(s.time_usec) >= 200_000);
+        if let Some(earlier) = earlier.filter(|s| s.time_usec < later.time_usec) {
+            let dt_s = (later.time_usec - earlier.time_usec) as f64 * 1e-6;
+            fastest = fastest.max((earlier.altitude_m() - later.altitude_m()) / dt_s);
+        }
+    }
+    fastest
+}
+
+#[test]
+fn mavsdk_failure_injection_gps_off_in_a_mission_and_a_motor_off_in_a_hover() {
+    let _flight = one_flight_at_a_time();
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mavsdk_port = free_udp_port();
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .expect("a tokio runtime");
+    let watcher = runtime.block_on(Gcs::listen());
+    let mut bench = Bench::start(dir.path(), &[mavsdk_port, watcher.port()]);
+    let mavsdk = run_python(
+        "mavsdk_failure.py",
+        &strings(&["--port", &mavsdk_port.to_string(), "--give-up-s", "150"]),
+        dir.path(),
+        Duration::from_secs(200),
+    );
+    bench.stop();
+    let r = script_result(&mavsdk);
+    println!("MAVSDK Failure plugin: {r}");
+    assert_no_error(&r, &mavsdk);
+
+    // GPS off at the waypoint: the fix lost (MAVSDK's FixType NO_FIX = 1), the failsafe said and flown (a
+    // landing, then disarmed), the fix back after OK.
+    assert_eq!(r["gps"]["fix_after_off"], "1", "{r:#}");
+    let failsafes = r["gps"]["failsafe_texts"].as_array().expect("texts");
+    assert!(
+        failsafes
+            .iter()
+            .any(|t| t.as_str().is_some_and(|t| t.contains("GPS lost"))),
+        "{failsafes:?}"
+    );
+    assert_eq!(r["gps"]["landed_disarmed"], true);
+    assert_eq!(r["gps"]["fix_after_ok"], "3");
+    // A combination the simulator does not realise is refused, not pretended.
+    assert!(
+        r["gyro_off"]
+            .as_str()
+            .is_some_and(|e| e.contains("UNSUPPORTED")),
+        "{}",
+        r["gyro_off"]
+    );
+
+    // Motor 1 off in the hover: the vehicle falls, far faster than any controlled descent (0.5 m/s).
+    let truth = watcher.received().truth;
+    let fastest = fastest_descent_m_s(&truth);
+    let last = truth.last().expect("truth from the simulator");
+    println!(
+        "truth: {} samples, fastest descent over 0.2 s {fastest:.2} m/s, last at {:?}",
+        truth.len(),
+        last.pos_ned_m
+    );
+    assert!(
+        fastest > 1.5,
+        "no loss of control in truth: fastest descent {fastest} m/s"
+    );
+    assert!(last.altitude_m() < 0.2, "on the floor at the end: {last:?}");
+}

@@ -4,13 +4,14 @@
 
 use mavlink::MavHeader;
 use mavlink::dialects::common::{
-    AttitudeTargetTypemask, COMMAND_INT_DATA, COMMAND_LONG_DATA, MavCmd, MavFrame, MavMessage,
-    MavModeFlag, MavResult, MavSeverity, PositionTargetTypemask, SET_ATTITUDE_TARGET_DATA,
-    SET_POSITION_TARGET_LOCAL_NED_DATA, TIMESYNC_DATA,
+    AttitudeTargetTypemask, COMMAND_ACK_DATA, COMMAND_INT_DATA, COMMAND_LONG_DATA, MavCmd,
+    MavFrame, MavMessage, MavModeFlag, MavResult, MavSeverity, PositionTargetTypemask,
+    SET_ATTITUDE_TARGET_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA, TIMESYNC_DATA,
 };
 #[allow(deprecated)] // PING and SET_MODE are deprecated but still sent by ground stations.
 use mavlink::dialects::common::{PING_DATA, SET_MODE_DATA};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use protocol::ids::{SIM_COMPONENT_ID, SIM_SYSTEM_ID};
 
 use super::{AttitudeCommand, Firmware, Landed, Route};
 use crate::messages;
@@ -80,6 +81,10 @@ impl Firmware {
     /// Executes one command and answers it with one COMMAND_ACK toward where it came from.
     pub(super) fn on_command(&mut self, origin: Route, from: &MavHeader, command: &Command) {
         let [p1, p2, p3, _, _, _, p7] = command.params;
+        if command.command == MavCmd::MAV_CMD_INJECT_FAILURE && self.settings.failure_injection {
+            self.pass_on_failure(origin, from, command);
+            return;
+        }
         let mut replies = Vec::new();
         let outcome = match command.command {
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if p1 == 1.0 => self.arm(),
@@ -91,6 +96,9 @@ impl Firmware {
             }
             MavCmd::MAV_CMD_NAV_TAKEOFF => self.takeoff(origin, p7),
             MavCmd::MAV_CMD_MISSION_START => self.start_mission(p1),
+            MavCmd::MAV_CMD_INJECT_FAILURE => {
+                Err(denied("failure injection disabled (SYS_FAILURE_EN 0)"))
+            }
             MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT => {
                 if self.on_mission_set_current(p1 as u16) {
                     Ok(())
@@ -122,6 +130,38 @@ impl Firmware {
         for reply in replies {
             self.send(origin, reply);
         }
+    }
+
+    /// MAV_CMD_INJECT_FAILURE: passed on to the simulator, which realises it (PX4 SITL accepts it too, so
+    /// MAVSDK's Failure plugin works against this firmware); the simulator's COMMAND_ACK is relayed to the
+    /// sender ([`Firmware::on_simulator_ack`]).
+    fn pass_on_failure(&mut self, origin: Route, from: &MavHeader, command: &Command) {
+        self.pending_failure = Some((origin, *from));
+        let message = protocol::mapping::command_long(
+            SIM_SYSTEM_ID,
+            SIM_COMPONENT_ID,
+            MavCmd::MAV_CMD_INJECT_FAILURE,
+            command.params,
+        );
+        self.send(Route::Sim, message);
+    }
+
+    /// A COMMAND_ACK from the simulator: the answer to a passed-on MAV_CMD_INJECT_FAILURE goes to whoever
+    /// asked.
+    pub(super) fn on_simulator_ack(&mut self, data: &COMMAND_ACK_DATA) {
+        if data.command != MavCmd::MAV_CMD_INJECT_FAILURE {
+            return;
+        }
+        let Some((origin, from)) = self.pending_failure.take() else {
+            return;
+        };
+        let ack = protocol::mapping::command_ack(
+            data.command,
+            data.result,
+            from.system_id as u8,
+            from.component_id,
+        );
+        self.send(origin, ack);
     }
 
     /// COMMAND_ACK toward the sender, and a STATUSTEXT with the reason of a refusal (at debug severity for
@@ -291,6 +331,11 @@ impl Firmware {
         let custom = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits();
         if (base_mode as u8) & custom == 0 {
             return Err(denied("set mode: only PX4 custom modes"));
+        }
+        if mode::is_px4_hold(main as u8, sub as u8) {
+            // AUTO.LOITER (MAVSDK asks for it before arming in mission mode, and to pause a mission): hold
+            // where the vehicle is.
+            return self.request_mode(self.hold_mode());
         }
         let Some(mode) = FlightMode::from_px4(main as u8, sub as u8) else {
             return Err(denied(format!(

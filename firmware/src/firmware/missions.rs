@@ -13,7 +13,8 @@
 //! there. Heights are above home (relative frames) or AMSL; waypoints are flown no lower than
 //! CMD_TKO_ALT_MIN (MAVSDK puts one at 0 m before each landing). Each item is a leg: NAV_TAKEOFF climbs at
 //! MPC_TKO_SPEED; NAV_WAYPOINT and NAV_LOITER_TIME fly straight at MPC_XY_CRUISE (DO_CHANGE_SPEED changes
-//! it), are reached within NAV_ACC_RAD (or the item's param2) and held for param1 s; NAV_LAND (at its
+//! it), are reached within NAV_ACC_RAD (or the item's param2) and held for param1 s; NAV_DELAY holds where
+//! the vehicle is for param1 s; NAV_LAND (at its
 //! position, if it has one) and NAV_RETURN_TO_LAUNCH (over home) descend at MPC_LAND_SPEED and disarm on
 //! touchdown. MISSION_ITEM_REACHED goes out as each leg ends, MISSION_CURRENT at 1 Hz and on every change.
 //! After the last item the vehicle holds where it is (PX4 would loiter). A mission whose legs leave the
@@ -546,6 +547,11 @@ impl Firmware {
             MavCmd::MAV_CMD_DO_CHANGE_SPEED => {
                 self.mission.speed_m_s = (item.param2 > 0.0).then_some(f64::from(item.param2));
                 self.end_leg();
+            }
+            MavCmd::MAV_CMD_NAV_DELAY => {
+                self.mission.phase = Phase::Hold {
+                    until_s: self.now_s() + f64::from(item.param1),
+                };
             }
             MavCmd::MAV_CMD_NAV_TAKEOFF => {
                 let target_z = self

@@ -941,3 +941,62 @@ fn battery_and_hud_are_streamed() {
     assert_eq!(status.voltage_battery, battery.voltages[0]);
     assert_eq!(status.battery_remaining, 100);
 }
+
+#[test]
+fn inject_failure_is_denied_until_enabled_then_passed_on_and_the_simulators_answer_relayed() {
+    let mut fw = firmware();
+    let params = [4.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]; // GPS off
+    let (result, out) = ask(&mut fw, MavCmd::MAV_CMD_INJECT_FAILURE, params);
+    assert_eq!(result, MavResult::MAV_RESULT_DENIED);
+    assert!(statustexts(&out)[0].contains("SYS_FAILURE_EN"));
+    fw.handle(
+        Route::Gcs,
+        &GCS,
+        &param_set(
+            "SYS_FAILURE_EN",
+            f32::from_le_bytes(1i32.to_le_bytes()),
+            MavParamType::MAV_PARAM_TYPE_INT32,
+        ),
+        0.0,
+    );
+    let out = fw.handle(
+        Route::Gcs,
+        &GCS,
+        &command(MavCmd::MAV_CMD_INJECT_FAILURE, params, 1),
+        0.0,
+    );
+    assert!(
+        acks(&out).is_empty(),
+        "answered when the simulator has answered"
+    );
+    let passed: Vec<_> = out
+        .iter()
+        .filter_map(|o| match &o.message {
+            MavMessage::COMMAND_LONG(c) => Some((o.route, c.clone())),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(passed.len(), 1);
+    let (route, to_sim) = &passed[0];
+    assert_eq!(*route, Route::Sim);
+    assert_eq!(
+        (
+            to_sim.target_system,
+            to_sim.target_component,
+            to_sim.param1,
+            to_sim.param2
+        ),
+        (1, 51, 4.0, 1.0)
+    );
+    let answer = mapping::command_ack(
+        MavCmd::MAV_CMD_INJECT_FAILURE,
+        MavResult::MAV_RESULT_ACCEPTED,
+        1,
+        1,
+    );
+    let out = fw.handle(Route::Sim, &SIM, &answer, 0.0);
+    assert_eq!(
+        gcs_ack(&out, MavCmd::MAV_CMD_INJECT_FAILURE),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+}
