@@ -75,6 +75,10 @@
 //!   MAV_CMD_GET_HOME_POSITION (410); MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES (520);
 //!   MAV_CMD_SET_MESSAGE_INTERVAL (511) for the streams above.
 //! - MAV_CMD_MISSION_START (300: param1 the first item) and MAV_CMD_DO_SET_MISSION_CURRENT (224).
+//! - MAV_CMD_INJECT_FAILURE (420): passed on to the simulator (component 51), whose COMMAND_ACK is relayed,
+//!   once the parameter SYS_FAILURE_EN is 1 (DENIED before, as PX4 does).
+//! - MAV_CMD_DO_SET_MODE to AUTO.LOITER (4 / 3, PX4's hold): flown as position hold (altitude hold while the
+//!   mark is not in view).
 //! - Anything else: UNSUPPORTED (with a debug-severity STATUSTEXT), also a command id the common dialect
 //!   lacks (the runner reads it from the raw payload, [`protocol::command`]). PING and TIMESYNC are
 //!   answered; other systems' heartbeats are ignored.
@@ -88,7 +92,8 @@
 //! ## Failsafes
 //! Armed without HIL_SENSOR for 2 s of wall clock (`--sensor-timeout-s`; in lockstep the simulated clock
 //! stops too, so the wall clock is watched) → land; no DISTANCE_SENSOR, or no camera fix in position or
-//! track mode, for 0.5 s of simulated time while flying → land; each with a STATUSTEXT, then disarm on
+//! track mode (or a mission leg past its climb), for 0.5 s of simulated time while flying, or a GPS fix
+//! older than 1 s in mission mode → land; each with a STATUSTEXT, then disarm on
 //! touchdown (on the floor: disarm at once). A non-finite estimate disarms at once with a STATUSTEXT. Mode
 //! changes other than land are refused during a failsafe landing.
 

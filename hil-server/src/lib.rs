@@ -28,7 +28,8 @@
 //!
 //! ## Sim control
 //! COMMAND_LONG to system 1, component 51 ([`protocol::ids::SIM_COMPONENT_ID`]), from a ground-station
-//! link only (from the firmware link: DENIED). Each is answered with COMMAND_ACK for the same command:
+//! link only (from the firmware link: DENIED, except MAV_CMD_INJECT_FAILURE, which [`failure`] realises
+//! from either side: a firmware passes on what a ground station asked of it). Each is answered with COMMAND_ACK for the same command:
 //! ACCEPTED, DENIED (a parameter out of range — the STATUSTEXT names it — or an action impossible now) or
 //! UNSUPPORTED (not a simulator command, also one whose id the common dialect lacks: read from the raw
 //! payload); every refusal comes with a STATUSTEXT saying why. COMMAND_INT to component 51 is answered
