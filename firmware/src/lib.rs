@@ -50,7 +50,7 @@
 //! with a GPS fix, GPS_RAW_INT 5 Hz once a GPS is heard, VFR_HUD 5 Hz, BATTERY_STATUS 1 Hz ([`battery`]),
 //! MISSION_CURRENT 1 Hz and on every change, HOME_POSITION 0.5 Hz once known (latitude, longitude and
 //! altitude low-passed from the GPS fixes while on the floor), STATUSTEXT on events (ASCII; longer texts in
-//! MAVLink 2 chunks ending on word boundaries).
+//! MAVLink 2 chunks ending on word boundaries, filled to 50 bytes with spaces).
 //!
 //! ## Parameters and missions
 //! The parameter protocol over [`params`] (PARAM_REQUEST_LIST, PARAM_REQUEST_READ by name or index,

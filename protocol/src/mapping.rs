@@ -583,11 +583,11 @@ pub fn ascii_text(text: &str) -> String {
 }
 
 /// `text` as STATUSTEXT messages, in ASCII ([`ascii_text`]): one when it fits 50 bytes (id 0), else chunks
-/// sharing `id` (≠ 0) with `chunk_seq` 0, 1, … as MAVLink 2 defines them. Chunks end on a word boundary
-/// (the space stays at the end of the chunk before it, so joining the chunks gives the text back), and a
-/// word longer than a chunk is cut at 50 bytes. The last chunk is shorter than 50 bytes (an empty
-/// terminator when the text fills its chunks exactly), which is how receivers know the text is complete;
-/// a receiver that shows each chunk as its own line still reads whole words.
+/// sharing `id` (≠ 0) with `chunk_seq` 0, 1, … as MAVLink 2 defines them. Every chunk but the last holds
+/// whole words and is filled to its 50 bytes with spaces (a word longer than a chunk is cut at 50 bytes):
+/// a receiver that shows each chunk on its own line reads whole words, and one that joins them (MAVLink 2:
+/// a chunk shorter than 50 bytes is the last) gets the text with a few more spaces where the chunks meet.
+/// The last chunk is shorter than 50 bytes (an empty terminator when the text fills its chunks exactly).
 pub fn statustext(severity: MavSeverity, text: &str, id: u16) -> Vec<MavMessage> {
     let message = |bytes: &[u8], id: u16, chunk_seq: u8| {
         let mut data = [0u8; STATUSTEXT_LEN];
@@ -605,24 +605,26 @@ pub fn statustext(severity: MavSeverity, text: &str, id: u16) -> Vec<MavMessage>
         return vec![message(rest, 0, 0)];
     }
     let id = id.max(1);
-    let mut chunks: Vec<&[u8]> = Vec::new();
+    let mut chunks: Vec<Vec<u8>> = Vec::new();
     while rest.len() > STATUSTEXT_LEN {
-        // The chunk ends after the last space it can hold (at 50 bytes when it holds none).
+        // The chunk ends after the last space it can hold (at 50 bytes when it holds none), then spaces.
         let cut = rest[..STATUSTEXT_LEN]
             .iter()
             .rposition(|&b| b == b' ')
             .map_or(STATUSTEXT_LEN, |space| space + 1);
-        chunks.push(&rest[..cut]);
+        let mut chunk = rest[..cut].to_vec();
+        chunk.resize(STATUSTEXT_LEN, b' ');
+        chunks.push(chunk);
         rest = &rest[cut..];
     }
-    chunks.push(rest);
+    chunks.push(rest.to_vec());
     if rest.len() == STATUSTEXT_LEN {
-        chunks.push(&[]);
+        chunks.push(Vec::new());
     }
     chunks
         .into_iter()
         .enumerate()
-        .map(|(seq, chunk)| message(chunk, id, seq.min(usize::from(u8::MAX)) as u8))
+        .map(|(seq, chunk)| message(&chunk, id, seq.min(usize::from(u8::MAX)) as u8))
         .collect()
 }
 
@@ -702,7 +704,11 @@ mod tests {
         let seqs: Vec<u8> = parts.iter().map(|p| p.2).collect();
         assert_eq!(seqs, (0..parts.len() as u8).collect::<Vec<_>>());
         for (bytes, _, _) in &parts[..parts.len() - 1] {
-            assert!(bytes.len() <= 50);
+            assert_eq!(
+                bytes.len(),
+                50,
+                "only the last chunk is shorter (MAVLink 2's end mark)"
+            );
             assert!(
                 bytes.ends_with(b" "),
                 "a chunk ends on a word boundary: {bytes:?}"
@@ -710,7 +716,11 @@ mod tests {
         }
         assert!(parts.last().expect("chunks").0.len() < 50);
         let joined: Vec<u8> = parts.iter().flat_map(|p| p.0.clone()).collect();
-        assert_eq!(String::from_utf8(joined).expect("ascii"), text);
+        let words = |t: &str| t.split_whitespace().map(str::to_owned).collect::<Vec<_>>();
+        assert_eq!(
+            words(&String::from_utf8(joined).expect("ascii")),
+            words(text)
+        );
 
         // A word longer than a chunk is cut at 50 bytes; a text filling its chunks gets an empty terminator.
         let exact = "x".repeat(100);
@@ -738,8 +748,9 @@ mod tests {
         );
         let bytes: Vec<u8> = out.iter().flat_map(|m| text_of(m).0).collect();
         assert!(bytes.is_ascii());
+        let text = String::from_utf8(bytes).expect("ascii");
         assert_eq!(
-            String::from_utf8(bytes).expect("ascii"),
+            text.split_whitespace().collect::<Vec<_>>().join(" "),
             "hold 8.0 deg for 2 s, gust sigma 0.3 m/s, +/-1 us -> ok, ?"
         );
     }

@@ -6,7 +6,7 @@ voltage and remaining), parameters (all listed, one float set and read back, one
 is finished and the vehicle disarmed). Prints progress lines and one `RESULT {json}` line; every check it
 could not make is in `error` (the Rust test asserts on the values).
 
-    python mavsdk_check.py --port 14550 [--give-up-s 180]
+    python mavsdk_check.py --port 14550 [--give-up-s 180] [--connect-s 30]
 """
 
 import argparse
@@ -61,14 +61,14 @@ async def first(generator, accept, limit_s, what):
         raise RuntimeError(f"no {what} within {limit_s} s") from None
 
 
-async def check(port, give_up_s, out):
+async def check(port, give_up_s, connect_s, out):
     started = time.monotonic()
     config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with Mavsdk(config) as mavsdk:
         await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-        system = await mavsdk.first_autopilot(timeout_s=30.0)
+        system = await mavsdk.first_autopilot(timeout_s=connect_s)
         if system is None:
-            raise RuntimeError("no autopilot within 30 s")
+            raise RuntimeError(f"no autopilot within {connect_s} s")
         out["connected_s"] = round(time.monotonic() - started, 2)
         out["autopilot"] = str(await system.autopilot_type())
         telemetry = TelemetryAsync(system)
@@ -170,10 +170,12 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--port", type=int, required=True)
     parser.add_argument("--give-up-s", type=float, default=180.0)
+    parser.add_argument("--connect-s", type=float, default=30.0, help="wait this long for the autopilot")
     args = parser.parse_args()
     out = {"error": None}
     try:
-        asyncio.run(asyncio.wait_for(check(args.port, args.give_up_s, out), args.give_up_s + 30))
+        check_all = check(args.port, args.give_up_s, args.connect_s, out)
+        asyncio.run(asyncio.wait_for(check_all, args.give_up_s + args.connect_s))
     except Exception as error:  # Reported, for the Rust test to show with everything else.
         out["error"] = f"{type(error).__name__}: {error}"
     print("RESULT " + json.dumps(out), flush=True)

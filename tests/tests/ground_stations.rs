@@ -3,7 +3,9 @@
 //! native Python binding, pinned in scripts/requirements.txt) lists and sets parameters, reads home, the GPS
 //! fix and the battery, downloads and uploads a mission of take-off, waypoints and land and flies it to its
 //! end; a QGroundControl-style connection (pymavlink, QGroundControl's order of requests) completes, and
-//! every command it sends is answered.
+//! every command it sends is answered; MAVSDK's Failure plugin turns the GPS off in a mission and a motor off
+//! in a hover. The same MAVSDK check runs against PX4 SITL where the project keeps it (`../shared/px4-sitl`),
+//! as the reference for "as PX4 does".
 //!
 //! The Python side lives in tests/python/ and prints one `RESULT {json}` line these tests assert on. The
 //! simulator's truth comes to a second ground-station link of the test's own. Wall-clock limits only decide
@@ -352,4 +354,139 @@ fn mavsdk_failure_injection_gps_off_in_a_mission_and_a_motor_off_in_a_hover() {
         "no loss of control in truth: fastest descent {fastest} m/s"
     );
     assert!(last.altitude_m() < 0.2, "on the floor at the end: {last:?}");
+}
+
+/// PX4 SITL as the project keeps it beside the repository (`../shared/px4-sitl`), when it is there.
+fn px4_sitl() -> Option<PathBuf> {
+    let dir = end_to_end::workspace_root()
+        .parent()?
+        .join("shared/px4-sitl");
+    dir.join("bin/px4").is_file().then_some(dir)
+}
+
+/// A PX4 SITL instance (`-i instance`, airframe 10016 `none_iris`) started from a private bin/ of symlinks
+/// (the shared copy's `bin/px4-*` client links are stored as 3-byte files holding "px4"), stopped with
+/// SIGTERM, then SIGKILL.
+struct Px4 {
+    process: Process,
+}
+
+impl Px4 {
+    fn start(sitl: &Path, dir: &Path, instance: u16) -> Px4 {
+        let bin = dir.join("px4-bin");
+        let work = dir.join("px4-work");
+        std::fs::create_dir_all(&bin).expect("px4 bin dir");
+        std::fs::create_dir_all(&work).expect("px4 work dir");
+        std::os::unix::fs::symlink(sitl.join("bin/px4"), bin.join("px4")).expect("px4 symlink");
+        for entry in std::fs::read_dir(sitl.join("bin")).expect("px4-sitl/bin") {
+            let path = entry.expect("entry").path();
+            let name = path.file_name().expect("a file name").to_owned();
+            if !name.to_string_lossy().starts_with("px4-") {
+                continue;
+            }
+            // A client (stored as the 3-byte text "px4") links to px4; a real file (px4-alias.sh) to itself.
+            let client = std::fs::read(&path).is_ok_and(|bytes| bytes == b"px4");
+            let target = if client {
+                PathBuf::from("px4")
+            } else {
+                path.clone()
+            };
+            std::os::unix::fs::symlink(target, bin.join(&name)).expect("bin symlink");
+        }
+        let mut command = std::process::Command::new(bin.join("px4"));
+        command
+            .current_dir(&work)
+            .env("PX4_SYS_AUTOSTART", "10016")
+            .args(["-i", &instance.to_string(), "-d"])
+            .arg(sitl.join("etc"))
+            .args(["-s", "etc/init.d-posix/rcS"]);
+        Px4 {
+            process: Process::spawn("px4", command, dir),
+        }
+    }
+}
+
+impl Drop for Px4 {
+    fn drop(&mut self) {
+        if self.process.is_running() {
+            self.process.signal("TERM");
+            if self.process.wait_timeout(Duration::from_secs(5)).is_none() {
+                self.process.signal("KILL");
+            }
+        }
+    }
+}
+
+/// A PX4 instance number (1..=9) whose simulator port (TCP 4560+i) and API link (UDP 14540+i, 14580+i) are
+/// free, and whose control socket no other instance holds.
+fn free_px4_instance() -> Option<u16> {
+    (1..=9u16).find(|i| {
+        std::net::TcpListener::bind(("127.0.0.1", 4560 + i)).is_ok()
+            && std::net::UdpSocket::bind(("127.0.0.1", 14540 + i)).is_ok()
+            && std::net::UdpSocket::bind(("127.0.0.1", 14580 + i)).is_ok()
+            && !Path::new(&format!("/tmp/px4-sock-{i}")).exists()
+    })
+}
+
+#[test]
+fn the_same_mavsdk_check_against_px4_sitl_as_the_reference() {
+    let Some(sitl) = px4_sitl() else {
+        println!("skipped: no PX4 SITL beside the repository (../shared/px4-sitl)");
+        return;
+    };
+    let _flight = one_flight_at_a_time();
+    let instance = free_px4_instance().expect("a free PX4 instance number in 1..=9");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let airframe = airframe_with_gps(dir.path()).display().to_string();
+    let mut server = Process::start(
+        "hil-server",
+        &strings(&[
+            "--airframe",
+            &airframe,
+            "--firmware",
+            &format!("tcpin:127.0.0.1:{}", 4560 + instance),
+            "--gcs",
+            &format!("udpout:127.0.0.1:{}", free_udp_port()),
+        ]),
+        dir.path(),
+    );
+    let px4 = Px4::start(&sitl, dir.path(), instance);
+    let mavsdk = run_python(
+        "mavsdk_check.py",
+        &strings(&[
+            "--port",
+            &(14540 + instance).to_string(),
+            "--give-up-s",
+            "240",
+            // PX4's start-up (parameters, estimator, the simulator link) takes its time on a loaded machine.
+            "--connect-s",
+            "120",
+        ]),
+        dir.path(),
+        Duration::from_secs(420),
+    );
+    let px4_log = px4.process.stdout();
+    drop(px4);
+    stop_server(&mut server, SERVER_STOP_LIMIT);
+    let r = script_result(&mavsdk);
+    if !r["error"].is_null() {
+        let tail: Vec<&str> = px4_log.lines().rev().take(30).collect();
+        println!(
+            "PX4's last lines:\n{}",
+            tail.into_iter().rev().collect::<Vec<_>>().join("\n")
+        );
+    }
+    println!(
+        "PX4 SITL: {}",
+        serde_json::json!({"gps": r["gps"], "battery": r["battery"], "home": r["home"], "mission": r["mission"],
+            "params": {"int": r["params"]["int"], "float": r["params"]["float"],
+                "cruise_before": r["params"]["cruise_before"], "cruise_after": r["params"]["cruise_after"]},
+            "error": r["error"], "wall_s": r["wall_s"]})
+    );
+    assert_no_error(&r, &mavsdk);
+    assert_eq!(r["gps"]["fix_type"], "3");
+    assert!(number(&r, "/battery/voltage_v") > 14.0);
+    assert!((number(&r, "/params/cruise_after") - 0.4).abs() < 1e-6);
+    assert_eq!(number(&r, "/mission/downloaded_after"), 4.0);
+    assert_eq!(r["mission"]["finished"], true);
 }
