@@ -344,7 +344,13 @@ impl Telemetry {
         }
         let key = (component, m.id);
         let mut joined = self.status_pending.remove(&key).unwrap_or_default();
-        joined.push_str(&piece);
+        if !last && piece.ends_with(' ') {
+            // A chunk filled with spaces after its last word (the bench's sender): one space between words.
+            joined.push_str(piece.trim_end());
+            joined.push(' ');
+        } else {
+            joined.push_str(&piece);
+        }
         if last {
             self.status(format!("{prefix}{joined}"));
         } else {
@@ -494,6 +500,17 @@ pub(crate) mod tests {
             t.status_texts,
             [format!("sim: {first}end"), "single".to_string()]
         );
+    }
+
+    #[test]
+    fn chunks_filled_with_spaces_join_with_one_space() {
+        let mut t = Telemetry::new(false);
+        let now = Instant::now();
+        let text = "lockstep timeout: no HIL_ACTUATOR_CONTROLS for HIL_SENSOR t = 0.040 s (time_usec 40000)";
+        for message in protocol::mapping::statustext(MavSeverity::MAV_SEVERITY_WARNING, text, 7) {
+            t.apply(&header(1), &message, now);
+        }
+        assert_eq!(t.status_texts, [text.to_string()]);
     }
 
     #[test]
