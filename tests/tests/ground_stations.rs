@@ -465,6 +465,18 @@ fn the_same_mavsdk_check_against_px4_sitl_as_the_reference() {
         dir.path(),
         Duration::from_secs(420),
     );
+    // QGroundControl's connection sequence against PX4 too, for its wall time beside the firmware's.
+    let qgc = run_python(
+        "qgc_connect.py",
+        &strings(&[
+            "--port",
+            &(14540 + instance).to_string(),
+            "--give-up-s",
+            "60",
+        ]),
+        dir.path(),
+        Duration::from_secs(90),
+    );
     let px4_log = px4.process.stdout();
     drop(px4);
     stop_server(&mut server, SERVER_STOP_LIMIT);
@@ -484,6 +496,16 @@ fn the_same_mavsdk_check_against_px4_sitl_as_the_reference() {
             "error": r["error"], "wall_s": r["wall_s"]})
     );
     assert_no_error(&r, &mavsdk);
+    let q = script_result(&qgc);
+    println!(
+        "PX4 SITL, QGroundControl-style connection: {:.3} s wall for {} parameters; acks {}",
+        q["connect_wall_s"].as_f64().unwrap_or(f64::NAN),
+        q["params"]["declared"],
+        q["acks"]
+    );
+    assert_no_error(&q, &qgc);
+    // PX4 also sends _HASH_CHECK (index 65535) besides its declared count.
+    assert!(number(&q, "/params/received") >= number(&q, "/params/declared"));
     assert_eq!(r["gps"]["fix_type"], "3");
     assert!(number(&r, "/battery/voltage_v") > 14.0);
     assert!((number(&r, "/params/cruise_after") - 0.4).abs() < 1e-6);
