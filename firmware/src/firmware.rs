@@ -7,7 +7,11 @@
 //!
 //! One primary HIL_SENSOR (`id` 0) is one control cycle: estimator update, commander, the cascade, exactly
 //! one HIL_ACTUATOR_CONTROLS back on the simulator link, then the telemetry that is due. Commands are
-//! answered within the message that brought them.
+//! answered within the message that brought them (MAV_CMD_INJECT_FAILURE when the simulator has answered).
+//!
+//! Submodules, each an `impl Firmware` of one protocol: `commands` (COMMAND_LONG / COMMAND_INT, setpoints,
+//! PING, TIMESYNC), `parameters` (the parameter protocol), `missions` (the mission protocol and the mission
+//! flown), `telemetry` (the streams).
 
 mod commands;
 mod missions;
