@@ -2,7 +2,6 @@
 //! subcommand prints one JSON object on stdout; progress and child logs go to stderr and `--out`.
 
 use std::path::{Path, PathBuf};
-use std::process::Child;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
@@ -14,8 +13,9 @@ use benchmarks::spawn::{self, Cores};
 use benchmarks::stats::Spread;
 use benchmarks::{frames, procfs};
 use clap::{Parser, Subcommand, ValueEnum};
-use hil_server::Config;
+use gcs_cli::process::{ChildProcess, sibling_binary};
 use hil_server::budget::LinkBudget;
+use hil_server::{Config, Summary};
 use serde::Serialize;
 use serde_json::{Value, json};
 use vehicle_model::Airframe;
@@ -370,20 +370,57 @@ struct LoopSample {
     record_bytes: Option<u64>,
 }
 
+/// How long the server gets to exit after SIGTERM (it prints its summary and finishes its recording).
+const SERVER_STOP_GRACE: Duration = Duration::from_secs(10);
+/// How long a firmware (reference or echo) gets to exit after SIGTERM.
+const FIRMWARE_STOP_GRACE: Duration = Duration::from_secs(5);
+
+/// The first whole line written to `path`, waiting up to `timeout` for it.
+fn first_line(path: &Path, timeout: Duration) -> Result<String> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        let text = std::fs::read_to_string(path).unwrap_or_default();
+        if let Some((line, _)) = text.split_once('\n') {
+            return Ok(line.to_string());
+        }
+        if Instant::now() > deadline {
+            bail!("nothing in {} after {timeout:?}", path.display());
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
 /// The server and firmware processes of a run.
 struct Processes {
-    server: Child,
-    firmware: Child,
-    summary: PathBuf,
+    server: ChildProcess,
+    firmware: ChildProcess,
 }
 
 impl Processes {
-    /// Stops both (server first, so that it prints its summary) and returns the server's summary text.
+    /// Stops both (server first, so that it writes its summary) and returns the server's summary as it
+    /// printed it, for error messages.
     fn stop(mut self) -> Result<String> {
-        spawn::stop(&mut self.server, "TERM", Duration::from_secs(10))?;
-        spawn::stop(&mut self.firmware, "INT", Duration::from_secs(5))?;
-        Ok(std::fs::read_to_string(&self.summary).unwrap_or_default())
+        self.server.stop()?;
+        self.firmware.stop()?;
+        Ok(std::fs::read_to_string(self.server.stdout_log()).unwrap_or_default())
     }
+}
+
+/// `--summary-json PATH` for `hil-server`, with PATH next to its printed summary `stdout`.
+fn summary_json_args(stdout: &Path) -> [String; 2] {
+    [
+        "--summary-json".into(),
+        stdout.with_extension("json").display().to_string(),
+    ]
+}
+
+/// The exit summary a server started with [`summary_json_args`] wrote next to its printed one.
+fn read_summary(stdout: &Path) -> Result<Summary> {
+    let path = stdout.with_extension("json");
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("reading the server's summary {}", path.display()))?;
+    serde_json::from_str(&text)
+        .with_context(|| format!("reading the server's summary {}", path.display()))
 }
 
 /// A current-thread tokio runtime for the ground station of a cross-process run.
@@ -399,7 +436,7 @@ fn hover_command(airframe: &Path) -> Result<f64> {
 
 impl Ctx {
     fn bin(name: &str) -> Result<PathBuf> {
-        spawn::sibling(name)
+        sibling_binary(name)
     }
 
     /// Starts `hil-server` and a firmware on `socket`, the ground station listening on `gcs_port`.
@@ -444,12 +481,14 @@ impl Ctx {
         ];
         args.extend_from_slice(server_extra);
         let summary = self.out.join(format!("{tag}.server.summary"));
+        args.extend(summary_json_args(&summary));
         let server = spawn::spawn(
             &Self::bin("hil-server")?,
             &args,
             &server_cores,
-            Some(&summary),
+            &summary,
             &self.out.join(format!("{tag}.server.log")),
+            SERVER_STOP_GRACE,
         )?;
         let firmware_out = self.out.join(format!("{tag}.firmware.out"));
         let firmware_log = self.out.join(format!("{tag}.firmware.log"));
@@ -465,8 +504,9 @@ impl Ctx {
                     "none".into(),
                 ],
                 &firmware_cores,
-                Some(&firmware_out),
+                &firmware_out,
                 &firmware_log,
+                FIRMWARE_STOP_GRACE,
             )?,
             FirmwareKind::Echo => {
                 let mut echo_args = vec![
@@ -486,16 +526,13 @@ impl Ctx {
                     &std::env::current_exe()?,
                     &echo_args,
                     &firmware_cores,
-                    Some(&firmware_out),
+                    &firmware_out,
                     &firmware_log,
+                    FIRMWARE_STOP_GRACE,
                 )?
             }
         };
-        Ok(Processes {
-            server,
-            firmware,
-            summary,
-        })
+        Ok(Processes { server, firmware })
     }
 
     /// One lockstep run: start, fly (reference) or warm up (echo), measure, stop.
@@ -550,7 +587,7 @@ impl Ctx {
             let now_usec = gcs.sim_usec().unwrap_or(0);
             gcs.wait_sim(now_usec + 2_000_000, Duration::from_secs(30))
                 .await;
-            let (server_pid, firmware_pid) = (processes.server.id(), processes.firmware.id());
+            let (server_pid, firmware_pid) = (processes.server.pid(), processes.firmware.pid());
             let cpu0 = (
                 procfs::cpu_time_s(server_pid),
                 procfs::cpu_time_s(firmware_pid),
@@ -612,23 +649,26 @@ impl Ctx {
         let port = gcs_cli::ports::free_udp_port()?;
         let (server_cores, firmware_cores) = placement.cores();
         let summary_path = self.out.join(format!("{tag}.server.summary"));
+        let mut args = vec![
+            "--airframe".into(),
+            self.airframe.display().to_string(),
+            "--firmware".into(),
+            format!("udpin:127.0.0.1:{port}"),
+            "--gcs".into(),
+            format!("udpout:127.0.0.1:{gcs_port}"),
+            "--mode".into(),
+            "realtime".into(),
+            "--imu-hz".into(),
+            imu_hz.to_string(),
+        ];
+        args.extend(summary_json_args(&summary_path));
         let mut server = spawn::spawn(
             &Self::bin("hil-server")?,
-            &[
-                "--airframe".into(),
-                self.airframe.display().to_string(),
-                "--firmware".into(),
-                format!("udpin:127.0.0.1:{port}"),
-                "--gcs".into(),
-                format!("udpout:127.0.0.1:{gcs_port}"),
-                "--mode".into(),
-                "realtime".into(),
-                "--imu-hz".into(),
-                imu_hz.to_string(),
-            ],
+            &args,
             &server_cores,
-            Some(&summary_path),
+            &summary_path,
             &self.out.join(format!("{tag}.server.log")),
+            SERVER_STOP_GRACE,
         )?;
         let probe_path = self.out.join(format!("{tag}.probe.json"));
         let mut probe = spawn::spawn(
@@ -647,13 +687,14 @@ impl Ctx {
                 (1e6 / f64::from(imu_hz)).to_string(),
             ],
             &firmware_cores,
-            Some(&probe_path),
+            &probe_path,
             &self.out.join(format!("{tag}.probe.log")),
+            FIRMWARE_STOP_GRACE,
         )?;
         // The probe window opens at the first HIL_SENSOR (within a few ms of the start): measure the server's
         // CPU over the same window, from 0.5 s in.
         std::thread::sleep(Duration::from_millis(500));
-        let pid = server.id();
+        let pid = server.pid();
         let cpu0 = procfs::cpu_time_s(pid);
         let t0 = Instant::now();
         let deadline = Instant::now() + Duration::from_secs_f64(seconds + 30.0);
@@ -672,12 +713,13 @@ impl Ctx {
             .map_or(f64::NAN, |(b, a)| 100.0 * (b - a) / wall);
         let rss = procfs::peak_rss_mib(pid);
         let load = procfs::load_average();
-        spawn::stop(&mut server, "TERM", Duration::from_secs(10))?;
-        spawn::stop(&mut probe, "TERM", Duration::from_secs(5))?;
-        let summary = std::fs::read_to_string(&summary_path).unwrap_or_default();
+        server.stop()?;
+        probe.stop()?;
+        let summary = read_summary(&summary_path).with_context(|| tag.clone())?;
         let probe: Value = serde_json::from_str(std::fs::read_to_string(&probe_path)?.trim())
             .context("parsing the probe's report")?;
-        let server_jitter = parse_jitter(&summary);
+        // No paced send measured: no lateness figures (null), as before any send.
+        let server_jitter = Some(summary.jitter).filter(|jitter| jitter.samples > 0);
         drop(gcs);
         eprintln!(
             "{tag}: probe {probe}, server lateness {server_jitter:?}, server CPU {cpu:.1} % over {wall:.1} s"
@@ -689,7 +731,7 @@ impl Ctx {
             "placement": placement,
             "probe": probe,
             "server_lateness_us": server_jitter,
-            "clock_slips": parse_count(&summary, "clock slips"),
+            "clock_slips": summary.faults.clock_slips,
             "server_cpu_percent": cpu,
             "server_peak_rss_mib": rss,
             "load": load,
@@ -729,7 +771,7 @@ impl Ctx {
             {
                 bail!("{tag}: the flight did not reach {sim_seconds} s of simulated time");
             }
-            let (s, f) = (processes.server.id(), processes.firmware.id());
+            let (s, f) = (processes.server.pid(), processes.firmware.pid());
             Ok((
                 procfs::peak_rss_mib(s).unwrap_or(f64::NAN),
                 procfs::peak_rss_mib(f).unwrap_or(f64::NAN),
@@ -800,18 +842,18 @@ fn floor(
     for i in 0..repeats {
         let tag = format!("floor-{}-{}-{i}", socket.name(), placement_name(placement));
         // As in the loop: the simulator's end asks (HIL_SENSOR), the firmware's end answers.
+        let pong_out = ctx.out.join(format!("{tag}.pong.out"));
         let mut pong = spawn::spawn(
             &exe,
             &["pong".into(), "--socket".into(), socket.name().into()],
             &firmware_cores,
-            None,
+            &pong_out,
             &ctx.out.join(format!("{tag}.pong.log")),
+            Duration::from_secs(2),
         )?;
         let port: u16 = {
-            use std::io::BufRead;
-            let stdout = pong.stdout.take().context("pong has no stdout")?;
-            let mut line = String::new();
-            std::io::BufReader::new(stdout).read_line(&mut line)?;
+            let line = first_line(&pong_out, Duration::from_secs(10))
+                .with_context(|| format!("{tag}: pong printed no port"))?;
             line.trim()
                 .parse()
                 .with_context(|| format!("{tag}: pong printed `{line}`, not a port"))?
@@ -829,11 +871,14 @@ fn floor(
                 seconds.to_string(),
             ],
             &server_cores,
-            Some(&out),
+            &out,
             &ctx.out.join(format!("{tag}.ping.log")),
+            Duration::from_secs(2),
         )?;
-        let status = ping.wait()?;
-        spawn::stop(&mut pong, "TERM", Duration::from_secs(2))?;
+        let status = ping
+            .wait_timeout(Duration::from_secs_f64(seconds + 60.0))?
+            .with_context(|| format!("{tag}: ping still running a minute after its {seconds} s"))?;
+        pong.stop()?;
         if !status.success() {
             bail!("{tag}: ping failed (see {})", ctx.out.display());
         }
@@ -1102,61 +1147,4 @@ fn hot(ctx: &Ctx, path: HotPath, iterations: u64) -> Result<Value> {
     Ok(
         json!({"figure": "hot", "path": format!("{path:?}"), "iterations": iterations, "per_s": rate}),
     )
-}
-
-/// `send jitter over N paced sends: p50 A µs, p99 B µs, max C µs, L later than half a period` from the
-/// server's summary.
-fn parse_jitter(summary: &str) -> Option<Value> {
-    let line = summary
-        .lines()
-        .find(|l| l.starts_with("send jitter over"))?;
-    let number_after = |key: &str| -> Option<f64> {
-        let rest = &line[line.find(key)? + key.len()..];
-        rest.split_whitespace()
-            .next()?
-            .trim_end_matches(',')
-            .parse()
-            .ok()
-    };
-    Some(json!({
-        "samples": number_after("over ")?,
-        "p50_us": number_after("p50 ")?,
-        "p99_us": number_after("p99 ")?,
-        "max_us": number_after("max ")?,
-        "over_half_period": line
-            .rsplit_once("µs, ")?
-            .1
-            .split_whitespace()
-            .next()?
-            .parse::<f64>()
-            .ok()?,
-    }))
-}
-
-/// The count after `name ` in the summary's fault line.
-fn parse_count(summary: &str, name: &str) -> Option<u64> {
-    let key = format!("{name} ");
-    let rest = &summary[summary.find(&key)? + key.len()..];
-    rest.split(|c: char| !c.is_ascii_digit())
-        .next()?
-        .parse()
-        .ok()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn parses_the_server_summary() {
-        let summary = "simulated 1.000 s in 1.000 s wall (1.00× real time), 250 cycles, 0 lockstep answers\n\
-            faults: 0 (answer timeouts 0, stale 0, duplicate 0, unexpected 0, firmware lost 0, reconnects 0, \
-            clock slips 2, refused commands 0, CRC errors 0, seq lost 0, clamped 0); 3 frames not delivered\n\
-            send jitter over 250 paced sends: p50 12 µs, p99 80 µs, max 150 µs, 3 later than half a period\n";
-        let jitter = parse_jitter(summary).expect("jitter line");
-        assert_eq!(jitter["p99_us"], 80.0);
-        assert_eq!(jitter["samples"], 250.0);
-        assert_eq!(jitter["over_half_period"], 3.0);
-        assert_eq!(parse_count(summary, "clock slips"), Some(2));
-    }
 }

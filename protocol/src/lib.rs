@@ -19,6 +19,8 @@
 //! - [`sim_control`]: [`SimCommand`], the ground station's perturbation and control commands as COMMAND_LONG.
 //! - [`command`]: COMMAND_LONG / COMMAND_INT read by number from the raw payload and COMMAND_ACK written raw,
 //!   so that a command id the dialect lacks is still answered.
+//! - [`px4_mode`]: PX4's flight modes in HEARTBEAT `custom_mode` and MAV_CMD_DO_SET_MODE (main and sub mode
+//!   numbers, the layout, the names).
 //!
 //! Golden frames made by an independent encoder (pymavlink) live in `fixtures/golden/`; the tests check that
 //! this crate reproduces them byte for byte and reads them back field for field.
@@ -30,6 +32,7 @@ pub mod frame;
 pub mod ids;
 pub mod link;
 pub mod mapping;
+pub mod px4_mode;
 pub mod sim_control;
 pub mod stats;
 

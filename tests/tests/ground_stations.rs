@@ -16,9 +16,10 @@ use std::time::Duration;
 
 use end_to_end::gcs::Gcs;
 use end_to_end::{
-    Process, fixture, free_udp_port, number, one_flight_at_a_time, run_python, script_result,
-    stop_server, strings,
+    Process, ServerSummary, fixture, free_udp_port, number, one_flight_at_a_time, run_python,
+    script_result, stop_with_summary, strings,
 };
+use gcs_cli::px4::Px4Build;
 use serde_json::Value;
 
 /// Simulated seconds per wall second (MAVSDK's timeouts are on the wall clock).
@@ -60,7 +61,7 @@ impl Bench {
         for port in gcs_ports {
             server_args.extend(strings(&["--gcs", &format!("udpout:127.0.0.1:{port}")]));
         }
-        let server = Process::start("hil-server", &server_args, dir);
+        let server = Process::start_with_summary("hil-server", &server_args, dir);
         let firmware = Process::start(
             "hil-firmware",
             &strings(&[
@@ -82,7 +83,7 @@ impl Bench {
     }
 
     fn stop(&mut self) {
-        stop_server(&mut self.server, SERVER_STOP_LIMIT);
+        let _: ServerSummary = stop_with_summary(&mut self.server, SERVER_STOP_LIMIT);
     }
 }
 
@@ -364,70 +365,6 @@ fn px4_sitl() -> Option<PathBuf> {
     dir.join("bin/px4").is_file().then_some(dir)
 }
 
-/// A PX4 SITL instance (`-i instance`, airframe 10016 `none_iris`) started from a private bin/ of symlinks
-/// (the shared copy's `bin/px4-*` client links are stored as 3-byte files holding "px4"), stopped with
-/// SIGTERM, then SIGKILL.
-struct Px4 {
-    process: Process,
-}
-
-impl Px4 {
-    fn start(sitl: &Path, dir: &Path, instance: u16) -> Px4 {
-        let bin = dir.join("px4-bin");
-        let work = dir.join("px4-work");
-        std::fs::create_dir_all(&bin).expect("px4 bin dir");
-        std::fs::create_dir_all(&work).expect("px4 work dir");
-        std::os::unix::fs::symlink(sitl.join("bin/px4"), bin.join("px4")).expect("px4 symlink");
-        for entry in std::fs::read_dir(sitl.join("bin")).expect("px4-sitl/bin") {
-            let path = entry.expect("entry").path();
-            let name = path.file_name().expect("a file name").to_owned();
-            if !name.to_string_lossy().starts_with("px4-") {
-                continue;
-            }
-            // A client (stored as the 3-byte text "px4") links to px4; a real file (px4-alias.sh) to itself.
-            let client = std::fs::read(&path).is_ok_and(|bytes| bytes == b"px4");
-            let target = if client {
-                PathBuf::from("px4")
-            } else {
-                path.clone()
-            };
-            std::os::unix::fs::symlink(target, bin.join(&name)).expect("bin symlink");
-        }
-        let mut command = std::process::Command::new(bin.join("px4"));
-        command
-            .current_dir(&work)
-            .env("PX4_SYS_AUTOSTART", "10016")
-            .args(["-i", &instance.to_string(), "-d"])
-            .arg(sitl.join("etc"))
-            .args(["-s", "etc/init.d-posix/rcS"]);
-        Px4 {
-            process: Process::spawn("px4", command, dir),
-        }
-    }
-}
-
-impl Drop for Px4 {
-    fn drop(&mut self) {
-        if self.process.is_running() {
-            self.process.signal("TERM");
-            if self.process.wait_timeout(Duration::from_secs(5)).is_none() {
-                self.process.signal("KILL");
-            }
-        }
-    }
-}
-
-/// A PX4 instance number (1..=9) whose simulator port (TCP 4560+i) and API link (UDP 14540+i, 14580+i) are
-/// free, and whose control socket no other instance holds.
-fn free_px4_instance() -> Option<u16> {
-    (1..=9u16).find(|i| {
-        std::net::TcpListener::bind(("127.0.0.1", 4560 + i)).is_ok()
-            && std::net::UdpSocket::bind(("127.0.0.1", 14540 + i)).is_ok()
-            && std::net::UdpSocket::bind(("127.0.0.1", 14580 + i)).is_ok()
-            && !Path::new(&format!("/tmp/px4-sock-{i}")).exists()
-    })
-}
-
 #[test]
 fn the_same_mavsdk_check_against_px4_sitl_as_the_reference() {
     let Some(sitl) = px4_sitl() else {
@@ -435,27 +372,33 @@ fn the_same_mavsdk_check_against_px4_sitl_as_the_reference() {
         return;
     };
     let _flight = one_flight_at_a_time();
-    let instance = free_px4_instance().expect("a free PX4 instance number in 1..=9");
+    let build = Px4Build::at(&sitl.join("bin/px4")).expect("the PX4 SITL build");
+    // Instance 0 is left to whoever runs PX4 by hand.
+    let ports = gcs_cli::px4::free_instance(1).expect("a free PX4 instance");
     let dir = tempfile::tempdir().expect("temp dir");
     let airframe = airframe_with_gps(dir.path()).display().to_string();
-    let mut server = Process::start(
+    let mut server = Process::start_with_summary(
         "hil-server",
         &strings(&[
             "--airframe",
             &airframe,
             "--firmware",
-            &format!("tcpin:127.0.0.1:{}", 4560 + instance),
+            &format!("tcpin:127.0.0.1:{}", ports.simulator()),
             "--gcs",
             &format!("udpout:127.0.0.1:{}", free_udp_port()),
         ]),
         dir.path(),
     );
-    let px4 = Px4::start(&sitl, dir.path(), instance);
+    let px4_dir = dir.path().join("px4");
+    std::fs::create_dir_all(&px4_dir).expect("PX4's working directory");
+    let px4 = build
+        .start(ports, &px4_dir, 1.0, None)
+        .expect("PX4 SITL starts");
     let mavsdk = run_python(
         "mavsdk_check.py",
         &strings(&[
             "--port",
-            &(14540 + instance).to_string(),
+            &ports.api().to_string(),
             "--give-up-s",
             "240",
             // PX4's start-up (parameters, estimator, the simulator link) takes its time on a loaded machine.
@@ -468,18 +411,13 @@ fn the_same_mavsdk_check_against_px4_sitl_as_the_reference() {
     // QGroundControl's connection sequence against PX4 too, for its wall time beside the firmware's.
     let qgc = run_python(
         "qgc_connect.py",
-        &strings(&[
-            "--port",
-            &(14540 + instance).to_string(),
-            "--give-up-s",
-            "60",
-        ]),
+        &strings(&["--port", &ports.api().to_string(), "--give-up-s", "60"]),
         dir.path(),
         Duration::from_secs(90),
     );
-    let px4_log = px4.process.stdout();
+    let px4_log = px4.log();
     drop(px4);
-    stop_server(&mut server, SERVER_STOP_LIMIT);
+    let _: ServerSummary = stop_with_summary(&mut server, SERVER_STOP_LIMIT);
     let r = script_result(&mavsdk);
     if !r["error"].is_null() {
         let tail: Vec<&str> = px4_log.lines().rev().take(30).collect();
