@@ -61,6 +61,10 @@ struct Cli {
     /// Also write the exit summary to FILE as JSON (the figures printed on stdout, for programs).
     #[arg(long, value_name = "FILE.json")]
     summary_json: Option<PathBuf>,
+    /// Parameter file (QGroundControl's format): loaded at start when it exists, written after every
+    /// change a ground station makes (PARAM_SET).
+    #[arg(long, value_name = "FILE")]
+    params: Option<PathBuf>,
 }
 
 fn load_gains(path: &Path) -> anyhow::Result<Gains> {
@@ -94,7 +98,22 @@ async fn main() -> anyhow::Result<()> {
     if let Some(defect) = cli.defect {
         tracing::warn!(?defect, "deliberately defective firmware (--defect)");
     }
-    let firmware = Firmware::new(&airframe, &gains, &config);
+    let mut firmware = Firmware::new(&airframe, &gains, &config);
+    if let Some(path) = cli.params.as_ref().filter(|path| path.exists()) {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read parameter file {}", path.display()))?;
+        let loaded = firmware::params::apply_file_text(
+            &text,
+            firmware.settings(),
+            &path.display().to_string(),
+        )
+        .map_err(anyhow::Error::msg)?;
+        if !loaded.unknown.is_empty() {
+            tracing::warn!(file = %path.display(), skipped = ?loaded.unknown, "parameters this firmware does not have");
+        }
+        firmware.set_settings(loaded.settings);
+        tracing::info!(file = %path.display(), "parameters loaded");
+    }
 
     let options = LinkOptions {
         bandwidth_model: cli.bandwidth_model,
@@ -117,7 +136,9 @@ async fn main() -> anyhow::Result<()> {
         .as_ref()
         .map_or("none (via the simulator)".to_owned(), |a| a.to_string());
     tracing::info!(airframe = %airframe.name, sim = %cli.sim, gcs = %gcs_name, "hil-firmware running");
-    let summary = firmware::run(firmware, sim, gcs, shutdown_signal()).await?;
+    let summary =
+        firmware::runner::run_with_params_file(firmware, sim, gcs, cli.params, shutdown_signal())
+            .await?;
     tracing::info!("hil-firmware stopped");
     print!("{summary}");
     if let Some(path) = &cli.summary_json {

@@ -568,7 +568,7 @@ impl Flight {
                 yaw_rad,
                 tracker: MarkTracker::default(),
             },
-            Mode::Altitude | Mode::Land | Mode::Takeoff => return Ok(()),
+            Mode::Altitude | Mode::Land | Mode::Takeoff | Mode::Mission => return Ok(()),
         };
         self.stream(setpoints);
         self.session.sleep_sim(STREAM_LEAD_S).await?;
@@ -581,7 +581,7 @@ impl Flight {
         let streams = |s: &Setpoints| match mode {
             Mode::Attitude => matches!(s, Setpoints::Attitude { .. }),
             Mode::Position | Mode::Track => matches!(s, Setpoints::OverMark { .. }),
-            Mode::Altitude | Mode::Land | Mode::Takeoff => true,
+            Mode::Altitude | Mode::Land | Mode::Takeoff | Mode::Mission => true,
         };
         self.mode() == Some(self.style.custom_mode(mode))
             && self

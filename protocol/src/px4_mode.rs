@@ -13,6 +13,7 @@
 //! | [`FlightMode::Track`] | hold the altitude right over the camera's mark, following it | 4 | 8 | AUTO FOLLOW_TARGET |
 //! | [`FlightMode::Land`] | descend, then disarm on touchdown | 4 | 6 | AUTO LAND |
 //! | [`FlightMode::Takeoff`] | climb to the take-off height, then hold in [`FlightMode::Position`] | 4 | 2 | AUTO TAKEOFF |
+//! | [`FlightMode::Mission`] | fly the uploaded mission (take-off, waypoints, land) | 4 | 4 | AUTO MISSION |
 
 /// PX4 main mode MANUAL.
 pub const MAIN_MANUAL: u8 = 1;
@@ -110,17 +111,20 @@ pub enum FlightMode {
     Land,
     /// Climb to the take-off height, then switch to [`FlightMode::Position`].
     Takeoff,
+    /// Fly the uploaded mission.
+    Mission,
 }
 
 impl FlightMode {
     /// Every mode, in the order of the module docs' table.
-    pub const ALL: [FlightMode; 6] = [
+    pub const ALL: [FlightMode; 7] = [
         FlightMode::Attitude,
         FlightMode::Altitude,
         FlightMode::Position,
         FlightMode::Track,
         FlightMode::Land,
         FlightMode::Takeoff,
+        FlightMode::Mission,
     ];
 
     /// PX4's (main, sub) mode pair for this mode.
@@ -132,6 +136,7 @@ impl FlightMode {
             FlightMode::Track => (MAIN_AUTO, AUTO_FOLLOW_TARGET),
             FlightMode::Land => (MAIN_AUTO, AUTO_LAND),
             FlightMode::Takeoff => (MAIN_AUTO, AUTO_TAKEOFF),
+            FlightMode::Mission => (MAIN_AUTO, AUTO_MISSION),
         }
     }
 
@@ -151,6 +156,7 @@ impl FlightMode {
             (MAIN_AUTO, AUTO_FOLLOW_TARGET) => Some(FlightMode::Track),
             (MAIN_AUTO, AUTO_LAND) => Some(FlightMode::Land),
             (MAIN_AUTO, AUTO_TAKEOFF) => Some(FlightMode::Takeoff),
+            (MAIN_AUTO, AUTO_MISSION) => Some(FlightMode::Mission),
             _ => None,
         }
     }
@@ -170,6 +176,7 @@ impl FlightMode {
             FlightMode::Track => "track",
             FlightMode::Land => "land",
             FlightMode::Takeoff => "takeoff",
+            FlightMode::Mission => "mission",
         }
     }
 }

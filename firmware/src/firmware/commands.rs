@@ -4,13 +4,14 @@
 
 use mavlink::MavHeader;
 use mavlink::dialects::common::{
-    AttitudeTargetTypemask, COMMAND_INT_DATA, COMMAND_LONG_DATA, MavCmd, MavFrame, MavMessage,
-    MavModeFlag, MavResult, MavSeverity, PositionTargetTypemask, SET_ATTITUDE_TARGET_DATA,
-    SET_POSITION_TARGET_LOCAL_NED_DATA, TIMESYNC_DATA,
+    AttitudeTargetTypemask, COMMAND_ACK_DATA, COMMAND_INT_DATA, COMMAND_LONG_DATA, MavCmd,
+    MavFrame, MavMessage, MavModeFlag, MavResult, MavSeverity, PositionTargetTypemask,
+    SET_ATTITUDE_TARGET_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA, TIMESYNC_DATA,
 };
 #[allow(deprecated)] // PING and SET_MODE are deprecated but still sent by ground stations.
 use mavlink::dialects::common::{PING_DATA, SET_MODE_DATA};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use protocol::ids::{SIM_COMPONENT_ID, SIM_SYSTEM_ID};
 
 use super::{AttitudeCommand, Firmware, Landed, Route};
 use crate::messages;
@@ -63,7 +64,7 @@ impl Command {
 }
 
 /// A refusal: the result and the STATUSTEXT reason.
-type Refusal = (MavResult, String);
+pub(super) type Refusal = (MavResult, String);
 
 /// The outcome of a command: accepted, or refused with a reason.
 type Outcome = Result<(), Refusal>;
@@ -80,6 +81,10 @@ impl Firmware {
     /// Executes one command and answers it with one COMMAND_ACK toward where it came from.
     pub(super) fn on_command(&mut self, origin: Route, from: &MavHeader, command: &Command) {
         let [p1, p2, p3, _, _, _, p7] = command.params;
+        if command.command == MavCmd::MAV_CMD_INJECT_FAILURE && self.settings.failure_injection {
+            self.pass_on_failure(origin, from, command);
+            return;
+        }
         let mut replies = Vec::new();
         let outcome = match command.command {
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if p1 == 1.0 => self.arm(),
@@ -90,6 +95,22 @@ impl Firmware {
                 Err(denied(format!("arm/disarm: param1 {p1} not 0 or 1")))
             }
             MavCmd::MAV_CMD_NAV_TAKEOFF => self.takeoff(origin, p7),
+            MavCmd::MAV_CMD_MISSION_START => self.start_mission(p1),
+            MavCmd::MAV_CMD_INJECT_FAILURE => {
+                Err(denied("failure injection disabled (SYS_FAILURE_EN 0)"))
+            }
+            MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT => {
+                if self.on_mission_set_current(p1 as u16) {
+                    Ok(())
+                } else {
+                    Err(denied(format!("mission: no item {p1}")))
+                }
+            }
+            #[allow(deprecated)]
+            // Superseded by REQUEST_MESSAGE 242, still sent by ground stations.
+            MavCmd::MAV_CMD_GET_HOME_POSITION => {
+                self.request_message(MSG_HOME_POSITION as f32, &mut replies)
+            }
             MavCmd::MAV_CMD_NAV_LAND => self.request_mode(FlightMode::Land),
             MavCmd::MAV_CMD_DO_SET_MODE => self.set_px4_mode(p1, p2, p3),
             MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => self.set_message_interval(p1, p2),
@@ -109,6 +130,38 @@ impl Firmware {
         for reply in replies {
             self.send(origin, reply);
         }
+    }
+
+    /// MAV_CMD_INJECT_FAILURE: passed on to the simulator, which realises it (PX4 SITL accepts it too, so
+    /// MAVSDK's Failure plugin works against this firmware); the simulator's COMMAND_ACK is relayed to the
+    /// sender ([`Firmware::on_simulator_ack`]).
+    fn pass_on_failure(&mut self, origin: Route, from: &MavHeader, command: &Command) {
+        self.pending_failure = Some((origin, *from));
+        let message = protocol::mapping::command_long(
+            SIM_SYSTEM_ID,
+            SIM_COMPONENT_ID,
+            MavCmd::MAV_CMD_INJECT_FAILURE,
+            command.params,
+        );
+        self.send(Route::Sim, message);
+    }
+
+    /// A COMMAND_ACK from the simulator: the answer to a passed-on MAV_CMD_INJECT_FAILURE goes to whoever
+    /// asked.
+    pub(super) fn on_simulator_ack(&mut self, data: &COMMAND_ACK_DATA) {
+        if data.command != MavCmd::MAV_CMD_INJECT_FAILURE {
+            return;
+        }
+        let Some((origin, from)) = self.pending_failure.take() else {
+            return;
+        };
+        let ack = protocol::mapping::command_ack(
+            data.command,
+            data.result,
+            from.system_id as u8,
+            from.component_id,
+        );
+        self.send(origin, ack);
     }
 
     /// COMMAND_ACK toward the sender, and a STATUSTEXT with the reason of a refusal (at debug severity for
@@ -174,13 +227,10 @@ impl Firmware {
                 "arming refused: not at rest (level calibration)",
             ));
         }
-        // The estimator's z is the height above the floor: home is on the floor under the vehicle.
+        // The estimator's z is the height above the floor: home is on the floor under the vehicle (its
+        // latitude, longitude and altitude are the low-passed fixes of the time on the floor).
         let nav = self.estimator.nav_state();
         self.home.pos_ned_m = Vector3::new(nav.pos_ned_m.x, nav.pos_ned_m.y, 0.0);
-        if let Some(fix) = self.fresh_gps() {
-            self.home.alt_amsl_m = Some(fix.alt_msl_m);
-            self.home.lat_lon_deg = Some((fix.lat_deg, fix.lon_deg));
-        }
         self.armed = true;
         self.landed = Landed::OnGround;
         self.cascade.reset();
@@ -206,16 +256,19 @@ impl Firmware {
         Ok(())
     }
 
-    /// MAV_CMD_NAV_TAKEOFF as PX4 reads it (param7 AMSL altitude, NaN = default height). Accepted while
-    /// disarmed too, like PX4: the climb starts on arming.
+    /// MAV_CMD_NAV_TAKEOFF as PX4 reads it (param7 AMSL altitude, NaN = default height). Refused while
+    /// disarmed (PX4 1.14 accepts it and climbs at the next arming, which surprises whoever arms next).
     fn takeoff(&mut self, origin: Route, param7: f32) -> Outcome {
+        if !self.armed {
+            return Err(denied("takeoff refused: disarmed (arm first)"));
+        }
         let Some(home_alt) = self.home.alt_amsl_m else {
             return Err(temporarily_rejected(
                 "takeoff refused: no home altitude yet",
             ));
         };
         self.check_mode_change(FlightMode::Takeoff)?;
-        let height = self.config.takeoff_height(param7, home_alt);
+        let height = self.settings.commander.takeoff_height(param7, home_alt);
         if let Some(notice) = &height.notice {
             self.say(origin, MavSeverity::MAV_SEVERITY_WARNING, notice);
         }
@@ -244,14 +297,28 @@ impl Firmware {
                 "takeoff refused: no home altitude yet",
             ));
         }
+        if mode == FlightMode::Mission
+            && let Some(refusal) = self.mission_refusal()
+        {
+            return Err(refusal);
+        }
         Ok(())
+    }
+
+    /// MAV_CMD_MISSION_START: the mission from item `first` (param1) in mission mode.
+    fn start_mission(&mut self, first: f32) -> Outcome {
+        self.check_mode_change(FlightMode::Mission)?;
+        if !self.on_mission_set_current(first.max(0.0) as u16) {
+            return Err(denied(format!("mission: no item {first}")));
+        }
+        self.request_mode(FlightMode::Mission)
     }
 
     /// Enters a mode after the checks; entering take-off this way climbs to the default height.
     fn request_mode(&mut self, mode: FlightMode) -> Outcome {
         self.check_mode_change(mode)?;
         if mode == FlightMode::Takeoff && self.mode != FlightMode::Takeoff {
-            self.takeoff_height_m = self.config.default_takeoff_height_m;
+            self.takeoff_height_m = self.settings.commander.default_takeoff_height_m;
         }
         if mode != self.mode {
             self.enter_mode(mode);
@@ -264,6 +331,11 @@ impl Firmware {
         let custom = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits();
         if (base_mode as u8) & custom == 0 {
             return Err(denied("set mode: only PX4 custom modes"));
+        }
+        if mode::is_px4_hold(main as u8, sub as u8) {
+            // AUTO.LOITER (MAVSDK asks for it before arming in mission mode, and to pause a mission): hold
+            // where the vehicle is.
+            return self.request_mode(self.hold_mode());
         }
         let Some(mode) = FlightMode::from_px4(main as u8, sub as u8) else {
             return Err(denied(format!(
@@ -331,7 +403,7 @@ impl Firmware {
         let mask = data.type_mask;
         let use_field =
             |flag: PositionTargetTypemask, value: f32| !mask.contains(flag) && value.is_finite();
-        let ceiling_z = self.home.pos_ned_m.z - self.config.max_height_m;
+        let ceiling_z = self.home.pos_ned_m.z - self.settings.commander.max_height_m;
         let setpoint = &mut self.setpoint;
         match self.mode {
             FlightMode::Position => {
