@@ -51,10 +51,13 @@
 //!
 //! ## What else the firmware gets
 //! HIL_SENSOR every IMU period (mag and baro bits only on fresh samples, bit 31 after a reset or
-//! teleport), DISTANCE_SENSOR at the rangefinder rate, LANDING_TARGET and VISION_POSITION_ESTIMATE for
-//! each camera sighting of the mark (stamped with the capture time), HIL_GPS when enabled, HEARTBEAT from
+//! teleport), DISTANCE_SENSOR at the rangefinder rate, LANDING_TARGET for each camera sighting of the mark
+//! relative to the image (PX4's form: angles and size, no position; stamped with the capture time; also as
+//! VISION_POSITION_ESTIMATE with `--vision-position`), HIL_GPS (10 Hz, on unless `--indoor`), HEARTBEAT from
 //! component 51 (every cycle until the firmware first answers, then 1 Hz), and HIL_STATE_QUATERNION at the
-//! interval the firmware asks for with SET_MESSAGE_INTERVAL (PX4 asks for 5000 µs).
+//! interval the firmware asks for with SET_MESSAGE_INTERVAL (PX4 asks for 5000 µs). The home (GPS,
+//! barometer, World Magnetic Model field) is PX4's default unless `--home` or `PX4_HOME_LAT/LON/ALT` move it.
+//! Each message field by field against PX4's handlers: the repository's `docs/px4-contract.md`.
 //!
 //! ## What the ground stations get
 //! All non-HIL firmware traffic, unchanged (HIL_ACTUATOR_CONTROLS only at the interval a ground station sets
@@ -62,8 +65,9 @@
 //! frames (the truth, every 20 ms simulated unless a ground station sets another interval, and the 1 Hz
 //! heartbeat: one datagram per truth period, not one per cycle, at max speed); and from component 51 what
 //! [`publish`] lists: HEARTBEAT, truth (HIL_STATE_QUATERNION, DEBUG_VECT `truth_pos` / `target_pos`),
-//! SERVO_OUTPUT_RAW of the motor commands applied, NAMED_VALUE_FLOAT statistics, SYSTEM_TIME, and every
-//! server report as STATUSTEXT.
+//! SERVO_OUTPUT_RAW of the motor commands applied, the camera's sightings (the LANDING_TARGET the firmware
+//! gets: a ground station flying a firmware without a camera, PX4, plays the off-board vision computer with
+//! them), NAMED_VALUE_FLOAT statistics, SYSTEM_TIME, and every server report as STATUSTEXT.
 //! Ground-station traffic not addressed to component 51 goes to the firmware.
 
 pub mod budget;
