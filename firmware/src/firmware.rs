@@ -58,9 +58,10 @@ const MAX_DT_S: f64 = 0.05;
 const MIN_TILT_COS: f64 = 0.5;
 /// Home altitude low-pass gain per barometer sample while disarmed.
 const HOME_ALT_FILTER_GAIN: f64 = 0.1;
-/// Home latitude, longitude and altitude low-pass gain per GPS fix while disarmed (a 10 Hz fix: a time
-/// constant of 5 s, so home is known to a few centimetres though each fix is off by decimetres).
-const HOME_GPS_FILTER_GAIN: f64 = 0.02;
+/// Home latitude, longitude and altitude: the mean of the first GPS fixes, then kept (a receiver's error
+/// wanders for minutes, so following it would only move the home under a mission planned from it, as PX4
+/// keeps its home once set).
+const HOME_GPS_FIXES: u32 = 20;
 /// A GPS fix older than this (simulated time) is not used, s.
 const GPS_TIMEOUT_S: f64 = 1.0;
 /// Longest wall-clock gap between heartbeats (and, without HIL_SENSOR, between SYS_STATUS), s.
@@ -149,6 +150,8 @@ struct Home {
     pos_ned_m: Vector3<f64>,
     /// Latitude and longitude, degrees, when GPS is present.
     lat_lon_deg: Option<(f64, f64)>,
+    /// GPS fixes averaged into it so far (up to [`HOME_GPS_FIXES`]).
+    gps_fixes: u32,
 }
 
 /// Sensor arrival times on the simulated clock (the latest primary HIL_SENSOR's time at arrival), s.
@@ -264,6 +267,7 @@ impl Firmware {
                 alt_amsl_m: None,
                 pos_ned_m: Vector3::zeros(),
                 lat_lon_deg: None,
+                gps_fixes: 0,
             },
             attitude_setpoint: None,
             clock: Clock::default(),
@@ -597,19 +601,22 @@ impl Firmware {
     /// HIL_GPS: the fix kept for telemetry; while disarmed home follows the fixes, low-passed.
     fn on_gps(&mut self, data: &HIL_GPS_DATA) {
         let fix = mapping::read_hil_gps(data);
-        if !self.armed {
-            let follow = |home: f64, fix: f64| home + HOME_GPS_FILTER_GAIN * (fix - home);
-            // The first fix after the barometer's home altitude starts the GPS one over.
+        if !self.armed && self.home.gps_fixes < HOME_GPS_FIXES {
+            // A running mean of the first fixes (the first one after the barometer's home altitude starts
+            // the GPS one over).
+            let n = f64::from(self.home.gps_fixes);
+            let mean = |home: f64, fix: f64| home + (fix - home) / (n + 1.0);
             let (lat, lon, alt) = match (self.home.lat_lon_deg, self.home.alt_amsl_m) {
-                (Some((lat, lon)), Some(alt)) => (
-                    follow(lat, fix.lat_deg),
-                    follow(lon, fix.lon_deg),
-                    follow(alt, fix.alt_msl_m),
+                (Some((lat, lon)), Some(alt)) if self.home.gps_fixes > 0 => (
+                    mean(lat, fix.lat_deg),
+                    mean(lon, fix.lon_deg),
+                    mean(alt, fix.alt_msl_m),
                 ),
                 _ => (fix.lat_deg, fix.lon_deg, fix.alt_msl_m),
             };
             self.home.lat_lon_deg = Some((lat, lon));
             self.home.alt_amsl_m = Some(alt);
+            self.home.gps_fixes += 1;
             // As PX4 looks the declination up for where its GPS says it is.
             self.estimator
                 .set_declination_rad(geomag::declination_rad(&GeoPoint {

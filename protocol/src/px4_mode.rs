@@ -238,6 +238,6 @@ mod tests {
     fn unsupported_px4_modes_are_none() {
         assert_eq!(FlightMode::from_px4(1, 0), None); // MANUAL
         assert_eq!(FlightMode::from_px4(6, 0), None); // OFFBOARD
-        assert_eq!(FlightMode::from_px4(4, 4), None); // AUTO MISSION
+        assert_eq!(FlightMode::from_px4(4, 3), None); // AUTO LOITER (the firmware flies it as a hold)
     }
 }
