@@ -19,6 +19,8 @@
 //! - [`gcs`]: the loop runs' ground station, `gcs_cli`'s session and flight behind a thin adapter (arm,
 //!   take off, watch simulated time).
 //! - [`inprocess`]: server, reference firmware and ground station in one process over `Link::pair()`.
+//! - [`px4`]: PX4 SITL in lockstep against hil-server and against jMAVSim: real-time factor from PX4's clock,
+//!   CPU per simulated second.
 //! - [`compression`]: a recording's chunks compressed again in one call each — what any recorder of
 //!   those bytes would pay for the compression alone.
 
@@ -29,5 +31,6 @@ pub mod gcs;
 pub mod inprocess;
 pub mod pingpong;
 pub mod procfs;
+pub mod px4;
 pub mod spawn;
 pub mod stats;

@@ -165,6 +165,21 @@ enum Command {
         #[arg(long, value_enum, default_value = "cross")]
         placement: Placement,
     },
+    /// PX4 SITL in lockstep against hil-server and against jMAVSim (the simulator a PX4 user would
+    /// otherwise run) at each speed factor: real-time factor from PX4's own clock, each simulator's CPU per
+    /// simulated second. Needs PX4_SITL_BIN and jMAVSim's run-jmavsim.
+    Px4 {
+        /// PX4_SIM_SPEED_FACTOR values to run at (jMAVSim and hil-server at the same factor, and hil-server
+        /// also at `--speed max`).
+        #[arg(long, value_delimiter = ',', default_value = "1,10,20,50")]
+        factors: Vec<f64>,
+        /// Measured wall seconds per run.
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+        /// jMAVSim's `run-jmavsim` script.
+        #[arg(long, value_name = "FILE")]
+        jmavsim: PathBuf,
+    },
     /// Serial budget of each message set against a line, and the bytes a flight actually sends.
     Budget {
         /// Line speed, baud.
@@ -296,6 +311,11 @@ fn main() -> Result<()> {
             seconds,
             placement,
         } => ctx.realtime(imu_hz, seconds, placement)?,
+        Command::Px4 {
+            factors,
+            seconds,
+            jmavsim,
+        } => px4_vs_jmavsim(&ctx, &factors, seconds, &jmavsim)?,
         Command::Budget { baud, sim_seconds } => budget(&ctx, baud, sim_seconds)?,
         Command::Memory { sim_seconds } => ctx.memory(sim_seconds)?,
         Command::Hot { path, iterations } => hot(&ctx, path, iterations)?,
@@ -1062,6 +1082,40 @@ fn recording(
         }),
         "load": procfs::load_average(),
     }))
+}
+
+/// PX4 SITL against hil-server and against jMAVSim at each factor (and hil-server at `max` beside it),
+/// alternating the simulators, one run each.
+fn px4_vs_jmavsim(ctx: &Ctx, factors: &[f64], seconds: f64, jmavsim: &Path) -> Result<Value> {
+    let build = gcs_cli::px4::Px4Build::from_env()
+        .context("PX4_SITL_BIN is not set: it names the PX4 SITL build's bin/px4")??;
+    let hil_server = Ctx::bin("hil-server")?;
+    let bench = benchmarks::px4::Px4Bench {
+        build: &build,
+        hil_server: &hil_server,
+        jmavsim,
+        out: &ctx.out,
+    };
+    let mut runs = Vec::new();
+    for &factor in factors {
+        for (simulator, max) in [
+            (benchmarks::px4::Simulator::HilServer, false),
+            (benchmarks::px4::Simulator::Jmavsim, false),
+            (benchmarks::px4::Simulator::HilServer, true),
+        ] {
+            let run = bench.measure(simulator, factor, max, seconds)?;
+            eprintln!(
+                "px4: {simulator:?} at {} (PX4 factor {factor}): RTF {:.2}, simulator {:.1} % of a core, \
+                 {:.4} CPU s per simulated s",
+                run.simulator_speed,
+                run.rtf,
+                run.simulator_core_percent,
+                run.simulator_cpu_per_sim_s
+            );
+            runs.push(run);
+        }
+    }
+    Ok(json!({ "mode": "px4", "seconds": seconds, "runs": runs }))
 }
 
 /// Serial budget: the server's budget module per IMU rate, and a tapped in-process flight's real bytes.
