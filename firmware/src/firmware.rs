@@ -358,6 +358,15 @@ impl Firmware {
         std::mem::take(&mut self.out)
     }
 
+    /// The simulator link connected (a TCP connection opened): a HEARTBEAT on it at once, as PX4 SITL says
+    /// HEARTBEAT as soon as it connects — a simulator's firmware link takes a connection for the firmware's
+    /// only once it speaks like one.
+    pub fn sim_connected(&mut self) -> Vec<Outgoing> {
+        let heartbeat = self.heartbeat();
+        self.send(Route::Sim, heartbeat);
+        std::mem::take(&mut self.out)
+    }
+
     /// Simulated time of the latest primary HIL_SENSOR, s (0 before the first).
     fn now_s(&self) -> f64 {
         self.clock.time_usec.map_or(0.0, |t| t as f64 * 1e-6)

@@ -99,8 +99,12 @@ pub async fn run(
                         dispatch(out, &mut sim_out, &mut gcs_out);
                     }
                 }
-                Some(LinkEvent::Connected { peer }) => tracing::info!(%peer, "simulator connected"),
+                Some(LinkEvent::Connected { peer }) => {
+                    tracing::info!(%peer, "simulator connected");
+                    dispatch(firmware.sim_connected(), &mut sim_out, &mut gcs_out);
+                }
                 Some(LinkEvent::Disconnected { peer }) => tracing::warn!(%peer, "simulator disconnected"),
+                Some(LinkEvent::Refused { peer, reason }) => tracing::warn!(%peer, "simulator link: {reason}"),
                 None => {
                     return Err(RunError::SimulatorClosed { address: sim.address().to_string() });
                 }
@@ -115,6 +119,7 @@ pub async fn run(
                 }
                 Some(LinkEvent::Connected { peer }) => tracing::info!(%peer, "ground station connected"),
                 Some(LinkEvent::Disconnected { peer }) => tracing::warn!(%peer, "ground station disconnected"),
+                Some(LinkEvent::Refused { peer, reason }) => tracing::warn!(%peer, "ground-station link: {reason}"),
                 None => {
                     tracing::warn!("ground-station link closed; flying on without it");
                     gcs = None;

@@ -41,9 +41,17 @@ impl fmt::Display for Speed {
     }
 }
 
-/// A speed that is neither `max` nor a positive finite number.
+/// Slowest accepted speed factor.
+pub const MIN_SPEED: f64 = 0.01;
+/// Fastest accepted speed factor (`max` is unpaced).
+pub const MAX_SPEED: f64 = 1000.0;
+
+/// A speed that is neither `max` nor a number in [`MIN_SPEED`]..=[`MAX_SPEED`].
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("speed must be a positive number (1 = real time) or `max`, got `{0}`")]
+#[error(
+    "speed must be a number from {MIN_SPEED} to {MAX_SPEED} (1 = real time) or `max` (as fast as the \
+     firmware answers), got `{0}`"
+)]
 pub struct SpeedError(pub String);
 
 impl FromStr for Speed {
@@ -55,10 +63,18 @@ impl FromStr for Speed {
             return Ok(Speed::Max);
         }
         match s.parse::<f64>() {
-            Ok(x) if x.is_finite() && x > 0.0 => Ok(Speed::Factor(x)),
+            Ok(x) if (MIN_SPEED..=MAX_SPEED).contains(&x) => Ok(Speed::Factor(x)),
             _ => Err(SpeedError(s.to_owned())),
         }
     }
+}
+
+/// The furthest a deadline is put ahead of now: a year, as good as never for a run.
+pub const FAR_FUTURE: Duration = Duration::from_secs(365 * 24 * 3600);
+
+/// `at + by`, saturating: never further than [`FAR_FUTURE`] ahead, never an overflow.
+pub fn later(at: Instant, by: Duration) -> Instant {
+    at.checked_add(by.min(FAR_FUTURE)).unwrap_or(at)
 }
 
 /// Maps simulated time onto wall-clock deadlines at a speed factor.
@@ -94,13 +110,15 @@ impl Pacer {
         self.reanchor(now, sim_us);
     }
 
-    /// Wall-clock instant at which simulated instant `sim_us` is due; `None` when unpaced.
+    /// Wall-clock instant at which simulated instant `sim_us` is due; `None` when unpaced. Saturates: an
+    /// instant beyond [`FAR_FUTURE`] from the anchor is due then.
     pub fn deadline(&self, sim_us: u64) -> Option<Instant> {
         match self.speed {
             Speed::Max => None,
             Speed::Factor(factor) => {
                 let ahead_us = sim_us.saturating_sub(self.anchor_sim_us) as f64 / factor;
-                Some(self.anchor_wall + Duration::from_secs_f64(ahead_us * 1e-6))
+                let ahead = Duration::try_from_secs_f64(ahead_us * 1e-6).unwrap_or(FAR_FUTURE);
+                Some(later(self.anchor_wall, ahead))
             }
         }
     }
@@ -363,6 +381,12 @@ mod tests {
         assert_eq!("MAX".parse::<Speed>(), Ok(Speed::Max));
         assert!("0".parse::<Speed>().is_err());
         assert!("-1".parse::<Speed>().is_err());
+        assert_eq!("1000".parse::<Speed>(), Ok(Speed::Factor(MAX_SPEED)));
+        let too_fast = "1e6".parse::<Speed>().unwrap_err().to_string();
+        assert!(
+            too_fast.contains("1e6") && too_fast.contains("1000"),
+            "{too_fast}"
+        );
         assert!(
             "fast"
                 .parse::<Speed>()
@@ -383,6 +407,8 @@ mod tests {
             Some(now + Duration::from_millis(2_500))
         );
         assert_eq!(Pacer::new(Speed::Max, now, 0).deadline(10), None);
+        let slow = Pacer::new(Speed::Factor(MIN_SPEED), now, 0);
+        assert_eq!(slow.deadline(u64::MAX), Some(now + FAR_FUTURE), "saturates");
     }
 
     #[test]

@@ -6,9 +6,10 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use hil_server::budget::LinkBudget;
 use hil_server::config::{Cli, Settings};
+use hil_server::server::FIRMWARE_PEERS;
 use hil_server::{Mode, Summary};
 use protocol::address::Address;
-use protocol::link::{Link, LinkOptions};
+use protocol::link::{Link, LinkOptions, PeerPolicy};
 use tracing_subscriber::EnvFilter;
 
 #[tokio::main(flavor = "current_thread")]
@@ -56,8 +57,13 @@ async fn serve(cli: Cli) -> Result<Summary> {
     let options = LinkOptions {
         bandwidth_model: settings.bandwidth_model,
         allow_non_loopback: settings.bind_any,
+        peers: PeerPolicy::Many,
     };
-    let firmware = Link::open(&settings.firmware, &options)
+    let firmware_options = LinkOptions {
+        peers: FIRMWARE_PEERS,
+        ..options
+    };
+    let firmware = Link::open(&settings.firmware, &firmware_options)
         .await
         .with_context(|| format!("opening the firmware link {}", settings.firmware))?;
     let mut gcs = Vec::with_capacity(settings.gcs.len());

@@ -11,9 +11,11 @@
 //!   counted and ignored. `--speed X` caps the pace at X × real time; `max` steps as soon as the answer is in.
 //! - No answer within the answer timeout: a warning naming the HIL_SENSOR and a resend of it (a lost UDP
 //!   datagram must not deadlock), never a step.
-//! - The firmware (re)connecting — a TCP client or a new UDP peer, reported by the link as `Connected` —
-//!   gets a reset vehicle and a fresh clock from 0, back in freewheel. A disconnect or a second of silence
-//!   is reported at once.
+//! - The firmware (re)connecting — a sender that speaks like a firmware taking the link over, reported by
+//!   the link as `Connected` ([`FIRMWARE_PEERS`]: never garbage or a silent connection, never while the
+//!   firmware served is alive) — gets a reset vehicle and a fresh clock from 0, back in freewheel. Other
+//!   senders and connections the link holds or refuses are reported and never reset anything. A disconnect
+//!   or a second of silence is reported at once.
 //!
 //! Real time: HIL_SENSOR every IMU period on a monotonic clock (bursting to catch up, re-anchored after a
 //! second behind), the latest motor commands applied (zero once older than 0.2 s of simulated time).
@@ -27,7 +29,7 @@ use mavlink::dialects::common::{
 };
 use protocol::frame::{Frame, FrameEncoder};
 use protocol::ids::{SIM_COMPONENT_ID, SIM_SYSTEM_ID};
-use protocol::link::{Link, LinkEvent, LinkSender};
+use protocol::link::{Link, LinkEvent, LinkSender, PeerPolicy};
 use protocol::mapping::{self, HeartbeatKind};
 use protocol::stats::LinkStats;
 use tokio::sync::mpsc;
@@ -46,6 +48,9 @@ use crate::summary::{Faults, LinkSummary, Summary};
 
 /// Wall time without a firmware frame after which the firmware counts as lost.
 pub const LINK_LOSS: Duration = Duration::from_secs(1);
+/// The peer policy of the firmware link (open it with this in [`protocol::LinkOptions::peers`]): one
+/// firmware, taken over by another sender that speaks like one only after [`LINK_LOSS`] of silence.
+pub const FIRMWARE_PEERS: PeerPolicy = PeerPolicy::Firmware { alive: LINK_LOSS };
 /// Interval of the GCS heartbeat and statistics, and of the firmware heartbeat while time stands still.
 pub const HOUSEKEEPING: Duration = Duration::from_secs(1);
 /// Simulated interval of the truth published to ground stations (50 Hz).
@@ -58,6 +63,12 @@ const FIRMWARE_HEARTBEAT_US: u64 = 1_000_000;
 const MAX_LAG: Duration = Duration::from_secs(1);
 /// Index of the firmware link among the server's links.
 const FIRMWARE: usize = 0;
+/// Most clock-driven steps one poll takes while the clock is behind; then the loop looks at its links and
+/// the shutdown signal before it steps on (a speed the machine cannot keep up with must not lock it up).
+const MAX_BURST_STEPS: u32 = 64;
+/// Longest wall time the loop runs without yielding to the runtime, which then polls its sockets, timers
+/// and signals: at any speed a busy loop yields at least this often, so SIGINT is seen within about that.
+const YIELD_EVERY: Duration = Duration::from_millis(1);
 
 /// Where a frame the server sends comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -141,6 +152,7 @@ pub async fn run(
     );
     let alarm = Alarm::new();
     tokio::pin!(shutdown);
+    let mut yielded = Instant::now();
     while !server.stopped {
         alarm.set(server.next_wake());
         tokio::select! {
@@ -152,7 +164,14 @@ pub async fn run(
             },
             _ = alarm.rung() => {}
         }
-        server.poll(Instant::now());
+        let now = Instant::now();
+        server.poll(now);
+        // A loop that always finds something ready (the alarm of a step already due, an answer already in)
+        // never returns to the runtime by itself: make it, so signals and the link tasks get their turn.
+        if now >= yielded + YIELD_EVERY {
+            tokio::task::yield_now().await;
+            yielded = Instant::now();
+        }
     }
     for reader in &readers {
         reader.abort();
@@ -235,6 +254,7 @@ struct Server {
     firmware_lost_reported: bool,
     no_firmware_hinted: bool,
     clamped_reported: bool,
+    non_finite_reported: Option<Instant>,
     state_interval_us: Option<u64>,
     state_next_usec: u64,
     /// Simulated µs between truth messages to ground stations; `None`: off.
@@ -283,6 +303,7 @@ impl Server {
             firmware_lost_reported: false,
             no_firmware_hinted: false,
             clamped_reported: false,
+            non_finite_reported: None,
             state_interval_us: None,
             state_next_usec: 0,
             truth_interval_us: Some(TRUTH_INTERVAL_US),
@@ -378,10 +399,15 @@ impl Server {
 
     // ---- timing --------------------------------------------------------------------------------------
 
+    /// Simulated time at the end of the next step, µs.
+    fn next_step_usec(&self) -> u64 {
+        self.sim.time_usec().saturating_add(self.sim.period_us())
+    }
+
     /// The next instant something may be due (a step, a timeout, housekeeping, a loss check).
     fn next_wake(&self) -> Instant {
         let mut wake = self.housekeeping_next;
-        let next_usec = self.sim.time_usec() + self.sim.period_us();
+        let next_usec = self.next_step_usec();
         let step_due = match self.phase {
             _ if self.sim.is_paused() => None,
             Phase::Freewheel | Phase::Realtime => self.pacer.deadline(next_usec),
@@ -435,9 +461,14 @@ impl Server {
         if self.sim.is_paused() {
             return;
         }
+        let mut burst = 0;
         match self.phase {
             Phase::Freewheel | Phase::Realtime => loop {
-                let next_usec = self.sim.time_usec() + self.sim.period_us();
+                burst += 1;
+                if burst > MAX_BURST_STEPS {
+                    return;
+                }
+                let next_usec = self.next_step_usec();
                 let Some(mut deadline) = self.pacer.deadline(next_usec) else {
                     return;
                 };
@@ -466,7 +497,7 @@ impl Server {
                 else {
                     return;
                 };
-                let next_usec = self.sim.time_usec() + self.sim.period_us();
+                let next_usec = self.next_step_usec();
                 if let Some(deadline) = self.pacer.deadline(next_usec) {
                     if deadline > now {
                         return;
@@ -516,6 +547,9 @@ impl Server {
 
     fn step(&mut self, now: Instant, commands: &MotorCommands) {
         let step = self.sim.step(commands);
+        if let Some(what) = step.non_finite {
+            self.non_finite(now, what, step.time_usec);
+        }
         self.cycles += 1;
         self.applied = *commands;
         if step.hold_released {
@@ -531,6 +565,28 @@ impl Server {
             recorder.truth(log_ns, &step.truth, &self.sim.target_position_ned_m());
             recorder.sensors(log_ns, &step.sensors);
         }
+    }
+
+    /// Counts a step that was not finite (the simulation has reset the vehicle) and reports it: the first
+    /// at once, then at most one report per [`HOUSEKEEPING`] period.
+    fn non_finite(&mut self, now: Instant, what: &str, time_usec: u64) {
+        self.faults.non_finite += 1;
+        if self
+            .non_finite_reported
+            .is_some_and(|at| now < at + HOUSEKEEPING)
+        {
+            return;
+        }
+        self.non_finite_reported = Some(now);
+        self.report(
+            Level::Warning,
+            format!(
+                "{what} not finite at simulated t = {:.3} s: not sent; vehicle reset, landed at the origin \
+                 ({} such steps so far, counted in `non-finite`)",
+                time_usec as f64 * 1e-6,
+                self.faults.non_finite
+            ),
+        );
     }
 
     fn send_sensors(&mut self, now: Instant, step: &Step) {
@@ -577,7 +633,8 @@ impl Server {
 
     fn firmware_heartbeat(&mut self, now: Instant) {
         self.send_firmware(&mapping::heartbeat(HeartbeatKind::Simulator));
-        self.firmware_heartbeat_next_usec = self.sim.time_usec() + FIRMWARE_HEARTBEAT_US;
+        self.firmware_heartbeat_next_usec =
+            self.sim.time_usec().saturating_add(FIRMWARE_HEARTBEAT_US);
         self.firmware_heartbeat_next_wall = now + HOUSEKEEPING;
     }
 
@@ -878,6 +935,11 @@ impl Server {
                     self.ports[index].name
                 );
             }
+            (index, LinkEvent::Refused { peer, reason }) => {
+                let port = &self.ports[index];
+                let text = format!("{} link {}: {peer} {reason}", port.name, port.address);
+                self.report(Level::Warning, text);
+            }
         }
     }
 
@@ -1103,6 +1165,7 @@ impl Server {
                 faults.seq_lost += stats.seq_lost;
                 faults.clamped_controls += stats.clamped_controls;
                 faults.frames_unsent += stats.frames_unsent;
+                faults.peers_refused += stats.peers_refused;
                 LinkSummary {
                     name: port.name.clone(),
                     address: port.address.clone(),
@@ -1143,10 +1206,15 @@ fn clock_speed(config: &Config, phase: Phase) -> Speed {
 }
 
 /// The next due time of a stream with `interval` after sending at `now` (keeps the average rate exact
-/// when the interval is not a multiple of the IMU period; never schedules in the past).
+/// when the interval is not a multiple of the IMU period; never schedules in the past; saturates, so an
+/// interval beyond the clock's range means never again).
 fn next_due(due: u64, interval: u64, now: u64) -> u64 {
-    let next = due + interval;
-    if next <= now { now + interval } else { next }
+    let next = due.saturating_add(interval);
+    if next <= now {
+        now.saturating_add(interval)
+    } else {
+        next
+    }
 }
 
 fn sender(frame: &Frame) -> (u8, u8) {
@@ -1191,6 +1259,7 @@ mod tests {
         }
         assert_eq!(sent, 200);
         assert_eq!(next_due(0, 10, 100), 110, "never schedules in the past");
+        assert_eq!(next_due(8000, u64::MAX, 8000), u64::MAX, "saturates: never");
     }
 
     #[test]

@@ -3,7 +3,9 @@
 //!
 //! Simulated time is `steps × period_us` in whole microseconds, so every HIL_SENSOR's `time_usec` is
 //! exact; physics runs in substeps of at most [`PHYSICS_MAX_STEP_S`] within each period. All physics and
-//! sensor models are vehicle-model's: this module only schedules them.
+//! sensor models are vehicle-model's: this module only schedules them, and keeps the last guard: a step
+//! whose truth or sensors are not finite is never handed on — the vehicle and its sensors are reset and
+//! sampled again, and the step names what was not finite ([`Step::non_finite`]).
 
 use nalgebra::{UnitQuaternion, Vector3};
 use vehicle_model::environment::WindConfig;
@@ -31,6 +33,9 @@ pub struct Step {
     pub reset: bool,
     /// A timed hold ended at this step.
     pub hold_released: bool,
+    /// What was not finite at this step (then the vehicle and its sensors were reset and `truth` and
+    /// `sensors` are those of the reset vehicle).
+    pub non_finite: Option<&'static str>,
 }
 
 /// The world the firmware flies in.
@@ -114,16 +119,26 @@ impl Simulation {
         if hold_released {
             self.release();
         }
-        let truth = self.vehicle.truth();
-        let sensors = self
+        let mut truth = self.vehicle.truth();
+        let mut sensors = self
             .sensors
             .sample(&truth, self.vehicle.environment(), &self.target);
+        let non_finite = non_finite(&truth, &sensors, &self.target_position_ned_m());
+        if non_finite.is_some() {
+            self.reset_vehicle();
+            self.sensors.reset();
+            truth = self.vehicle.truth();
+            sensors = self
+                .sensors
+                .sample(&truth, self.vehicle.environment(), &self.target);
+        }
         Step {
             time_usec,
             truth,
             sensors,
             reset: std::mem::take(&mut self.jumped),
             hold_released,
+            non_finite,
         }
     }
 
@@ -256,6 +271,68 @@ impl Simulation {
     }
 }
 
+/// The first quantity of a step that is not finite, by name; `None` when all are.
+fn non_finite(
+    truth: &Truth,
+    sensors: &SensorFrame,
+    target_ned_m: &Vector3<f64>,
+) -> Option<&'static str> {
+    let finite = |values: &[f64]| values.iter().all(|v| v.is_finite());
+    let vector = |v: &Vector3<f64>| finite(v.as_slice());
+    let s = &truth.state;
+    let mut checks: Vec<(&'static str, bool)> = vec![
+        ("truth position", vector(&s.pos_ned_m)),
+        ("truth velocity", vector(&s.vel_ned_m_s)),
+        ("truth attitude", finite(s.att_frd_to_ned.coords.as_slice())),
+        ("truth body rate", vector(&s.rate_frd_rad_s)),
+        ("rotor speeds", finite(&s.rotor_speed_rad_s)),
+        ("truth acceleration", vector(&truth.accel_ned_m_s2)),
+        (
+            "truth angular acceleration",
+            vector(&truth.ang_accel_frd_rad_s2),
+        ),
+        ("wind", vector(&truth.wind_ned_m_s)),
+        ("target position", vector(target_ned_m)),
+        ("accelerometer", vector(&sensors.imu.accel_frd_m_s2)),
+        ("gyroscope", vector(&sensors.imu.gyro_frd_rad_s)),
+    ];
+    if let Some(mag) = &sensors.mag {
+        checks.push(("magnetometer", vector(&mag.field_frd_gauss)));
+    }
+    if let Some(baro) = &sensors.baro {
+        let values = [
+            baro.pressure_hpa,
+            baro.pressure_alt_m,
+            baro.temperature_degc,
+        ];
+        checks.push(("barometer", finite(&values)));
+    }
+    if let Some(range) = sensors.range.and_then(|r| r.range_m) {
+        checks.push(("rangefinder", range.is_finite()));
+    }
+    if let Some(mark) = sensors.camera.and_then(|c| c.mark) {
+        let values = [mark.angle_x_rad, mark.angle_y_rad, mark.distance_m];
+        let pixel = [mark.pixel.0, mark.pixel.1];
+        checks.push((
+            "camera",
+            finite(&values) && finite(&pixel) && vector(&mark.rel_pos_ned_m),
+        ));
+    }
+    if let Some(gps) = &sensors.gps {
+        let values = [
+            gps.lat_deg,
+            gps.lon_deg,
+            gps.alt_msl_m,
+            gps.eph_m,
+            gps.epv_m,
+        ];
+        checks.push(("GPS", finite(&values) && vector(&gps.vel_ned_m_s)));
+    }
+    checks
+        .into_iter()
+        .find_map(|(name, ok)| (!ok).then_some(name))
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
@@ -343,6 +420,38 @@ pub(crate) mod tests {
         sim.reset_vehicle();
         assert_eq!(sim.truth().state.pos_ned_m, Vector3::zeros());
         assert!(sim.time_usec() > 0, "reset keeps the clock");
+    }
+
+    #[test]
+    fn a_non_finite_state_is_never_handed_on_the_vehicle_is_reset_with_a_reason() {
+        let mut sim = sim();
+        for _ in 0..10 {
+            sim.step(&[0.6; 4]);
+        }
+        assert_eq!(sim.step(&[0.6; 4]).non_finite, None);
+        let before = sim.time_usec();
+        sim.vehicle.set_state(RigidBodyState {
+            vel_ned_m_s: Vector3::new(f64::NAN, 0.0, 0.0),
+            ..sim.truth().state
+        });
+        let step = sim.step(&[0.6; 4]);
+        assert_eq!(step.non_finite, Some("truth position"));
+        assert!(step.reset, "the firmware is told with the reset bit");
+        assert_eq!(
+            step.truth.state.pos_ned_m,
+            Vector3::zeros(),
+            "landed at the origin"
+        );
+        assert_eq!(
+            non_finite(&step.truth, &step.sensors, &sim.target_position_ned_m()),
+            None
+        );
+        assert_eq!(
+            step.time_usec,
+            before + sim.period_us(),
+            "the clock goes on"
+        );
+        assert_eq!(sim.step(&[0.6; 4]).non_finite, None);
     }
 
     #[test]

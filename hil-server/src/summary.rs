@@ -33,6 +33,11 @@ pub struct Faults {
     pub seq_lost: u64,
     /// Non-finite or out-of-range motor values clamped.
     pub clamped_controls: u64,
+    /// Peers the links held, refused or dropped (a second firmware, a full peer table, a ground station
+    /// that stopped reading).
+    pub peers_refused: u64,
+    /// Steps whose state or sensors were not finite: nothing of them was sent, the vehicle was reset.
+    pub non_finite: u64,
     /// Frames the links could not deliver (no peer yet, queue full, write failed); not in [`Faults::total`],
     /// since a listener with nobody connected yet drops every frame by design.
     pub frames_unsent: u64,
@@ -52,6 +57,8 @@ impl Faults {
             + self.crc_errors
             + self.seq_lost
             + self.clamped_controls
+            + self.peers_refused
+            + self.non_finite
     }
 }
 
@@ -111,7 +118,7 @@ impl fmt::Display for Summary {
             writeln!(
                 f,
                 "{:<9} {:<28} frames in {:>8}, out {:>8}; bytes in {} (skipped {}); CRC errors {}, \
-                 seq lost {}, unknown ids {}, decode errors {}",
+                 seq lost {}, unknown ids {}, decode errors {}; peers refused {} ({} frames)",
                 link.name,
                 link.address,
                 link.frames_in,
@@ -121,15 +128,17 @@ impl fmt::Display for Summary {
                 stats.crc_errors,
                 stats.seq_lost,
                 stats.unknown_msg_ids,
-                stats.decode_errors
+                stats.decode_errors,
+                stats.peers_refused,
+                stats.frames_refused
             )?;
         }
         let x = &self.faults;
         writeln!(
             f,
             "faults: {} (answer timeouts {}, stale {}, duplicate {}, unexpected {}, firmware lost {}, \
-             reconnects {}, clock slips {}, refused commands {}, CRC errors {}, seq lost {}, clamped {}); \
-             {} frames not delivered (no peer yet, or queue full)",
+             reconnects {}, clock slips {}, refused commands {}, CRC errors {}, seq lost {}, clamped {}, \
+             peers refused {}, non-finite {}); {} frames not delivered (no peer yet, or queue full)",
             x.total(),
             x.answer_timeouts,
             x.stale_answers,
@@ -142,6 +151,8 @@ impl fmt::Display for Summary {
             x.crc_errors,
             x.seq_lost,
             x.clamped_controls,
+            x.peers_refused,
+            x.non_finite,
             x.frames_unsent
         )?;
         if self.jitter.samples > 0 {

@@ -86,7 +86,7 @@ async fn realtime_hil_over_a_pty_at_250_hz() {
         .expect("serial address");
     let options = LinkOptions {
         bandwidth_model: true,
-        allow_non_loopback: false,
+        ..LinkOptions::default()
     };
     let link = Link::open(&address, &options).await.expect("pty opens");
     let server = start(config, link, Vec::new());

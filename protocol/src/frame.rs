@@ -8,7 +8,8 @@
 //!    flag `0x01` is set);
 //! 3. checks the CRC with the message's CRC_EXTRA (`MavMessage::extra_crc`); a mismatch counts a CRC error
 //!    and resynchronises one byte further on, so a frame hidden behind a false start is still found;
-//! 4. tracks sequence gaps per (system id, component id);
+//! 4. tracks sequence gaps per (system id, component id), for at most [`MAX_TRACKED_SENDERS`] of them (a
+//!    stream of frames claiming ever new ids cannot grow the table);
 //! 5. decodes the payload (truncated MAVLink 2 payloads are zero-filled by `MavMessage::parse`).
 //!
 //! A message id outside the common dialect has no CRC_EXTRA, so its CRC cannot be checked. Such a frame is
@@ -45,6 +46,9 @@ pub const IFLAG_SYSID32: u8 = 0x02;
 pub const SIGNATURE_LEN: usize = 13;
 /// Largest possible frame: MAVLink 2, 32-bit system id, 255-byte payload, signed.
 pub const MAX_FRAME_LEN: usize = 1 + 12 + 255 + 2 + SIGNATURE_LEN;
+/// Most (system id, component id) pairs a parser tracks sequence numbers for; frames of further senders
+/// are passed on untracked. A link carries a handful; the bound keeps random headers from growing the table.
+pub const MAX_TRACKED_SENDERS: usize = 64;
 
 /// One MAVLink frame, as received or as built for sending.
 #[derive(Debug, Clone, PartialEq)]
@@ -193,6 +197,7 @@ pub struct FrameParser {
     last_sequence: HashMap<(u32, u8), u8>,
     pass_signed: bool,
     datagrams: bool,
+    track_sequences: bool,
 }
 
 impl FrameParser {
@@ -204,6 +209,7 @@ impl FrameParser {
             last_sequence: HashMap::new(),
             pass_signed: false,
             datagrams: false,
+            track_sequences: true,
         }
     }
 
@@ -220,6 +226,12 @@ impl FrameParser {
     /// counted in `signed_frames` either way.
     pub fn pass_signed(&mut self, pass: bool) {
         self.pass_signed = pass;
+    }
+
+    /// Whether sequence gaps are counted (on by default). Off for bytes from senders a link does not serve:
+    /// their gaps are no loss of this link's.
+    pub fn track_sequences(&mut self, track: bool) {
+        self.track_sequences = track;
     }
 
     /// The counters this parser adds to.
@@ -334,7 +346,9 @@ impl FrameParser {
                 return Step::Reject;
             }
         }
-        track_sequence(&mut self.last_sequence, &self.stats, header);
+        if self.track_sequences {
+            track_sequence(&mut self.last_sequence, &self.stats, header);
+        }
         if signed {
             self.stats.add_signed_frame();
             if !self.pass_signed {
@@ -385,7 +399,9 @@ fn track_sequence(
 ) {
     let key = (header.system_id, header.component_id);
     let Some(&last) = last_sequence.get(&key) else {
-        last_sequence.insert(key, header.sequence);
+        if last_sequence.len() < MAX_TRACKED_SENDERS {
+            last_sequence.insert(key, header.sequence);
+        }
         return;
     };
     let lost = header.sequence.wrapping_sub(last).wrapping_sub(1);
@@ -527,6 +543,36 @@ mod tests {
             .concat(),
         );
         assert_eq!(stats.seq_lost, 0, "a duplicate is not a loss");
+    }
+
+    #[test]
+    fn sequence_tracking_is_bounded_and_can_be_turned_off() {
+        let senders = MAX_TRACKED_SENDERS + 10;
+        let stream: Vec<u8> = [0u8, 5]
+            .iter()
+            .flat_map(|&seq| {
+                (0..senders).flat_map(move |k| {
+                    let h = MavHeader {
+                        system_id: 1,
+                        component_id: k as u8,
+                        sequence: seq,
+                    };
+                    Frame::encode(h, &heartbeat()).raw.to_vec()
+                })
+            })
+            .collect();
+        let (out, stats) = parse(&stream);
+        assert_eq!(out.len(), 2 * senders);
+        assert_eq!(
+            stats.seq_lost,
+            4 * MAX_TRACKED_SENDERS as u64,
+            "senders beyond the bound are passed on untracked"
+        );
+        let stats = Arc::new(LinkStats::new());
+        let mut parser = FrameParser::new(stats.clone());
+        parser.track_sequences(false);
+        parser.push(&stream, &mut Vec::new());
+        assert_eq!(stats.snapshot().seq_lost, 0);
     }
 
     /// A heartbeat frame relabelled as message 0x1234, which the common dialect lacks.

@@ -12,7 +12,8 @@
 //! - [`frame`]: [`Frame`], the MAVLink 2 encoder and a [`FrameParser`] that parses raw bytes itself and counts
 //!   CRC failures, skipped bytes, sequence gaps, unknown ids and signed frames.
 //! - [`stats`]: [`LinkStats`], atomic per-link counters, and their [`LinkStatsSnapshot`].
-//! - [`link`]: [`Link`], async links over UDP, TCP, serial (with a line-rate model) and in process.
+//! - [`link`]: [`Link`], async links over UDP, TCP, serial (with a line-rate model) and in process, and the
+//!   peer policy of the socket links ([`link::peers`]: who is served, held or refused).
 //! - [`mapping`]: model types ⇄ MAVLink messages (HIL_SENSOR, HIL_GPS, DISTANCE_SENSOR, LANDING_TARGET,
 //!   VISION_POSITION_ESTIMATE, HIL_OPTICAL_FLOW, HIL_STATE_QUATERNION, HIL_ACTUATOR_CONTROLS, HEARTBEAT).
 //! - [`sim_control`]: [`SimCommand`], the ground station's perturbation and control commands as COMMAND_LONG.

@@ -22,12 +22,15 @@ pub struct LinkStats {
     decode_errors: AtomicU64,
     clamped_controls: AtomicU64,
     frames_unsent: AtomicU64,
+    peers_refused: AtomicU64,
+    frames_refused: AtomicU64,
 }
 
 /// A copy of every counter of a [`LinkStats`] at one moment.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct LinkStatsSnapshot {
-    /// Frames received and handed to the application (signed frames the parser dropped are not included).
+    /// Frames received whole (signed frames the parser dropped are not included); those of senders the link
+    /// does not serve are in `frames_refused` too, and only the others are handed to the application.
     pub frames_in: u64,
     /// Frames written to the wire (once per frame, however many peers it went to).
     pub frames_out: u64,
@@ -51,6 +54,13 @@ pub struct LinkStatsSnapshot {
     pub clamped_controls: u64,
     /// Frames the link could not deliver: queue full, no peer connected yet, or a write failed.
     pub frames_unsent: u64,
+    /// Times the link turned a peer away or held it instead of serving it (its [`crate::link::PeerPolicy`]:
+    /// a second firmware while the first is alive, a full peer table) or dropped one that stopped reading:
+    /// a TCP connection when it is accepted or dropped, a UDP sender with the frame that would have made
+    /// it a peer.
+    pub peers_refused: u64,
+    /// Frames from senders the link does not serve (held or refused), counted and dropped, never delivered.
+    pub frames_refused: u64,
 }
 
 fn add(counter: &AtomicU64, n: u64) {
@@ -79,6 +89,8 @@ impl LinkStats {
             decode_errors: get(&self.decode_errors),
             clamped_controls: get(&self.clamped_controls),
             frames_unsent: get(&self.frames_unsent),
+            peers_refused: get(&self.peers_refused),
+            frames_refused: get(&self.frames_refused),
         }
     }
 
@@ -123,5 +135,11 @@ impl LinkStats {
     }
     pub(crate) fn add_frame_unsent(&self) {
         add(&self.frames_unsent, 1);
+    }
+    pub(crate) fn add_peer_refused(&self) {
+        add(&self.peers_refused, 1);
+    }
+    pub(crate) fn add_frame_refused(&self) {
+        add(&self.frames_refused, 1);
     }
 }

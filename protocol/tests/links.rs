@@ -6,6 +6,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use protocol::common::MavMessage;
+use protocol::link::PeerPolicy;
 use protocol::link::serial::BUCKET_BYTES;
 use protocol::mapping::{self, HeartbeatKind};
 use protocol::{
@@ -223,7 +224,11 @@ async fn a_port_in_use_is_named() {
 
 #[tokio::test]
 async fn non_loopback_binds_are_refused_unless_allowed() {
-    for text in ["udpin:0.0.0.0:0", "tcpin:0.0.0.0:0"] {
+    for text in [
+        "udpin:0.0.0.0:0",
+        "tcpin:0.0.0.0:0",
+        "udpout:192.0.2.1:14550",
+    ] {
         let error = Link::open(&address(text), &LinkOptions::default())
             .await
             .unwrap_err();
@@ -409,4 +414,221 @@ fn message_reexports_are_usable() {
         Frame::encode(protocol::MavHeader::default(), &message).msg_id,
         0
     );
+}
+
+/// A link on `text` with `policy`.
+async fn open_with(text: &str, policy: PeerPolicy) -> Link {
+    let options = LinkOptions {
+        peers: policy,
+        ..LinkOptions::default()
+    };
+    Link::open(&address(text), &options).await.unwrap()
+}
+
+/// How long a firmware counts as alive in these tests.
+const ALIVE: Duration = Duration::from_millis(300);
+
+fn firmware_heartbeat(system_id: u8) -> Frame {
+    FrameEncoder::new(system_id, 1).encode(&mapping::heartbeat(HeartbeatKind::Quadrotor {
+        armed: false,
+    }))
+}
+
+/// Waits until `socket` (non-blocking off) has a datagram, or gives up after `wait`.
+fn datagram(socket: &std::net::UdpSocket, wait: Duration) -> Option<Vec<u8>> {
+    socket.set_read_timeout(Some(wait)).unwrap();
+    let mut buffer = [0; 2048];
+    socket
+        .recv(&mut buffer)
+        .ok()
+        .map(|len| buffer[..len].to_vec())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_udp_firmware_link_is_taken_over_only_by_a_firmware_once_the_first_falls_silent() {
+    let mut server = open_with("udpin:127.0.0.1:0", PeerPolicy::Firmware { alive: ALIVE }).await;
+    let port = server.local_addr().unwrap().port();
+    let socket = || {
+        let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        socket.connect(("127.0.0.1", port)).unwrap();
+        socket
+    };
+    // A stranger's garbage, a frame with an id the dialect lacks ending where its datagram ends, and a
+    // ground station's heartbeat make no firmware.
+    let stranger = socket();
+    let mut unknown = heartbeat(9).raw.to_vec();
+    unknown[7..10].copy_from_slice(&[0x34, 0x12, 0x00]);
+    for bytes in [
+        b"\xfd\x09garbage".to_vec(),
+        unknown,
+        heartbeat(9).raw.to_vec(),
+    ] {
+        stranger.send(&bytes).unwrap();
+    }
+    let (first, second) = (socket(), socket());
+    first.send(&firmware_heartbeat(1).raw).unwrap();
+    assert_eq!(
+        expect_connected(&mut server).await,
+        first.local_addr().unwrap().to_string(),
+        "the stranger's datagrams came first and made no peer"
+    );
+    assert_eq!(next_frame(&mut server).await.header.system_id, 1);
+    // A second firmware while the first is alive is held, and reported.
+    second.send(&firmware_heartbeat(2).raw).unwrap();
+    match next(&mut server).await {
+        LinkEvent::Refused { peer, reason } => {
+            assert_eq!(peer, second.local_addr().unwrap().to_string());
+            assert!(reason.to_string().starts_with("held"), "{reason}");
+        }
+        other => panic!("expected Refused, got {other:?}"),
+    }
+    server.sender().send(&heartbeat(51)).unwrap();
+    assert!(
+        datagram(&first, HANG_GUARD).is_some(),
+        "the firmware is served"
+    );
+    assert_eq!(datagram(&second, ALIVE / 3), None, "the held one is not");
+    assert_eq!(datagram(&stranger, ALIVE / 3), None, "nor the stranger");
+    // The first falls silent: the held one takes over without having to speak again.
+    assert_eq!(
+        expect_connected(&mut server).await,
+        second.local_addr().unwrap().to_string()
+    );
+    server.sender().send(&heartbeat(51)).unwrap();
+    assert!(datagram(&second, HANG_GUARD).is_some());
+    let stats = server.stats().snapshot();
+    // Refused: the unknown-id frame, the ground station's heartbeat and the held firmware's.
+    assert_eq!(
+        (stats.peers_refused, stats.frames_refused),
+        (1, 3),
+        "{stats:?}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_tcp_firmware_link_holds_other_connections_while_its_firmware_lives() {
+    let mut server = open_with("tcpin:127.0.0.1:0", PeerPolicy::Firmware { alive: ALIVE }).await;
+    let port = server.local_addr().unwrap().port();
+    let connect = || std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
+    let mut first = connect();
+    // Connected is reported only when the connection speaks like a firmware.
+    first.write_all(&firmware_heartbeat(1).raw).unwrap();
+    expect_connected(&mut server).await;
+    assert_eq!(next_frame(&mut server).await.header.system_id, 1);
+    // A silent second connection, and one that speaks once (PX4 sends one HEARTBEAT as it connects).
+    let silent = connect();
+    assert!(matches!(next(&mut server).await, LinkEvent::Refused { .. }));
+    let mut speaker = connect();
+    assert!(matches!(next(&mut server).await, LinkEvent::Refused { .. }));
+    speaker.write_all(&firmware_heartbeat(2).raw).unwrap();
+    // Only the firmware is written to.
+    first.write_all(&firmware_heartbeat(1).raw).unwrap();
+    assert_eq!(next_frame(&mut server).await.header.system_id, 1);
+    server.sender().send(&heartbeat(51)).unwrap();
+    first.set_read_timeout(Some(HANG_GUARD)).unwrap();
+    let mut buffer = [0; 64];
+    assert!(first.read(&mut buffer).unwrap() > 0);
+    for held in [&silent, &speaker] {
+        held.set_nonblocking(true).unwrap();
+        assert!(
+            (&*held).read(&mut buffer).is_err(),
+            "nothing for a held connection"
+        );
+    }
+    // The firmware's connection closes: the one that spoke takes over at once.
+    drop(first);
+    assert!(matches!(
+        next(&mut server).await,
+        LinkEvent::Disconnected { .. }
+    ));
+    assert_eq!(
+        expect_connected(&mut server).await,
+        speaker.local_addr().unwrap().to_string()
+    );
+    server.sender().send(&heartbeat(51)).unwrap();
+    speaker.set_nonblocking(false).unwrap();
+    speaker.set_read_timeout(Some(HANG_GUARD)).unwrap();
+    assert!(speaker.read(&mut buffer).unwrap() > 0);
+    assert_eq!(server.stats().snapshot().peers_refused, 2);
+}
+
+#[tokio::test]
+async fn udpout_hears_only_the_host_it_sends_to() {
+    let host = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = host.local_addr().unwrap().port();
+    let mut link = open(&format!("udpout:127.0.0.1:{port}")).await;
+    let local = link.local_addr().unwrap();
+    let stranger = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    stranger.send_to(&heartbeat(9).raw, local).unwrap();
+    host.send_to(&heartbeat(7).raw, local).unwrap();
+    expect_connected(&mut link).await;
+    assert_eq!(next_frame(&mut link).await.header.system_id, 7);
+    assert_eq!(
+        link.stats().snapshot().bytes_in,
+        heartbeat(7).raw.len() as u64
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_tcp_ground_station_that_stops_reading_is_dropped_and_the_others_go_on() {
+    let mut server = open("tcpin:127.0.0.1:0").await;
+    let port = server.local_addr().unwrap().port();
+    // A reader, and a client with a small receive buffer that never reads.
+    let reader = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
+    expect_connected(&mut server).await;
+    let stuck = socket2::Socket::new(socket2::Domain::IPV4, socket2::Type::STREAM, None).unwrap();
+    stuck.set_recv_buffer_size(4096).unwrap();
+    stuck
+        .connect(&std::net::SocketAddr::from(([127, 0, 0, 1], port)).into())
+        .unwrap();
+    expect_connected(&mut server).await;
+    let counted = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let reading = {
+        let counted = counted.clone();
+        std::thread::spawn(move || {
+            let mut reader = reader;
+            let mut buffer = [0; 65536];
+            while let Ok(len) = reader.read(&mut buffer) {
+                if len == 0 {
+                    break;
+                }
+                counted.fetch_add(len as u64, std::sync::atomic::Ordering::Relaxed);
+            }
+        })
+    };
+    let frame = heartbeat(1);
+    let mut sent = 0u64;
+    let dropped = tokio::time::timeout(HANG_GUARD, async {
+        loop {
+            for _ in 0..64 {
+                if server.sender().send(&frame).is_ok() {
+                    sent += 1;
+                }
+            }
+            match tokio::time::timeout(Duration::from_millis(1), server.recv()).await {
+                Ok(Some(LinkEvent::Refused { reason, .. })) => return reason,
+                Ok(other) => panic!("unexpected {other:?}"),
+                Err(_) => {}
+            }
+        }
+    })
+    .await
+    .expect("the stuck client is dropped");
+    assert_eq!(dropped, protocol::link::Refusal::Stalled);
+    assert!(matches!(
+        next(&mut server).await,
+        LinkEvent::Disconnected { .. }
+    ));
+    // The reader got everything queued for it up to here.
+    let expected = (frame.raw.len() as u64) * sent;
+    tokio::time::timeout(HANG_GUARD, async {
+        while counted.load(std::sync::atomic::Ordering::Relaxed) < expected {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    })
+    .await
+    .expect("the reading client received every frame");
+    drop(server);
+    reading.join().unwrap();
+    drop(stuck);
 }

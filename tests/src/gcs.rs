@@ -69,7 +69,7 @@ impl Received {
         match event {
             LinkEvent::Frame(frame) => self.on_frame(frame),
             LinkEvent::Connected { peer } => self.peers.extend(peer.parse::<SocketAddr>().ok()),
-            LinkEvent::Disconnected { .. } => {}
+            LinkEvent::Disconnected { .. } | LinkEvent::Refused { .. } => {}
         }
     }
 

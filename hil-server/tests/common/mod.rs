@@ -9,13 +9,14 @@
 use std::path::Path;
 use std::time::Duration;
 
+use hil_server::server::FIRMWARE_PEERS;
 use hil_server::{Config, Summary};
 use mavlink::dialects::common::{
     COMMAND_ACK_DATA, HIL_SENSOR_DATA, MavCmd, MavMessage, STATUSTEXT_DATA,
 };
 use protocol::address::Address;
 use protocol::frame::{Frame, FrameEncoder};
-use protocol::link::{Link, LinkEvent, LinkOptions};
+use protocol::link::{Link, LinkEvent, LinkOptions, PeerPolicy};
 use protocol::mapping::{self, HeartbeatKind};
 use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
@@ -32,10 +33,21 @@ pub fn iris_config() -> Config {
 
 /// Opens a link on `address` (e.g. `udpin:127.0.0.1:0`) with the default options.
 pub async fn open(address: &str) -> Link {
+    open_with(address, PeerPolicy::Many).await
+}
+
+/// Opens the server's firmware link on `address` as the binary does ([`FIRMWARE_PEERS`]).
+pub async fn open_firmware_link(address: &str) -> Link {
+    open_with(address, FIRMWARE_PEERS).await
+}
+
+async fn open_with(address: &str, peers: PeerPolicy) -> Link {
     let address: Address = address.parse().expect("valid address");
-    Link::open(&address, &LinkOptions::default())
-        .await
-        .expect("link opens")
+    let options = LinkOptions {
+        peers,
+        ..LinkOptions::default()
+    };
+    Link::open(&address, &options).await.expect("link opens")
 }
 
 /// A server running on a task, stopped by [`Running::stop`].
@@ -72,12 +84,23 @@ pub struct Peer {
 }
 
 impl Peer {
-    /// The firmware's side (system 1, component 1).
+    /// The firmware's side (system 1, component 1) on a link already open; see [`Peer::connect_firmware`]
+    /// for a TCP client.
     pub fn firmware(link: Link) -> Self {
         Self {
             link,
             encoder: FrameEncoder::new(1, 1),
         }
+    }
+
+    /// The firmware's side as PX4 SITL connects: a `tcpout` client that, once connected, says HEARTBEAT.
+    pub async fn connect_firmware(address: &str) -> Self {
+        let mut firmware = Self::firmware(open(address).await);
+        match firmware.event().await {
+            LinkEvent::Connected { .. } => firmware.heartbeat(),
+            other => panic!("expected the connection first, got {other:?}"),
+        }
+        firmware
     }
 
     /// A ground station (system 255, component 190, like QGroundControl).

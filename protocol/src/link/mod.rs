@@ -5,18 +5,28 @@
 //! [`Link::recv`]; frames go in through a [`LinkSender`], which only queues and never blocks. Dropping the
 //! [`Link`] stops its tasks and closes its sockets.
 //!
-//! - [`udp`]: `udpin` answers every peer that has spoken to it; `udpout` sends to one host. Frames queued
-//!   together leave in one datagram of at most [`udp::MAX_DATAGRAM_BYTES`], as PX4 sends its streams.
-//! - [`tcp`]: `tcpin` accepts clients (a new one after the old one drops); `tcpout` retries until connected.
-//!   Frames queued together leave in one write.
+//! - [`peers`]: who a socket link serves — [`PeerPolicy::Many`] (ground stations: every peer, bounded,
+//!   UDP ones expiring) or [`PeerPolicy::Firmware`] (one firmware, taken over only by a sender that speaks
+//!   like one once the one served has fallen silent; others held or refused and reported as
+//!   [`LinkEvent::Refused`]).
+//! - [`udp`]: `udpin` serves the senders its policy admits; `udpout` sends to one host from a socket
+//!   connected to it (only that host is heard). Frames queued together leave in one datagram of at most
+//!   [`udp::MAX_DATAGRAM_BYTES`], as PX4 sends its streams.
+//! - [`tcp`]: `tcpin` accepts clients its policy admits; `tcpout` retries until connected. Frames queued
+//!   together leave in one write; each connection has its own bounded queue and writer, so one that stops
+//!   reading is dropped without holding up the others.
 //! - On both, a frame queued with [`LinkSender::send_with_next`] waits for the next frame queued with
 //!   [`LinkSender::send`] and leaves with it.
-//! - [`serial`]: a serial device through `serialport`, with an optional line-rate model (baud/10 bytes/s).
+//! - [`serial`]: a serial device through `serialport`, with an optional line-rate model (baud/10 bytes/s);
+//!   its one peer is the device.
 //! - [`Link::pair`]: two links joined in process, frames handed over as they are (no bytes, no parser).
 
+pub mod peers;
 pub mod serial;
 pub mod tcp;
 pub mod udp;
+
+pub use peers::{PeerPolicy, Refusal};
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -27,7 +37,7 @@ use thiserror::Error;
 use tokio::sync::mpsc;
 
 use crate::address::Address;
-use crate::frame::{Frame, FrameParser};
+use crate::frame::Frame;
 use crate::stats::LinkStats;
 
 /// Frames a [`LinkSender`] queues before [`LinkSender::send`] reports [`LinkError::QueueFull`].
@@ -41,8 +51,11 @@ pub const EVENT_QUEUE_LEN: usize = 4096;
 pub struct LinkOptions {
     /// Serial only: limit what is written to baud/10 bytes per second (8N1), so a pty behaves like the line.
     pub bandwidth_model: bool,
-    /// Allow `udpin`/`tcpin` to bind an address other than loopback (off: the bench stays on this machine).
+    /// Allow `udpin`/`tcpin` to bind, and `udpout` to send from, an address other than loopback (off: the
+    /// bench stays on this machine).
     pub allow_non_loopback: bool,
+    /// Who a UDP or TCP link serves ([`PeerPolicy::Many`] unless told otherwise).
+    pub peers: PeerPolicy,
 }
 
 /// What a link reports.
@@ -51,15 +64,26 @@ pub enum LinkEvent {
     /// A frame arrived (already counted in the link's statistics). Boxed: a [`Frame`] is some 320 bytes,
     /// which every queue it passes through would otherwise copy four times.
     Frame(Box<Frame>),
-    /// A peer connected: a TCP client or server, a UDP peer's first datagram, a serial device (re)opened.
+    /// The link serves a new peer: a TCP client or server, a UDP sender's first frame whose CRC checked, a
+    /// serial device (re)opened; on a [`PeerPolicy::Firmware`] link, a sender that spoke like a firmware and
+    /// took over.
     Connected {
         /// The peer: socket address or device path.
         peer: String,
     },
-    /// A peer went away: a TCP connection closed or a serial device failed.
+    /// A peer the link served went away: a TCP connection closed, a UDP ground station silent for
+    /// [`peers::PEER_EXPIRY`], or a serial device failed.
     Disconnected {
         /// The peer: socket address or device path.
         peer: String,
+    },
+    /// The link held a peer, turned it away or dropped it ([`PeerPolicy`]); counted in `peers_refused`,
+    /// reported at most [`peers::REFUSALS_PER_S`] times a second.
+    Refused {
+        /// The peer's socket address.
+        peer: String,
+        /// Why.
+        reason: Refusal,
     },
 }
 
@@ -76,7 +100,8 @@ pub enum LinkError {
         /// The port that is taken.
         port: u16,
     },
-    /// A listener would bind a non-loopback address without [`LinkOptions::allow_non_loopback`].
+    /// A listener would bind, or `udpout` send from, a non-loopback address without
+    /// [`LinkOptions::allow_non_loopback`].
     #[error(
         "refusing to bind {address}: not a loopback address (use 127.0.0.1, ::1 or localhost, or allow \
          non-loopback binds explicitly)"
@@ -384,35 +409,14 @@ pub(crate) struct Plumbing {
 }
 
 impl Plumbing {
-    /// Parses received bytes and forwards the frames; false once the link has been dropped.
-    pub(crate) async fn deliver(
-        &self,
-        parser: &mut FrameParser,
-        bytes: &[u8],
-        frames: &mut Vec<Frame>,
-    ) -> bool {
-        parser.push(bytes, frames);
-        self.forward(frames).await
-    }
-
-    /// Forwards parsed frames (draining `frames`); false once the link has been dropped.
-    pub(crate) async fn forward(&self, frames: &mut Vec<Frame>) -> bool {
-        for frame in frames.drain(..) {
-            if self
-                .events
-                .send(LinkEvent::Frame(Box::new(frame)))
-                .await
-                .is_err()
-            {
+    /// Reports `events` in order (draining them); false once the link has been dropped.
+    pub(crate) async fn report(&self, events: &mut Vec<LinkEvent>) -> bool {
+        for event in events.drain(..) {
+            if self.events.send(event).await.is_err() {
                 return false;
             }
         }
         true
-    }
-
-    /// Reports a peer event; false once the link has been dropped.
-    pub(crate) async fn event(&self, event: LinkEvent) -> bool {
-        self.events.send(event).await.is_ok()
     }
 }
 
@@ -517,6 +521,14 @@ impl Link {
     /// The address this link was opened with.
     pub fn address(&self) -> &Address {
         &self.address
+    }
+}
+
+/// Completes at `at`; never without one (the peer table's next tick, when it has one).
+pub(crate) async fn sleep_until(at: Option<tokio::time::Instant>) {
+    match at {
+        Some(at) => tokio::time::sleep_until(at).await,
+        None => std::future::pending().await,
     }
 }
 

@@ -1,10 +1,17 @@
-//! TCP links. `tcpin` listens and serves any number of clients at once, accepting new ones whenever they
-//! come (PX4 SITL reconnects after a restart); `tcpout` connects, retrying every
-//! [`RECONNECT_INTERVAL`] until the server answers, and again after it drops. Each connection gets its own
-//! frame parser and reports [`LinkEvent::Connected`] / [`LinkEvent::Disconnected`]. Nagle is off: lockstep
-//! traffic is one small frame each way per step.
+//! TCP links. `tcpin` listens and admits the connections its [`PeerPolicy`] allows ([`super::peers`]:
+//! ground stations as they connect, up to a bound; on the firmware link, one connection that speaks like a
+//! firmware, others held), accepting new ones whenever they come (PX4 SITL reconnects after a restart);
+//! `tcpout` connects, retrying every [`RECONNECT_INTERVAL`] until the server answers, and again after it
+//! drops. Nagle is off: lockstep traffic is one small frame each way per step.
+//!
+//! One task per link keeps the peer table: it takes new connections, the frames each connection's reader
+//! parsed, and the batches queued for sending. Each admitted connection has a reader (its own frame parser)
+//! and a writer with a queue of its own of at most [`PEER_QUEUE_BATCHES`] batches; a batch goes to every
+//! served connection's queue without waiting, and a connection whose queue is full, or whose write stalls
+//! for [`WRITE_TIMEOUT`], is dropped (reported as refused, then `Disconnected`). So a ground station that
+//! stops reading never holds up the others or the loop that sends.
 
-use std::collections::HashMap;
+use std::fmt;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
@@ -12,14 +19,17 @@ use std::time::Duration;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
 use tokio::net::{TcpListener, TcpStream};
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, oneshot};
+use tokio::task::JoinHandle;
+use tokio::time::Instant;
 
+use super::peers::{Peers, Transport};
 use super::{
-    Batch, EVENT_QUEUE_LEN, Link, LinkError, LinkEvent, LinkOptions, Outgoing, Plumbing,
-    SEND_QUEUE_FRAMES,
+    Batch, EVENT_QUEUE_LEN, Link, LinkError, LinkEvent, LinkOptions, Outgoing, PeerPolicy,
+    Plumbing, SEND_QUEUE_FRAMES,
 };
 use crate::address::Address;
-use crate::frame::FrameParser;
+use crate::frame::{Frame, FrameParser};
 use crate::stats::LinkStats;
 
 /// How long `tcpout` waits between connection attempts.
@@ -28,14 +38,58 @@ pub const RECONNECT_INTERVAL: Duration = Duration::from_millis(250);
 /// Most bytes of queued frames written to a connection at once.
 pub const MAX_WRITE_BYTES: usize = 4096;
 
-/// How long a write to one connection may take before that connection is dropped (a stalled peer must not
-/// hold up the others).
+/// How long a write to one connection may take before that connection is dropped.
 pub const WRITE_TIMEOUT: Duration = Duration::from_secs(1);
 
-/// Changes to the writer's set of connections.
-enum Peer {
-    Up(u64, OwnedWriteHalf),
-    Down(u64),
+/// Batches (each at most [`MAX_WRITE_BYTES`]) a connection's writer queues before the connection counts
+/// as not reading and is dropped.
+pub const PEER_QUEUE_BATCHES: usize = 64;
+
+/// Kernel send buffer of each connection, bytes. Loopback needs little; the autotuned default (up to
+/// 4 MiB) would let a ground station that stopped reading fall minutes behind before it is noticed.
+pub const SEND_BUFFER_BYTES: usize = 64 << 10;
+
+/// A connection, as the peer table knows it: its number on this link and the peer's address.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Connection {
+    id: u64,
+    peer: SocketAddr,
+}
+
+impl fmt::Display for Connection {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        self.peer.fmt(f)
+    }
+}
+
+/// A connection just opened, on its way to the table.
+struct Opened {
+    stream: TcpStream,
+    peer: SocketAddr,
+    /// Dropped when the connection is closed (`tcpout` then connects again).
+    closed: Option<oneshot::Sender<()>>,
+}
+
+/// What a connection's reader and writer tell the table.
+enum FromConnection {
+    Frames(Connection, Vec<Frame>),
+    Closed(Connection),
+    Stalled(Connection),
+}
+
+/// An admitted connection's tasks and queue; dropping it stops both tasks, which closes the connection.
+struct Served {
+    queue: mpsc::Sender<Arc<[u8]>>,
+    reader: JoinHandle<()>,
+    writer: JoinHandle<()>,
+    _closed: Option<oneshot::Sender<()>>,
+}
+
+impl Drop for Served {
+    fn drop(&mut self) {
+        self.reader.abort();
+        self.writer.abort();
+    }
 }
 
 /// Opens `tcpin` or `tcpout`.
@@ -43,7 +97,7 @@ pub(super) async fn open(address: &Address, options: &LinkOptions) -> Result<Lin
     let stats = Arc::new(LinkStats::new());
     let (events_tx, events) = mpsc::channel(EVENT_QUEUE_LEN);
     let (queue_tx, queue) = mpsc::channel(SEND_QUEUE_FRAMES);
-    let (peers_tx, peers) = mpsc::unbounded_channel();
+    let (opened_tx, opened) = mpsc::channel(16);
     let plumbing = Plumbing {
         events: events_tx,
         stats: stats.clone(),
@@ -55,37 +109,36 @@ pub(super) async fn open(address: &Address, options: &LinkOptions) -> Result<Lin
                 .await
                 .map_err(|e| super::bind_error(address, bind_addr.port(), e))?;
             let local_addr = listener.local_addr().ok();
-            tokio::spawn(accept(listener, peers_tx, plumbing.clone()));
+            tokio::spawn(accept(listener, opened_tx));
             local_addr
         }
         _ => {
             let target = super::resolve(address).await?;
-            tokio::spawn(connect(target, peers_tx, plumbing.clone()));
+            tokio::spawn(connect(target, opened_tx));
             None
         }
     };
-    tokio::spawn(write(queue, peers, plumbing));
+    tokio::spawn(keep_table(options.peers, opened, queue, plumbing));
     Ok(Link::assemble(address, events, queue_tx, stats, local_addr))
 }
 
-/// Accepts clients for as long as the link lives.
-async fn accept(listener: TcpListener, peers: mpsc::UnboundedSender<Peer>, plumbing: Plumbing) {
-    let mut next_id = 0;
+/// Accepts connections for as long as the link lives.
+async fn accept(listener: TcpListener, opened: mpsc::Sender<Opened>) {
     loop {
         let accepted = tokio::select! {
-            _ = plumbing.events.closed() => return,
+            () = opened.closed() => return,
             accepted = listener.accept() => accepted,
         };
         match accepted {
             Ok((stream, peer)) => {
-                next_id += 1;
-                tokio::spawn(serve(
+                let opened_one = Opened {
                     stream,
                     peer,
-                    next_id,
-                    peers.clone(),
-                    plumbing.clone(),
-                ));
+                    closed: None,
+                };
+                if opened.send(opened_one).await.is_err() {
+                    return;
+                }
             }
             Err(error) => {
                 tracing::warn!(%error, "tcp accept failed");
@@ -95,127 +148,189 @@ async fn accept(listener: TcpListener, peers: mpsc::UnboundedSender<Peer>, plumb
     }
 }
 
-/// Connects, serves the connection until it drops, and connects again.
-async fn connect(target: SocketAddr, peers: mpsc::UnboundedSender<Peer>, plumbing: Plumbing) {
-    let mut id = 0;
+/// Connects, hands the connection to the table, waits until it is closed, and connects again.
+async fn connect(target: SocketAddr, opened: mpsc::Sender<Opened>) {
     loop {
         let connected = tokio::select! {
-            _ = plumbing.events.closed() => return,
+            () = opened.closed() => return,
             connected = TcpStream::connect(target) => connected,
         };
         match connected {
             Ok(stream) => {
-                id += 1;
-                serve(stream, target, id, peers.clone(), plumbing.clone()).await;
+                let (closed, gone) = oneshot::channel();
+                let opened_one = Opened {
+                    stream,
+                    peer: target,
+                    closed: Some(closed),
+                };
+                if opened.send(opened_one).await.is_err() {
+                    return;
+                }
+                // Err once the table has dropped the connection.
+                let _ = gone.await;
             }
             Err(error) => tracing::trace!(%error, %target, "tcp connect failed, retrying"),
         }
         tokio::select! {
-            _ = plumbing.events.closed() => return,
-            _ = tokio::time::sleep(RECONNECT_INTERVAL) => {}
+            () = opened.closed() => return,
+            () = tokio::time::sleep(RECONNECT_INTERVAL) => {}
         }
     }
 }
 
-/// Runs one connection: hands its write half to the writer, reads until it closes.
-async fn serve(
-    stream: TcpStream,
-    peer: SocketAddr,
-    id: u64,
-    peers: mpsc::UnboundedSender<Peer>,
+/// Keeps the peer table: admits connections, delivers the frames of served ones, sends each batch to
+/// every served connection's queue, drops the ones that stopped reading, and does the table's expiries.
+async fn keep_table(
+    policy: PeerPolicy,
+    mut opened: mpsc::Receiver<Opened>,
+    mut queue: mpsc::Receiver<Outgoing>,
     plumbing: Plumbing,
 ) {
-    if let Err(error) = stream.set_nodelay(true) {
-        tracing::debug!(%error, %peer, "cannot disable Nagle");
+    let mut peers: Peers<Connection, Served> =
+        Peers::new(policy, Transport::Stream, plumbing.stats.clone());
+    let (from_tx, mut from_connections) = mpsc::channel(EVENT_QUEUE_LEN);
+    let mut batch = Batch::new(MAX_WRITE_BYTES);
+    let mut next_id = 0;
+    let mut out = Vec::new();
+    loop {
+        let tick = peers.next_tick();
+        tokio::select! {
+            _ = plumbing.events.closed() => return,
+            opened_one = opened.recv() => {
+                let Some(opened_one) = opened_one else {
+                    return;
+                };
+                next_id += 1;
+                let connection = Connection { id: next_id, peer: opened_one.peer };
+                let served = start(connection, opened_one, &from_tx, &plumbing.stats);
+                peers.admit(connection, served, Instant::now(), &mut out);
+            }
+            from = from_connections.recv() => {
+                let now = Instant::now();
+                match from {
+                    Some(FromConnection::Frames(connection, frames)) => {
+                        for frame in frames {
+                            if peers.frame_on(connection, &frame, now, &mut out) {
+                                out.push(LinkEvent::Frame(Box::new(frame)));
+                            }
+                        }
+                    }
+                    Some(FromConnection::Closed(connection)) => peers.remove(connection, now, &mut out),
+                    Some(FromConnection::Stalled(connection)) => {
+                        tracing::warn!(%connection, "tcp peer stalled for {WRITE_TIMEOUT:?}; dropping it");
+                        peers.drop_stalled(connection, now, &mut out);
+                    }
+                    None => return,
+                }
+            }
+            filled = batch.fill(&mut queue, std::future::pending()) => {
+                if !filled {
+                    return;
+                }
+                let bytes: Arc<[u8]> = Arc::from(batch.bytes());
+                let mut sent = false;
+                let mut stalled = Vec::new();
+                for (connection, served) in peers.served() {
+                    match served.queue.try_send(bytes.clone()) {
+                        Ok(()) => sent = true,
+                        Err(mpsc::error::TrySendError::Full(_)) => stalled.push(connection),
+                        // The writer ended: its `Closed` or `Stalled` is on the way.
+                        Err(mpsc::error::TrySendError::Closed(_)) => {}
+                    }
+                }
+                let now = Instant::now();
+                for connection in stalled {
+                    tracing::warn!(%connection, "tcp peer's send queue is full; dropping it");
+                    peers.drop_stalled(connection, now, &mut out);
+                }
+                batch.count(&plumbing.stats, sent);
+            }
+            () = super::sleep_until(tick) => peers.tick(Instant::now(), &mut out),
+        }
+        if !plumbing.report(&mut out).await {
+            return;
+        }
     }
-    let (reader, writer) = stream.into_split();
-    if peers.send(Peer::Up(id, writer)).is_err() {
-        return;
-    }
-    let peer = peer.to_string();
-    if plumbing
-        .event(LinkEvent::Connected { peer: peer.clone() })
-        .await
-    {
-        read(reader, &plumbing).await;
-    }
-    // The writer may already be gone when the link is dropped; nothing left to tell then.
-    let _ = peers.send(Peer::Down(id));
-    plumbing.event(LinkEvent::Disconnected { peer }).await;
 }
 
-/// Reads one connection until end of stream, an error, or the link being dropped.
-async fn read(mut reader: OwnedReadHalf, plumbing: &Plumbing) {
-    let mut parser = FrameParser::new(plumbing.stats.clone());
+/// Starts a connection's reader and writer.
+fn start(
+    connection: Connection,
+    opened: Opened,
+    to_table: &mpsc::Sender<FromConnection>,
+    stats: &Arc<LinkStats>,
+) -> Served {
+    let stream = opened.stream;
+    if let Err(error) = stream.set_nodelay(true) {
+        tracing::debug!(%error, %connection, "cannot disable Nagle");
+    }
+    if let Err(error) = socket2::SockRef::from(&stream).set_send_buffer_size(SEND_BUFFER_BYTES) {
+        tracing::debug!(%error, %connection, "tcp send buffer left at the system default");
+    }
+    let (reader, writer) = stream.into_split();
+    let (queue, queued) = mpsc::channel(PEER_QUEUE_BATCHES);
+    Served {
+        queue,
+        reader: tokio::spawn(read(
+            connection,
+            reader,
+            FrameParser::new(stats.clone()),
+            to_table.clone(),
+        )),
+        writer: tokio::spawn(write(connection, writer, queued, to_table.clone())),
+        _closed: opened.closed,
+    }
+}
+
+/// Reads one connection until end of stream or an error, handing its frames to the table.
+async fn read(
+    connection: Connection,
+    mut reader: OwnedReadHalf,
+    mut parser: FrameParser,
+    to_table: mpsc::Sender<FromConnection>,
+) {
     let mut buffer = vec![0; 4096];
-    let mut frames = Vec::new();
     loop {
-        let read = tokio::select! {
-            _ = plumbing.events.closed() => return,
-            read = reader.read(&mut buffer) => read,
-        };
-        match read {
-            Ok(0) => return,
+        match reader.read(&mut buffer).await {
+            Ok(0) => break,
             Ok(len) => {
-                if !plumbing
-                    .deliver(&mut parser, &buffer[..len], &mut frames)
-                    .await
+                let mut frames = Vec::new();
+                parser.push(&buffer[..len], &mut frames);
+                if !frames.is_empty()
+                    && to_table
+                        .send(FromConnection::Frames(connection, frames))
+                        .await
+                        .is_err()
                 {
                     return;
                 }
             }
             Err(error) => {
-                tracing::debug!(%error, "tcp read error");
-                return;
+                tracing::debug!(%error, %connection, "tcp read error");
+                break;
             }
         }
     }
+    let _ = to_table.send(FromConnection::Closed(connection)).await;
 }
 
-/// Writes the queued frames to every open connection, those queued together in one write.
+/// Writes one connection's queued batches; tells the table when a write fails or stalls.
 async fn write(
-    mut queue: mpsc::Receiver<Outgoing>,
-    mut peers: mpsc::UnboundedReceiver<Peer>,
-    plumbing: Plumbing,
+    connection: Connection,
+    mut writer: OwnedWriteHalf,
+    mut queued: mpsc::Receiver<Arc<[u8]>>,
+    to_table: mpsc::Sender<FromConnection>,
 ) {
-    let mut open: HashMap<u64, OwnedWriteHalf> = HashMap::new();
-    let mut batch = Batch::new(MAX_WRITE_BYTES);
-    loop {
-        tokio::select! {
-            _ = plumbing.events.closed() => return,
-            change = peers.recv() => match change {
-                Some(Peer::Up(id, writer)) => {
-                    open.insert(id, writer);
-                }
-                Some(Peer::Down(id)) => {
-                    open.remove(&id);
-                }
-                None => return,
-            },
-            filled = batch.fill(&mut queue, std::future::pending()) => {
-                if !filled {
-                    return;
-                }
-                let mut sent = false;
-                let mut failed = Vec::new();
-                for (id, writer) in &mut open {
-                    match tokio::time::timeout(WRITE_TIMEOUT, writer.write_all(batch.bytes())).await {
-                        Ok(Ok(())) => sent = true,
-                        Ok(Err(error)) => {
-                            tracing::debug!(%error, "tcp write error");
-                            failed.push(*id);
-                        }
-                        Err(_) => {
-                            tracing::warn!("tcp peer stalled for {WRITE_TIMEOUT:?}; dropping it");
-                            failed.push(*id);
-                        }
-                    }
-                }
-                for id in failed {
-                    open.remove(&id);
-                }
-                batch.count(&plumbing.stats, sent);
+    while let Some(bytes) = queued.recv().await {
+        let told = match tokio::time::timeout(WRITE_TIMEOUT, writer.write_all(&bytes)).await {
+            Ok(Ok(())) => continue,
+            Ok(Err(error)) => {
+                tracing::debug!(%error, %connection, "tcp write error");
+                FromConnection::Closed(connection)
             }
-        }
+            Err(_) => FromConnection::Stalled(connection),
+        };
+        let _ = to_table.send(told).await;
+        return;
     }
 }

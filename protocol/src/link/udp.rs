@@ -1,17 +1,21 @@
-//! UDP links. `udpin` binds and answers every peer that has sent it a datagram; `udpout` sends to one host
-//! from an ephemeral port and receives its answers. Each peer gets its own frame parser, so interleaved
-//! datagrams from several peers never corrupt each other.
+//! UDP links. `udpin` binds and serves the senders its [`PeerPolicy`] admits ([`super::peers`]: ground
+//! stations once they send a frame whose CRC checked; on the firmware link, one sender that speaks like a
+//! firmware). `udpout` sends to one host from an ephemeral port of a socket connected to that host, so the
+//! kernel delivers only its datagrams: a stranger writing to the port is never heard, let alone answered.
+//! Each peer in the table has its own frame parser, so interleaved datagrams of several peers never corrupt
+//! each other; all other senders share one that counts their faults but tracks no sequence numbers.
 
-use std::collections::HashMap;
 use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr};
 use std::sync::{Arc, Mutex};
 
 use tokio::net::UdpSocket;
 use tokio::sync::mpsc;
+use tokio::time::Instant;
 
+use super::peers::{Peers, Transport};
 use super::{
-    Batch, EVENT_QUEUE_LEN, Link, LinkError, LinkEvent, LinkOptions, Outgoing, Plumbing,
-    SEND_QUEUE_FRAMES,
+    Batch, EVENT_QUEUE_LEN, Link, LinkError, LinkEvent, LinkOptions, Outgoing, PeerPolicy,
+    Plumbing, SEND_QUEUE_FRAMES,
 };
 use crate::address::Address;
 use crate::frame::FrameParser;
@@ -24,22 +28,50 @@ const MAX_DATAGRAM: usize = 65_536;
 /// and UDP headers (a frame is at most 280 bytes).
 pub const MAX_DATAGRAM_BYTES: usize = 1472;
 
+/// Where a link's datagrams go.
+#[derive(Debug, Clone)]
+enum Targets {
+    /// `udpin`: the peers its table serves, kept up to date by the reader.
+    Served(Arc<Mutex<Vec<SocketAddr>>>),
+    /// `udpout`: the host the socket is connected to.
+    Connected,
+}
+
 /// Opens `udpin` or `udpout`.
 pub(super) async fn open(address: &Address, options: &LinkOptions) -> Result<Link, LinkError> {
-    let (bind_addr, peers) = match address {
-        Address::UdpIn { .. } => (super::bind_target(address, options).await?, Vec::new()),
+    let socket = match address {
+        Address::UdpIn { .. } => {
+            let bind_addr = super::bind_target(address, options).await?;
+            bind(bind_addr).map_err(|e| super::bind_error(address, bind_addr.port(), e))?
+        }
         _ => {
             let target = super::resolve(address).await?;
+            if !target.ip().is_loopback() && !options.allow_non_loopback {
+                return Err(LinkError::NonLoopbackBind {
+                    address: address.to_string(),
+                });
+            }
             let any_port = |ip: IpAddr| SocketAddr::new(ip, 0);
             let local = match target.ip() {
                 ip if ip.is_loopback() => any_port(ip),
                 IpAddr::V4(_) => any_port(IpAddr::V4(Ipv4Addr::UNSPECIFIED)),
                 IpAddr::V6(_) => any_port(IpAddr::V6(Ipv6Addr::UNSPECIFIED)),
             };
-            (local, vec![target])
+            let socket = bind(local).map_err(|e| super::bind_error(address, 0, e))?;
+            socket
+                .connect(target)
+                .await
+                .map_err(|source| LinkError::Socket {
+                    address: address.to_string(),
+                    source,
+                })?;
+            socket
         }
     };
-    let socket = bind(bind_addr).map_err(|e| super::bind_error(address, bind_addr.port(), e))?;
+    let targets = match address {
+        Address::UdpIn { .. } => Targets::Served(Arc::default()),
+        _ => Targets::Connected,
+    };
     let local_addr = socket.local_addr().ok();
     let socket = Arc::new(socket);
     let stats = Arc::new(LinkStats::new());
@@ -49,9 +81,13 @@ pub(super) async fn open(address: &Address, options: &LinkOptions) -> Result<Lin
         events: events_tx,
         stats: stats.clone(),
     };
-    let peers = Arc::new(Mutex::new(peers));
-    tokio::spawn(read(socket.clone(), peers.clone(), plumbing.clone()));
-    tokio::spawn(write(socket, peers, queue, plumbing));
+    tokio::spawn(read(
+        socket.clone(),
+        targets.clone(),
+        options.peers,
+        plumbing.clone(),
+    ));
+    tokio::spawn(write(socket, targets, queue, plumbing));
     Ok(Link::assemble(address, events, queue_tx, stats, local_addr))
 }
 
@@ -76,80 +112,88 @@ fn bind(addr: SocketAddr) -> std::io::Result<UdpSocket> {
     UdpSocket::from_std(socket.into())
 }
 
-/// Receives datagrams, remembers who sent them and delivers their frames. A sender becomes a peer — reported
-/// as `Connected` and answered — with its first datagram that holds a valid frame: a stray datagram of
-/// garbage from some other program is counted, never taken for a (re)connecting firmware.
-async fn read(socket: Arc<UdpSocket>, peers: Arc<Mutex<Vec<SocketAddr>>>, plumbing: Plumbing) {
+/// Receives datagrams and passes each sender's frames through the peer table: frames of served peers are
+/// delivered, the table's changes reported, and `udpin`'s targets kept up to date.
+async fn read(socket: Arc<UdpSocket>, targets: Targets, policy: PeerPolicy, plumbing: Plumbing) {
+    let mut peers: Peers<SocketAddr, FrameParser> =
+        Peers::new(policy, Transport::Datagrams, plumbing.stats.clone());
+    let mut strangers = FrameParser::datagrams(plumbing.stats.clone());
+    strangers.track_sequences(false);
     let mut buffer = vec![0; MAX_DATAGRAM];
-    // Each sender's parser, and whether it has been reported `Connected`.
-    let mut senders: HashMap<SocketAddr, (FrameParser, bool)> = HashMap::new();
     let mut frames = Vec::new();
+    let mut out = Vec::new();
     loop {
+        let tick = peers.next_tick();
         let received = tokio::select! {
             _ = plumbing.events.closed() => return,
             received = socket.recv_from(&mut buffer) => received,
-        };
-        let (len, peer) = match received {
-            Ok(received) => received,
-            // ICMP "port unreachable" from a peer that went away surfaces here on some systems: keep going.
-            Err(error) => {
-                tracing::debug!(%error, "udp receive error");
-                continue;
+            () = super::sleep_until(tick) => {
+                peers.tick(Instant::now(), &mut out);
+                Err(std::io::ErrorKind::TimedOut.into())
             }
         };
-        let (parser, connected) = senders
-            .entry(peer)
-            .or_insert_with(|| (FrameParser::datagrams(plumbing.stats.clone()), false));
-        parser.push(&buffer[..len], &mut frames);
-        if frames.is_empty() {
-            continue;
-        }
-        if !*connected {
-            *connected = true;
-            {
-                let mut known = peers.lock().unwrap_or_else(|p| p.into_inner());
-                if !known.contains(&peer) {
-                    known.push(peer);
+        match received {
+            Ok((len, peer)) => {
+                let parser = match peers.state_mut(peer) {
+                    Some(parser) => parser,
+                    None => &mut strangers,
+                };
+                parser.push(&buffer[..len], &mut frames);
+                let now = Instant::now();
+                for frame in frames.drain(..) {
+                    let new_parser = || FrameParser::datagrams(plumbing.stats.clone());
+                    if peers.frame(peer, &frame, now, new_parser, &mut out) {
+                        out.push(LinkEvent::Frame(Box::new(frame)));
+                    }
                 }
             }
-            let event = LinkEvent::Connected {
-                peer: peer.to_string(),
-            };
-            if !plumbing.event(event).await {
-                return;
-            }
+            // A timer tick, or ICMP "port unreachable" from a peer that went away (it surfaces here on
+            // some systems): keep going.
+            Err(error) => tracing::trace!(%error, "udp receive"),
         }
-        if !plumbing.forward(&mut frames).await {
+        let changed = out.iter().any(|e| !matches!(e, LinkEvent::Frame(_)));
+        if let (true, Targets::Served(served)) = (changed, &targets) {
+            let mut served = served.lock().unwrap_or_else(|p| p.into_inner());
+            served.clear();
+            served.extend(peers.served().map(|(peer, _)| peer));
+        }
+        if !plumbing.report(&mut out).await {
             return;
         }
     }
 }
 
-/// Sends the queued frames to every known peer, those queued together in one datagram.
+/// Sends the queued frames to every target, those queued together in one datagram.
 async fn write(
     socket: Arc<UdpSocket>,
-    peers: Arc<Mutex<Vec<SocketAddr>>>,
+    targets: Targets,
     mut queue: mpsc::Receiver<Outgoing>,
     plumbing: Plumbing,
 ) {
-    let mut targets = Vec::new();
+    let mut to: Vec<SocketAddr> = Vec::new();
     let mut batch = Batch::new(MAX_DATAGRAM_BYTES);
     while batch.fill(&mut queue, plumbing.events.closed()).await {
-        targets.clear();
-        targets.extend(
-            peers
-                .lock()
-                .unwrap_or_else(|p| p.into_inner())
-                .iter()
-                .copied(),
-        );
-        let mut sent = false;
-        for target in &targets {
-            match socket.send_to(batch.bytes(), target).await {
-                Ok(_) => sent = true,
-                Err(error) => tracing::debug!(%error, %target, "udp send error"),
+        let sent = match &targets {
+            Targets::Connected => match socket.send(batch.bytes()).await {
+                Ok(_) => true,
+                Err(error) => {
+                    tracing::debug!(%error, "udp send error");
+                    false
+                }
+            },
+            Targets::Served(served) => {
+                to.clear();
+                to.extend(served.lock().unwrap_or_else(|p| p.into_inner()).iter());
+                let mut sent = false;
+                for target in &to {
+                    match socket.send_to(batch.bytes(), target).await {
+                        Ok(_) => sent = true,
+                        Err(error) => tracing::debug!(%error, %target, "udp send error"),
+                    }
+                }
+                sent
             }
-        }
+        };
         batch.count(&plumbing.stats, sent);
     }
 }
