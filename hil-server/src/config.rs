@@ -17,6 +17,7 @@ use protocol::address::Address;
 use serde::{Deserialize, Deserializer};
 use vehicle_model::airframe::AirframeError;
 use vehicle_model::environment::WindConfig;
+use vehicle_model::limits::{self, Range, number};
 use vehicle_model::target::TargetPath;
 use vehicle_model::{Airframe, Environment};
 
@@ -296,9 +297,9 @@ impl Options {
 
     /// Parses a config file; its relative paths are made relative to the file's directory.
     pub fn from_file(path: &Path) -> Result<Options, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        let text = std::fs::read_to_string(path).map_err(|cause| ConfigError::Read {
             path: path.to_owned(),
-            source,
+            cause,
         })?;
         let mut options: Options = toml::from_str(&text).map_err(|e| ConfigError::Parse {
             path: path.to_owned(),
@@ -322,6 +323,7 @@ impl Options {
 #[command(
     name = "hil-server",
     version,
+    allow_negative_numbers = true,
     about = "Hardware-in-the-loop simulator of a quadrotor for PX4 and the reference firmware, over MAVLink.",
     after_long_help = HELP_EXAMPLES
 )]
@@ -497,12 +499,12 @@ pub enum ConfigError {
         reason: String,
     },
     /// The config file cannot be read.
-    #[error("config file {}: cannot read it: {source}", path.display())]
+    #[error("config file {}: cannot read it: {cause}", path.display())]
     Read {
         /// The file.
         path: PathBuf,
-        /// The I/O error.
-        source: std::io::Error,
+        /// The I/O error (said in the message, so not a `source()` too).
+        cause: std::io::Error,
     },
     /// The config file is not valid TOML or has unknown keys or wrong types.
     #[error("config file {}: {message}", path.display())]
@@ -525,8 +527,15 @@ pub enum ConfigError {
     /// The given airframe file does not exist.
     #[error("airframe file {} not found (the shipped airframes are in fixtures/airframes/)", .0.display())]
     AirframeMissing(PathBuf),
-    /// The airframe file is invalid (the message names the file and the field).
-    #[error("invalid airframe: {0}")]
+    /// The given airframe path is a directory.
+    #[error(
+        "airframe {} is a directory, not a TOML file (the shipped airframes are \
+         fixtures/airframes/*.toml)",
+        .0.display()
+    )]
+    AirframeIsDirectory(PathBuf),
+    /// The airframe file is invalid (the message names the file and the field, once).
+    #[error(transparent)]
     Airframe(#[from] AirframeError),
 }
 
@@ -555,6 +564,23 @@ fn positive(key: &'static str, value: f64) -> Result<f64, ConfigError> {
         Err(invalid(key, format!("must be positive, got {value}")))
     }
 }
+
+/// `value` (the `what` of `key`, e.g. its north component) within the model's `range`.
+fn within(key: &'static str, what: &str, value: f64, range: &Range) -> Result<f64, ConfigError> {
+    if range.contains(value) {
+        Ok(value)
+    } else {
+        Err(invalid(
+            key,
+            format!("{what}must be within {range}, got {}", number(value)),
+        ))
+    }
+}
+
+/// Longest accepted lockstep answer timeout, ms.
+const MAX_ANSWER_TIMEOUT_MS: u64 = 60_000;
+/// Longest accepted wait before the "no firmware" hint, s.
+const MAX_FIRMWARE_WAIT_S: f64 = 3600.0;
 
 /// Where the default airframe may be: the working directory and its ancestors, the executable's
 /// directory and its ancestors, and the workspace this binary was built in.
@@ -594,8 +620,9 @@ impl Settings {
     pub fn from_options(options: Options) -> Result<Settings, ConfigError> {
         let target = target_setup(&options)?;
         let airframe_path = match options.airframe {
-            Some(path) if path.is_file() => path,
-            Some(path) => return Err(ConfigError::AirframeMissing(path)),
+            Some(path) if path.is_dir() => return Err(ConfigError::AirframeIsDirectory(path)),
+            Some(path) if !path.exists() => return Err(ConfigError::AirframeMissing(path)),
+            Some(path) => path,
             None => {
                 let tried = default_airframe_candidates();
                 match tried.iter().find(|p| p.is_file()) {
@@ -630,32 +657,41 @@ impl Settings {
         config.seed = options.seed.unwrap_or(config.seed);
         config.record = options.record;
         if let Some(ms) = options.answer_timeout_ms {
-            if ms == 0 {
-                return Err(invalid("answer-timeout-ms", "must be at least 1 ms"));
+            if !(1..=MAX_ANSWER_TIMEOUT_MS).contains(&ms) {
+                return Err(invalid(
+                    "answer-timeout-ms",
+                    format!("must be within 1..={MAX_ANSWER_TIMEOUT_MS} ms, got {ms}"),
+                ));
             }
             config.answer_timeout = Duration::from_millis(ms);
         }
         if let Some(s) = options.firmware_wait_s {
-            config.firmware_wait = Duration::from_secs_f64(positive("firmware-wait-s", s)?);
+            if positive("firmware-wait-s", s)? > MAX_FIRMWARE_WAIT_S {
+                return Err(invalid(
+                    "firmware-wait-s",
+                    format!("must be at most {MAX_FIRMWARE_WAIT_S} s, got {}", number(s)),
+                ));
+            }
+            config.firmware_wait = Duration::from_secs_f64(s);
         }
         let mut wind = WindConfig::CALM;
         if let Some(Triple(w)) = options.wind {
-            for value in w {
-                finite("wind", value)?;
+            for (axis, value) in ["north", "east", "down"].iter().zip(w) {
+                within(
+                    "wind",
+                    &format!("the {axis} component "),
+                    value,
+                    &limits::WIND_M_S,
+                )?;
             }
             wind.mean_ned_m_s = Vector3::from(w);
         }
         if let Some(sigma) = options.gust_sigma {
-            if finite("gust-sigma", sigma)? < 0.0 {
-                return Err(invalid(
-                    "gust-sigma",
-                    format!("must not be negative, got {sigma}"),
-                ));
-            }
-            wind.gust_sigma_m_s = sigma;
+            wind.gust_sigma_m_s = within("gust-sigma", "", sigma, &limits::GUST_SIGMA_M_S)?;
         }
         if let Some(tau) = options.gust_time_constant_s {
-            wind.gust_time_constant_s = positive("gust-time-constant-s", tau)?;
+            let range = &limits::GUST_TIME_CONSTANT_S;
+            wind.gust_time_constant_s = within("gust-time-constant-s", "", tau, range)?;
         }
         config.environment.wind = wind;
         config.target = target;
@@ -677,7 +713,7 @@ impl Settings {
         .and_then(Settings::check_listeners)
     }
 
-    /// Refuses listeners beyond loopback unless `bind-any` is set.
+    /// Refuses listeners, and `udpout` sockets, beyond loopback unless `bind-any` is set.
     fn check_listeners(self) -> Result<Settings, ConfigError> {
         if self.bind_any {
             return Ok(self);
@@ -685,12 +721,16 @@ impl Settings {
         let firmware = std::iter::once(("firmware", &self.firmware));
         let gcs = self.gcs.iter().map(|a| ("gcs", a));
         for (key, address) in firmware.chain(gcs) {
-            let listens = matches!(address, Address::UdpIn { .. } | Address::TcpIn { .. });
-            if listens && !address.is_loopback() {
+            let binds = matches!(
+                address,
+                Address::UdpIn { .. } | Address::TcpIn { .. } | Address::UdpOut { .. }
+            );
+            if binds && !address.is_loopback() {
                 return Err(invalid(
                     key,
                     format!(
-                        "{address} listens beyond loopback; pass --bind-any (or bind-any = true) to allow it"
+                        "{address} would bind a socket beyond loopback; pass --bind-any (or bind-any = \
+                         true) to allow it"
                     ),
                 ));
             }
@@ -701,19 +741,23 @@ impl Settings {
 
 fn target_setup(options: &Options) -> Result<TargetSetup, ConfigError> {
     let mut setup = TargetSetup::default();
+    let horizontal = &limits::HORIZONTAL_OFFSET_M;
     let [north, east] = match options.target_at {
-        Some(Pair(at)) => [finite("target-at", at[0])?, finite("target-at", at[1])?],
+        Some(Pair([north, east])) => [
+            within("target-at", "north ", north, horizontal)?,
+            within("target-at", "east ", east, horizontal)?,
+        ],
         None => [0.0, 0.0],
     };
     setup.centre_ned_m = [north, east, 0.0];
     if let Some(speed) = options.target_speed {
-        setup.speed_m_s = finite("target-speed", speed)?;
+        setup.speed_m_s = within("target-speed", "", speed, &limits::TARGET_SPEED_M_S)?;
     }
     if let Some(heading) = options.target_heading_deg {
-        setup.heading_deg = finite("target-heading-deg", heading)?;
+        setup.heading_deg = within("target-heading-deg", "", heading, &limits::HEADING_DEG)?;
     }
     if let Some(radius) = options.target_radius_m {
-        setup.radius_m = positive("target-radius-m", radius)?;
+        setup.radius_m = within("target-radius-m", "", radius, &limits::TARGET_RADIUS_M)?;
     }
     setup.running = options.target_running;
     setup.path = match &options.target_path {
@@ -827,11 +871,66 @@ mod tests {
             "{err}"
         );
         assert!(settings(&["--firmware", "tcpin:0.0.0.0:4560", "--bind-any"]).is_ok());
+        let err = settings(&["--gcs", "udpout:192.0.2.1:14550"])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("gcs") && err.contains("--bind-any"), "{err}");
         let err = settings(&["--target-radius-m", "0"])
             .unwrap_err()
             .to_string();
         assert!(err.contains("target-radius-m"), "{err}");
         assert!(Cli::try_parse_from(["hil-server", "--speed", "fast"]).is_err());
+    }
+
+    #[test]
+    fn flags_beyond_the_model_name_the_flag_and_the_range() {
+        for (args, needle) in [
+            (&["--speed", "-1"][..], "got `-1`"),
+            (&["--speed", "1e6"], "from 0.01 to 1000"),
+            (
+                &["--wind", "1e9,0,0"],
+                "`wind`: the north component must be within -50..=50 m/s, got 1e9",
+            ),
+            (
+                &["--target-at", "1e30,0"],
+                "`target-at`: north must be within -10000..=10000 m, got 1e30",
+            ),
+            (
+                &["--target-speed", "-0.5"],
+                "`target-speed`: must be within 0..=20 m/s, got -0.5",
+            ),
+            (
+                &["--gust-sigma", "100"],
+                "`gust-sigma`: must be within 0..=20 m/s",
+            ),
+            (&["--answer-timeout-ms", "0"], "within 1..=60000 ms"),
+        ] {
+            let err = match Cli::try_parse_from(
+                std::iter::once("hil-server").chain(args.iter().copied()),
+            ) {
+                Err(e) => e.to_string(),
+                Ok(mut cli) => {
+                    cli.options.airframe.get_or_insert(iris());
+                    Settings::load(cli).map(|_| ()).unwrap_err().to_string()
+                }
+            };
+            assert!(err.contains(needle), "{args:?}: {err}");
+        }
+    }
+
+    #[test]
+    fn airframe_errors_say_each_cause_once_and_a_directory_as_such() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let err = settings(&["--airframe", &dir.path().display().to_string()])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("is a directory"), "{err}");
+        let file = dir.path().join("light.toml");
+        let text = std::fs::read_to_string(iris()).expect("iris");
+        std::fs::write(&file, text.replace("mass_kg = 1.5", "mass_kg = -1.5")).expect("write");
+        let err = settings(&["--airframe", &file.display().to_string()]).unwrap_err();
+        let chain = format!("{:#}", anyhow::Error::from(err));
+        assert_eq!(chain.matches("mass_kg").count(), 1, "{chain}");
     }
 
     #[test]

@@ -10,6 +10,7 @@ use mavlink::dialects::common::{COMMAND_LONG_DATA, MavResult};
 use nalgebra::Vector3;
 use protocol::sim_control::{SimCommand, TargetPathKind};
 use vehicle_model::environment::WindConfig;
+use vehicle_model::limits::number;
 
 use crate::config::{Mode, TargetKind};
 use crate::sim::Simulation;
@@ -212,14 +213,22 @@ pub fn set_interval(
     }
 }
 
-/// Reads SET_MESSAGE_INTERVAL's param2. `Err` names the bad parameter.
+/// Longest interval a SET_MESSAGE_INTERVAL may set, simulated µs (an hour; −1 stops a stream).
+pub const MAX_INTERVAL_US: f32 = 3.6e9;
+
+/// Reads SET_MESSAGE_INTERVAL's param2. `Err` names the bad parameter and the accepted values.
 fn message_interval(command: &COMMAND_LONG_DATA) -> Result<MessageInterval, String> {
     match command.param2 {
-        v if v > 0.0 && v.is_finite() => Ok(MessageInterval::EveryUs((v.round() as u64).max(1))),
+        v if v > 0.0 && v <= MAX_INTERVAL_US => {
+            Ok(MessageInterval::EveryUs((v.round() as u64).max(1)))
+        }
         0.0 => Ok(MessageInterval::Default),
         -1.0 => Ok(MessageInterval::Off),
         v => Err(format!(
-            "SET_MESSAGE_INTERVAL param2 (interval µs) = {v}: expected > 0, 0 (default) or -1 (off)"
+            "SET_MESSAGE_INTERVAL param2 (interval µs) = {}: expected more than 0 and at most {} µs \
+             (an hour), 0 (default) or -1 (off)",
+            number(v),
+            number(MAX_INTERVAL_US)
         )),
     }
 }
@@ -323,6 +332,12 @@ mod tests {
         assert_eq!(message_interval(&cmd), Ok(MessageInterval::Default));
         cmd.param2 = f32::NAN;
         assert!(message_interval(&cmd).unwrap_err().contains("param2"));
+        cmd.param2 = 1e30;
+        let refused = message_interval(&cmd).unwrap_err();
+        assert!(
+            refused.contains("= 1e30") && refused.contains("3.6e9"),
+            "{refused}"
+        );
         assert_eq!(MessageInterval::EveryUs(7).us_or(Some(20_000)), Some(7));
         assert_eq!(MessageInterval::Default.us_or(Some(20_000)), Some(20_000));
         assert_eq!(MessageInterval::Default.us_or(None), None);

@@ -270,7 +270,7 @@ impl Recorder {
             path: path.to_owned(),
             message,
         };
-        let file = File::create(path).map_err(|e| fail(e.to_string()))?;
+        let file = File::create(path).map_err(|e| fail(cause(&e)))?;
         let options = WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .compression_level(ZSTD_LEVEL)
@@ -279,9 +279,9 @@ impl Recorder {
             .library(concat!("hil-server ", env!("CARGO_PKG_VERSION")));
         let writer = options
             .create(BufWriter::new(file))
-            .map_err(|e| fail(e.to_string()))?;
+            .map_err(|e| fail(cause(&e)))?;
         let mut state =
-            WriterState::new(writer, path.to_owned(), links).map_err(|e| fail(e.to_string()))?;
+            WriterState::new(writer, path.to_owned(), links).map_err(|e| fail(cause(&e)))?;
         let (tx, rx) = mpsc::sync_channel(queue_items);
         let thread = std::thread::Builder::new()
             .name("mcap-recorder".into())
@@ -757,7 +757,7 @@ impl WriterState {
                 match rx.try_recv() {
                     Ok(item) => {
                         if let Err(e) = self.write_item(item) {
-                            self.fail(e.to_string());
+                            self.fail(cause(&e));
                         }
                     }
                     Err(mpsc::TryRecvError::Empty) => {
@@ -772,7 +772,7 @@ impl WriterState {
                 if let Some(writer) = self.writer.as_mut()
                     && let Err(e) = writer.flush()
                 {
-                    self.fail(e.to_string());
+                    self.fail(cause(&e));
                 }
             }
             if emptied {
@@ -996,7 +996,7 @@ impl WriterState {
         if let Some(mut writer) = self.writer.take()
             && let Err(e) = writer.finish()
         {
-            self.fail(e.to_string());
+            self.fail(cause(&e));
         }
         let mut channels = BTreeMap::new();
         for channel in self
@@ -1031,6 +1031,22 @@ fn next_header(channel: &mut Channel, log_ns: u64) -> MessageHeader {
 /// A vector at the recording's f32 precision.
 fn vec3(v: &Vector3<f64>) -> [f32; 3] {
     [v.x as f32, v.y as f32, v.z as f32]
+}
+
+/// An error and every cause under it, each said once: the mcap writer's "I/O error from writing, or
+/// reading a compression stream" with what the system said ("No space left on device").
+fn cause(error: &dyn std::error::Error) -> String {
+    let mut text = error.to_string();
+    let mut next = error.source();
+    while let Some(inner) = next {
+        let said = inner.to_string();
+        if !text.contains(&said) {
+            text.push_str(": ");
+            text.push_str(&said);
+        }
+        next = inner.source();
+    }
+    text
 }
 
 #[cfg(test)]
@@ -1147,6 +1163,20 @@ mod tests {
         // As f64, the f32 0.3 would read 0.30000001192092896.
         let text = String::from_utf8(motors.data.to_vec()).expect("utf-8");
         assert!(text.contains(r#""motors":[0.3,0.55,0.7,1.0]"#), "{text}");
+    }
+
+    #[test]
+    #[cfg(target_os = "linux")]
+    fn a_full_disk_is_said_as_such() {
+        // /dev/full opens and refuses every write with ENOSPC: at the first write, whenever it comes.
+        let error = match Recorder::create(Path::new("/dev/full"), &[], WhenBehind::Drop) {
+            Err(error) => error.to_string(),
+            Ok(recorder) => {
+                recorder.event(1, Level::Info, "lost");
+                recorder.finish().error.expect("the writes failed")
+            }
+        };
+        assert!(error.contains("No space left on device"), "{error}");
     }
 
     #[test]

@@ -9,6 +9,7 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 use vehicle_model::environment::WindConfig;
+use vehicle_model::limits;
 use vehicle_model::sensors::{SensorFrame, SensorSuite};
 use vehicle_model::target::GroundTarget;
 use vehicle_model::vehicle::{Hold, Vehicle};
@@ -193,6 +194,23 @@ impl Simulation {
                 pos.z
             ));
         }
+        let height = &limits::HEIGHT_ABOVE_HOME_M;
+        if !height.contains(-pos.z) {
+            return Err(format!(
+                "param3 (up m) would put the vehicle {} m above home; the model covers {height}",
+                limits::number(-pos.z)
+            ));
+        }
+        let horizontal = &limits::HORIZONTAL_OFFSET_M;
+        for (param, direction, offset) in [(1, "north", pos.x), (2, "east", pos.y)] {
+            if !horizontal.contains(offset) {
+                return Err(format!(
+                    "param{param} ({direction} m) would put the vehicle {} m {direction} of home; the \
+                     model covers {horizontal}",
+                    limits::number(offset)
+                ));
+            }
+        }
         if duration_s > 0.0 {
             self.hold(pos, truth.state.att_frd_to_ned, duration_s);
         } else {
@@ -216,8 +234,10 @@ impl Simulation {
             pos_ned_m,
             att_frd_to_ned,
         }));
-        self.hold_until_usec =
-            (duration_s > 0.0).then(|| self.time_usec() + (duration_s * 1e6).round() as u64);
+        self.hold_until_usec = (duration_s > 0.0).then(|| {
+            self.time_usec()
+                .saturating_add((duration_s * 1e6).round() as u64)
+        });
     }
 
     /// Ends any hold; true if there was one.
@@ -408,6 +428,17 @@ pub(crate) mod tests {
         assert_eq!(sim.truth().state.pos_ned_m, Vector3::new(1.0, 2.0, -3.0));
         assert!(sim.step(&[0.0; 4]).reset, "a teleport sets the reset bit");
         assert!(sim.displace(Vector3::new(0.0, 0.0, 5.0), 0.0).is_err());
+        let too_high = sim.displace(Vector3::new(0.0, 0.0, -5e4), 0.0).unwrap_err();
+        assert!(
+            too_high.contains("param3") && too_high.contains("0..=10000 m"),
+            "{too_high}"
+        );
+        let too_far = sim.displace(Vector3::new(0.0, 9e3, 0.0), 0.0);
+        assert!(too_far.is_ok(), "{too_far:?}");
+        let too_far = sim.displace(Vector3::new(0.0, 9e3, 0.0), 0.0).unwrap_err();
+        assert!(too_far.contains("param2 (east m)"), "{too_far}");
+        sim.displace(Vector3::new(0.0, -9e3, 0.0), 0.0)
+            .expect("back");
         let before = sim.truth().state.pos_ned_m;
         sim.displace(Vector3::new(0.0, 0.0, 1.0), 2.0)
             .expect("still above");

@@ -14,6 +14,7 @@
 
 use mavlink::dialects::common::{COMMAND_LONG_DATA, MavCmd, MavMessage};
 use thiserror::Error;
+use vehicle_model::limits::{self, Range, number};
 
 /// The moving target's path shapes a TARGET command can select.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -82,9 +83,10 @@ pub enum SimCommand {
     },
 }
 
-/// A COMMAND_LONG for the simulator with a parameter it cannot accept. The message names the parameter.
+/// A COMMAND_LONG for the simulator with a parameter it cannot accept. The message names the parameter
+/// and what it accepts (for numbers, the range the model supports: `vehicle_model::limits`).
 #[derive(Debug, Clone, PartialEq, Error)]
-#[error("{command} param{param} ({name}) = {value}: expected {expected}")]
+#[error("{command} param{param} ({name}) = {}: expected {expected}", number(*value))]
 pub struct SimCommandError {
     /// The command's name (`HOLD_ATTITUDE`, …).
     pub command: &'static str,
@@ -95,8 +97,18 @@ pub struct SimCommandError {
     /// The value received.
     pub value: f32,
     /// What would have been accepted.
-    pub expected: &'static str,
+    pub expected: String,
 }
+
+/// An offset up or down that stays within [`limits::HEIGHT_ABOVE_HOME_M`] from anywhere inside it.
+const UP_OFFSET_M: Range = Range {
+    min: -limits::HEIGHT_ABOVE_HOME_M.max,
+    max: limits::HEIGHT_ABOVE_HOME_M.max,
+    unit: "m",
+};
+
+/// A north or east offset that stays within [`limits::HORIZONTAL_OFFSET_M`] from its centre.
+const HORIZONTAL_STEP_M: Range = limits::HORIZONTAL_OFFSET_M;
 
 /// Command id of [`SimCommand::HoldAttitude`].
 pub const CMD_HOLD_ATTITUDE: MavCmd = MavCmd::MAV_CMD_USER_1;
@@ -127,31 +139,23 @@ impl Params<'_> {
         ][usize::from(param - 1)]
     }
 
-    fn error(&self, param: u8, name: &'static str, expected: &'static str) -> SimCommandError {
+    fn error(&self, param: u8, name: &'static str, expected: impl Into<String>) -> SimCommandError {
         SimCommandError {
             command: self.command,
             param,
             name,
             value: self.raw(param),
-            expected,
+            expected: expected.into(),
         }
     }
 
-    fn finite(&self, param: u8, name: &'static str) -> Result<f64, SimCommandError> {
-        let value = self.raw(param);
-        if value.is_finite() {
-            Ok(f64::from(value))
+    /// A number within `range`.
+    fn within(&self, param: u8, name: &'static str, range: &Range) -> Result<f64, SimCommandError> {
+        let value = f64::from(self.raw(param));
+        if range.contains(value) {
+            Ok(value)
         } else {
-            Err(self.error(param, name, "a finite number"))
-        }
-    }
-
-    fn non_negative(&self, param: u8, name: &'static str) -> Result<f64, SimCommandError> {
-        let value = self.raw(param);
-        if value.is_finite() && value >= 0.0 {
-            Ok(f64::from(value))
-        } else {
-            Err(self.error(param, name, "a finite number ≥ 0"))
+            Err(self.error(param, name, format!("a number within {range}")))
         }
     }
 
@@ -174,20 +178,21 @@ impl SimCommand {
         let command = match data.command {
             CMD_HOLD_ATTITUDE => {
                 let p = params("HOLD_ATTITUDE");
+                let angle = &limits::ATTITUDE_OFFSET_DEG;
                 SimCommand::HoldAttitude {
-                    roll_offset_deg: p.finite(1, "roll offset deg")?,
-                    pitch_offset_deg: p.finite(2, "pitch offset deg")?,
-                    yaw_offset_deg: p.finite(3, "yaw offset deg")?,
-                    duration_s: p.non_negative(4, "duration s")?,
+                    roll_offset_deg: p.within(1, "roll offset deg", angle)?,
+                    pitch_offset_deg: p.within(2, "pitch offset deg", angle)?,
+                    yaw_offset_deg: p.within(3, "yaw offset deg", angle)?,
+                    duration_s: p.within(4, "duration s", &limits::HOLD_S)?,
                 }
             }
             CMD_DISPLACE => {
                 let p = params("DISPLACE");
                 SimCommand::Displace {
-                    north_m: p.finite(1, "north m")?,
-                    east_m: p.finite(2, "east m")?,
-                    up_m: p.finite(3, "up m")?,
-                    hold_s: p.non_negative(4, "hold s")?,
+                    north_m: p.within(1, "north m", &HORIZONTAL_STEP_M)?,
+                    east_m: p.within(2, "east m", &HORIZONTAL_STEP_M)?,
+                    up_m: p.within(3, "up m", &UP_OFFSET_M)?,
+                    hold_s: p.within(4, "hold s", &limits::HOLD_S)?,
                 }
             }
             CMD_RELEASE => SimCommand::Release,
@@ -197,11 +202,12 @@ impl SimCommand {
             },
             CMD_WIND => {
                 let p = params("WIND");
+                let wind = &limits::WIND_M_S;
                 SimCommand::Wind {
-                    north_m_s: p.finite(1, "north m/s")?,
-                    east_m_s: p.finite(2, "east m/s")?,
-                    down_m_s: p.finite(3, "down m/s")?,
-                    gust_sigma_m_s: p.non_negative(4, "gust sigma m/s")?,
+                    north_m_s: p.within(1, "north m/s", wind)?,
+                    east_m_s: p.within(2, "east m/s", wind)?,
+                    down_m_s: p.within(3, "down m/s", wind)?,
+                    gust_sigma_m_s: p.within(4, "gust sigma m/s", &limits::GUST_SIGMA_M_S)?,
                 }
             }
             CMD_TARGET => {
@@ -218,7 +224,7 @@ impl SimCommand {
                 let speed_m_s = if p.raw(3).is_nan() {
                     None
                 } else {
-                    Some(p.non_negative(3, "speed m/s")?)
+                    Some(p.within(3, "speed m/s", &limits::TARGET_SPEED_M_S)?)
                 };
                 SimCommand::Target {
                     running: p.flag(1, "1 = start, 0 = stop")?,
@@ -385,7 +391,19 @@ mod tests {
         for (data, text) in [
             (
                 with(CMD_HOLD_ATTITUDE, [1.0, 2.0, 3.0, -1.0]),
-                "HOLD_ATTITUDE param4 (duration s) = -1: expected a finite number ≥ 0",
+                "HOLD_ATTITUDE param4 (duration s) = -1: expected a number within 0..=3600 s",
+            ),
+            (
+                with(CMD_DISPLACE, [0.0, 0.0, 5e4, 0.0]),
+                "DISPLACE param3 (up m) = 50000: expected a number within -10000..=10000 m",
+            ),
+            (
+                with(CMD_WIND, [1e6, 0.0, 0.0, 0.0]),
+                "WIND param1 (north m/s) = 1e6: expected a number within -50..=50 m/s",
+            ),
+            (
+                with(CMD_TARGET, [1.0, f32::NAN, 1e30, 0.0]),
+                "TARGET param3 (speed m/s) = 1e30: expected a number within 0..=20 m/s",
             ),
             (
                 with(CMD_DISPLACE, [f32::NAN, 0.0, 0.0, 0.0]),

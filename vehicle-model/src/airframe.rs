@@ -32,13 +32,14 @@
 //! ```
 
 use std::fmt;
-use std::ops::Range;
+use std::ops::Range as Span;
 use std::path::Path;
 
 use nalgebra::{Matrix4, Vector3};
 use serde::Deserialize;
 
 use crate::ROTOR_COUNT;
+use crate::limits::{Range, number};
 use crate::sensors::SensorConfig;
 
 /// Spin direction of a rotor, seen from above (looking down along body +z).
@@ -135,12 +136,12 @@ pub struct Airframe {
 #[derive(Debug, thiserror::Error)]
 pub enum AirframeError {
     /// The file could not be read.
-    #[error("{origin}: cannot read airframe file: {source}")]
+    #[error("{origin}: cannot read airframe file: {cause}")]
     Read {
         /// The file.
         origin: String,
-        /// The I/O error.
-        source: std::io::Error,
+        /// The I/O error (said in the message, so not a `source()` too).
+        cause: std::io::Error,
     },
     /// The text is not valid TOML.
     #[error("{origin}: line {line}: invalid TOML: {message}")]
@@ -224,9 +225,9 @@ impl Airframe {
     /// Reads and validates an airframe file. Errors name the file (as given) and the field.
     pub fn load(path: &Path) -> Result<Airframe, AirframeError> {
         let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| AirframeError::Read {
+        let text = std::fs::read_to_string(path).map_err(|cause| AirframeError::Read {
             origin: origin.clone(),
-            source,
+            cause,
         })?;
         Self::from_toml_str(&text, &origin)
     }
@@ -284,8 +285,10 @@ impl RawAirframe {
             return Err(AirframeError::field(origin, "name", "must not be empty"));
         }
         v.positive("mass_kg", self.mass_kg)?;
+        v.within("mass_kg", self.mass_kg, &MASS_KG)?;
         for (i, x) in self.inertia_diag_kg_m2.iter().enumerate() {
             v.positive(&format!("inertia_diag_kg_m2[{i}]"), *x)?;
+            v.within(&format!("inertia_diag_kg_m2[{i}]"), *x, &INERTIA_KG_M2)?;
         }
         let [ixx, iyy, izz] = self.inertia_diag_kg_m2;
         if ixx + iyy < izz || iyy + izz < ixx || izz + ixx < iyy {
@@ -299,18 +302,40 @@ impl RawAirframe {
             ));
         }
         v.non_negative("rotor_inertia_kg_m2", self.rotor_inertia_kg_m2)?;
-        v.positive(
-            "thrust_coeff_n_per_rad2_s2",
-            self.thrust_coeff_n_per_rad2_s2,
+        v.within(
+            "rotor_inertia_kg_m2",
+            self.rotor_inertia_kg_m2,
+            &INERTIA_KG_M2,
         )?;
-        v.positive("drag_coeff_nm_per_rad2_s2", self.drag_coeff_nm_per_rad2_s2)?;
+        for (field, coeff) in [
+            (
+                "thrust_coeff_n_per_rad2_s2",
+                self.thrust_coeff_n_per_rad2_s2,
+            ),
+            ("drag_coeff_nm_per_rad2_s2", self.drag_coeff_nm_per_rad2_s2),
+        ] {
+            v.positive(field, coeff)?;
+            v.within(field, coeff, &ROTOR_COEFF)?;
+        }
 
         let m = &self.motor;
-        v.positive("motor.time_constant_up_s", m.time_constant_up_s)?;
-        v.positive("motor.time_constant_down_s", m.time_constant_down_s)?;
+        for (field, tau) in [
+            ("motor.time_constant_up_s", m.time_constant_up_s),
+            ("motor.time_constant_down_s", m.time_constant_down_s),
+        ] {
+            v.positive(field, tau)?;
+            v.within(field, tau, &TIME_CONSTANT_S)?;
+        }
         v.positive("motor.gain_rad_s", m.gain_rad_s)?;
         v.non_negative("motor.min_speed_rad_s", m.min_speed_rad_s)?;
         v.positive("motor.max_speed_rad_s", m.max_speed_rad_s)?;
+        for (field, speed) in [
+            ("motor.gain_rad_s", m.gain_rad_s),
+            ("motor.min_speed_rad_s", m.min_speed_rad_s),
+            ("motor.max_speed_rad_s", m.max_speed_rad_s),
+        ] {
+            v.within(field, speed, &ROTOR_SPEED_RAD_S)?;
+        }
         if m.min_speed_rad_s >= m.max_speed_rad_s {
             return Err(AirframeError::field(
                 origin,
@@ -331,9 +356,21 @@ impl RawAirframe {
             "aero.flapping_stiffness_nm_per_rad",
             a.flapping_stiffness_nm_per_rad,
         )?;
+        v.within(
+            "aero.flapping_coeff_rad_per_m_s",
+            a.flapping_coeff_rad_per_m_s,
+            &FLAPPING_COEFF,
+        )?;
+        v.within(
+            "aero.flapping_stiffness_nm_per_rad",
+            a.flapping_stiffness_nm_per_rad,
+            &FLAPPING_STIFFNESS,
+        )?;
         v.finite("aero.rotor_height_m", a.rotor_height_m)?;
+        v.within("aero.rotor_height_m", a.rotor_height_m, &ROTOR_HEIGHT_M)?;
         for (i, x) in a.drag_area_frd_m2.iter().enumerate() {
             v.non_negative(&format!("aero.drag_area_frd_m2[{i}]"), *x)?;
+            v.within(&format!("aero.drag_area_frd_m2[{i}]"), *x, &DRAG_AREA_M2)?;
         }
 
         if self.rotor.len() != ROTOR_COUNT {
@@ -365,6 +402,23 @@ impl RawAirframe {
             }
             for (i, x) in r.position_frd_m.iter().enumerate() {
                 v.finite(&format!("rotor[{k}].position_frd_m[{i}]"), *x)?;
+                v.within(
+                    &format!("rotor[{k}].position_frd_m[{i}]"),
+                    *x,
+                    &ROTOR_POSITION_M,
+                )?;
+            }
+            let [x, y, _] = r.position_frd_m;
+            let arm_m = x.hypot(y);
+            if arm_m < MIN_ARM_M {
+                return Err(AirframeError::field(
+                    origin,
+                    format!("rotor[{k}].position_frd_m"),
+                    format!(
+                        "is {arm_m} m from the centre of gravity (horizontally): a rotor must be at \
+                         least {MIN_ARM_M} m out to give a moment"
+                    ),
+                ));
             }
             slots[slot] = Some(RotorGeometry {
                 position_frd_m: Vector3::from(r.position_frd_m),
@@ -413,12 +467,79 @@ impl RawAirframe {
     }
 }
 
+/// The model's bounds on airframe parameters: generous for any multicopter, and within them every term
+/// stays finite at the physics step.
+const MASS_KG: Range = Range {
+    min: 0.0,
+    max: 1000.0,
+    unit: "kg",
+};
+const INERTIA_KG_M2: Range = Range {
+    min: 0.0,
+    max: 1000.0,
+    unit: "kg m²",
+};
+const ROTOR_COEFF: Range = Range {
+    min: 0.0,
+    max: 1.0,
+    unit: "per (rad/s)²",
+};
+const TIME_CONSTANT_S: Range = Range {
+    min: 1e-4,
+    max: 10.0,
+    unit: "s",
+};
+const ROTOR_SPEED_RAD_S: Range = Range {
+    min: 0.0,
+    max: 100_000.0,
+    unit: "rad/s",
+};
+const FLAPPING_COEFF: Range = Range {
+    min: 0.0,
+    max: 1.0,
+    unit: "rad per m/s",
+};
+const FLAPPING_STIFFNESS: Range = Range {
+    min: 0.0,
+    max: 1000.0,
+    unit: "N m/rad",
+};
+const ROTOR_HEIGHT_M: Range = Range {
+    min: -1.0,
+    max: 1.0,
+    unit: "m",
+};
+const DRAG_AREA_M2: Range = Range {
+    min: 0.0,
+    max: 100.0,
+    unit: "m²",
+};
+const ROTOR_POSITION_M: Range = Range {
+    min: -10.0,
+    max: 10.0,
+    unit: "m",
+};
+/// Shortest horizontal distance of a rotor from the centre of gravity, m.
+const MIN_ARM_M: f64 = 0.01;
+
 /// Range checks that name the field.
 struct Checker<'a> {
     origin: &'a str,
 }
 
 impl Checker<'_> {
+    fn within(&self, field: &str, x: f64, range: &Range) -> Result<(), AirframeError> {
+        if range.contains(x) {
+            Ok(())
+        } else {
+            Err(AirframeError::field(
+                self.origin,
+                field,
+                format!("must be within {range}, got {}", number(x)),
+            ))
+        }
+    }
+
     fn finite(&self, field: &str, x: f64) -> Result<(), AirframeError> {
         if x.is_finite() {
             Ok(())
@@ -497,13 +618,13 @@ fn toml_error(text: &str, origin: &str, error: &toml::de::Error) -> AirframeErro
     }
 }
 
-fn contains(outer: &Range<usize>, inner: &Range<usize>) -> bool {
+fn contains(outer: &Span<usize>, inner: &Span<usize>) -> bool {
     outer.start <= inner.start && inner.end <= outer.end
 }
 
 /// Key path (outermost first) of the innermost key or value whose span holds `span`. A table's own span is
 /// only its header, so children are searched before the table itself.
-fn key_path_in_table(table: &toml::de::DeTable<'_>, span: &Range<usize>) -> Option<Vec<String>> {
+fn key_path_in_table(table: &toml::de::DeTable<'_>, span: &Span<usize>) -> Option<Vec<String>> {
     for (key, value) in table {
         let name = key.get_ref().to_string();
         if contains(&key.span(), span) {
@@ -520,7 +641,7 @@ fn key_path_in_table(table: &toml::de::DeTable<'_>, span: &Range<usize>) -> Opti
     None
 }
 
-fn key_path_in_value(value: &toml::de::DeValue<'_>, span: &Range<usize>) -> Option<Vec<String>> {
+fn key_path_in_value(value: &toml::de::DeValue<'_>, span: &Span<usize>) -> Option<Vec<String>> {
     match value {
         toml::de::DeValue::Table(t) => key_path_in_table(t, span),
         toml::de::DeValue::Array(items) => items.iter().enumerate().find_map(|(i, item)| {
@@ -666,6 +787,17 @@ mod tests {
         assert!(m.contains("finite"), "{m}");
         let m = refused("rotor_height_m = 0.023", "rotor_height_m = inf");
         assert_names(&m, "aero.rotor_height_m");
+        // Beyond what the model supports: the range is named.
+        assert_eq!(
+            refused("gain_rad_s = 1100.0", "gain_rad_s = 1e300"),
+            "bad/iris.toml: field `motor.gain_rad_s`: must be within 0..=100000 rad/s, got 1e300"
+        );
+        let m = refused(
+            "position_frd_m = [0.13, 0.22, -0.023]",
+            "position_frd_m = [0.0, 0.0, -0.023]",
+        );
+        assert_names(&m, "rotor[0].position_frd_m");
+        assert!(m.contains("centre of gravity"), "{m}");
         // Missing fields, top level and in a table.
         let m = refused("mass_kg = 1.5\n", "");
         assert_names(&m, "mass_kg");

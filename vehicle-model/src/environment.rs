@@ -141,15 +141,96 @@ const AIR_GAS_CONSTANT_J_PER_KG_K: f64 = 287.052_87;
 const ISA_PRESSURE_EXPONENT: f64 =
     STANDARD_GRAVITY_M_S2 / (ISA_LAPSE_RATE_K_PER_M * AIR_GAS_CONSTANT_J_PER_KG_K);
 
-/// ISA temperature at an altitude above mean sea level (troposphere), K.
-pub fn isa_temperature_k(alt_msl_m: f64) -> f64 {
+/// The ISA layers above the troposphere, to 84.852 km: base altitude m, base temperature K, temperature
+/// gradient K/m (positive: warmer going up).
+const ISA_UPPER_LAYERS: [(f64, f64, f64); 6] = [
+    (11_000.0, 216.65, 0.0),
+    (20_000.0, 216.65, 0.001),
+    (32_000.0, 228.65, 0.0028),
+    (47_000.0, 270.65, 0.0),
+    (51_000.0, 270.65, -0.0028),
+    (71_000.0, 214.65, -0.002),
+];
+/// Top of the ISA layers; above it the model keeps the top's temperature (pressure falls exponentially).
+const ISA_TOP_M: f64 = 84_852.0;
+
+/// Altitudes above mean sea level the atmosphere model covers, m: the ISA layers from 5 km below sea
+/// level to 84.852 km, isothermal above it up to 1000 km. Outside, the values at the nearer bound (so
+/// every altitude gives a finite, positive pressure and temperature).
+pub const ISA_ALTITUDE_RANGE_M: (f64, f64) = (-5_000.0, 1_000_000.0);
+
+/// An altitude brought into [`ISA_ALTITUDE_RANGE_M`].
+fn isa_clamp(alt_msl_m: f64) -> f64 {
+    let (low, high) = ISA_ALTITUDE_RANGE_M;
+    if alt_msl_m.is_nan() {
+        return low;
+    }
+    alt_msl_m.clamp(low, high)
+}
+
+/// The layer an altitude above the troposphere is in: base altitude, base temperature, gradient and base
+/// pressure (the pressures at the bases follow from the layers below).
+fn isa_upper_layer(alt_msl_m: f64) -> (f64, f64, f64, f64) {
+    let mut base_pa = isa_troposphere_pressure_pa(ISA_UPPER_LAYERS[0].0);
+    let layers = ISA_UPPER_LAYERS
+        .iter()
+        .copied()
+        .chain(std::iter::once((ISA_TOP_M, 186.946, 0.0)));
+    let mut layer = (0.0, 0.0, 0.0, 0.0);
+    for (base_m, base_k, gradient) in layers {
+        if base_m > alt_msl_m {
+            break;
+        }
+        if layer.1 > 0.0 {
+            base_pa = layer_pressure_pa(layer, base_m);
+        }
+        layer = (base_m, base_k, gradient, base_pa);
+    }
+    layer
+}
+
+/// Pressure at `alt_msl_m` within `layer` (base altitude, temperature, gradient, pressure), Pa.
+fn layer_pressure_pa(
+    (base_m, base_k, gradient, base_pa): (f64, f64, f64, f64),
+    alt_msl_m: f64,
+) -> f64 {
+    let rise_m = alt_msl_m - base_m;
+    if gradient == 0.0 {
+        base_pa * (-STANDARD_GRAVITY_M_S2 * rise_m / (AIR_GAS_CONSTANT_J_PER_KG_K * base_k)).exp()
+    } else {
+        let exponent = -STANDARD_GRAVITY_M_S2 / (gradient * AIR_GAS_CONSTANT_J_PER_KG_K);
+        base_pa * ((base_k + gradient * rise_m) / base_k).powf(exponent)
+    }
+}
+
+fn isa_troposphere_temperature_k(alt_msl_m: f64) -> f64 {
     ISA_SEA_LEVEL_TEMPERATURE_K - ISA_LAPSE_RATE_K_PER_M * alt_msl_m
 }
 
-/// ISA static pressure at an altitude above mean sea level (troposphere), Pa.
-pub fn isa_pressure_pa(alt_msl_m: f64) -> f64 {
+fn isa_troposphere_pressure_pa(alt_msl_m: f64) -> f64 {
     ISA_SEA_LEVEL_PRESSURE_PA
-        * (isa_temperature_k(alt_msl_m) / ISA_SEA_LEVEL_TEMPERATURE_K).powf(ISA_PRESSURE_EXPONENT)
+        * (isa_troposphere_temperature_k(alt_msl_m) / ISA_SEA_LEVEL_TEMPERATURE_K)
+            .powf(ISA_PRESSURE_EXPONENT)
+}
+
+/// ISA temperature at an altitude above mean sea level, K (over [`ISA_ALTITUDE_RANGE_M`]).
+pub fn isa_temperature_k(alt_msl_m: f64) -> f64 {
+    let alt = isa_clamp(alt_msl_m);
+    if alt < ISA_UPPER_LAYERS[0].0 {
+        return isa_troposphere_temperature_k(alt);
+    }
+    let (base_m, base_k, gradient, _) = isa_upper_layer(alt);
+    base_k + gradient * (alt - base_m)
+}
+
+/// ISA static pressure at an altitude above mean sea level, Pa (over [`ISA_ALTITUDE_RANGE_M`]; always
+/// positive).
+pub fn isa_pressure_pa(alt_msl_m: f64) -> f64 {
+    let alt = isa_clamp(alt_msl_m);
+    if alt < ISA_UPPER_LAYERS[0].0 {
+        return isa_troposphere_pressure_pa(alt);
+    }
+    layer_pressure_pa(isa_upper_layer(alt), alt)
 }
 
 /// ISA air density at an altitude above mean sea level, kg/m³.
@@ -157,10 +238,38 @@ pub fn isa_density_kg_m3(alt_msl_m: f64) -> f64 {
     isa_pressure_pa(alt_msl_m) / (AIR_GAS_CONSTANT_J_PER_KG_K * isa_temperature_k(alt_msl_m))
 }
 
-/// Altitude above mean sea level that the ISA assigns to a static pressure, m (inverse of [`isa_pressure_pa`]).
+/// Altitude above mean sea level that the ISA assigns to a static pressure, m (inverse of
+/// [`isa_pressure_pa`]; a pressure beyond the range's, zero or negative included, gives the bound's
+/// altitude).
 pub fn isa_altitude_m(pressure_pa: f64) -> f64 {
-    ISA_SEA_LEVEL_TEMPERATURE_K / ISA_LAPSE_RATE_K_PER_M
-        * (1.0 - (pressure_pa / ISA_SEA_LEVEL_PRESSURE_PA).powf(1.0 / ISA_PRESSURE_EXPONENT))
+    let (low, high) = ISA_ALTITUDE_RANGE_M;
+    if pressure_pa.is_nan() || pressure_pa <= isa_pressure_pa(high) {
+        return high;
+    }
+    if pressure_pa >= isa_pressure_pa(low) {
+        return low;
+    }
+    if pressure_pa > isa_pressure_pa(ISA_UPPER_LAYERS[0].0) {
+        return ISA_SEA_LEVEL_TEMPERATURE_K / ISA_LAPSE_RATE_K_PER_M
+            * (1.0 - (pressure_pa / ISA_SEA_LEVEL_PRESSURE_PA).powf(1.0 / ISA_PRESSURE_EXPONENT));
+    }
+    // Above the troposphere: the layer whose base pressure is the first at or below this one's, going down.
+    let mut bases = ISA_UPPER_LAYERS
+        .iter()
+        .map(|l| l.0)
+        .chain(std::iter::once(ISA_TOP_M));
+    let base_m = bases
+        .rfind(|&base| isa_pressure_pa(base) >= pressure_pa)
+        .unwrap_or(ISA_UPPER_LAYERS[0].0);
+    let (base_m, base_k, gradient, base_pa) = isa_upper_layer(base_m);
+    if gradient == 0.0 {
+        base_m
+            - AIR_GAS_CONSTANT_J_PER_KG_K * base_k / STANDARD_GRAVITY_M_S2
+                * (pressure_pa / base_pa).ln()
+    } else {
+        let exponent = -gradient * AIR_GAS_CONSTANT_J_PER_KG_K / STANDARD_GRAVITY_M_S2;
+        base_m + base_k / gradient * ((pressure_pa / base_pa).powf(exponent) - 1.0)
+    }
 }
 
 #[cfg(test)]
@@ -176,6 +285,46 @@ mod tests {
         for alt in [-100.0, 0.0, 488.0, 3000.0] {
             assert!((isa_altitude_m(isa_pressure_pa(alt)) - alt).abs() < 1e-6);
         }
+    }
+
+    #[test]
+    fn the_atmosphere_stays_physical_over_its_range_and_beyond() {
+        // Tabulated ISA (US Standard Atmosphere 1976, geopotential): pressure and temperature.
+        for (alt, pa, k) in [
+            (11_000.0, 22_632.1, 216.65),
+            (20_000.0, 5_474.89, 216.65),
+            (32_000.0, 868.019, 228.65),
+            (47_000.0, 110.906, 270.65),
+            (71_000.0, 3.956_42, 214.65),
+            (84_852.0, 0.373_384, 186.946),
+        ] {
+            let p = isa_pressure_pa(alt);
+            assert!(
+                (p - pa).abs() / pa < 1e-4,
+                "{alt} m: {p} Pa, tabulated {pa}"
+            );
+            assert!((isa_temperature_k(alt) - k).abs() < 1e-3, "{alt} m");
+        }
+        let mut previous = f64::INFINITY;
+        for alt in (-6_000..=1_200_000).step_by(2_500).map(f64::from) {
+            let (p, t) = (isa_pressure_pa(alt), isa_temperature_k(alt));
+            assert!(p > 0.0 && p.is_finite() && p <= previous, "{alt} m: {p} Pa");
+            assert!((186.0..=330.0).contains(&t), "{alt} m: {t} K");
+            let (low, high) = ISA_ALTITUDE_RANGE_M;
+            let back = isa_altitude_m(p);
+            assert!(
+                (back - alt.clamp(low, high)).abs() < 1e-3 * (1.0 + alt.abs()),
+                "{alt} m: {back}"
+            );
+            previous = p;
+        }
+        assert_eq!(
+            isa_altitude_m(-3.0),
+            ISA_ALTITUDE_RANGE_M.1,
+            "no pressure: the top"
+        );
+        assert!(isa_pressure_pa(f64::NAN).is_finite());
+        assert!(isa_density_kg_m3(40_000.0) > 0.0);
     }
 
     #[test]

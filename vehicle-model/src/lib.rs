@@ -4,7 +4,9 @@
 //!
 //! Layout:
 //! - [`airframe`]: airframe parameters from TOML, validated; mixer and hover trim.
-//! - [`environment`]: gravity, ISA atmosphere, magnetic field, wind.
+//! - [`environment`]: gravity, ISA atmosphere (its layers to 84.852 km), magnetic field, wind.
+//! - [`limits`]: the envelope the model is built for: the ranges sim control and the configuration may
+//!   ask of it.
 //! - [`rotor`]: the first-order actuator dynamic.
 //! - [`aero`]: blade flapping, rotor drag, air friction.
 //! - [`dynamics`]: Newton–Euler with the rotor gyroscopic moment, ground contact, RK4.
@@ -20,6 +22,7 @@ pub mod control;
 pub mod dynamics;
 pub mod environment;
 pub mod estimate;
+pub mod limits;
 pub mod rotor;
 pub mod sensors;
 pub mod state;

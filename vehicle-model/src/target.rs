@@ -16,6 +16,8 @@
 use nalgebra::Vector3;
 use serde::Deserialize;
 
+use crate::limits::{self, Range, number};
+
 /// Where the target drives. Distances in m, speeds in m/s, positions NED in m.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -65,7 +67,7 @@ impl Default for TargetPath {
     }
 }
 
-/// A path parameter out of its domain. Display: `target.radius_m: must be positive, got 0`.
+/// A path parameter out of its domain. Display: `target.radius_m: must be within 0.01..=10000 m, got 0`.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("target.{field}: {reason}")]
 pub struct TargetPathError {
@@ -75,46 +77,49 @@ pub struct TargetPathError {
     pub reason: String,
 }
 
-fn check_finite(field: &'static str, values: &[f64]) -> Result<(), TargetPathError> {
-    match values.iter().find(|value| !value.is_finite()) {
+/// Checks that every value is within `range`.
+fn check_range(field: &'static str, values: &[f64], range: &Range) -> Result<(), TargetPathError> {
+    match values.iter().find(|value| !range.contains(**value)) {
         Some(value) => Err(TargetPathError {
             field,
-            reason: format!("must be finite, got {value}"),
+            reason: format!("must be within {range}, got {}", number(*value)),
         }),
         None => Ok(()),
     }
 }
 
+/// Checks a point: each coordinate within [`limits::HORIZONTAL_OFFSET_M`] of home.
+fn check_point(field: &'static str, point: &[f64; 3]) -> Result<(), TargetPathError> {
+    check_range(field, point, &limits::HORIZONTAL_OFFSET_M)
+}
+
 impl TargetPath {
-    /// Checks the path: every number finite, a circle's radius positive, waypoints not empty.
+    /// Checks the path against the model's envelope ([`crate::limits`]): points within
+    /// [`limits::HORIZONTAL_OFFSET_M`] of home, speeds within [`limits::TARGET_SPEED_M_S`], a line's heading
+    /// within [`limits::HEADING_DEG`], a circle's radius within [`limits::TARGET_RADIUS_M`], waypoints not
+    /// empty.
     pub fn validate(&self) -> Result<(), TargetPathError> {
+        let speed =
+            |speed_m_s: &f64| check_range("speed_m_s", &[*speed_m_s], &limits::TARGET_SPEED_M_S);
         match self {
-            TargetPath::Parked { pos_ned_m } => check_finite("pos_ned_m", pos_ned_m),
+            TargetPath::Parked { pos_ned_m } => check_point("pos_ned_m", pos_ned_m),
             TargetPath::Line {
                 start_ned_m,
                 heading_deg,
                 speed_m_s,
             } => {
-                check_finite("start_ned_m", start_ned_m)?;
-                check_finite("heading_deg", &[*heading_deg])?;
-                check_finite("speed_m_s", &[*speed_m_s])
+                check_point("start_ned_m", start_ned_m)?;
+                check_range("heading_deg", &[*heading_deg], &limits::HEADING_DEG)?;
+                speed(speed_m_s)
             }
             TargetPath::Circle {
                 centre_ned_m,
                 radius_m,
                 speed_m_s,
             } => {
-                check_finite("centre_ned_m", centre_ned_m)?;
-                check_finite("radius_m", &[*radius_m])?;
-                check_finite("speed_m_s", &[*speed_m_s])?;
-                if *radius_m > 0.0 {
-                    Ok(())
-                } else {
-                    Err(TargetPathError {
-                        field: "radius_m",
-                        reason: format!("must be positive, got {radius_m}"),
-                    })
-                }
+                check_point("centre_ned_m", centre_ned_m)?;
+                check_range("radius_m", &[*radius_m], &limits::TARGET_RADIUS_M)?;
+                speed(speed_m_s)
             }
             TargetPath::Waypoints {
                 points_ned_m,
@@ -129,8 +134,8 @@ impl TargetPath {
                 }
                 points_ned_m
                     .iter()
-                    .try_for_each(|point| check_finite("points_ned_m", point))?;
-                check_finite("speed_m_s", &[*speed_m_s])
+                    .try_for_each(|point| check_point("points_ned_m", point))?;
+                speed(speed_m_s)
             }
         }
     }
@@ -505,7 +510,14 @@ mod tests {
         };
         assert_eq!(
             bad.validate().unwrap_err().to_string(),
-            "target.radius_m: must be positive, got 0"
+            "target.radius_m: must be within 0.01..=10000 m, got 0"
+        );
+        let parked_far = TargetPath::Parked {
+            pos_ned_m: [1e30, 0.0, 0.0],
+        };
+        assert_eq!(
+            parked_far.validate().unwrap_err().to_string(),
+            "target.pos_ned_m: must be within -10000..=10000 m, got 1e30"
         );
         let empty = TargetPath::Waypoints {
             points_ned_m: vec![],

@@ -111,20 +111,20 @@ pub enum LinkError {
         address: String,
     },
     /// The host name did not resolve.
-    #[error("cannot resolve the host of {address}: {source}")]
+    #[error("cannot resolve the host of {address}: {cause}")]
     Resolve {
         /// The link address.
         address: String,
-        /// The resolver's error.
-        source: std::io::Error,
+        /// The resolver's error (said in the message, so not a `source()` too).
+        cause: std::io::Error,
     },
     /// Another socket error while binding or setting up.
-    #[error("cannot open {address}: {source}")]
+    #[error("cannot open {address}: {cause}")]
     Socket {
         /// The link address.
         address: String,
-        /// The socket error.
-        source: std::io::Error,
+        /// The socket error (said in the message, so not a `source()` too).
+        cause: std::io::Error,
     },
     /// The serial device does not exist.
     #[error(
@@ -149,12 +149,12 @@ pub enum LinkError {
         path: String,
     },
     /// Another error while opening or configuring the serial device.
-    #[error("cannot open serial device {path}: {source}")]
+    #[error("cannot open serial device {path}: {cause}")]
     Serial {
         /// The device path.
         path: String,
-        /// The driver's error.
-        source: serialport::Error,
+        /// The driver's error (said in the message, so not a `source()` too).
+        cause: serialport::Error,
     },
     /// The send queue is full: the link cannot keep up (a serial line at its baud rate, a stalled peer).
     #[error(
@@ -430,7 +430,7 @@ impl Link {
             Address::Serial { path, baud } => serial::open(address, path, *baud, options),
             Address::InProcess => Err(LinkError::Socket {
                 address: address.to_string(),
-                source: std::io::Error::new(
+                cause: std::io::Error::new(
                     std::io::ErrorKind::InvalidInput,
                     "in-process links are made with Link::pair",
                 ),
@@ -536,9 +536,9 @@ pub(crate) async fn sleep_until(at: Option<tokio::time::Instant>) {
 pub(crate) async fn resolve(address: &Address) -> Result<SocketAddr, LinkError> {
     let host = address.host().unwrap_or_default();
     let port = address.port().unwrap_or_default();
-    let resolve_error = |source| LinkError::Resolve {
+    let resolve_error = |cause| LinkError::Resolve {
         address: address.to_string(),
-        source,
+        cause,
     };
     let mut addrs = tokio::net::lookup_host((host, port))
         .await
@@ -566,8 +566,8 @@ pub(crate) async fn bind_target(
 }
 
 /// Maps a bind error to [`LinkError::PortInUse`] or [`LinkError::Socket`].
-pub(crate) fn bind_error(address: &Address, port: u16, source: std::io::Error) -> LinkError {
-    if source.kind() == std::io::ErrorKind::AddrInUse {
+pub(crate) fn bind_error(address: &Address, port: u16, cause: std::io::Error) -> LinkError {
+    if cause.kind() == std::io::ErrorKind::AddrInUse {
         LinkError::PortInUse {
             address: address.to_string(),
             port,
@@ -575,7 +575,7 @@ pub(crate) fn bind_error(address: &Address, port: u16, source: std::io::Error) -
     } else {
         LinkError::Socket {
             address: address.to_string(),
-            source,
+            cause,
         }
     }
 }

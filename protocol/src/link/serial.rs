@@ -44,7 +44,7 @@ fn open_port(path: &str, baud: u32) -> Result<Box<dyn SerialPort>, LinkError> {
     serialport::new(path, baud)
         .timeout(READ_TIMEOUT)
         .open()
-        .map_err(|source| match source.kind() {
+        .map_err(|cause| match cause.kind() {
             ErrorKind::NoDevice => LinkError::SerialBusy { path: path.into() },
             ErrorKind::Io(IoKind::NotFound) => LinkError::SerialNotFound { path: path.into() },
             ErrorKind::Io(IoKind::PermissionDenied) => {
@@ -52,7 +52,7 @@ fn open_port(path: &str, baud: u32) -> Result<Box<dyn SerialPort>, LinkError> {
             }
             _ => LinkError::Serial {
                 path: path.into(),
-                source,
+                cause,
             },
         })
 }
@@ -72,9 +72,9 @@ pub(super) fn open(
     options: &LinkOptions,
 ) -> Result<Link, LinkError> {
     let port = open_port(path, baud)?;
-    let writer_port = writer_handle(&*port).map_err(|source| LinkError::Serial {
+    let writer_port = writer_handle(&*port).map_err(|cause| LinkError::Serial {
         path: path.into(),
-        source,
+        cause,
     })?;
     let shared: SharedPort = Arc::new(Mutex::new(Some(writer_port)));
     let stats = Arc::new(LinkStats::new());
@@ -93,17 +93,17 @@ pub(super) fn open(
         thread::Builder::new()
             .name(format!("serial-read {path}"))
             .spawn(move || read(port, &path, baud, &shared, &plumbing))
-            .map_err(|source| LinkError::Socket {
+            .map_err(|cause| LinkError::Socket {
                 address: address.to_string(),
-                source,
+                cause,
             })?;
     }
     thread::Builder::new()
         .name(format!("serial-write {path}"))
         .spawn(move || write(&runtime, queue, &shared, bucket, &plumbing))
-        .map_err(|source| LinkError::Socket {
+        .map_err(|cause| LinkError::Socket {
             address: address.to_string(),
-            source,
+            cause,
         })?;
     Ok(Link::assemble(address, events, queue_tx, stats, None))
 }

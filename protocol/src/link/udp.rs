@@ -61,9 +61,9 @@ pub(super) async fn open(address: &Address, options: &LinkOptions) -> Result<Lin
             socket
                 .connect(target)
                 .await
-                .map_err(|source| LinkError::Socket {
+                .map_err(|cause| LinkError::Socket {
                     address: address.to_string(),
-                    source,
+                    cause,
                 })?;
             socket
         }

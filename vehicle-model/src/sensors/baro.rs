@@ -26,7 +26,9 @@ impl Baro {
 
     pub(super) fn sample(&mut self, truth: &Truth, environment: &Environment) -> BaroSample {
         let alt_msl_m = environment.home.alt_msl_m - truth.state.pos_ned_m.z;
-        let pressure_pa = isa_pressure_pa(alt_msl_m) + self.noise.gaussian(self.noise_sigma_pa);
+        // Noise never makes an absolute pressure negative (it matters only in the near-vacuum far up).
+        let pressure_pa =
+            (isa_pressure_pa(alt_msl_m) + self.noise.gaussian(self.noise_sigma_pa)).max(0.0);
         BaroSample {
             time_s: truth.time_s,
             pressure_hpa: pressure_pa / 100.0,
