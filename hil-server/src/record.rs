@@ -906,7 +906,13 @@ impl WriterState {
         record: &impl Serialize,
     ) -> mcap::McapResult<()> {
         json.clear();
-        serde_json::to_writer(&mut *json, record).expect("records serialise to JSON");
+        if let Err(error) = serde_json::to_writer(&mut *json, record) {
+            // A received message with text that is not UTF-8 (a stray sender's bytes) has no JSON form: its
+            // raw frame is recorded all the same, and here what kept it from JSON.
+            json.clear();
+            let note = serde_json::json!({ "unserialisable": error.to_string() });
+            serde_json::to_writer(&mut *json, &note).expect("a map of one string serialises");
+        }
         writer.write_to_known_channel(header, json)
     }
 
@@ -1163,6 +1169,30 @@ mod tests {
         // As f64, the f32 0.3 would read 0.30000001192092896.
         let text = String::from_utf8(motors.data.to_vec()).expect("utf-8");
         assert!(text.contains(r#""motors":[0.3,0.55,0.7,1.0]"#), "{text}");
+    }
+
+    #[test]
+    fn a_received_text_that_is_not_utf8_is_recorded_without_failing_the_recording() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("run.mcap");
+        let recorder = Recorder::create(&path, &["gcs0".into()], WhenBehind::Wait).expect("create");
+        let text = mavlink::dialects::common::STATUSTEXT_DATA {
+            text: [0xFF; 50].into(),
+            ..Default::default()
+        };
+        let frame = Frame::encode(MavHeader::default(), &MavMessage::STATUSTEXT(text));
+        recorder.frame(1, 0, Direction::Rx, &frame, true);
+        let summary = recorder.finish();
+        assert_eq!(summary.error, None);
+        assert_eq!(summary.channels["/mavlink/gcs0/rx/STATUSTEXT"], 1);
+        let bytes = std::fs::read(&path).expect("read back");
+        let decoded = mcap::MessageStream::new(&bytes)
+            .expect("stream")
+            .map(|m| m.expect("message"))
+            .find(|m| m.channel.topic == "/mavlink/gcs0/rx/STATUSTEXT")
+            .expect("the decoded copy");
+        let text = String::from_utf8(decoded.data.to_vec()).expect("utf-8");
+        assert!(text.contains("unserialisable"), "{text}");
     }
 
     #[test]

@@ -7,8 +7,10 @@
 //!   firmware link; everything else (telemetry, unknown message ids too) goes to every GCS link.
 //! - From a GCS: COMMAND_LONG / COMMAND_INT addressed to component 51 are the simulator's (a
 //!   SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION among them sets the truth's interval); other traffic
-//!   addressed to component 51 is dropped; HIL messages never reach the firmware from a ground station
-//!   (they would corrupt lockstep); everything else is forwarded to the firmware.
+//!   addressed to component 51 is dropped; HIL messages and the sensor messages the simulator sends
+//!   (DISTANCE_SENSOR, LANDING_TARGET, VISION_POSITION_ESTIMATE, ODOMETRY) never reach the firmware from a
+//!   ground station (they would corrupt lockstep, or reach the firmware as its simulator's sensors);
+//!   everything else is forwarded to the firmware.
 
 use mavlink::Message;
 use mavlink::dialects::common::{
@@ -46,7 +48,7 @@ pub enum FromGcs {
     SimCommandInt(COMMAND_INT_DATA),
     /// Other traffic addressed to the simulator: dropped.
     ToSimulator,
-    /// A HIL message: dropped.
+    /// A HIL message, or a sensor message only the simulator may send the firmware: dropped.
     Hil,
     /// Anything else: forward to the firmware.
     ToFirmware,
@@ -58,6 +60,15 @@ const HIL_MESSAGE_IDS: [u32; 8] = [90, 91, 92, 93, 107, 113, 114, 115];
 
 fn is_hil(frame: &Frame) -> bool {
     HIL_MESSAGE_IDS.contains(&frame.msg_id)
+}
+
+/// VISION_POSITION_ESTIMATE, DISTANCE_SENSOR, LANDING_TARGET, ODOMETRY: sensor messages the firmware
+/// reads from its simulator link, so the simulator's alone to send.
+const SENSOR_MESSAGE_IDS: [u32; 4] = [102, 132, 149, 331];
+
+/// What only the simulator may send the firmware: HIL messages and its sensor messages.
+fn simulator_only(frame: &Frame) -> bool {
+    is_hil(frame) || SENSOR_MESSAGE_IDS.contains(&frame.msg_id)
 }
 
 /// Addressed to the simulator: component 51 of system 1 or of every system.
@@ -99,7 +110,7 @@ pub fn from_firmware(frame: &Frame) -> FromFirmware {
 /// Classifies a frame from a GCS link.
 pub fn from_gcs(frame: &Frame) -> FromGcs {
     let Some(message) = &frame.message else {
-        return if is_hil(frame) {
+        return if simulator_only(frame) {
             FromGcs::Hil
         } else {
             FromGcs::ToFirmware
@@ -114,7 +125,7 @@ pub fn from_gcs(frame: &Frame) -> FromGcs {
             FromGcs::SimCommandInt(cmd.clone())
         }
         m if for_simulator(m) => FromGcs::ToSimulator,
-        _ if is_hil(frame) => FromGcs::Hil,
+        _ if simulator_only(frame) => FromGcs::Hil,
         _ => FromGcs::ToFirmware,
     }
 }
@@ -123,7 +134,9 @@ pub fn from_gcs(frame: &Frame) -> FromGcs {
 mod tests {
     use super::*;
     use mavlink::MavHeader;
-    use mavlink::dialects::common::{HEARTBEAT_DATA, HIL_SENSOR_DATA, PARAM_REQUEST_LIST_DATA};
+    use mavlink::dialects::common::{
+        DISTANCE_SENSOR_DATA, HEARTBEAT_DATA, HIL_SENSOR_DATA, PARAM_REQUEST_LIST_DATA,
+    };
 
     fn frame(component_id: u8, message: MavMessage) -> Frame {
         let header = MavHeader {
@@ -203,6 +216,9 @@ mod tests {
         assert_eq!(from_gcs(&frame(190, params)), FromGcs::ToSimulator);
         let sensor = MavMessage::HIL_SENSOR(HIL_SENSOR_DATA::default());
         assert_eq!(from_gcs(&frame(190, sensor)), FromGcs::Hil);
+        // A ground station's rangefinder reading would reach the firmware as its simulator's.
+        let range = MavMessage::DISTANCE_SENSOR(DISTANCE_SENSOR_DATA::default());
+        assert_eq!(from_gcs(&frame(190, range)), FromGcs::Hil);
         let heartbeat = MavMessage::HEARTBEAT(HEARTBEAT_DATA::default());
         assert_eq!(from_gcs(&frame(190, heartbeat)), FromGcs::ToFirmware);
     }

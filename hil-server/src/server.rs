@@ -333,16 +333,17 @@ impl Server {
     /// to a ground station waits for the next the server sends there of its own (the truth, every 20 ms
     /// simulated unless a ground station asks otherwise, a 1 Hz heartbeat), so a loop at hundreds of times
     /// real time sends a ground station one datagram per truth period instead of one per cycle
-    /// (BENCHMARKS.md, F16).
+    /// (BENCHMARKS.md, F16). A frame forwarded to the firmware takes only the spare half of its queue.
     fn send_frame(&mut self, index: usize, frame: &Frame, origin: Origin) {
         let port = &mut self.ports[index];
         if !port.open {
             return;
         }
-        let sent = if index != FIRMWARE && origin == Origin::Forwarded {
-            port.sender.send_with_next(frame)
-        } else {
-            port.sender.send(frame)
+        let sent = match (index, origin) {
+            // Ground-station traffic for the firmware never crowds out its sensors.
+            (FIRMWARE, Origin::Forwarded) => port.sender.send_spare(frame),
+            (_, Origin::Forwarded) => port.sender.send_with_next(frame),
+            _ => port.sender.send(frame),
         };
         match sent {
             Ok(()) => {

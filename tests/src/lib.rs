@@ -1,13 +1,16 @@
 //! # end-to-end
 //!
 //! Helpers for the cross-process tests in `tests/tests/`: locating the workspace's binaries, picking free
-//! loopback ports, and running child processes that are killed (by PID) when the test lets go of them.
+//! loopback ports, and running child processes that are killed (by PID) when the test lets go of them;
+//! [`gcs`] is the tests' ground station, [`proxy`] puts faults between processes, [`noise`] is what a stray
+//! sender throws at a port.
 //!
 //! The binaries are built by `cargo build --workspace --bins` (the README's test command does it first); the
 //! Python tools live in the pinned venv `.venv/` that `scripts/python-env.sh` creates (the README's test
 //! command runs it first).
 
 pub mod gcs;
+pub mod noise;
 pub mod proxy;
 
 use std::fs::File;

@@ -7,7 +7,13 @@
 //! - garbage bytes, truncated and corrupted frames on the UDP firmware link, the UDP ground-station link,
 //!   the TCP firmware link and a serial firmware link (two pty pairs and a relay);
 //! - non-finite and out-of-range actuator values from a scripted firmware;
-//! - SIGINT and SIGKILL while recording.
+//! - SIGINT and SIGKILL while recording;
+//! - strangers (issue 17): 10⁵ random datagrams and 10⁵ random valid-CRC frames at the firmware port and at
+//!   every ground-station port, 200 extra TCP connections to the firmware port, TCP ground stations that
+//!   never read at `--speed 5`, 20,000 strangers at a `udpout` port, extreme sim-control values, SIGINT in
+//!   a freewheel at the largest accepted speed and a speed beyond it. Each checks the flight held (truth in
+//!   the hover band, no reset, no failsafe, still armed) or the refusal was answered. These take
+//!   [`end_to_end::one_flight_at_a_time`]: each loads both cores.
 //!
 //! Every check is a count or a bound; wall-clock limits only decide when to give up. Each test prints its
 //! counts (frames checked, faults injected, frames lost). Run `cargo build --workspace --bins` first.
@@ -694,24 +700,22 @@ async fn garbage_on_every_link(kind: LinkKind) {
     let udp = kind == LinkKind::Udp;
     println!(
         "garbage on the {kind:?} firmware link{}",
-        if udp { " and the UDP GCS link" } else { "" }
+        if udp { " and a UDP GCS link" } else { "" }
     );
-    let mut bench = Bench::with_firmware(
-        &link.server_firmware,
-        &link.firmware_sim,
-        &["--speed", "max", "--answer-timeout-ms", "100"],
-    )
-    .await;
+    // Over UDP a second ground-station link, `udpin`, for the garbage (the first is `udpout`, which hears
+    // only the ground station it sends to).
+    let gcs_port = free_udp_port();
+    let gcs_link = format!("udpin:127.0.0.1:{gcs_port}");
+    let mut args = vec!["--speed", "max", "--answer-timeout-ms", "100"];
+    if udp {
+        args.extend(["--gcs", &gcs_link]);
+    }
+    let mut bench = Bench::with_firmware(&link.server_firmware, &link.firmware_sim, &args).await;
     bench.fly().await;
 
     injector.set_faults(GARBAGE);
     let spray = udp.then(|| {
-        let target = *bench
-            .gcs
-            .received()
-            .peers
-            .first()
-            .expect("the server's GCS socket");
+        let target = std::net::SocketAddr::from(([127, 0, 0, 1], gcs_port));
         std::thread::spawn(move || spray_gcs_link(target, 100, Duration::from_millis(20)))
     });
     let window = bench.hover_window(6).await;
@@ -740,14 +744,18 @@ async fn garbage_on_every_link(kind: LinkKind) {
     }
 
     let up = injected.to_upstream;
-    let gcs_crc = summary.link("gcs0").crc_errors;
+    let gcs_crc = if udp {
+        summary.link("gcs1").crc_errors
+    } else {
+        0
+    };
     assert_eq!(
         summary.link("firmware").crc_errors,
         firmware_crc,
         "the exit summary's firmware-link CRC count is the one published in fw_crc_err"
     );
     let fw_in = summary.link("firmware").frames_in;
-    let gcs_in = summary.link("gcs0").frames_in;
+    let gcs_in = summary.links[1..].iter().map(|l| l.frames_in).sum::<u64>();
     // Frames with an unknown id reaching the ground station: the firmware sends none, so each is a frame
     // a parser made up from garbage and the server forwarded.
     let invented = bench.gcs.session().link_stats().unknown_msg_ids;
@@ -1050,4 +1058,512 @@ async fn sigkill_while_recording_loses_at_most_the_last_second() {
     assert!(lost_wall_s <= 1.5, "{lost_wall_s} s lost");
     assert!(lost_sim_s <= 1.5, "{lost_sim_s} s lost");
     assert!(recording.per_topic.contains_key("/truth"));
+}
+
+// ---- 6. strangers, stalled ground stations, wild commands and signals (issue 17) ------------------------
+
+/// Random datagrams, and random frames whose CRC checks, thrown at each port.
+const SPRAYED: u64 = 100_000;
+
+impl Bench {
+    /// The truth samples from index `from` on, as a window that wanted at least `wanted` of them.
+    fn window_since(&self, from: usize, wanted: usize) -> Window {
+        let samples: Vec<TruthSample> = self.gcs.received().truth[from..].to_vec();
+        let (low, high) = HOVER_BAND_M;
+        let outside: Vec<TruthSample> = samples
+            .iter()
+            .filter(|s| !(low..=high).contains(&s.altitude_m()))
+            .copied()
+            .collect();
+        Window {
+            wanted,
+            samples: samples.len(),
+            outside: outside.len(),
+            first_outside: outside.first().copied(),
+        }
+    }
+
+    /// Checks that, since text `from`, the firmware was neither reset (no new connection taken) nor sent
+    /// into its failsafe, and is still armed.
+    fn assert_undisturbed(&self, from: usize) {
+        let texts = &self.gcs.received().texts[from..];
+        for needle in ["firmware connected", "firmware reconnected", "failsafe:"] {
+            let hit = texts.iter().find(|t| t.contains(needle));
+            assert!(hit.is_none(), "{hit:?}\n{}", self.logs());
+        }
+        let disarmed = self.gcs.flight().not_armed();
+        assert!(disarmed.is_none(), "{disarmed:?}\n{}", self.logs());
+    }
+
+    /// The texts since `from` that contain `needle`.
+    fn texts_with(&self, from: usize, needle: &str) -> usize {
+        self.gcs.received().texts[from..]
+            .iter()
+            .filter(|t| t.contains(needle))
+            .count()
+    }
+}
+
+/// Resident memory of process `pid`, KiB (Linux).
+fn rss_kib(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[allow(
+    clippy::await_holding_lock,
+    reason = "the flight lock is taken once, at the start of a test on a runtime of its own"
+)]
+async fn random_datagrams_and_frames_at_every_port_never_reset_the_flight() {
+    let _flight = end_to_end::one_flight_at_a_time();
+    let (port, gcs_udp, gcs_tcp) = (free_udp_port(), free_udp_port(), free_tcp_port());
+    let gcs_udp_link = format!("udpin:127.0.0.1:{gcs_udp}");
+    let gcs_tcp_link = format!("tcpin:127.0.0.1:{gcs_tcp}");
+    println!("random bytes and frames at the firmware port and at every ground-station port");
+    let mut bench = Bench::with_firmware(
+        &format!("udpin:127.0.0.1:{port}"),
+        &format!("udpout:127.0.0.1:{port}"),
+        &[
+            "--speed",
+            "max",
+            "--gcs",
+            &gcs_udp_link,
+            "--gcs",
+            &gcs_tcp_link,
+        ],
+    )
+    .await;
+    bench.fly().await;
+    let udpout = *bench
+        .gcs
+        .received()
+        .peers
+        .first()
+        .expect("the server's GCS socket");
+    let rss_before = rss_kib(bench.server.pid());
+    let (truth_from, texts_from) = (
+        bench.gcs.received().truth.len(),
+        bench.gcs.received().texts.len(),
+    );
+
+    // One after the other (four at once would be four threads taking the two cores from the flight): the
+    // firmware port (frames may name any vehicle), the server's udpout socket, its udpin and its tcpin
+    // ground-station ports (frames that name no vehicle here), over UDP each from 256 source ports.
+    let local = |port| std::net::SocketAddr::from(([127, 0, 0, 1], port));
+    let sprays = std::thread::spawn(move || {
+        let mut sprayed: Vec<_> = [
+            (local(port), true, 1),
+            (udpout, false, 2),
+            (local(gcs_udp), false, 3),
+        ]
+        .into_iter()
+        .map(|(target, to_vehicle, seed)| {
+            end_to_end::noise::spray_udp(target, 256, SPRAYED, SPRAYED, to_vehicle, seed)
+        })
+        .collect();
+        sprayed.push(end_to_end::noise::spray_tcp(
+            local(gcs_tcp),
+            SPRAYED / 10,
+            SPRAYED,
+            false,
+            4,
+        ));
+        sprayed
+    });
+    let done = bench
+        .gcs
+        .wait_until(FLIGHT_LIMIT, |_| sprays.is_finished())
+        .await;
+    assert!(done, "the sprays did not finish\n{}", bench.logs());
+    let sprayed = sprays.join().expect("spray thread");
+    // A simulated second more after the last of it.
+    bench.hover_window(1).await;
+    let window = bench.window_since(truth_from, TRUTH_HZ);
+    bench.assert_held(&window);
+    bench.assert_undisturbed(texts_from);
+    let rss_after = rss_kib(bench.server.pid());
+    let summary = bench.stop();
+
+    assert_eq!(summary.fault("reconnects"), 0, "{summary:?}");
+    assert!(summary.fault("peers refused") > 0, "{summary:?}");
+    for link in ["firmware", "gcs1", "gcs2"] {
+        let counts = summary.link(link);
+        assert!(
+            counts.crc_errors > 0 && counts.bytes_skipped > 0,
+            "{link}: {counts:?}"
+        );
+    }
+    println!(
+        "  counts: firmware port {}; udpout port {}; udpin GCS port {}; tcpin GCS port {}; {} truth samples \
+         in the band while they came ({} outside), server summary: CRC errors firmware {} / gcs1 {} / gcs2 {}, \
+         bytes skipped firmware {}, peers refused {}, reconnects {}; server RSS {rss_before:?} → \
+         {rss_after:?} KiB",
+        sprayed[0],
+        sprayed[1],
+        sprayed[2],
+        sprayed[3],
+        window.samples - window.outside,
+        window.outside,
+        summary.link("firmware").crc_errors,
+        summary.link("gcs1").crc_errors,
+        summary.link("gcs2").crc_errors,
+        summary.link("firmware").bytes_skipped,
+        summary.fault("peers refused"),
+        summary.fault("reconnects"),
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[allow(
+    clippy::await_holding_lock,
+    reason = "the flight lock is taken once, at the start of a test on a runtime of its own"
+)]
+async fn two_hundred_extra_connections_to_the_firmware_port_never_reset_the_flight() {
+    let _flight = end_to_end::one_flight_at_a_time();
+    let port = free_tcp_port();
+    println!("200 extra TCP connections to tcpin:127.0.0.1:{port}");
+    let mut bench = Bench::with_firmware(
+        &format!("tcpin:127.0.0.1:{port}"),
+        &format!("tcpout:127.0.0.1:{port}"),
+        &["--speed", "max"],
+    )
+    .await;
+    bench.fly().await;
+    let (truth_from, texts_from) = (
+        bench.gcs.received().truth.len(),
+        bench.gcs.received().texts.len(),
+    );
+    // A third silent, a third writing garbage, a third valid frames (HEARTBEATs among them).
+    let connections = tokio::task::spawn_blocking(move || {
+        use rand::SeedableRng;
+        use std::io::Write;
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(17);
+        (0..200)
+            .map(|i| {
+                let mut stream =
+                    std::net::TcpStream::connect(("127.0.0.1", port)).expect("connect");
+                let bytes: Vec<u8> = match i % 3 {
+                    0 => Vec::new(),
+                    1 => end_to_end::noise::garbage(&mut rng),
+                    _ => {
+                        let heartbeat =
+                            |armed| mapping::heartbeat(HeartbeatKind::Quadrotor { armed });
+                        let mut bytes = FrameEncoder::new(1, 1)
+                            .encode(&heartbeat(true))
+                            .raw
+                            .to_vec();
+                        for _ in 0..20 {
+                            bytes.extend(end_to_end::noise::valid_frame(&mut rng, true));
+                        }
+                        bytes.extend(FrameEncoder::new(2, 1).encode(&heartbeat(false)).raw.iter());
+                        bytes
+                    }
+                };
+                // A refused connection may be closed before this write: that is its answer.
+                let _ = stream.write_all(&bytes);
+                stream
+            })
+            .collect::<Vec<_>>()
+    })
+    .await
+    .expect("connections");
+    let window = bench.hover_window(3).await;
+    drop(connections);
+    let after = bench.hover_window(1).await;
+    bench.assert_held(&window);
+    bench.assert_held(&after);
+    bench.assert_undisturbed(texts_from);
+    let held = bench.texts_with(texts_from, "held: the firmware at");
+    let refused = bench.texts_with(texts_from, "refused:");
+    assert!(held > 0, "no report of a held connection\n{}", bench.logs());
+    let samples = bench.gcs.received().truth.len() - truth_from;
+    let summary = bench.stop();
+    assert_eq!(summary.fault("reconnects"), 0, "{summary:?}");
+    assert!(summary.fault("peers refused") >= 200, "{summary:?}");
+    println!(
+        "  counts: 200 connections (67 silent, 67 garbage, 66 with 22 frames each, HEARTBEATs among them); \
+         {samples} truth samples in the band; reports: {held} held, {refused} refused (at most 5 a second, \
+         the rest counted); server: peers refused {}, reconnects {}",
+        summary.fault("peers refused"),
+        summary.fault("reconnects"),
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[allow(
+    clippy::await_holding_lock,
+    reason = "the flight lock is taken once, at the start of a test on a runtime of its own"
+)]
+async fn tcp_ground_stations_that_stop_reading_are_dropped_and_never_stall_the_firmware() {
+    let _flight = end_to_end::one_flight_at_a_time();
+    let (port, gcs_tcp) = (free_udp_port(), free_tcp_port());
+    let gcs_tcp_link = format!("tcpin:127.0.0.1:{gcs_tcp}");
+    println!("five TCP ground stations that never read, at --speed 5");
+    let mut bench = Bench::with_firmware(
+        &format!("udpin:127.0.0.1:{port}"),
+        &format!("udpout:127.0.0.1:{port}"),
+        &["--speed", "5", "--gcs", &gcs_tcp_link],
+    )
+    .await;
+    bench.fly().await;
+    let (truth_from, texts_from) = (
+        bench.gcs.received().truth.len(),
+        bench.gcs.received().texts.len(),
+    );
+    let stuck: Vec<socket2::Socket> = (0..5)
+        .map(|_| {
+            let socket = socket2::Socket::new(socket2::Domain::IPV4, socket2::Type::STREAM, None)
+                .expect("socket");
+            socket
+                .set_recv_buffer_size(4096)
+                .expect("small receive buffer");
+            let server = std::net::SocketAddr::from(([127, 0, 0, 1], gcs_tcp));
+            socket.connect(&server.into()).expect("connect");
+            socket
+        })
+        .collect();
+    let dropped = bench
+        .gcs
+        .wait_until(FLIGHT_LIMIT, |r| {
+            r.texts[texts_from..]
+                .iter()
+                .filter(|t| t.contains("dropped: it stopped reading"))
+                .count()
+                >= 5
+        })
+        .await;
+    assert!(
+        dropped,
+        "the stuck ground stations were not dropped\n{}",
+        bench.logs()
+    );
+    bench.hover_window(2).await;
+    let window = bench.window_since(truth_from, 2 * TRUTH_HZ);
+    bench.assert_held(&window);
+    bench.assert_undisturbed(texts_from);
+    drop(stuck);
+    let summary = bench.stop();
+    // The firmware link never waited on them: every HIL_SENSOR was answered in time.
+    assert_eq!(summary.fault("answer timeouts"), 0, "{summary:?}");
+    assert!(summary.fault("peers refused") >= 5, "{summary:?}");
+    println!(
+        "  counts: 5 stuck ground stations dropped; {} truth samples in the band from their connecting to \
+         2 simulated s after the last was dropped; answer timeouts {}, peers refused {}, gcs1 frames out {}",
+        window.samples,
+        summary.fault("answer timeouts"),
+        summary.fault("peers refused"),
+        summary.link("gcs1").frames_out,
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[allow(
+    clippy::await_holding_lock,
+    reason = "the flight lock is taken once, at the start of a test on a runtime of its own"
+)]
+async fn strangers_at_a_udpout_port_get_nothing_and_command_nothing() {
+    let _flight = end_to_end::one_flight_at_a_time();
+    let port = free_udp_port();
+    let mut bench = Bench::with_firmware(
+        &format!("udpin:127.0.0.1:{port}"),
+        &format!("udpout:127.0.0.1:{port}"),
+        &["--speed", "max"],
+    )
+    .await;
+    bench.fly().await;
+    let target = *bench
+        .gcs
+        .received()
+        .peers
+        .first()
+        .expect("the server's GCS socket");
+    println!("20,000 strangers at the server's udpout socket {target}");
+    let rss_before = rss_kib(bench.server.pid());
+    let (truth_from, texts_from) = (
+        bench.gcs.received().truth.len(),
+        bench.gcs.received().texts.len(),
+    );
+    // Each a ground station of its own: its HEARTBEAT and a WIND command the simulator would accept.
+    let kept = tokio::task::spawn_blocking(move || {
+        let wind = protocol::SimCommand::Wind {
+            north_m_s: 5.0,
+            east_m_s: 0.0,
+            down_m_s: 0.0,
+            gust_sigma_m_s: 0.0,
+        };
+        let mut encoder = FrameEncoder::new(gcs_cli::session::GCS_SYSTEM_ID, 190);
+        let mut kept = Vec::new();
+        for i in 0..20_000 {
+            let socket = UdpSocket::bind("127.0.0.1:0").expect("bind");
+            let heartbeat = encoder.encode(&mapping::heartbeat(HeartbeatKind::GroundStation));
+            let command = encoder.encode(&wind.to_command_long(1, protocol::ids::SIM_COMPONENT_ID));
+            let _ = socket.send_to(&heartbeat.raw, target);
+            let _ = socket.send_to(&command.raw, target);
+            if i % 200 == 0 {
+                kept.push(socket);
+            }
+        }
+        kept
+    })
+    .await
+    .expect("strangers");
+    let window = bench.hover_window(2).await;
+    let answered = kept
+        .iter()
+        .filter(|socket| {
+            socket.set_nonblocking(true).expect("non-blocking");
+            socket.recv(&mut [0; 64]).is_ok()
+        })
+        .count();
+    assert_eq!(answered, 0, "strangers got an answer");
+    assert_eq!(
+        bench.texts_with(texts_from, "wind N +5.0"),
+        0,
+        "{}",
+        bench.logs()
+    );
+    bench.assert_held(&window);
+    bench.assert_undisturbed(texts_from);
+    let samples = bench.gcs.received().truth.len() - truth_from;
+    let rss_after = rss_kib(bench.server.pid());
+    let summary = bench.stop();
+    let gcs0 = summary.link("gcs0");
+    assert_eq!((gcs0.crc_errors, gcs0.bytes_skipped), (0, 0), "{gcs0:?}");
+    println!(
+        "  counts: 20,000 strangers × (HEARTBEAT + WIND) = 40,000 datagrams; {answered} of {} kept strangers \
+         answered, 0 WIND commands carried out; the real ground station got {samples} truth samples, all in \
+         the band; server RSS {rss_before:?} → {rss_after:?} KiB; gcs0 frames in {}",
+        kept.len(),
+        gcs0.frames_in,
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[allow(
+    clippy::await_holding_lock,
+    reason = "the flight lock is taken once, at the start of a test on a runtime of its own"
+)]
+async fn extreme_sim_control_values_are_refused_with_the_parameter_and_its_range() {
+    use mavlink::dialects::common::{MavCmd, MavResult};
+    use protocol::sim_control::{CMD_DISPLACE, CMD_TARGET, CMD_WIND};
+    let _flight = end_to_end::one_flight_at_a_time();
+    let port = free_udp_port();
+    let mut bench = Bench::with_firmware(
+        &format!("udpin:127.0.0.1:{port}"),
+        &format!("udpout:127.0.0.1:{port}"),
+        &["--speed", "max"],
+    )
+    .await;
+    bench.fly().await;
+    let (truth_from, texts_from) = (
+        bench.gcs.received().truth.len(),
+        bench.gcs.received().texts.len(),
+    );
+    let cases = [
+        (
+            CMD_DISPLACE,
+            [0.0, 0.0, 5e4, 0.0, 0.0],
+            "DISPLACE param3 (up m) = 50000: expected a number within -10000..=10000 m",
+        ),
+        (
+            CMD_DISPLACE,
+            [0.0, 0.0, 9999.0, 0.0, 0.0],
+            "DISPLACE refused: param3 (up m) would put the vehicle",
+        ),
+        (
+            CMD_WIND,
+            [1e6, 0.0, 0.0, 0.0, 0.0],
+            "WIND param1 (north m/s) = 1e6: expected a number within -50..=50 m/s",
+        ),
+        (
+            CMD_TARGET,
+            [1.0, f32::NAN, 1e30, 0.0, 0.0],
+            "TARGET param3 (speed m/s) = 1e30: expected a number within 0..=20 m/s",
+        ),
+        (
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [115.0, 1e30, 0.0, 0.0, 0.0],
+            "SET_MESSAGE_INTERVAL param2 (interval µs) = 1e30: expected more than 0 and at most 3.6e9 µs",
+        ),
+    ];
+    for (command, [p1, p2, p3, p4, p5], needle) in cases {
+        let params = [p1, p2, p3, p4, p5, 0.0, 0.0];
+        let result = bench
+            .gcs
+            .session()
+            .command(1, protocol::ids::SIM_COMPONENT_ID, command, params)
+            .await
+            .unwrap_or_else(|e| panic!("{e:#}\n{}", bench.logs()));
+        assert_eq!(result, MavResult::MAV_RESULT_DENIED, "{command:?}");
+        let text = bench.gcs.wait_text(needle, texts_from, STARTUP_LIMIT).await;
+        assert!(text.is_some(), "no STATUSTEXT '{needle}'\n{}", bench.logs());
+        println!("  {command:?}: DENIED, '{}'", text.unwrap_or_default());
+    }
+    let window = bench.hover_window(2).await;
+    let all = bench.window_since(truth_from, 2 * TRUTH_HZ);
+    bench.assert_held(&window);
+    bench.assert_held(&all);
+    bench.assert_undisturbed(texts_from);
+    let received = bench.gcs.received();
+    assert_eq!(received.truth_messages_non_finite, 0);
+    let summary = bench.stop();
+    assert_eq!(summary.fault("non-finite"), 0, "{summary:?}");
+    assert_eq!(
+        summary.fault("refused commands"),
+        cases.len() as u64,
+        "{summary:?}"
+    );
+    println!(
+        "  counts: {} extreme commands, all DENIED with the parameter and its range named; {} truth messages \
+         checked, {} not finite; {} truth samples in the band; non-finite steps {}",
+        cases.len(),
+        received.truth_messages_checked,
+        received.truth_messages_non_finite,
+        all.samples,
+        summary.fault("non-finite"),
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[allow(
+    clippy::await_holding_lock,
+    reason = "the flight lock is taken once, at the start of a test on a runtime of its own"
+)]
+async fn sigint_ends_the_server_at_the_largest_speed_and_a_wild_speed_is_refused() {
+    let _flight = end_to_end::one_flight_at_a_time();
+    // No firmware answers: the server freewheels at 1000× real time, more than this machine can step.
+    let port = free_udp_port();
+    let mut bench = Bench::start(&format!("udpin:127.0.0.1:{port}"), &["--speed", "1000"]).await;
+    // 20 simulated seconds: far more steps than the machine takes in the time, so the loop is behind all
+    // along, as a speed it cannot keep up with leaves it.
+    let stepping = bench
+        .gcs
+        .wait_until(FLIGHT_LIMIT, |r| r.truth.len() >= 20 * TRUTH_HZ)
+        .await;
+    assert!(
+        stepping,
+        "no truth from the freewheeling server\n{}",
+        bench.logs()
+    );
+    let summary = bench.stop();
+    assert!(summary.cycles > 0, "{summary:?}");
+    println!(
+        "SIGINT at --speed 1000 in freewheel: exited after {} cycles ({:.1} s simulated), {} clock slips",
+        summary.cycles,
+        summary.sim_time_s,
+        summary.fault("clock slips")
+    );
+
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut wild = Process::start("hil-server", &strings(&["--speed", "1e6"]), dir.path());
+    let status = wild.wait_timeout(EXIT_LIMIT).expect("refused at once");
+    assert!(!status.success());
+    assert!(
+        wild.stderr().contains("from 0.01 to 1000"),
+        "{}",
+        wild.logs()
+    );
+    println!("--speed 1e6: {}", wild.stderr().trim());
 }

@@ -252,6 +252,24 @@ impl LinkSender {
         self.queue(frame, true)
     }
 
+    /// [`send`](Self::send) for a frame passed on from another link: queued only while at least half the
+    /// queue is free, so traffic from elsewhere never crowds out the link's own frames (a ground station
+    /// flooding the firmware must not cost it its sensors). Otherwise dropped, counted in `frames_unsent`,
+    /// and [`LinkError::QueueFull`] returned.
+    pub fn send_spare(&self, frame: &Frame) -> Result<(), LinkError> {
+        let free = match &self.path {
+            SendPath::Queue(queue) => queue.capacity() * 2 >= queue.max_capacity(),
+            SendPath::Pair(end) => end.events.capacity() * 2 >= end.events.max_capacity(),
+        };
+        if !free {
+            self.stats.add_frame_unsent();
+            return Err(LinkError::QueueFull {
+                address: self.address.to_string(),
+            });
+        }
+        self.queue(frame, false)
+    }
+
     fn queue(&self, frame: &Frame, may_wait: bool) -> Result<(), LinkError> {
         match &self.path {
             SendPath::Queue(queue) => match queue.try_send(Outgoing {
@@ -668,6 +686,24 @@ mod tests {
         batch.count(&stats, true);
         assert!(!batch.fill(&mut queue, std::future::pending()).await);
         assert_eq!(stats.snapshot().frames_out, 6);
+    }
+
+    #[tokio::test]
+    async fn frames_passed_on_take_only_the_spare_half_of_a_queue() {
+        let (a, _b) = Link::pair();
+        let frame =
+            FrameEncoder::new(1, 1).encode(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
+        let sender = a.sender();
+        // Taken while at least half the queue is free: half of it, and one more.
+        for _ in 0..=EVENT_QUEUE_LEN / 2 {
+            sender.send_spare(&frame).expect("room");
+        }
+        assert!(matches!(
+            sender.send_spare(&frame),
+            Err(LinkError::QueueFull { .. })
+        ));
+        sender.send(&frame).expect("the link's own frames still go");
+        assert_eq!(a.stats().snapshot().frames_unsent, 1);
     }
 
     #[tokio::test]

@@ -135,6 +135,8 @@ pub(crate) struct Peers<K, S> {
     stats: std::sync::Arc<LinkStats>,
     /// Start of the current second of refusal reports, and how many were made in it.
     reports: (Instant, u32),
+    /// The last instant the link had handled everything that had arrived ([`Peers::caught_up`]).
+    caught_up: Instant,
 }
 
 impl<K: Copy + Eq + fmt::Display, S> Peers<K, S> {
@@ -150,7 +152,16 @@ impl<K: Copy + Eq + fmt::Display, S> Peers<K, S> {
             entries: Vec::new(),
             stats,
             reports: (Instant::now(), 0),
+            caught_up: Instant::now(),
         }
+    }
+
+    /// The link has handled everything that arrived up to `now` (its socket or queue was empty). A firmware's
+    /// silence is judged against this instant, not against the time a frame is handled: behind a backlog
+    /// (a flood, a stalled process) the firmware's own frames may wait in it, and a stranger's frame from the
+    /// same backlog must not find it silent.
+    pub(crate) fn caught_up(&mut self, now: Instant) {
+        self.caught_up = self.caught_up.max(now);
     }
 
     fn find(&self, key: K) -> Option<usize> {
@@ -169,11 +180,13 @@ impl<K: Copy + Eq + fmt::Display, S> Peers<K, S> {
         }
     }
 
-    /// Whether a new firmware may take over now: none is served, or the one served has been silent for
-    /// the policy's `alive`.
-    fn firmware_replaceable(&self, now: Instant) -> bool {
+    /// Whether a new firmware may take over: none is served, or the one served had been silent for the
+    /// policy's `alive` when the link last caught up.
+    fn firmware_replaceable(&self) -> bool {
         match (self.policy, self.firmware()) {
-            (PeerPolicy::Firmware { alive }, Some(i)) => now >= self.entries[i].heard + alive,
+            (PeerPolicy::Firmware { alive }, Some(i)) => {
+                self.caught_up >= self.entries[i].heard + alive
+            }
             _ => true,
         }
     }
@@ -275,7 +288,7 @@ impl<K: Copy + Eq + fmt::Display, S> Peers<K, S> {
         let role = entry.role;
         match role {
             Role::Served => true,
-            Role::Held if firmware_like && self.firmware_replaceable(now) => {
+            Role::Held if firmware_like && self.firmware_replaceable() => {
                 self.take_over(i, now, out);
                 true
             }
@@ -325,7 +338,7 @@ impl<K: Copy + Eq + fmt::Display, S> Peers<K, S> {
             out.push(connected(key));
             return true;
         }
-        if self.firmware_replaceable(now) {
+        if self.firmware_replaceable() {
             self.take_over(i, now, out);
             return true;
         }
@@ -385,7 +398,8 @@ impl<K: Copy + Eq + fmt::Display, S> Peers<K, S> {
         self.remove(key, now, out);
     }
 
-    /// Does what is due at `now`: expiries, and a held firmware taking over from one that fell silent.
+    /// Does what is due at `now`: expiries, and a held firmware taking over from one that was silent when
+    /// the link last caught up.
     pub(crate) fn tick(&mut self, now: Instant, out: &mut Vec<LinkEvent>) {
         let mut i = 0;
         while i < self.entries.len() {
@@ -397,7 +411,7 @@ impl<K: Copy + Eq + fmt::Display, S> Peers<K, S> {
             }
         }
         if let (Some(due), Some(next)) = (self.takeover_due(), self.successor())
-            && now >= due
+            && self.caught_up >= due
         {
             self.take_over(next, now, out);
         }
@@ -571,8 +585,13 @@ mod tests {
         // The first goes on; then it falls silent, and the held one takes over at the moment it is lost.
         assert!(peers.frame(1, &actuators(), t1, || (), &mut out));
         assert_eq!(peers.next_tick(), Some(t1 + ALIVE));
+        peers.caught_up(t1 + ALIVE / 2);
         peers.tick(t1 + ALIVE / 2, &mut out);
         assert!(out.is_empty());
+        // Not while the link is behind: the firmware's frames may be in its backlog.
+        peers.tick(t1 + ALIVE, &mut out);
+        assert!(out.is_empty());
+        peers.caught_up(t1 + ALIVE);
         peers.tick(t1 + ALIVE, &mut out);
         assert_eq!(kinds(&out), ["connected 2"]);
         assert_eq!(served(&mut peers), [2]);
@@ -593,10 +612,13 @@ mod tests {
         peers.tick(t0 + 3 * ALIVE, &mut out);
         assert!(peers.frame(1, &actuators(), t0 + 3 * ALIVE, || (), &mut out));
         assert!(out.is_empty(), "{:?}", kinds(&out));
-        // A new sender after the loss takes over at its first firmware frame.
+        // A new sender after the loss is held until the link has caught up past the loss, then takes over.
+        assert!(!peers.frame(3, &actuators(), t0 + 5 * ALIVE, || (), &mut out));
+        out.clear();
+        peers.caught_up(t0 + 5 * ALIVE);
         peers.tick(t0 + 5 * ALIVE, &mut out);
-        assert!(peers.frame(3, &actuators(), t0 + 5 * ALIVE, || (), &mut out));
         assert_eq!(kinds(&out), ["connected 3"]);
+        assert!(peers.frame(3, &actuators(), t0 + 5 * ALIVE, || (), &mut out));
     }
 
     #[test]

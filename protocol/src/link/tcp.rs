@@ -245,7 +245,13 @@ async fn keep_table(
                 }
                 batch.count(&plumbing.stats, sent);
             }
-            () = super::sleep_until(tick) => peers.tick(Instant::now(), &mut out),
+            () = super::sleep_until(tick) => {}
+        }
+        // Everything the connections handed over is handled: silence is judged from here.
+        if from_connections.is_empty() {
+            let now = Instant::now();
+            peers.caught_up(now);
+            peers.tick(now, &mut out);
         }
         if !plumbing.report(&mut out).await {
             return;

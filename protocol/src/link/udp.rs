@@ -113,7 +113,9 @@ fn bind(addr: SocketAddr) -> std::io::Result<UdpSocket> {
 }
 
 /// Receives datagrams and passes each sender's frames through the peer table: frames of served peers are
-/// delivered, the table's changes reported, and `udpin`'s targets kept up to date.
+/// delivered, the table's changes reported, and `udpin`'s targets kept up to date. Whenever the socket is
+/// empty the table is told it has caught up (and does what is due): a firmware's silence is judged only
+/// against such moments, never from inside a backlog.
 async fn read(socket: Arc<UdpSocket>, targets: Targets, policy: PeerPolicy, plumbing: Plumbing) {
     let mut peers: Peers<SocketAddr, FrameParser> =
         Peers::new(policy, Transport::Datagrams, plumbing.stats.clone());
@@ -123,16 +125,7 @@ async fn read(socket: Arc<UdpSocket>, targets: Targets, policy: PeerPolicy, plum
     let mut frames = Vec::new();
     let mut out = Vec::new();
     loop {
-        let tick = peers.next_tick();
-        let received = tokio::select! {
-            _ = plumbing.events.closed() => return,
-            received = socket.recv_from(&mut buffer) => received,
-            () = super::sleep_until(tick) => {
-                peers.tick(Instant::now(), &mut out);
-                Err(std::io::ErrorKind::TimedOut.into())
-            }
-        };
-        match received {
+        match socket.try_recv_from(&mut buffer) {
             Ok((len, peer)) => {
                 let parser = match peers.state_mut(peer) {
                     Some(parser) => parser,
@@ -146,21 +139,52 @@ async fn read(socket: Arc<UdpSocket>, targets: Targets, policy: PeerPolicy, plum
                         out.push(LinkEvent::Frame(Box::new(frame)));
                     }
                 }
+                // A flood keeps the socket full: let the runtime's other tasks have their turn.
+                tokio::task::consume_budget().await;
             }
-            // A timer tick, or ICMP "port unreachable" from a peer that went away (it surfaces here on
-            // some systems): keep going.
+            Err(error) if error.kind() == std::io::ErrorKind::WouldBlock => {
+                let now = Instant::now();
+                peers.caught_up(now);
+                peers.tick(now, &mut out);
+                if !publish(&mut peers, &targets, &plumbing, &mut out).await {
+                    return;
+                }
+                let tick = peers.next_tick();
+                tokio::select! {
+                    _ = plumbing.events.closed() => return,
+                    readable = socket.readable() => {
+                        if let Err(error) = readable {
+                            tracing::debug!(%error, "udp socket not readable");
+                        }
+                    }
+                    () = super::sleep_until(tick) => {}
+                }
+                continue;
+            }
+            // ICMP "port unreachable" from a peer that went away surfaces here on some systems: keep going.
             Err(error) => tracing::trace!(%error, "udp receive"),
         }
-        let changed = out.iter().any(|e| !matches!(e, LinkEvent::Frame(_)));
-        if let (true, Targets::Served(served)) = (changed, &targets) {
-            let mut served = served.lock().unwrap_or_else(|p| p.into_inner());
-            served.clear();
-            served.extend(peers.served().map(|(peer, _)| peer));
-        }
-        if !plumbing.report(&mut out).await {
+        if !publish(&mut peers, &targets, &plumbing, &mut out).await {
             return;
         }
     }
+}
+
+/// Brings `udpin`'s targets up to date when the table changed, and reports `out`; false once the link has
+/// been dropped.
+async fn publish(
+    peers: &mut Peers<SocketAddr, FrameParser>,
+    targets: &Targets,
+    plumbing: &Plumbing,
+    out: &mut Vec<LinkEvent>,
+) -> bool {
+    let changed = out.iter().any(|e| !matches!(e, LinkEvent::Frame(_)));
+    if let (true, Targets::Served(served)) = (changed, targets) {
+        let mut served = served.lock().unwrap_or_else(|p| p.into_inner());
+        served.clear();
+        served.extend(peers.served().map(|(peer, _)| peer));
+    }
+    plumbing.report(out).await
 }
 
 /// Sends the queued frames to every target, those queued together in one datagram.
