@@ -174,6 +174,27 @@ enum Command {
         #[arg(long, default_value_t = 60.0)]
         sim_seconds: f64,
     },
+    /// Wall time from SIGINT to the server's exit: at `--speed max` flying the reference firmware (UDP), and
+    /// at the largest accepted speed in a freewheel nobody answers (more steps than the machine can take).
+    Shutdown {
+        /// Runs of each.
+        #[arg(long, default_value_t = 5)]
+        repeats: usize,
+    },
+    /// A lockstep flight at `--speed 5` (reference firmware, UDP) with a `tcpin` ground-station link that
+    /// `stuck` clients connect to and never read, against runs with nobody connected: the loop's pace, the
+    /// server's send lateness, answer timeouts and the clients dropped.
+    SlowGcs {
+        /// Clients that never read.
+        #[arg(long, default_value_t = 5)]
+        stuck: usize,
+        /// Measured wall seconds per run.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Pairs of runs (none stuck, `stuck` stuck).
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
+    },
     /// Peak RSS (VmHWM) of server and firmware over a bench-like flight (UDP, recording, like the bench).
     Memory {
         /// Simulated seconds of the flight.
@@ -298,6 +319,12 @@ fn main() -> Result<()> {
         } => ctx.realtime(imu_hz, seconds, placement)?,
         Command::Budget { baud, sim_seconds } => budget(&ctx, baud, sim_seconds)?,
         Command::Memory { sim_seconds } => ctx.memory(sim_seconds)?,
+        Command::Shutdown { repeats } => ctx.shutdown(repeats)?,
+        Command::SlowGcs {
+            stuck,
+            seconds,
+            repeats,
+        } => ctx.slow_gcs(stuck, seconds, repeats)?,
         Command::Hot { path, iterations } => hot(&ctx, path, iterations)?,
         Command::Pong { socket } => {
             pingpong::pong(socket, |port| println!("{port}"))?;
@@ -754,6 +781,179 @@ impl Ctx {
             "load": procfs::load_average(),
         }))
     }
+}
+
+impl Ctx {
+    /// SIGINT to exit, ms, `repeats` times each at `--speed max` flying and in a freewheel at the largest
+    /// speed.
+    fn shutdown(&self, repeats: usize) -> Result<Value> {
+        let mut flying = Vec::new();
+        let mut freewheel = Vec::new();
+        for i in 0..repeats {
+            flying.push(runtime()?.block_on(self.shutdown_flying(i))?);
+            freewheel.push(self.shutdown_freewheel(i)?);
+        }
+        let spread = |ms: &[f64]| json!({"runs_ms": ms, "spread": Spread::of(ms)});
+        eprintln!(
+            "shutdown: flying at max {flying:?} ms, freewheel at {MAX_SPEED} {freewheel:?} ms"
+        );
+        Ok(json!({
+            "figure": "shutdown",
+            "flying_at_max": spread(&flying),
+            "freewheel_at_largest_speed": spread(&freewheel),
+            "largest_speed": MAX_SPEED,
+            "load": procfs::load_average(),
+        }))
+    }
+
+    async fn shutdown_flying(&self, index: usize) -> Result<f64> {
+        let tag = format!("shutdown-max-{index}");
+        let gcs = Gcs::udp().await?;
+        let gcs_port = gcs.port().context("the ground station has no port")?;
+        let extra = ["--speed".to_string(), "max".into()];
+        let mut processes = self.start(
+            &tag,
+            SocketKind::Udp,
+            FirmwareKind::Reference,
+            Placement::Cross,
+            &extra,
+            gcs_port,
+        )?;
+        let flown = gcs.arm_and_take_off(Duration::from_secs(60)).await;
+        let ms = match flown {
+            Ok(()) => {
+                tokio::time::sleep(Duration::from_secs(1)).await;
+                interrupt_and_time(&mut processes.server)
+            }
+            Err(e) => Err(e),
+        };
+        let summary = processes.stop()?;
+        ms.with_context(|| format!("{tag}; server summary:\n{summary}"))
+    }
+
+    fn shutdown_freewheel(&self, index: usize) -> Result<f64> {
+        let tag = format!("shutdown-freewheel-{index}");
+        // Someone must listen on the server's ground-station port; nobody reads.
+        let gcs = std::net::UdpSocket::bind("127.0.0.1:0")?;
+        let port = gcs_cli::ports::free_udp_port()?;
+        let mut server = spawn::spawn(
+            &Self::bin("hil-server")?,
+            &[
+                "--airframe".into(),
+                self.airframe.display().to_string(),
+                "--firmware".into(),
+                format!("udpin:127.0.0.1:{port}"),
+                "--gcs".into(),
+                format!("udpout:127.0.0.1:{}", gcs.local_addr()?.port()),
+                "--speed".into(),
+                MAX_SPEED.to_string(),
+            ],
+            &Placement::Cross.cores().0,
+            Some(&self.out.join(format!("{tag}.server.summary"))),
+            &self.out.join(format!("{tag}.server.log")),
+        )?;
+        std::thread::sleep(Duration::from_secs(2));
+        let ms = interrupt_and_time(&mut server);
+        spawn::stop(&mut server, "KILL", Duration::from_secs(1))?;
+        ms.with_context(|| format!("{tag} (logs in {})", self.out.display()))
+    }
+
+    /// Pairs of `--speed 5` flights without and with `stuck` TCP ground stations that never read.
+    fn slow_gcs(&self, stuck: usize, seconds: f64, repeats: usize) -> Result<Value> {
+        let mut runs = Vec::new();
+        for i in 0..repeats {
+            for clients in [0, stuck] {
+                runs.push(runtime()?.block_on(self.slow_gcs_run(clients, seconds, i))?);
+            }
+        }
+        Ok(json!({
+            "figure": "slow_gcs",
+            "speed": 5,
+            "seconds": seconds,
+            "runs": runs,
+            "load": procfs::load_average(),
+        }))
+    }
+
+    async fn slow_gcs_run(&self, stuck: usize, seconds: f64, index: usize) -> Result<Value> {
+        let tag = format!("slow-gcs-{stuck}-{index}");
+        let gcs = Gcs::udp().await?;
+        let gcs_port = gcs.port().context("the ground station has no port")?;
+        let tcp_port = gcs_cli::ports::free_tcp_port()?;
+        let extra = [
+            "--speed".to_string(),
+            "5".into(),
+            "--gcs".into(),
+            format!("tcpin:127.0.0.1:{tcp_port}"),
+        ];
+        let processes = self.start(
+            &tag,
+            SocketKind::Udp,
+            FirmwareKind::Reference,
+            Placement::Cross,
+            &extra,
+            gcs_port,
+        )?;
+        let measured = async {
+            gcs.arm_and_take_off(Duration::from_secs(60)).await?;
+            let clients = (0..stuck)
+                .map(|_| stuck_client(tcp_port))
+                .collect::<Result<Vec<_>>>()?;
+            let rtf = gcs
+                .real_time_factor(Duration::from_secs_f64(seconds))
+                .await?;
+            Ok::<_, anyhow::Error>((rtf, gcs.altitude_m(), clients))
+        }
+        .await;
+        let summary = processes.stop()?;
+        let (rtf, altitude_m, clients) =
+            measured.with_context(|| format!("{tag}; server summary:\n{summary}"))?;
+        drop(clients);
+        let jitter = parse_jitter(&summary);
+        let timeouts = parse_count(&summary, "answer timeouts");
+        let refused = parse_count(&summary, "peers refused");
+        eprintln!(
+            "{tag}: RTF {rtf:.2}, lateness {jitter:?}, answer timeouts {timeouts:?}, peers refused {refused:?}"
+        );
+        Ok(json!({
+            "stuck": stuck,
+            "rtf": rtf,
+            "altitude_m": altitude_m,
+            "server_lateness_us": jitter,
+            "answer_timeouts": timeouts,
+            "peers_refused": refused,
+        }))
+    }
+}
+
+/// The largest speed hil-server accepts.
+const MAX_SPEED: f64 = hil_server::clock::MAX_SPEED;
+
+/// Sends SIGINT to `server` and waits for it to exit; the wall time between, ms.
+fn interrupt_and_time(server: &mut Child) -> Result<f64> {
+    let t0 = Instant::now();
+    let status = std::process::Command::new("kill")
+        .arg("-INT")
+        .arg(server.id().to_string())
+        .status()?;
+    if !status.success() {
+        bail!("kill -INT {} failed", server.id());
+    }
+    while server.try_wait()?.is_none() {
+        if t0.elapsed() > Duration::from_secs(30) {
+            bail!("the server was still running 30 s after SIGINT");
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    Ok(t0.elapsed().as_secs_f64() * 1e3)
+}
+
+/// A TCP client of `127.0.0.1:port` with a small receive buffer that never reads.
+fn stuck_client(port: u16) -> Result<std::net::TcpStream> {
+    let socket = socket2::Socket::new(socket2::Domain::IPV4, socket2::Type::STREAM, None)?;
+    socket.set_recv_buffer_size(4096)?;
+    socket.connect(&std::net::SocketAddr::from(([127, 0, 0, 1], port)).into())?;
+    Ok(socket.into())
 }
 
 fn firmware_name(kind: FirmwareKind) -> &'static str {

@@ -178,7 +178,8 @@ pub struct Options {
     #[arg(long, value_enum)]
     pub mode: Option<Mode>,
 
-    /// Simulated seconds per wall second, or `max` (lockstep only: as fast as the firmware answers).
+    /// Simulated seconds per wall second, 0.01 to 1000, or `max` (lockstep only: as fast as the firmware
+    /// answers).
     /// With PX4, export PX4_SIM_SPEED_FACTOR with the same value (it scales PX4's own timeouts) [default: 1]
     #[arg(long, value_name = "X|max")]
     #[serde(default, deserialize_with = "de_speed")]
@@ -213,24 +214,24 @@ pub struct Options {
     #[serde(default)]
     pub allow_overbudget: bool,
 
-    /// Lockstep: wall milliseconds to wait for the firmware's answer before reporting a timeout and
-    /// resending the last HIL_SENSOR [default: 500]
+    /// Lockstep: wall milliseconds (1..=60000) to wait for the firmware's answer before reporting a timeout
+    /// and resending the last HIL_SENSOR [default: 500]
     #[arg(long, value_name = "MS")]
     pub answer_timeout_ms: Option<u64>,
 
-    /// Wall seconds without any firmware frame before the "no firmware" hint [default: 10]
+    /// Wall seconds (at most 3600) without any firmware frame before the "no firmware" hint [default: 10]
     #[arg(long, value_name = "S")]
     pub firmware_wait_s: Option<f64>,
 
-    /// Mean wind N,E,D, m/s (the velocity of the air) [default: 0,0,0]
+    /// Mean wind N,E,D, m/s, each -50..=50 (the velocity of the air) [default: 0,0,0]
     #[arg(long, value_name = "N,E,D", allow_hyphen_values = true)]
     pub wind: Option<Triple>,
 
-    /// Gust standard deviation per axis, m/s [default: 0]
+    /// Gust standard deviation per axis, m/s, 0..=20 [default: 0]
     #[arg(long, value_name = "M_S")]
     pub gust_sigma: Option<f64>,
 
-    /// Gust correlation time, s [default: 2]
+    /// Gust correlation time, s, 0.01..=3600 [default: 2]
     #[arg(long, value_name = "S")]
     pub gust_time_constant_s: Option<f64>,
 
@@ -238,19 +239,20 @@ pub struct Options {
     #[arg(long, value_enum)]
     pub target: Option<TargetKind>,
 
-    /// Ground target's start (parked, line) or centre (circle), north,east m [default: 0,0]
+    /// Ground target's start (parked, line) or centre (circle), north,east m, each -10000..=10000
+    /// [default: 0,0]
     #[arg(long, value_name = "N,E", allow_hyphen_values = true)]
     pub target_at: Option<Pair>,
 
-    /// Ground-target speed, m/s [default: 0.5]
+    /// Ground-target speed, m/s, 0..=20 [default: 0.5]
     #[arg(long, value_name = "M_S", allow_hyphen_values = true)]
     pub target_speed: Option<f64>,
 
-    /// Direction of a line path, degrees from north towards east [default: 0]
+    /// Direction of a line path, degrees from north towards east, -360..=360 [default: 0]
     #[arg(long, value_name = "DEG", allow_hyphen_values = true)]
     pub target_heading_deg: Option<f64>,
 
-    /// Radius of a circle path, m [default: 1.5]
+    /// Radius of a circle path, m, 0.01..=10000 [default: 1.5]
     #[arg(long, value_name = "M")]
     pub target_radius_m: Option<f64>,
 

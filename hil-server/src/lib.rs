@@ -11,14 +11,15 @@
 //! - [`clock`]: [`Speed`], the [`clock::Pacer`] mapping simulated time to wall deadlines, send-jitter stats.
 //! - [`sim`]: [`sim::Simulation`] — vehicle, sensor suite and ground target on the simulated clock (IMU at
 //!   `--imu-hz`, magnetometer ~100 Hz, barometer ~50 Hz, ultrasonic 10 Hz, camera 25 Hz, GPS when enabled;
-//!   physics substeps ≤ 4 ms), holds and perturbations.
+//!   physics substeps ≤ 4 ms), holds and perturbations, and a reset of any step that is not finite.
 //! - [`router`]: which frames go to the firmware, to the ground stations, or to the simulator itself.
 //! - [`control`]: sim-control commands carried out, and the COMMAND_ACK result of each.
 //! - [`publish`]: the simulator's own telemetry to ground stations (truth, motors received, statistics).
 //! - [`record`]: the MCAP recorder thread and its channels.
 //! - [`budget`]: the serial link budget check.
 //! - [`server`]: [`run`], the loop: lockstep (freewheel start, one IMU period per answer, timeouts,
-//!   reconnects) and real time.
+//!   reconnects) and real time; the firmware link's peer policy ([`server::FIRMWARE_PEERS`]); the last
+//!   guard against non-finite steps; yielding at any speed.
 //! - [`summary`]: the exit [`Summary`].
 //!
 //! The binary (`src/main.rs`) parses the command line, opens the links, checks the serial budget and
@@ -28,7 +29,8 @@
 //! ## Sim control
 //! COMMAND_LONG to system 1, component 51 ([`protocol::ids::SIM_COMPONENT_ID`]), from a ground-station
 //! link only (from the firmware link: DENIED). Each is answered with COMMAND_ACK for the same command:
-//! ACCEPTED, DENIED (a parameter out of range — the STATUSTEXT names it — or an action impossible now) or
+//! ACCEPTED, DENIED (a parameter outside the range the model supports, `vehicle_model::limits` — the
+//! STATUSTEXT names the parameter and the range — or an action impossible now) or
 //! UNSUPPORTED (not a simulator command); every refusal comes with a STATUSTEXT saying why. COMMAND_INT to
 //! component 51 is answered COMMAND_LONG_ONLY.
 //!

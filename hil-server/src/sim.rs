@@ -85,9 +85,9 @@ impl Simulation {
         self.period_us
     }
 
-    /// Simulated time, µs.
+    /// Simulated time, µs (saturating).
     pub fn time_usec(&self) -> u64 {
-        self.steps * self.period_us
+        self.steps.saturating_mul(self.period_us)
     }
 
     /// Simulated time, s.

@@ -1,4 +1,4 @@
-//! Who a link serves: the [`PeerPolicy`] of `udpin`, `tcpin` and `tcpout`, and [`Peers`], the bounded,
+//! Who a link serves: the [`PeerPolicy`] of `udpin`, `tcpin` and `tcpout`, and `Peers`, the bounded,
 //! expiring table that carries it out — one table for both transports.
 //!
 //! - [`PeerPolicy::Many`] (ground-station links): a TCP connection is served as it connects; a UDP sender
