@@ -62,6 +62,11 @@ impl Gcs {
         self.session.sim_time().map(|s| (s * 1e6).round() as u64)
     }
 
+    /// The simulator's latest NAMED_VALUE_FLOAT `name` (`jitter_us`, `rtf`, …).
+    pub fn sim_value(&self, name: &str) -> Option<f64> {
+        self.session.with(|t| t.sim_values.get(name).copied())
+    }
+
     /// True altitude above the floor, m (NaN before the first truth).
     pub fn altitude_m(&self) -> f64 {
         self.session

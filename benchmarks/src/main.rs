@@ -896,32 +896,45 @@ impl Ctx {
         )?;
         let measured = async {
             gcs.arm_and_take_off(Duration::from_secs(60)).await?;
+            // Settle, then the window: the clients connect at its start.
+            let now_usec = gcs.sim_usec().unwrap_or(0);
+            gcs.wait_sim(now_usec + 2_000_000, Duration::from_secs(30))
+                .await;
             let clients = (0..stuck)
                 .map(|_| stuck_client(tcp_port))
                 .collect::<Result<Vec<_>>>()?;
-            let rtf = gcs
-                .real_time_factor(Duration::from_secs_f64(seconds))
-                .await?;
-            Ok::<_, anyhow::Error>((rtf, gcs.altitude_m(), clients))
+            let window = Duration::from_secs_f64(seconds);
+            let (rtf, lateness_us) = tokio::join!(gcs.real_time_factor(window), async {
+                // The server's `jitter_us`: the latest paced send of each housekeeping second, µs.
+                let mut worst: f64 = 0.0;
+                let end = Instant::now() + window;
+                while Instant::now() < end {
+                    tokio::time::sleep(Duration::from_millis(250)).await;
+                    worst = worst.max(gcs.sim_value("jitter_us").unwrap_or(0.0));
+                }
+                worst
+            });
+            Ok::<_, anyhow::Error>((rtf?, lateness_us, gcs.altitude_m(), clients))
         }
         .await;
         let summary = processes.stop()?;
-        let (rtf, altitude_m, clients) =
+        let (rtf, lateness_us, altitude_m, clients) =
             measured.with_context(|| format!("{tag}; server summary:\n{summary}"))?;
         drop(clients);
-        let jitter = parse_jitter(&summary);
         let timeouts = parse_count(&summary, "answer timeouts");
         let refused = parse_count(&summary, "peers refused");
         eprintln!(
-            "{tag}: RTF {rtf:.2}, lateness {jitter:?}, answer timeouts {timeouts:?}, peers refused {refused:?}"
+            "{tag}: RTF {rtf:.2}, worst lateness in the window {lateness_us:.0} µs, answer timeouts \
+             {timeouts:?} (whole run), peers refused {refused:?}"
         );
         Ok(json!({
             "stuck": stuck,
             "rtf": rtf,
+            "window_worst_lateness_us": lateness_us,
             "altitude_m": altitude_m,
-            "server_lateness_us": jitter,
-            "answer_timeouts": timeouts,
+            "answer_timeouts_whole_run": timeouts,
             "peers_refused": refused,
+            "server_lateness_whole_run_us": parse_jitter(&summary),
         }))
     }
 }
@@ -1335,8 +1348,9 @@ fn parse_jitter(summary: &str) -> Option<Value> {
 
 /// The count after `name ` in the summary's fault line.
 fn parse_count(summary: &str, name: &str) -> Option<u64> {
+    let line = summary.lines().find(|l| l.starts_with("faults:"))?;
     let key = format!("{name} ");
-    let rest = &summary[summary.find(&key)? + key.len()..];
+    let rest = &line[line.find(&key)? + key.len()..];
     rest.split(|c: char| !c.is_ascii_digit())
         .next()?
         .parse()
