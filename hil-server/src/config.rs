@@ -567,16 +567,21 @@ fn positive(key: &'static str, value: f64) -> Result<f64, ConfigError> {
     }
 }
 
-/// `value` (the `what` of `key`, e.g. its north component) within the model's `range`.
-fn within(key: &'static str, what: &str, value: f64, range: &Range) -> Result<f64, ConfigError> {
+/// `value` within the model's `range`; `part` names which part of `key` it is (`"the north component"`),
+/// empty when it is the whole value.
+fn within(key: &'static str, part: &str, value: f64, range: &Range) -> Result<f64, ConfigError> {
     if range.contains(value) {
-        Ok(value)
-    } else {
-        Err(invalid(
-            key,
-            format!("{what}must be within {range}, got {}", number(value)),
-        ))
+        return Ok(value);
     }
+    let subject = if part.is_empty() {
+        String::new()
+    } else {
+        format!("{part} ")
+    };
+    Err(invalid(
+        key,
+        format!("{subject}must be within {range}, got {}", number(value)),
+    ))
 }
 
 /// Longest accepted lockstep answer timeout, ms.
@@ -681,7 +686,7 @@ impl Settings {
             for (axis, value) in ["north", "east", "down"].iter().zip(w) {
                 within(
                     "wind",
-                    &format!("the {axis} component "),
+                    &format!("the {axis} component"),
                     value,
                     &limits::WIND_M_S,
                 )?;
@@ -746,8 +751,8 @@ fn target_setup(options: &Options) -> Result<TargetSetup, ConfigError> {
     let horizontal = &limits::HORIZONTAL_OFFSET_M;
     let [north, east] = match options.target_at {
         Some(Pair([north, east])) => [
-            within("target-at", "north ", north, horizontal)?,
-            within("target-at", "east ", east, horizontal)?,
+            within("target-at", "north", north, horizontal)?,
+            within("target-at", "east", east, horizontal)?,
         ],
         None => [0.0, 0.0],
     };

@@ -139,8 +139,6 @@ async fn read(socket: Arc<UdpSocket>, targets: Targets, policy: PeerPolicy, plum
                         out.push(LinkEvent::Frame(Box::new(frame)));
                     }
                 }
-                // A flood keeps the socket full: let the runtime's other tasks have their turn.
-                tokio::task::consume_budget().await;
             }
             Err(error) if error.kind() == std::io::ErrorKind::WouldBlock => {
                 let now = Instant::now();
@@ -167,6 +165,8 @@ async fn read(socket: Arc<UdpSocket>, targets: Targets, policy: PeerPolicy, plum
         if !publish(&mut peers, &targets, &plumbing, &mut out).await {
             return;
         }
+        // A flood keeps the socket full: let the runtime's other tasks have their turn.
+        tokio::task::consume_budget().await;
     }
 }
 
