@@ -17,6 +17,7 @@ use protocol::address::Address;
 use serde::{Deserialize, Deserializer};
 use vehicle_model::airframe::AirframeError;
 use vehicle_model::environment::{GeoPoint, WindConfig};
+use vehicle_model::limits::{self, Range, number};
 use vehicle_model::target::TargetPath;
 use vehicle_model::{Airframe, Environment};
 
@@ -177,7 +178,8 @@ pub struct Options {
     #[arg(long, value_enum)]
     pub mode: Option<Mode>,
 
-    /// Simulated seconds per wall second, or `max` (lockstep only: as fast as the firmware answers).
+    /// Simulated seconds per wall second, 0.01 to 1000, or `max` (lockstep only: as fast as the firmware
+    /// answers).
     /// With PX4, export PX4_SIM_SPEED_FACTOR with the same value (it scales PX4's own timeouts) [default: 1]
     #[arg(long, value_name = "X|max")]
     #[serde(default, deserialize_with = "de_speed")]
@@ -212,24 +214,24 @@ pub struct Options {
     #[serde(default)]
     pub allow_overbudget: bool,
 
-    /// Lockstep: wall milliseconds to wait for the firmware's answer before reporting a timeout and
-    /// resending the last HIL_SENSOR [default: 500]
+    /// Lockstep: wall milliseconds (1..=60000) to wait for the firmware's answer before reporting a timeout
+    /// and resending the last HIL_SENSOR [default: 500]
     #[arg(long, value_name = "MS")]
     pub answer_timeout_ms: Option<u64>,
 
-    /// Wall seconds without any firmware frame before the "no firmware" hint [default: 10]
+    /// Wall seconds (at most 3600) without any firmware frame before the "no firmware" hint [default: 10]
     #[arg(long, value_name = "S")]
     pub firmware_wait_s: Option<f64>,
 
-    /// Mean wind N,E,D, m/s (the velocity of the air) [default: 0,0,0]
+    /// Mean wind N,E,D, m/s, each -50..=50 (the velocity of the air) [default: 0,0,0]
     #[arg(long, value_name = "N,E,D", allow_hyphen_values = true)]
     pub wind: Option<Triple>,
 
-    /// Gust standard deviation per axis, m/s [default: 0]
+    /// Gust standard deviation per axis, m/s, 0..=20 [default: 0]
     #[arg(long, value_name = "M_S")]
     pub gust_sigma: Option<f64>,
 
-    /// Gust correlation time, s [default: 2]
+    /// Gust correlation time, s, 0.01..=3600 [default: 2]
     #[arg(long, value_name = "S")]
     pub gust_time_constant_s: Option<f64>,
 
@@ -237,19 +239,20 @@ pub struct Options {
     #[arg(long, value_enum)]
     pub target: Option<TargetKind>,
 
-    /// Ground target's start (parked, line) or centre (circle), north,east m [default: 0,0]
+    /// Ground target's start (parked, line) or centre (circle), north,east m, each -10000..=10000
+    /// [default: 0,0]
     #[arg(long, value_name = "N,E", allow_hyphen_values = true)]
     pub target_at: Option<Pair>,
 
-    /// Ground-target speed, m/s [default: 0.5]
+    /// Ground-target speed, m/s, 0..=20 [default: 0.5]
     #[arg(long, value_name = "M_S", allow_hyphen_values = true)]
     pub target_speed: Option<f64>,
 
-    /// Direction of a line path, degrees from north towards east [default: 0]
+    /// Direction of a line path, degrees from north towards east, -360..=360 [default: 0]
     #[arg(long, value_name = "DEG", allow_hyphen_values = true)]
     pub target_heading_deg: Option<f64>,
 
-    /// Radius of a circle path, m [default: 1.5]
+    /// Radius of a circle path, m, 0.01..=10000 [default: 1.5]
     #[arg(long, value_name = "M")]
     pub target_radius_m: Option<f64>,
 
@@ -317,9 +320,9 @@ impl Options {
 
     /// Parses a config file; its relative paths are made relative to the file's directory.
     pub fn from_file(path: &Path) -> Result<Options, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        let text = std::fs::read_to_string(path).map_err(|cause| ConfigError::Read {
             path: path.to_owned(),
-            source,
+            cause,
         })?;
         let mut options: Options = toml::from_str(&text).map_err(|e| ConfigError::Parse {
             path: path.to_owned(),
@@ -343,6 +346,7 @@ impl Options {
 #[command(
     name = "hil-server",
     version,
+    allow_negative_numbers = true,
     about = "Hardware-in-the-loop simulator of a quadrotor for PX4 and the reference firmware, over MAVLink.",
     after_long_help = HELP_EXAMPLES
 )]
@@ -525,12 +529,12 @@ pub enum ConfigError {
         reason: String,
     },
     /// The config file cannot be read.
-    #[error("config file {}: cannot read it: {source}", path.display())]
+    #[error("config file {}: cannot read it: {cause}", path.display())]
     Read {
         /// The file.
         path: PathBuf,
-        /// The I/O error.
-        source: std::io::Error,
+        /// The I/O error (said in the message, so not a `source()` too).
+        cause: std::io::Error,
     },
     /// The config file is not valid TOML or has unknown keys or wrong types.
     #[error("config file {}: {message}", path.display())]
@@ -553,8 +557,15 @@ pub enum ConfigError {
     /// The given airframe file does not exist.
     #[error("airframe file {} not found (the shipped airframes are in fixtures/airframes/)", .0.display())]
     AirframeMissing(PathBuf),
-    /// The airframe file is invalid (the message names the file and the field).
-    #[error("invalid airframe: {0}")]
+    /// The given airframe path is a directory.
+    #[error(
+        "airframe {} is a directory, not a TOML file (the shipped airframes are \
+         fixtures/airframes/*.toml)",
+        .0.display()
+    )]
+    AirframeIsDirectory(PathBuf),
+    /// The airframe file is invalid (the message names the file and the field, once).
+    #[error(transparent)]
     Airframe(#[from] AirframeError),
 }
 
@@ -583,6 +594,28 @@ fn positive(key: &'static str, value: f64) -> Result<f64, ConfigError> {
         Err(invalid(key, format!("must be positive, got {value}")))
     }
 }
+
+/// `value` within the model's `range`; `part` names which part of `key` it is (`"the north component"`),
+/// empty when it is the whole value.
+fn within(key: &'static str, part: &str, value: f64, range: &Range) -> Result<f64, ConfigError> {
+    if range.contains(value) {
+        return Ok(value);
+    }
+    let subject = if part.is_empty() {
+        String::new()
+    } else {
+        format!("{part} ")
+    };
+    Err(invalid(
+        key,
+        format!("{subject}must be within {range}, got {}", number(value)),
+    ))
+}
+
+/// Longest accepted lockstep answer timeout, ms.
+const MAX_ANSWER_TIMEOUT_MS: u64 = 60_000;
+/// Longest accepted wait before the "no firmware" hint, s.
+const MAX_FIRMWARE_WAIT_S: f64 = 3600.0;
 
 /// Where the default airframe may be: the working directory and its ancestors, the executable's
 /// directory and its ancestors, and the workspace this binary was built in.
@@ -622,8 +655,9 @@ impl Settings {
     pub fn from_options(options: Options) -> Result<Settings, ConfigError> {
         let target = target_setup(&options)?;
         let airframe_path = match options.airframe {
-            Some(path) if path.is_file() => path,
-            Some(path) => return Err(ConfigError::AirframeMissing(path)),
+            Some(path) if path.is_dir() => return Err(ConfigError::AirframeIsDirectory(path)),
+            Some(path) if !path.exists() => return Err(ConfigError::AirframeMissing(path)),
+            Some(path) => path,
             None => {
                 let tried = default_airframe_candidates();
                 match tried.iter().find(|p| p.is_file()) {
@@ -664,32 +698,41 @@ impl Settings {
         config.seed = options.seed.unwrap_or(config.seed);
         config.record = options.record;
         if let Some(ms) = options.answer_timeout_ms {
-            if ms == 0 {
-                return Err(invalid("answer-timeout-ms", "must be at least 1 ms"));
+            if !(1..=MAX_ANSWER_TIMEOUT_MS).contains(&ms) {
+                return Err(invalid(
+                    "answer-timeout-ms",
+                    format!("must be within 1..={MAX_ANSWER_TIMEOUT_MS} ms, got {ms}"),
+                ));
             }
             config.answer_timeout = Duration::from_millis(ms);
         }
         if let Some(s) = options.firmware_wait_s {
-            config.firmware_wait = Duration::from_secs_f64(positive("firmware-wait-s", s)?);
+            if positive("firmware-wait-s", s)? > MAX_FIRMWARE_WAIT_S {
+                return Err(invalid(
+                    "firmware-wait-s",
+                    format!("must be at most {MAX_FIRMWARE_WAIT_S} s, got {}", number(s)),
+                ));
+            }
+            config.firmware_wait = Duration::from_secs_f64(s);
         }
         let mut wind = WindConfig::CALM;
         if let Some(Triple(w)) = options.wind {
-            for value in w {
-                finite("wind", value)?;
+            for (axis, value) in ["north", "east", "down"].iter().zip(w) {
+                within(
+                    "wind",
+                    &format!("the {axis} component"),
+                    value,
+                    &limits::WIND_M_S,
+                )?;
             }
             wind.mean_ned_m_s = Vector3::from(w);
         }
         if let Some(sigma) = options.gust_sigma {
-            if finite("gust-sigma", sigma)? < 0.0 {
-                return Err(invalid(
-                    "gust-sigma",
-                    format!("must not be negative, got {sigma}"),
-                ));
-            }
-            wind.gust_sigma_m_s = sigma;
+            wind.gust_sigma_m_s = within("gust-sigma", "", sigma, &limits::GUST_SIGMA_M_S)?;
         }
         if let Some(tau) = options.gust_time_constant_s {
-            wind.gust_time_constant_s = positive("gust-time-constant-s", tau)?;
+            let range = &limits::GUST_TIME_CONSTANT_S;
+            wind.gust_time_constant_s = within("gust-time-constant-s", "", tau, range)?;
         }
         config.environment.wind = wind;
         config.target = target;
@@ -711,7 +754,7 @@ impl Settings {
         .and_then(Settings::check_listeners)
     }
 
-    /// Refuses listeners beyond loopback unless `bind-any` is set.
+    /// Refuses listeners, and `udpout` sockets, beyond loopback unless `bind-any` is set.
     fn check_listeners(self) -> Result<Settings, ConfigError> {
         if self.bind_any {
             return Ok(self);
@@ -719,12 +762,16 @@ impl Settings {
         let firmware = std::iter::once(("firmware", &self.firmware));
         let gcs = self.gcs.iter().map(|a| ("gcs", a));
         for (key, address) in firmware.chain(gcs) {
-            let listens = matches!(address, Address::UdpIn { .. } | Address::TcpIn { .. });
-            if listens && !address.is_loopback() {
+            let binds = matches!(
+                address,
+                Address::UdpIn { .. } | Address::TcpIn { .. } | Address::UdpOut { .. }
+            );
+            if binds && !address.is_loopback() {
                 return Err(invalid(
                     key,
                     format!(
-                        "{address} listens beyond loopback; pass --bind-any (or bind-any = true) to allow it"
+                        "{address} would bind a socket beyond loopback; pass --bind-any (or bind-any = \
+                         true) to allow it"
                     ),
                 ));
             }
@@ -783,19 +830,23 @@ fn home(
 
 fn target_setup(options: &Options) -> Result<TargetSetup, ConfigError> {
     let mut setup = TargetSetup::default();
+    let horizontal = &limits::HORIZONTAL_OFFSET_M;
     let [north, east] = match options.target_at {
-        Some(Pair(at)) => [finite("target-at", at[0])?, finite("target-at", at[1])?],
+        Some(Pair([north, east])) => [
+            within("target-at", "north", north, horizontal)?,
+            within("target-at", "east", east, horizontal)?,
+        ],
         None => [0.0, 0.0],
     };
     setup.centre_ned_m = [north, east, 0.0];
     if let Some(speed) = options.target_speed {
-        setup.speed_m_s = finite("target-speed", speed)?;
+        setup.speed_m_s = within("target-speed", "", speed, &limits::TARGET_SPEED_M_S)?;
     }
     if let Some(heading) = options.target_heading_deg {
-        setup.heading_deg = finite("target-heading-deg", heading)?;
+        setup.heading_deg = within("target-heading-deg", "", heading, &limits::HEADING_DEG)?;
     }
     if let Some(radius) = options.target_radius_m {
-        setup.radius_m = positive("target-radius-m", radius)?;
+        setup.radius_m = within("target-radius-m", "", radius, &limits::TARGET_RADIUS_M)?;
     }
     setup.running = options.target_running;
     setup.path = match &options.target_path {
@@ -909,11 +960,66 @@ mod tests {
             "{err}"
         );
         assert!(settings(&["--firmware", "tcpin:0.0.0.0:4560", "--bind-any"]).is_ok());
+        let err = settings(&["--gcs", "udpout:192.0.2.1:14550"])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("gcs") && err.contains("--bind-any"), "{err}");
         let err = settings(&["--target-radius-m", "0"])
             .unwrap_err()
             .to_string();
         assert!(err.contains("target-radius-m"), "{err}");
         assert!(Cli::try_parse_from(["hil-server", "--speed", "fast"]).is_err());
+    }
+
+    #[test]
+    fn flags_beyond_the_model_name_the_flag_and_the_range() {
+        for (args, needle) in [
+            (&["--speed", "-1"][..], "got `-1`"),
+            (&["--speed", "1e6"], "from 0.01 to 1000"),
+            (
+                &["--wind", "1e9,0,0"],
+                "`wind`: the north component must be within -50..=50 m/s, got 1e9",
+            ),
+            (
+                &["--target-at", "1e30,0"],
+                "`target-at`: north must be within -10000..=10000 m, got 1e30",
+            ),
+            (
+                &["--target-speed", "-0.5"],
+                "`target-speed`: must be within 0..=20 m/s, got -0.5",
+            ),
+            (
+                &["--gust-sigma", "100"],
+                "`gust-sigma`: must be within 0..=20 m/s",
+            ),
+            (&["--answer-timeout-ms", "0"], "within 1..=60000 ms"),
+        ] {
+            let err = match Cli::try_parse_from(
+                std::iter::once("hil-server").chain(args.iter().copied()),
+            ) {
+                Err(e) => e.to_string(),
+                Ok(mut cli) => {
+                    cli.options.airframe.get_or_insert(iris());
+                    Settings::load(cli).map(|_| ()).unwrap_err().to_string()
+                }
+            };
+            assert!(err.contains(needle), "{args:?}: {err}");
+        }
+    }
+
+    #[test]
+    fn airframe_errors_say_each_cause_once_and_a_directory_as_such() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let err = settings(&["--airframe", &dir.path().display().to_string()])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("is a directory"), "{err}");
+        let file = dir.path().join("light.toml");
+        let text = std::fs::read_to_string(iris()).expect("iris");
+        std::fs::write(&file, text.replace("mass_kg = 1.5", "mass_kg = -1.5")).expect("write");
+        let err = settings(&["--airframe", &file.display().to_string()]).unwrap_err();
+        let chain = format!("{:#}", anyhow::Error::from(err));
+        assert_eq!(chain.matches("mass_kg").count(), 1, "{chain}");
     }
 
     #[test]

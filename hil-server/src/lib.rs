@@ -11,7 +11,7 @@
 //! - [`clock`]: [`Speed`], the [`clock::Pacer`] mapping simulated time to wall deadlines, send-jitter stats.
 //! - [`sim`]: [`sim::Simulation`] — vehicle, sensor suite and ground target on the simulated clock (IMU at
 //!   `--imu-hz`, magnetometer ~100 Hz, barometer ~50 Hz, ultrasonic 10 Hz, camera 25 Hz, GPS when enabled;
-//!   physics substeps ≤ 4 ms), holds and perturbations.
+//!   physics substeps ≤ 4 ms), holds and perturbations, and a reset of any step that is not finite.
 //! - [`router`]: which frames go to the firmware, to the ground stations, or to the simulator itself.
 //! - [`control`]: sim-control commands carried out, and the COMMAND_ACK result of each.
 //! - [`failure`]: MAV_CMD_INJECT_FAILURE realised on the sensor samples and the motor commands.
@@ -20,7 +20,8 @@
 //!   derived from the record types, and the writing of each record.
 //! - [`budget`]: the serial link budget check.
 //! - [`server`]: [`run`], the loop: lockstep (freewheel start, one IMU period per answer, timeouts,
-//!   reconnects) and real time.
+//!   reconnects) and real time; the firmware link's peer policy ([`server::FIRMWARE_PEERS`]); the last
+//!   guard against non-finite steps; yielding at any speed.
 //! - [`summary`]: the exit [`Summary`].
 //!
 //! The binary (`src/main.rs`) parses the command line, opens the links, checks the serial budget and
@@ -30,9 +31,10 @@
 //! ## Sim control
 //! COMMAND_LONG to system 1, component 51 ([`protocol::ids::SIM_COMPONENT_ID`]), from a ground-station
 //! link only (from the firmware link: DENIED, except MAV_CMD_INJECT_FAILURE, which [`failure`] realises
-//! from either side: a firmware passes on what a ground station asked of it). Each is answered with COMMAND_ACK for the same command:
-//! ACCEPTED, DENIED (a parameter out of range — the STATUSTEXT names it — or an action impossible now) or
-//! UNSUPPORTED (not a simulator command, also one whose id the common dialect lacks: read from the raw
+//! from either side: a firmware passes on what a ground station asked of it). Each is answered with
+//! COMMAND_ACK for the same command: ACCEPTED, DENIED (a parameter outside the range the model supports,
+//! `vehicle_model::limits` — the STATUSTEXT names the parameter and the range — or an action impossible now)
+//! or UNSUPPORTED (not a simulator command, also one whose id the common dialect lacks: read from the raw
 //! payload); every refusal comes with a STATUSTEXT saying why. COMMAND_INT to component 51 is answered
 //! COMMAND_LONG_ONLY. SET_MESSAGE_INTERVAL (511) sets the truth's interval (param1 115) and how often the
 //! firmware's HIL_ACTUATOR_CONTROLS are forwarded to ground stations (param1 93; never by default).

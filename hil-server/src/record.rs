@@ -221,7 +221,7 @@ impl Recorder {
             path: path.to_owned(),
             message,
         };
-        let file = File::create(path).map_err(|e| fail(e.to_string()))?;
+        let file = File::create(path).map_err(|e| fail(cause(&e)))?;
         let options = WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .compression_level(ZSTD_LEVEL)
@@ -230,9 +230,9 @@ impl Recorder {
             .library(concat!("hil-server ", env!("CARGO_PKG_VERSION")));
         let writer = options
             .create(BufWriter::new(file))
-            .map_err(|e| fail(e.to_string()))?;
+            .map_err(|e| fail(cause(&e)))?;
         let mut state =
-            WriterState::new(writer, path.to_owned(), links).map_err(|e| fail(e.to_string()))?;
+            WriterState::new(writer, path.to_owned(), links).map_err(|e| fail(cause(&e)))?;
         let (tx, rx) = mpsc::sync_channel(queue_items);
         let thread = std::thread::Builder::new()
             .name("mcap-recorder".into())
@@ -242,7 +242,7 @@ impl Recorder {
                 state.run(rx);
                 state.finish()
             })
-            .map_err(|e| fail(e.to_string()))?;
+            .map_err(|e| fail(cause(&e)))?;
         Ok(Recorder {
             tx: Some(tx),
             when_behind,
@@ -373,9 +373,63 @@ impl Drop for Recorder {
     }
 }
 
+/// An error and every cause under it, each said once: the mcap writer's "I/O error from writing, or
+/// reading a compression stream" with what the system said ("No space left on device").
+fn cause(error: &dyn std::error::Error) -> String {
+    let mut text = error.to_string();
+    let mut next = error.source();
+    while let Some(inner) = next {
+        let said = inner.to_string();
+        if !text.contains(&said) {
+            text.push_str(": ");
+            text.push_str(&said);
+        }
+        next = inner.source();
+    }
+    text
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_received_text_that_is_not_utf8_is_recorded_without_failing_the_recording() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let path = dir.path().join("run.mcap");
+        let recorder = Recorder::create(&path, &["gcs0".into()], WhenBehind::Wait).expect("create");
+        let text = mavlink::dialects::common::STATUSTEXT_DATA {
+            text: [0xFF; 50].into(),
+            ..Default::default()
+        };
+        let frame = Frame::encode(MavHeader::default(), &MavMessage::STATUSTEXT(text));
+        recorder.frame(1, 0, Direction::Rx, &frame, true);
+        let summary = recorder.finish();
+        assert_eq!(summary.error, None);
+        assert_eq!(summary.channels["/mavlink/gcs0/rx/STATUSTEXT"], 1);
+        let bytes = std::fs::read(&path).expect("read back");
+        let decoded = mcap::MessageStream::new(&bytes)
+            .expect("stream")
+            .map(|m| m.expect("message"))
+            .find(|m| m.channel.topic == "/mavlink/gcs0/rx/STATUSTEXT")
+            .expect("the decoded copy");
+        let text = String::from_utf8(decoded.data.to_vec()).expect("utf-8");
+        assert!(text.contains("unserialisable"), "{text}");
+    }
+
+    #[test]
+    #[cfg(target_os = "linux")]
+    fn a_full_disk_is_said_as_such() {
+        // /dev/full opens and refuses every write with ENOSPC: at the first write, whenever it comes.
+        let error = match Recorder::create(Path::new("/dev/full"), &[], WhenBehind::Drop) {
+            Err(error) => error.to_string(),
+            Ok(recorder) => {
+                recorder.event(1, Level::Info, "lost");
+                recorder.finish().error.expect("the writes failed")
+            }
+        };
+        assert!(error.contains("No space left on device"), "{error}");
+    }
 
     #[test]
     fn the_queue_is_bounded_in_memory() {

@@ -37,6 +37,11 @@ pub struct Faults {
     pub seq_lost: u64,
     /// Non-finite or out-of-range motor values clamped.
     pub clamped_controls: u64,
+    /// Peers the links held, refused or dropped (a second firmware, a full peer table, a ground station
+    /// that stopped reading).
+    pub peers_refused: u64,
+    /// Steps whose state or sensors were not finite: nothing of them was sent, the vehicle was reset.
+    pub non_finite: u64,
     /// Frames the links could not deliver (no peer yet, queue full, write failed); not in [`Faults::total`],
     /// since a listener with nobody connected yet drops every frame by design.
     pub frames_unsent: u64,
@@ -55,6 +60,8 @@ impl Faults {
             + self.crc_errors
             + self.seq_lost
             + self.clamped_controls
+            + self.peers_refused
+            + self.non_finite
     }
 }
 
@@ -120,8 +127,8 @@ impl fmt::Display for Summary {
         writeln!(
             f,
             "faults: {} (answer timeouts {}, stale {}, unexpected {}, firmware lost {}, reconnects {}, \
-             clock slips {}, refused commands {}, CRC errors {}, seq lost {}, clamped {}); {} repeated \
-             answers; {} frames not delivered (no peer yet, or queue full)",
+             clock slips {}, refused commands {}, CRC errors {}, seq lost {}, clamped {}, peers refused {}, \
+             non-finite {}); {} repeated answers; {} frames not delivered (no peer yet, or queue full)",
             x.total(),
             x.answer_timeouts,
             x.stale_answers,
@@ -133,6 +140,8 @@ impl fmt::Display for Summary {
             x.crc_errors,
             x.seq_lost,
             x.clamped_controls,
+            x.peers_refused,
+            x.non_finite,
             x.duplicate_answers,
             x.frames_unsent
         )?;
@@ -221,7 +230,8 @@ mod tests {
         assert!(
             text.contains(
                 "firmware  udpin:127.0.0.1:53746        frames in     1995, out     3512; bytes in 80311 \
-                 (skipped 96); CRC errors 2, seq lost 0, unknown ids 0, decode errors 0\n"
+                 (skipped 96); CRC errors 2, seq lost 0, unknown ids 0, decode errors 0; \
+                 peers refused 0 (0 frames)\n"
             ),
             "{text}"
         );

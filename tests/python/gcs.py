@@ -10,7 +10,8 @@
         Arms and takes off like `flight`, lets the hover settle, then measures for `--hover-s` simulated
         seconds how far the truth strays from the firmware's setpoints (position, roll/pitch, yaw).
     gcs.py listen --port L [--sim-s 5] [--wind] [--give-up-s 60]
-        Listens on udpin:127.0.0.1:L (e.g. behind MAVProxy) for `--sim-s` simulated seconds; with `--wind`
+        Listens on udpin:127.0.0.1:L (e.g. behind MAVProxy) for `--sim-s` simulated seconds from the
+        autopilot's first HEARTBEAT; with `--wind`
         sends one sim-control WIND command (zero wind, COMMAND_LONG 31000) and waits for its COMMAND_ACK.
 
 Every message goes through one counter: frames per (type, component), pymavlink's parse errors (bad CRC, bad
@@ -359,11 +360,17 @@ def listen(args):
     s = Station(args.port, args.give_up_s)
     out = {}
     try:
-        s.pump(lambda: s.sim_time_s is not None, "the first truth message")
+        # The simulator freewheels until a firmware answers: count simulated time from the autopilot's
+        # first HEARTBEAT, so the firmware's traffic is part of what is listened to.
+        s.pump(
+            lambda: s.sim_time_s is not None and AUTOPILOT_COMPONENT in s.heartbeats,
+            "the first truth message and the autopilot's HEARTBEAT",
+        )
+        start_s = s.sim_time_s
         if args.wind:
             out["wind_result"] = s.command(SIM_COMPONENT, WIND, [0, 0, 0, 0, 0, 0, 0])
         s.pump(
-            lambda: s.sim_time_s >= args.sim_s,
+            lambda: s.sim_time_s - start_s >= args.sim_s,
             f"{args.sim_s} s of simulated time",
         )
         out["error"] = None

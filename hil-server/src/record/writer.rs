@@ -119,7 +119,7 @@ impl WriterState {
                 match rx.try_recv() {
                     Ok(item) => {
                         if let Err(e) = self.write_item(item) {
-                            self.fail(e.to_string());
+                            self.fail(super::cause(&e));
                         }
                     }
                     Err(mpsc::TryRecvError::Empty) => {
@@ -134,7 +134,7 @@ impl WriterState {
                 if let Some(writer) = self.writer.as_mut()
                     && let Err(e) = writer.flush()
                 {
-                    self.fail(e.to_string());
+                    self.fail(super::cause(&e));
                 }
             }
             if emptied {
@@ -249,7 +249,13 @@ impl WriterState {
         record: &impl Serialize,
     ) -> mcap::McapResult<()> {
         json.clear();
-        serde_json::to_writer(&mut *json, record).expect("records serialise to JSON");
+        if let Err(error) = serde_json::to_writer(&mut *json, record) {
+            // A received message with text that is not UTF-8 (a stray sender's bytes) has no JSON form: its
+            // raw frame is recorded all the same, and here what kept it from JSON.
+            json.clear();
+            let note = serde_json::json!({ "unserialisable": error.to_string() });
+            serde_json::to_writer(&mut *json, &note).expect("a map of one string serialises");
+        }
         writer.write_to_known_channel(header, json)
     }
 
@@ -278,7 +284,7 @@ impl WriterState {
         if let Some(mut writer) = self.writer.take()
             && let Err(e) = writer.finish()
         {
-            self.fail(e.to_string());
+            self.fail(super::cause(&e));
         }
         let mut channels = BTreeMap::new();
         for channel in self
