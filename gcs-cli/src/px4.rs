@@ -189,6 +189,9 @@ impl Px4Build {
                 ports.instance
             );
         }
+        // Absolute: PX4 runs in `workdir`, where a relative path to its binary would resolve again.
+        let workdir = &std::path::absolute(workdir)
+            .with_context(|| format!("PX4 working directory {}", workdir.display()))?;
         let bin = workdir.join("bin");
         std::fs::create_dir_all(&bin).with_context(|| format!("creating {}", bin.display()))?;
         let link = |target: &Path, name: &str| -> anyhow::Result<()> {
