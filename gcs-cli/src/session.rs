@@ -151,18 +151,43 @@ impl Hears {
 
 /// A live ground-station connection.
 pub struct Session {
-    address: Address,
-    sender: LinkSender,
-    /// The autopilot's own link, when it has one (PX4 SITL), with its address.
-    autopilot: Option<(Address, LinkSender)>,
+    /// The session's link (the simulator's ground-station output).
+    link: Arc<Outlet>,
+    /// The autopilot's own link, when it has one (PX4 SITL).
+    autopilot: Option<Arc<Outlet>>,
     stats: Arc<LinkStats>,
     local_addr: Option<std::net::SocketAddr>,
     shared: Arc<Shared>,
     changes: watch::Receiver<u64>,
     acks: broadcast::Sender<(u8, COMMAND_ACK_DATA)>,
     params: broadcast::Sender<PARAM_VALUE_DATA>,
-    encoder: Mutex<FrameEncoder>,
     tasks: Vec<JoinHandle<()>>,
+}
+
+/// Where the ground station sends on one link: the link's sender, with a sequence number of its own (MAVLink
+/// numbers a sender's frames per link: one counter shared by two links would look like lost frames on both).
+struct Outlet {
+    address: Address,
+    sender: LinkSender,
+    encoder: Mutex<FrameEncoder>,
+}
+
+impl Outlet {
+    fn new(link: &Link) -> Arc<Outlet> {
+        Arc::new(Outlet {
+            address: link.address().clone(),
+            sender: link.sender(),
+            encoder: Mutex::new(FrameEncoder::new(GCS_SYSTEM_ID, GCS_COMPONENT_ID)),
+        })
+    }
+
+    /// Encodes `message` with this link's next sequence number and queues it.
+    fn send(&self, message: &MavMessage) -> anyhow::Result<()> {
+        let frame = lock(&self.encoder).encode(message);
+        self.sender
+            .send(&frame)
+            .with_context(|| format!("sending {} on {}", message_name(message), self.address))
+    }
 }
 
 impl Drop for Session {
@@ -226,15 +251,14 @@ impl Session {
         let (change_tx, changes) = watch::channel(0_u64);
         let (acks, _) = broadcast::channel(64);
         let (params, _) = broadcast::channel(64);
-        let sender = link.sender();
+        let outlet = Outlet::new(&link);
         let stats = link.stats();
-        let address = link.address().clone();
         let local_addr = link.local_addr();
         let observe = Arc::new(Mutex::new(observe));
         let change_tx = Arc::new(change_tx);
         let mut tasks = Vec::new();
         let autopilot = autopilot.map(|autopilot| {
-            let route = (autopilot.address().clone(), autopilot.sender());
+            let route = Outlet::new(&autopilot);
             let reader = Reader {
                 shared: Arc::clone(&shared),
                 acks: acks.clone(),
@@ -258,11 +282,10 @@ impl Session {
             hears,
         };
         tasks.push(tokio::spawn(reader.run(link, observe)));
-        let heartbeat_senders: Vec<LinkSender> = std::iter::once(sender.clone())
-            .chain(autopilot.iter().map(|(_, s)| s.clone()))
+        let heartbeat_outlets: Vec<Arc<Outlet>> = std::iter::once(Arc::clone(&outlet))
+            .chain(autopilot.iter().cloned())
             .collect();
         tasks.push(tokio::spawn(async move {
-            let mut encoder = FrameEncoder::new(GCS_SYSTEM_ID, GCS_COMPONENT_ID);
             let mut tick = tokio::time::interval(Duration::from_secs(1));
             loop {
                 tick.tick().await;
@@ -274,15 +297,13 @@ impl Session {
                     system_status: MavState::MAV_STATE_ACTIVE,
                     mavlink_version: 3,
                 });
-                let frame = encoder.encode(&hb);
-                if heartbeat_senders.iter().any(|s| s.send(&frame).is_err()) {
+                if heartbeat_outlets.iter().any(|o| o.send(&hb).is_err()) {
                     break;
                 }
             }
         }));
         Session {
-            address,
-            sender,
+            link: outlet,
             autopilot,
             stats,
             local_addr,
@@ -290,7 +311,6 @@ impl Session {
             changes,
             acks,
             params,
-            encoder: Mutex::new(FrameEncoder::new(GCS_SYSTEM_ID, GCS_COMPONENT_ID)),
             tasks,
         }
     }
@@ -323,21 +343,17 @@ impl Session {
     /// Sends a message as the ground station: to the autopilot on its own link when the session has one
     /// (anything not addressed to the simulator), else on the session's link.
     pub fn send(&self, message: &MavMessage) -> anyhow::Result<()> {
-        let frame = lock(&self.encoder).encode(message);
-        let (address, sender) = match &self.autopilot {
-            Some((address, sender)) if target_component(message) != Some(SIM_COMPONENT_ID) => {
-                (address, sender)
+        match &self.autopilot {
+            Some(autopilot) if target_component(message) != Some(SIM_COMPONENT_ID) => {
+                autopilot.send(message)
             }
-            _ => (&self.address, &self.sender),
-        };
-        sender
-            .send(&frame)
-            .with_context(|| format!("sending {} on {address}", message_name(message)))
+            _ => self.link.send(message),
+        }
     }
 
     /// The link the autopilot is reached on.
     pub fn autopilot_address(&self) -> &Address {
-        self.autopilot.as_ref().map_or(&self.address, |(a, _)| a)
+        &self.autopilot.as_ref().unwrap_or(&self.link).address
     }
 
     /// Waits (wall clock, at most `timeout`) until both the autopilot and the simulator have sent a HEARTBEAT;
@@ -347,13 +363,14 @@ impl Session {
         let ready = |t: &Telemetry| t.firmware.is_some() && t.simulator_heartbeat.is_some();
         self.wait_until(ready, timeout).await.map_err(|_| {
             anyhow!(self.with(|t| match &self.autopilot {
-                Some((autopilot, _)) if t.firmware.is_none() => format!(
+                Some(autopilot) if t.firmware.is_none() => format!(
                     "no HEARTBEAT from the autopilot (component {AUTOPILOT_COMPONENT_ID}) on its own link \
-                     {autopilot} within {:.0} s: is PX4 started (and booted: it waits for the simulator \
+                     {} within {:.0} s: is PX4 started (and booted: it waits for the simulator \
                      first), with this instance's ports?",
+                    autopilot.address,
                     started.elapsed().as_secs_f64()
                 ),
-                _ => diagnose_silence(&self.address, t, started.elapsed()),
+                _ => diagnose_silence(&self.link.address, t, started.elapsed()),
             }))
         })
     }
@@ -417,7 +434,7 @@ impl Session {
             at_s.map_or("never arrived".to_string(), |t| format!(
                 "stalled at {t:.2} s"
             )),
-            self.address,
+            self.link.address,
             STALL_TIMEOUT.as_secs()
         )
     }
@@ -478,14 +495,14 @@ impl Session {
                     }
                     Ok(Ok(_)) | Ok(Err(broadcast::error::RecvError::Lagged(_))) => {}
                     Ok(Err(broadcast::error::RecvError::Closed)) => {
-                        bail!("link {} closed", self.address)
+                        bail!("link {} closed", self.link.address)
                     }
                 }
             }
         }
         bail!(
             "no COMMAND_ACK for {command:?} from component {target_component} on {} after {COMMAND_ATTEMPTS} tries",
-            self.address
+            self.link.address
         )
     }
 
