@@ -39,12 +39,20 @@ const PX4_SIMULATOR_PORT: u16 = 4560;
 const PX4_MAX_SPEED_FACTOR: f64 = 20.0;
 
 /// The PX4 parameters the bench sets before flying PX4: name, value and why.
-pub fn px4_parameters() -> [(&'static str, String, &'static str); 1] {
-    [(
-        "MIS_TAKEOFF_ALT",
-        TAKEOFF_HEIGHT_M.to_string(),
-        "take off to the bench's take-off height, the paper's hover height (PX4's default is 2.5 m)",
-    )]
+pub fn px4_parameters() -> [(&'static str, String, &'static str); 2] {
+    [
+        (
+            "MIS_TAKEOFF_ALT",
+            TAKEOFF_HEIGHT_M.to_string(),
+            "take off to the bench's take-off height, the paper's hover height (PX4's default is 2.5 m)",
+        ),
+        (
+            "EKF2_HGT_REF",
+            "2".to_string(),
+            "height from the range sensor, as the paper's altitude is from its ultrasonic (PX4's default, GPS, \
+             puts the GPS height error of tens of cm into every altitude figure)",
+        ),
+    ]
 }
 /// Wall-clock time a child gets to exit after SIGTERM before it is killed: the server drains its recording
 /// queue and writes the MCAP summary first, which takes seconds on a loaded machine.

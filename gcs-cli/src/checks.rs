@@ -269,9 +269,10 @@ async fn hold_in_hover(flight: &Flight, mode: Mode) -> anyhow::Result<(Vec<Strin
     let [north, east] = session
         .with(|t| t.truth_offset_from_mark_m())
         .unwrap_or([0.0, 0.0]);
-    if north.hypot(east) > OFF_MARK_M {
+    if north.hypot(east) > OFF_MARK_M && flight.style() == FlightStyle::Reference {
         // Drifted away from the mark (the attitude and altitude experiments do), out of the camera's
-        // view: the hand carries it back over the mark and lets go there.
+        // view: the hand carries it back over the mark and lets go there. PX4 flies back on its own: its
+        // estimator would take a carried vehicle's GPS jump for a glitch and fly its old estimate for a while.
         session.sim(displace(-north, -east, 0.0)).await?;
         session.sleep_sim(CARRY_BACK_S).await?;
         session.sim(SimCommand::Release).await?;

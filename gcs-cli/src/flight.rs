@@ -170,13 +170,23 @@ impl Setpoints {
                     tracker.update(sighting.capture_time_s, mark);
                 }
                 let now_s = t.sim_time_s.unwrap_or_default();
-                // Before any sighting: hold where the autopilot believes it is.
-                let (target, velocity) = match (tracker.at(now_s), t.local_pos_ned_m) {
-                    (Some((mark, velocity)), _) => {
-                        (std::array::from_fn(|i| mark[i] + offset_ned_m[i]), velocity)
-                    }
-                    (None, Some(here)) => (here, [0.0, 0.0]),
-                    (None, None) => return messages,
+                // Before any sighting (the mark out of the camera's view, e.g. after the attitude
+                // experiment's drift) the operator points the autopilot at the mark: where the truth sees
+                // it, in the autopilot's frame. Without the truth, it holds where it believes it is.
+                let pointed = || {
+                    let (here, [off_n, off_e], height) = (
+                        t.local_pos_ned_m?,
+                        t.truth_offset_from_mark_m()?,
+                        t.truth_altitude_m()?,
+                    );
+                    Some([here[0] - off_n, here[1] - off_e, here[2] + height])
+                };
+                let over = |mark: [f64; 3]| std::array::from_fn(|i| mark[i] + offset_ned_m[i]);
+                let (target, velocity) = match (tracker.at(now_s), pointed(), t.local_pos_ned_m) {
+                    (Some((mark, velocity)), _, _) => (over(mark), velocity),
+                    (None, Some(mark), _) => (over(mark), [0.0, 0.0]),
+                    (None, None, Some(here)) => (here, [0.0, 0.0]),
+                    (None, None, None) => return messages,
                 };
                 messages.push(position_target(system, target, Some(velocity), *yaw_rad));
             }
