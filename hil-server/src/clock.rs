@@ -127,13 +127,13 @@ impl Pacer {
 /// How long before its instant the alarm thread stops sleeping and spins: a condition-variable timeout
 /// wakes up late by the VM's timer latency (≈ 50–100 µs here, even at `SCHED_FIFO`; the thread's timer
 /// slack is [`ALARM_TIMER_SLACK_NS`]); spinning the last stretch rings within tens of microseconds of the
-/// instant, at the cost of up to this much CPU per ring (100 µs: 2.5 % of a core at 250 Hz; 200 µs rang
-/// ≈ 10 µs sooner at the median for 5 %).
+/// instant, at the cost of up to this much CPU per ring (100 µs: 2.5 % of a core at 250 Hz, and ×speed when
+/// paced faster; 200 µs rang ≈ 10 µs sooner at the median for 5 %).
 pub const SPIN_BEFORE: Duration = Duration::from_micros(100);
 
 /// A wake-up at a monotonic instant, kept by a thread of its own that sleeps on a condition variable
-/// (nanosecond timeouts) until [`SPIN_BEFORE`] the instant, spins the rest, and then notifies the async
-/// side. Setting a new instant replaces the old one.
+/// (nanosecond timeouts) until the setting's spin before the instant, spins the rest, and then notifies the
+/// async side. Setting a new instant replaces the old one.
 pub struct Alarm {
     shared: Arc<AlarmShared>,
     thread: Option<JoinHandle<()>>,
@@ -148,6 +148,7 @@ struct AlarmShared {
 #[derive(Default)]
 struct AlarmState {
     at: Option<std::time::Instant>,
+    spin_before: Duration,
     stop: bool,
 }
 
@@ -176,12 +177,14 @@ impl Alarm {
         }
     }
 
-    /// Rings at `at` (replacing any other setting, earlier or later).
+    /// Rings at `at` (replacing any other setting, earlier or later), spinning the last `spin_before` of
+    /// the wait ([`SPIN_BEFORE`] where a late ring matters; zero where on time within the timer's latency
+    /// is enough, for no CPU spent spinning).
     ///
     /// The alarm thread is woken only when `at` is earlier than the pending instant (or none is pending):
     /// it re-reads the instant whenever it wakes, so a later one needs no wake-up. In lockstep the answer
     /// timeout moves later every cycle, and waking the thread for each move cost a context switch per cycle.
-    pub fn set(&self, at: Instant) {
+    pub fn set(&self, at: Instant, spin_before: Duration) {
         let at = at.into_std();
         let mut state = self
             .shared
@@ -190,6 +193,7 @@ impl Alarm {
             .unwrap_or_else(PoisonError::into_inner);
         let sooner = state.at.is_none_or(|pending| at < pending);
         state.at = Some(at);
+        state.spin_before = spin_before;
         if sooner {
             self.shared.changed.notify_one();
         }
@@ -220,9 +224,10 @@ impl AlarmShared {
                         state.at = None;
                         self.ring.notify_one();
                         state
-                    } else if at - now > SPIN_BEFORE {
+                    } else if at - now > state.spin_before {
+                        let sleep = at - now - state.spin_before;
                         self.changed
-                            .wait_timeout(state, at - now - SPIN_BEFORE)
+                            .wait_timeout(state, sleep)
                             .unwrap_or_else(PoisonError::into_inner)
                             .0
                     } else {
@@ -432,9 +437,9 @@ mod tests {
     async fn alarm_rings_after_its_instant_and_the_latest_setting_wins() {
         let alarm = Alarm::new();
         let start = Instant::now();
-        alarm.set(start + Duration::from_secs(3600));
+        alarm.set(start + Duration::from_secs(3600), SPIN_BEFORE);
         let at = start + Duration::from_millis(2);
-        alarm.set(at);
+        alarm.set(at, SPIN_BEFORE);
         alarm.rung().await;
         assert!(Instant::now() >= at);
     }
@@ -443,9 +448,9 @@ mod tests {
     async fn a_later_setting_replaces_an_earlier_one_without_ringing_early() {
         let alarm = Alarm::new();
         let start = Instant::now();
-        alarm.set(start + Duration::from_millis(1));
+        alarm.set(start + Duration::from_millis(1), SPIN_BEFORE);
         let later = start + Duration::from_millis(30);
-        alarm.set(later);
+        alarm.set(later, SPIN_BEFORE);
         alarm.rung().await;
         assert!(
             Instant::now() >= later,
@@ -472,11 +477,11 @@ mod tests {
     async fn an_earlier_setting_wakes_the_alarm_thread() {
         let alarm = Alarm::new();
         let start = Instant::now();
-        alarm.set(start + Duration::from_secs(3600));
+        alarm.set(start + Duration::from_secs(3600), SPIN_BEFORE);
         // Give the thread time to go to sleep on the far instant, then move it close.
         std::thread::sleep(Duration::from_millis(5));
         let soon = Instant::now() + Duration::from_millis(2);
-        alarm.set(soon);
+        alarm.set(soon, SPIN_BEFORE);
         tokio::time::timeout(Duration::from_secs(20), alarm.rung())
             .await
             .expect("rings at the earlier instant, not the hour-later one");

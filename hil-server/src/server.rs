@@ -42,7 +42,7 @@ use tokio::task::JoinHandle;
 use tokio::time::Instant;
 use vehicle_model::MotorCommands;
 
-use crate::clock::{Alarm, JitterStats, Pacer, Speed};
+use crate::clock::{Alarm, JitterStats, Pacer, SPIN_BEFORE, Speed};
 use crate::config::{Config, Mode};
 use crate::control::{self, Outcome};
 use crate::publish;
@@ -160,7 +160,7 @@ pub async fn run(
     tokio::pin!(shutdown);
     let mut yielded = Instant::now();
     while !server.stopped {
-        alarm.set(server.next_wake());
+        alarm.set(server.next_wake(), server.wake_spin());
         tokio::select! {
             biased;
             _ = &mut shutdown => break,
@@ -442,6 +442,17 @@ impl Server {
             wake = wake.min(heard + LINK_LOSS);
         }
         wake
+    }
+
+    /// How long the alarm spins before [`Server::next_wake`]: lockstep waits for answers anyway and its
+    /// firmware goes by the messages' time, so a ring within the timer's latency costs nothing there (and
+    /// spinning would cost a core's fraction × speed); freewheel and real time are paced to the wall clock,
+    /// where a late ring is a late send.
+    fn wake_spin(&self) -> Duration {
+        match self.phase {
+            Phase::Lockstep => Duration::ZERO,
+            Phase::Freewheel | Phase::Realtime => SPIN_BEFORE,
+        }
     }
 
     /// Does whatever is due at `now`.
