@@ -1,17 +1,15 @@
 //! Server, reference firmware and ground station in one process, joined by `Link::pair()` (the same frames
-//! over channels, no socket): the configuration for sweeps of many seeds. One flight is the bench's opening
+//! over channels, no socket; `gcs_cli::inprocess`, which the sweep flies with), measured on the wall clock. One flight is the bench's opening
 //! — arm, take off, hover over the mark — until a simulated duration has passed, lockstep at `--speed max`.
 
-use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use firmware::{Firmware, FirmwareConfig};
+use gcs_cli::inprocess::{Loop, Stopped};
 use hil_server::summary::Faults;
-use hil_server::{Config, Speed, Summary};
-use mavlink::Message as _;
-use protocol::link::{Link, LinkEvent};
+use hil_server::{Config, Speed};
 use serde::Serialize;
 use vehicle_model::Airframe;
 use vehicle_model::control::Gains;
@@ -47,8 +45,7 @@ pub struct FlightOptions {
     pub tap: bool,
 }
 
-/// Bytes of each message kind seen on the firmware link during a tapped flight.
-pub type Tapped = BTreeMap<String, u64>;
+pub use gcs_cli::inprocess::Tapped;
 
 /// What a flight measured.
 #[derive(Debug, Clone, Serialize)]
@@ -106,32 +103,13 @@ async fn flight(options: &FlightOptions) -> Result<FlightResult> {
         &FirmwareConfig::default(),
     );
 
-    // Tapped: server ⇄ (pair) ⇄ relay ⇄ (pair) ⇄ firmware, the relay counting each direction.
-    let (server_fw, firmware_end) = Link::pair();
-    let (firmware_link, tap) = if options.tap {
-        let (relay_end, firmware_link) = Link::pair();
-        (
-            firmware_link,
-            Some(tokio::spawn(relay_both(firmware_end, relay_end))),
-        )
-    } else {
-        (firmware_end, None)
-    };
-    let (server_gcs, gcs_end) = Link::pair();
-    let (stop_server, server_stop) = tokio::sync::oneshot::channel::<()>();
-    let (stop_firmware, firmware_stop) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(hil_server::run(
-        config,
-        server_fw,
-        vec![server_gcs],
-        async move {
-            let _ = server_stop.await;
-        },
-    ));
-    let firmware_task = tokio::spawn(firmware::run(firmware, firmware_link, None, async move {
-        let _ = firmware_stop.await;
-    }));
-    let gcs = Gcs::over_link(gcs_end);
+    let mut flying = Loop::start(config, firmware, options.tap);
+    let gcs = Gcs::over_link(
+        flying
+            .gcs
+            .take()
+            .context("the loop's ground-station link")?,
+    );
     let end_usec = (options.sim_s * 1e6) as u64;
     let flown = async {
         gcs.arm_and_take_off(Duration::from_secs(60)).await?;
@@ -145,18 +123,12 @@ async fn flight(options: &FlightOptions) -> Result<FlightResult> {
         Ok(((sim1 - sim0) as f64 / wall_us.max(1.0), gcs.altitude_m()))
     }
     .await;
-    let _ = stop_server.send(());
-    let summary: Summary = server.await??;
-    let _ = stop_firmware.send(());
-    let _ = firmware_task.await;
+    let Stopped {
+        server: summary,
+        tapped,
+    } = flying.stop().await?;
     let (hover_rtf, altitude_m) = flown?;
-    let (to_firmware, from_firmware) = match tap {
-        Some(tap) => {
-            let (to, from) = tap.await?;
-            (Some(to), Some(from))
-        }
-        None => (None, None),
-    };
+    let (to_firmware, from_firmware) = tapped.unzip();
     Ok(FlightResult {
         seed: options.seed,
         sim_s: summary.sim_time_s,
@@ -172,34 +144,6 @@ async fn flight(options: &FlightOptions) -> Result<FlightResult> {
         to_firmware,
         from_firmware,
     })
-}
-
-/// Relays both directions between two links until either closes; returns (first → second, second → first).
-async fn relay_both(mut a: Link, mut b: Link) -> (Tapped, Tapped) {
-    let (to_b, to_a) = (b.sender(), a.sender());
-    let (mut ab, mut ba) = (Tapped::new(), Tapped::new());
-    let count = |counts: &mut Tapped, frame: &protocol::Frame| {
-        let name = frame.message.as_ref().map_or_else(
-            || format!("id {}", frame.msg_id),
-            |m| m.message_name().to_string(),
-        );
-        *counts.entry(name).or_default() += frame.raw.len() as u64;
-    };
-    loop {
-        tokio::select! {
-            event = a.recv() => match event {
-                Some(LinkEvent::Frame(frame)) => { count(&mut ab, &frame); let _ = to_b.send(&frame); }
-                Some(_) => {}
-                None => break,
-            },
-            event = b.recv() => match event {
-                Some(LinkEvent::Frame(frame)) => { count(&mut ba, &frame); let _ = to_a.send(&frame); }
-                Some(_) => {}
-                None => break,
-            },
-        }
-    }
-    (ab, ba)
 }
 
 /// Measured wall time of `flights` run `parallel` at a time (each on its own current-thread runtime): the

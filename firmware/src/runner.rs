@@ -8,7 +8,7 @@ use std::fmt;
 use std::future::Future;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use mavlink::dialects::common::MavResult;
 use protocol::Frame;
@@ -16,6 +16,9 @@ use protocol::frame::FrameEncoder;
 use protocol::link::{Link, LinkEvent, LinkSender};
 use protocol::stats::{LinkStats, LinkStatsSnapshot};
 use serde::{Deserialize, Serialize};
+// Tokio's clock, which is the wall clock except on a runtime whose clock is paused (in-process runs that
+// must repeat bit for bit: there the firmware's wall clock follows simulated time, as the simulator's does).
+use tokio::time::Instant;
 
 use crate::firmware::{COMPONENT_ID, Firmware, Outgoing, Route, SYSTEM_ID};
 

@@ -33,6 +33,7 @@ pub mod checks;
 pub mod companion;
 pub mod experiments;
 pub mod flight;
+pub mod inprocess;
 pub mod judge;
 pub mod mode;
 pub mod monitor;

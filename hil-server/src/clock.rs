@@ -116,6 +116,12 @@ pub const SPIN_BEFORE: Duration = Duration::from_micros(100);
 /// A wake-up at a monotonic instant, kept by a thread of its own that sleeps on a condition variable
 /// (nanosecond timeouts) until [`SPIN_BEFORE`] the instant, spins the rest, and then notifies the async
 /// side. Setting a new instant replaces the old one.
+///
+/// [`Alarm::rung`] also waits on tokio's own timer for the same instant (its millisecond resolution makes
+/// it ring after the thread on a running clock): on a runtime whose clock is paused, which advances only
+/// when every task is idle and then straight to the next tokio timer, the server's instants are reached in
+/// simulated order, independent of the thread's wall clock (the in-process runs that must be the same bit
+/// for bit, gcs-cli's `inprocess`).
 pub struct Alarm {
     shared: Arc<AlarmShared>,
     thread: Option<JoinHandle<()>>,
@@ -129,7 +135,10 @@ struct AlarmShared {
 
 #[derive(Default)]
 struct AlarmState {
+    /// The thread's pending instant (cleared when it rings).
     at: Option<std::time::Instant>,
+    /// The latest instant set, for tokio's timer.
+    wake: Option<Instant>,
     stop: bool,
 }
 
@@ -164,22 +173,36 @@ impl Alarm {
     /// it re-reads the instant whenever it wakes, so a later one needs no wake-up. In lockstep the answer
     /// timeout moves later every cycle, and waking the thread for each move cost a context switch per cycle.
     pub fn set(&self, at: Instant) {
-        let at = at.into_std();
         let mut state = self
             .shared
             .state
             .lock()
             .unwrap_or_else(PoisonError::into_inner);
-        let sooner = state.at.is_none_or(|pending| at < pending);
-        state.at = Some(at);
+        let sooner = state.at.is_none_or(|pending| at.into_std() < pending);
+        state.at = Some(at.into_std());
+        state.wake = Some(at);
         if sooner {
             self.shared.changed.notify_one();
         }
     }
 
-    /// Completes when the alarm rings (at once if it rang since the last wait).
+    /// Completes when the alarm rings (at once if it rang since the last wait), or tokio's clock reaches
+    /// the instant set.
     pub async fn rung(&self) {
-        self.shared.ring.notified().await;
+        let wake = self
+            .shared
+            .state
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .wake;
+        match wake {
+            Some(wake) => tokio::select! {
+                biased;
+                () = self.shared.ring.notified() => {}
+                () = tokio::time::sleep_until(wake) => {}
+            },
+            None => self.shared.ring.notified().await,
+        }
     }
 }
 
