@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use firmware::{Firmware, FirmwareConfig};
-use gcs_cli::inprocess::{Loop, Stopped};
+use gcs_cli::inprocess::{Loop, Stopped, UnderTest};
 use hil_server::summary::Faults;
 use hil_server::{Config, Speed};
 use serde::Serialize;
@@ -103,7 +103,11 @@ async fn flight(options: &FlightOptions) -> Result<FlightResult> {
         &FirmwareConfig::default(),
     );
 
-    let mut flying = Loop::start(config, firmware, options.tap);
+    let mut flying = Loop::start(
+        config,
+        UnderTest::Reference(Box::new(firmware)),
+        options.tap,
+    );
     let gcs = Gcs::over_link(
         flying
             .gcs

@@ -31,12 +31,12 @@ use crate::session::{ParamValue, Session};
 /// Wall-clock time allowed for the children to start and both heartbeats to arrive.
 const STARTUP_TIMEOUT: Duration = Duration::from_secs(15);
 /// The same for PX4, which boots only once the simulator answers and takes seconds more at real time.
-const PX4_STARTUP_TIMEOUT: Duration = Duration::from_secs(90);
+pub(crate) const PX4_STARTUP_TIMEOUT: Duration = Duration::from_secs(90);
 /// The simulator's port for PX4 instance 0; an instance's port is this plus the instance.
 const PX4_SIMULATOR_PORT: u16 = 4560;
 /// PX4's speed factor when the bench runs it at `--speed max`: its wall-clock timeouts are scaled by it, and
 /// it keeps up with about this much on two cores (BENCHMARKS.md).
-const PX4_MAX_SPEED_FACTOR: f64 = 20.0;
+pub(crate) const PX4_MAX_SPEED_FACTOR: f64 = 20.0;
 
 /// The PX4 parameters the bench sets before flying PX4: name, value and why.
 pub fn px4_parameters() -> [(&'static str, String, &'static str); 1] {
@@ -423,7 +423,7 @@ pub async fn run(options: BenchOptions) -> anyhow::Result<Summary> {
 
 /// Sets each `NAME=VALUE` on the autopilot (typed as the autopilot reports the parameter) and returns what
 /// changed, with the old values.
-async fn set_parameters(
+pub(crate) async fn set_parameters(
     session: &Session,
     parameters: &[(String, String)],
 ) -> anyhow::Result<Vec<ParameterChange>> {

@@ -98,10 +98,11 @@ impl ExperimentKind {
         }
     }
 
-    /// The outcome of an experiment that could not be flown: its metrics, failing without data.
-    pub fn failed(self, error: &anyhow::Error) -> ExperimentOutcome {
+    /// The judged quantities: name (the metrics are `<name>_error_max` and `<name>_error_rms`), the paper's
+    /// bound and its unit.
+    pub fn quantities(self) -> &'static [(&'static str, f64, &'static str)] {
         use analysis::{ALTITUDE_BOUND_CM, POSITION_BOUND_CM, ROLL_PITCH_BOUND_DEG, YAW_BOUND_DEG};
-        let quantities: &[(&str, f64, &str)] = match self {
+        match self {
             ExperimentKind::Attitude => &[
                 ("roll", ROLL_PITCH_BOUND_DEG, "deg"),
                 ("pitch", ROLL_PITCH_BOUND_DEG, "deg"),
@@ -113,7 +114,12 @@ impl ExperimentKind {
             ExperimentKind::Altitude => &[("altitude", ALTITUDE_BOUND_CM, "cm")],
             ExperimentKind::Hover => &[("hover", POSITION_BOUND_CM, "cm")],
             ExperimentKind::Track => &[("track", POSITION_BOUND_CM, "cm")],
-        };
+        }
+    }
+
+    /// The outcome of an experiment that could not be flown: its metrics, failing without data.
+    pub fn failed(self, error: &anyhow::Error) -> ExperimentOutcome {
+        let quantities = self.quantities();
         let metrics = quantities
             .iter()
             .flat_map(|(q, bound, unit)| {

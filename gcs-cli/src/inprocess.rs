@@ -44,17 +44,30 @@ pub fn runtime(clock: Clock) -> std::io::Result<tokio::runtime::Runtime> {
 /// Bytes of each message kind seen on the firmware link.
 pub type Tapped = BTreeMap<String, u64>;
 
-/// A running loop: server and firmware tasks on the current runtime, and the ground-station end of the
+/// The firmware the in-process server flies.
+pub enum UnderTest {
+    /// The reference firmware, in process.
+    Reference(Box<Firmware>),
+    /// A firmware outside the process, on this link (PX4 SITL connecting to a `tcpin:` link).
+    Link(Link),
+}
+
+/// A running loop: server (and firmware) tasks on the current runtime, and the ground-station end of the
 /// simulator's ground-station link.
 pub struct Loop {
     /// The ground-station end of the server's ground-station link (wrap it in a
     /// [`crate::session::Session`]); taken by the caller.
     pub gcs: Option<Link>,
     server: JoinHandle<Result<hil_server::Summary, hil_server::ServerError>>,
-    firmware: JoinHandle<Result<firmware::RunSummary, firmware::RunError>>,
+    firmware: Option<FirmwareTask>,
     tap: Option<JoinHandle<(Tapped, Tapped)>>,
     stop_server: oneshot::Sender<()>,
-    stop_firmware: oneshot::Sender<()>,
+}
+
+/// The in-process reference firmware's task and its stop signal.
+struct FirmwareTask {
+    task: JoinHandle<Result<firmware::RunSummary, firmware::RunError>>,
+    stop: oneshot::Sender<()>,
 }
 
 /// What a stopped loop reports.
@@ -66,20 +79,30 @@ pub struct Stopped {
 }
 
 impl Loop {
-    /// Starts the server with `config` and `firmware` on the current tokio runtime; with `tap`, a relay
-    /// between the two counts the bytes of every message kind both ways.
-    pub fn start(config: hil_server::Config, firmware: Firmware, tap: bool) -> Loop {
-        let (server_firmware_end, firmware_end) = Link::pair();
-        let (firmware_link, tap) = if tap {
-            let (relay_end, firmware_link) = Link::pair();
-            let relay = tokio::spawn(relay_both(firmware_end, relay_end));
-            (firmware_link, Some(relay))
-        } else {
-            (firmware_end, None)
+    /// Starts the server with `config` flying `firmware` on the current tokio runtime; with `tap` (and the
+    /// reference firmware), a relay between the two counts the bytes of every message kind both ways.
+    pub fn start(config: hil_server::Config, firmware: UnderTest, tap: bool) -> Loop {
+        let (server_firmware_end, firmware, tap) = match firmware {
+            UnderTest::Link(link) => (link, None, None),
+            UnderTest::Reference(firmware) => {
+                let (server_end, firmware_end) = Link::pair();
+                let (firmware_link, tap) = if tap {
+                    let (relay_end, firmware_link) = Link::pair();
+                    let relay = tokio::spawn(relay_both(firmware_end, relay_end));
+                    (firmware_link, Some(relay))
+                } else {
+                    (firmware_end, None)
+                };
+                let (stop, stopped) = oneshot::channel::<()>();
+                let task =
+                    tokio::spawn(firmware::run(*firmware, firmware_link, None, async move {
+                        let _ = stopped.await;
+                    }));
+                (server_end, Some(FirmwareTask { task, stop }), tap)
+            }
         };
         let (server_gcs, gcs) = Link::pair();
         let (stop_server, server_stop) = oneshot::channel::<()>();
-        let (stop_firmware, firmware_stop) = oneshot::channel::<()>();
         let server = tokio::spawn(hil_server::run(
             config,
             server_firmware_end,
@@ -88,16 +111,12 @@ impl Loop {
                 let _ = server_stop.await;
             },
         ));
-        let firmware = tokio::spawn(firmware::run(firmware, firmware_link, None, async move {
-            let _ = firmware_stop.await;
-        }));
         Loop {
             gcs: Some(gcs),
             server,
             firmware,
             tap,
             stop_server,
-            stop_firmware,
         }
     }
 
@@ -109,8 +128,10 @@ impl Loop {
             .await
             .context("the in-process server panicked")?
             .context("the in-process server")?;
-        let _ = self.stop_firmware.send(());
-        let _ = self.firmware.await;
+        if let Some(firmware) = self.firmware {
+            let _ = firmware.stop.send(());
+            let _ = firmware.task.await;
+        }
         let tapped = match self.tap {
             Some(tap) => Some(tap.await.context("the firmware-link tap panicked")?),
             None => None,
@@ -174,7 +195,7 @@ mod tests {
             config.seed = seed;
             config.environment.wind.gust_sigma_m_s = 0.3;
             let firmware = Firmware::new(&airframe, &Gains::default(), &FirmwareConfig::default());
-            let mut flying = Loop::start(config, firmware, false);
+            let mut flying = Loop::start(config, UnderTest::Reference(Box::new(firmware)), false);
             let session = Arc::new(Session::from_link(flying.gcs.take().unwrap(), false));
             session
                 .wait_for_vehicle(Duration::from_secs(10))

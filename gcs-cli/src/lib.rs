@@ -45,6 +45,7 @@ pub mod px4;
 pub mod report;
 pub mod run;
 pub mod session;
+pub mod sweep;
 pub mod telemetry;
 
 #[cfg(test)]

@@ -14,13 +14,13 @@ use crate::analysis::{Figure, Panel};
 /// DejaVu Sans (Bitstream Vera licence, see `fixtures/fonts/DejaVuSans-LICENSE.txt`).
 const FONT: &[u8] = include_bytes!("../../fixtures/fonts/DejaVuSans.ttf");
 /// Family name the figures ask for.
-const FAMILY: &str = "sans-serif";
+pub(crate) const FAMILY: &str = "sans-serif";
 /// Width of a figure, px.
 const WIDTH: u32 = 1000;
 /// Height of one panel, px.
-const PANEL_HEIGHT: u32 = 260;
+pub(crate) const PANEL_HEIGHT: u32 = 260;
 /// Height of the caption band, px.
-const CAPTION_HEIGHT: u32 = 40;
+pub(crate) const CAPTION_HEIGHT: u32 = 40;
 
 /// A figure could not be written.
 #[derive(Debug, Error)]
@@ -44,43 +44,61 @@ fn ensure_font() -> Result<(), PlotError> {
     if ok { Ok(()) } else { Err(PlotError::Font) }
 }
 
-/// Writes `<dir>/<figure.name>.png` and `.svg`; returns both paths (PNG first).
-pub fn write_figure(figure: &Figure, dir: &Path) -> Result<[PathBuf; 2], PlotError> {
+/// Something drawn the same on any plotters backend (PNG and SVG).
+pub(crate) trait Drawing {
+    /// Draws on `root`.
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String>;
+}
+
+/// Writes `<dir>/<name>.png` and `.svg` of `drawing`, `height` px high; returns both paths (PNG first).
+pub(crate) fn write_png_and_svg(
+    drawing: &impl Drawing,
+    dir: &Path,
+    name: &str,
+    height: u32,
+) -> Result<[PathBuf; 2], PlotError> {
     ensure_font()?;
-    let height = CAPTION_HEIGHT + PANEL_HEIGHT * figure.panels.len().max(1) as u32;
-    let png = dir.join(format!("{}.png", figure.name));
-    let svg = dir.join(format!("{}.svg", figure.name));
+    let png = dir.join(format!("{name}.png"));
+    let svg = dir.join(format!("{name}.svg"));
     let err = |path: &Path| {
         let path = path.to_path_buf();
         move |message: String| PlotError::Draw { path, message }
     };
     {
         let root = BitMapBackend::new(&png, (WIDTH, height)).into_drawing_area();
-        draw(&root, figure).map_err(err(&png))?;
+        drawing.draw(&root).map_err(err(&png))?;
         root.present().map_err(|e| err(&png)(e.to_string()))?;
     }
     {
         let root = SVGBackend::new(&svg, (WIDTH, height)).into_drawing_area();
-        draw(&root, figure).map_err(err(&svg))?;
+        drawing.draw(&root).map_err(err(&svg))?;
         root.present().map_err(|e| err(&svg)(e.to_string()))?;
     }
     Ok([png, svg])
 }
 
-fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, figure: &Figure) -> Result<(), String> {
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
-    let area = root
-        .titled(&figure.title, (FAMILY, 22))
-        .map_err(|e| e.to_string())?;
-    let panels = area.split_evenly((figure.panels.len().max(1), 1));
-    for (panel, cell) in figure.panels.iter().zip(&panels) {
-        draw_panel(cell, panel).map_err(|e| e.to_string())?;
+/// Writes `<dir>/<figure.name>.png` and `.svg`; returns both paths (PNG first).
+pub fn write_figure(figure: &Figure, dir: &Path) -> Result<[PathBuf; 2], PlotError> {
+    let height = CAPTION_HEIGHT + PANEL_HEIGHT * figure.panels.len().max(1) as u32;
+    write_png_and_svg(figure, dir, &figure.name, height)
+}
+
+impl Drawing for Figure {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let area = root
+            .titled(&self.title, (FAMILY, 22))
+            .map_err(|e| e.to_string())?;
+        let panels = area.split_evenly((self.panels.len().max(1), 1));
+        for (panel, cell) in self.panels.iter().zip(&panels) {
+            draw_panel(cell, panel).map_err(|e| e.to_string())?;
+        }
+        Ok(())
     }
-    Ok(())
 }
 
 /// Range of the values with a margin; never empty.
-fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+pub(crate) fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     let (lo, hi) = values
         .filter(|v| v.is_finite())
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {

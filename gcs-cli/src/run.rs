@@ -74,21 +74,36 @@ pub fn load_geometry(path: &Path) -> anyhow::Result<(PathBuf, Geometry)> {
     Ok((path, geometry))
 }
 
-/// Runs `plan` with `flight` and assembles the summary, writing the figures into `out`. `liveness` is
-/// asked after every step whether the run can go on (`Some(reason)` stops it: a child process died).
-/// Nothing here fails the whole run: errors become failing rows, metrics or notes.
+/// Runs `plan` with `flight` and assembles the summary, writing the figures into `out`, with a progress
+/// bar per step on the terminal. `liveness` is asked after every step whether the run can go on
+/// (`Some(reason)` stops it: a child process died). Nothing here fails the whole run: errors become failing
+/// rows, metrics or notes.
 pub async fn execute(
     flight: &Flight,
     geometry: &Geometry,
     plan: &Plan,
     out: &Path,
+    run: RunInfo,
+    liveness: &dyn Fn() -> Option<String>,
+) -> Summary {
+    let multi = MultiProgress::new();
+    execute_with(flight, geometry, plan, Some(out), &multi, run, liveness).await
+}
+
+/// [`execute`] with the step bars in `multi` (hidden, for runs of a sweep) and the figures written into
+/// `figures_dir` only when given.
+pub async fn execute_with(
+    flight: &Flight,
+    geometry: &Geometry,
+    plan: &Plan,
+    figures_dir: Option<&Path>,
+    multi: &MultiProgress,
     mut run: RunInfo,
     liveness: &dyn Fn() -> Option<String>,
 ) -> Summary {
     let session = flight.session();
     let wall_start = Instant::now();
     let sim_start = session.sim_time();
-    let multi = MultiProgress::new();
     run.flown_with = flight.style().describe().to_string();
     let mut notes = Vec::new();
     let mut check_outcomes = Vec::new();
@@ -104,7 +119,7 @@ pub async fn execute(
     // integrators up, which would spoil the first seconds of a flight that followed.
     for &kind in &plan.experiments {
         let bar = StepBar::start(
-            &multi,
+            multi,
             session,
             &format!("experiment {}", kind.name()),
             kind.planned_s(),
@@ -119,7 +134,7 @@ pub async fn execute(
     if alive() {
         for &kind in &plan.checks {
             let bar = StepBar::start(
-                &multi,
+                multi,
                 session,
                 &format!("check {}", kind.name()),
                 kind.planned_s(),
@@ -134,9 +149,9 @@ pub async fn execute(
     }
     let mut figures = Vec::new();
     for outcome in &experiment_outcomes {
-        if outcome.figure.panels.is_empty() {
+        let Some(out) = figures_dir.filter(|_| !outcome.figure.panels.is_empty()) else {
             continue;
-        }
+        };
         match plot::write_figure(&outcome.figure, out) {
             Ok(paths) => figures.push((
                 outcome.name.clone(),

@@ -202,6 +202,12 @@ impl Session {
         Session::from_link_observed(link, record, |_| {})
     }
 
+    /// Wraps the simulator's ground-station link and, for PX4 SITL, the autopilot's own link, both already
+    /// open (the sweep's in-process simulator flying PX4).
+    pub fn from_links(simulator: Link, autopilot: Option<Link>, record: bool) -> Session {
+        Session::build(simulator, autopilot, record, |_| {})
+    }
+
     /// Wraps an already open link as [`Session::from_link`] does, and hands every event of the link to
     /// `observe` first, on the session's reader task: each frame as received (decoded or not) and each peer
     /// change. For callers that keep more than [`Telemetry`] does (the end-to-end tests keep every truth

@@ -417,6 +417,10 @@ pub struct Config {
     pub target: TargetSetup,
     /// Camera sightings also go out as VISION_POSITION_ESTIMATE.
     pub vision_position: bool,
+    /// Thrust of each motor (output order) as a fraction of the airframe's, 0..=1: a weak motor (a worn
+    /// motor or a damaged propeller) whose rotor reaches √f of the commanded speed, so f of the thrust at
+    /// any command. All 1 by default; the sweep's `weak-motor-thrust` sets one.
+    pub motor_thrust_factor: [f64; vehicle_model::ROTOR_COUNT],
 }
 
 /// The ground target's path and the geometry that TARGET sim commands use when they switch paths.
@@ -485,6 +489,7 @@ impl Config {
             environment: Environment::default(),
             target: TargetSetup::default(),
             vision_position: false,
+            motor_thrust_factor: [1.0; vehicle_model::ROTOR_COUNT],
         }
     }
 

@@ -4,7 +4,8 @@
 //! Simulated time is `steps × period_us` in whole microseconds, so every HIL_SENSOR's `time_usec` is
 //! exact; physics runs in substeps of at most [`PHYSICS_MAX_STEP_S`] within each period. All physics and
 //! sensor models are vehicle-model's: this module only schedules them, and passes the motor commands and
-//! the sensor samples through the injected failures ([`crate::failure`]).
+//! the sensor samples through the injected failures ([`crate::failure`]) and the motor commands through
+//! the weak motors of [`Config::motor_thrust_factor`].
 
 use nalgebra::{UnitQuaternion, Vector3};
 use vehicle_model::environment::WindConfig;
@@ -50,6 +51,8 @@ pub struct Simulation {
     failures: Failures,
     /// The motor commands of the latest step (what a STUCK motor keeps).
     last_commands: MotorCommands,
+    /// √ of each motor's thrust factor: the share of the commanded speed it reaches.
+    motor_speed_factor: MotorCommands,
 }
 
 impl Simulation {
@@ -78,6 +81,7 @@ impl Simulation {
             jumped: true,
             failures: Failures::default(),
             last_commands: [0.0; 4],
+            motor_speed_factor: config.motor_thrust_factor.map(|f| f.clamp(0.0, 1.0).sqrt()),
         }
     }
 
@@ -114,7 +118,9 @@ impl Simulation {
     /// Advances one IMU period with `commands` held, then samples the sensors.
     pub fn step(&mut self, commands: &MotorCommands) -> Step {
         self.last_commands = *commands;
-        let commands = self.failures.motors(commands);
+        let failed = self.failures.motors(commands);
+        let commands: MotorCommands =
+            std::array::from_fn(|i| failed[i] * self.motor_speed_factor[i]);
         self.vehicle
             .advance(self.period_us as f64 * 1e-6, &commands, PHYSICS_MAX_STEP_S);
         self.steps += 1;
@@ -312,6 +318,19 @@ pub(crate) mod tests {
         assert_eq!(sim.time_usec(), 0);
         assert_eq!(sim.truth().state, RigidBodyState::default());
         assert!(sim.step(&[0.0; 4]).reset);
+    }
+
+    #[test]
+    fn a_weak_motor_reaches_the_square_root_of_its_speed_and_so_its_thrust_factor() {
+        let mut config = iris_config();
+        config.motor_thrust_factor[2] = 0.25;
+        let mut weak = Simulation::new(&config);
+        for _ in 0..500 {
+            weak.step(&[0.6; 4]);
+        }
+        let speeds = weak.truth().state.rotor_speed_rad_s;
+        assert!((speeds[2] / speeds[0] - 0.5).abs() < 1e-3, "{speeds:?}");
+        assert_eq!(speeds[0], speeds[1]);
     }
 
     /// Steps (motors off) until the hand has carried the vehicle into its hold: `HAND_MOVE_S` at the

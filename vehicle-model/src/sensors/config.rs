@@ -293,37 +293,46 @@ impl SensorConfig {
     /// The same suite with ideal sensors: every random term zeroed (white noise, bias random walks, turn-on
     /// biases, vibration), everything else (rates, ranges, latencies, which sensors are on) kept.
     pub fn without_noise(self) -> SensorConfig {
+        self.with_noise_scaled(0.0)
+    }
+
+    /// The same suite with every random term (white noise, bias random walks, turn-on biases, vibration)
+    /// multiplied by `scale` (≥ 0), everything else kept: a noisier or quieter sensor set of the same kind.
+    pub fn with_noise_scaled(self, scale: f64) -> SensorConfig {
+        let imu = &self.imu;
         SensorConfig {
             imu: ImuConfig {
-                gyro_noise_density_rad_s_sqrt_hz: 0.0,
-                gyro_bias_random_walk_rad_s2_sqrt_hz: 0.0,
-                gyro_turn_on_bias_sigma_rad_s: 0.0,
-                accel_noise_density_m_s2_sqrt_hz: 0.0,
-                accel_bias_random_walk_m_s3_sqrt_hz: 0.0,
-                accel_turn_on_bias_sigma_m_s2: 0.0,
-                vibration_amplitude_frd_m_s2: [0.0; 3],
+                gyro_noise_density_rad_s_sqrt_hz: imu.gyro_noise_density_rad_s_sqrt_hz * scale,
+                gyro_bias_random_walk_rad_s2_sqrt_hz: imu.gyro_bias_random_walk_rad_s2_sqrt_hz
+                    * scale,
+                gyro_turn_on_bias_sigma_rad_s: imu.gyro_turn_on_bias_sigma_rad_s * scale,
+                accel_noise_density_m_s2_sqrt_hz: imu.accel_noise_density_m_s2_sqrt_hz * scale,
+                accel_bias_random_walk_m_s3_sqrt_hz: imu.accel_bias_random_walk_m_s3_sqrt_hz
+                    * scale,
+                accel_turn_on_bias_sigma_m_s2: imu.accel_turn_on_bias_sigma_m_s2 * scale,
+                vibration_amplitude_frd_m_s2: imu.vibration_amplitude_frd_m_s2.map(|a| a * scale),
                 ..self.imu
             },
             mag: MagConfig {
-                noise_sigma_gauss: 0.0,
+                noise_sigma_gauss: self.mag.noise_sigma_gauss * scale,
                 ..self.mag
             },
             baro: BaroConfig {
-                noise_sigma_pa: 0.0,
+                noise_sigma_pa: self.baro.noise_sigma_pa * scale,
                 ..self.baro
             },
             rangefinder: RangefinderConfig {
-                noise_sigma_m: 0.0,
+                noise_sigma_m: self.rangefinder.noise_sigma_m * scale,
                 ..self.rangefinder
             },
             camera: CameraConfig {
-                centroid_noise_px: 0.0,
+                centroid_noise_px: self.camera.centroid_noise_px * scale,
                 ..self.camera
             },
             gps: GpsConfig {
-                horizontal_noise_sigma_m: 0.0,
-                vertical_noise_sigma_m: 0.0,
-                velocity_noise_sigma_m_s: 0.0,
+                horizontal_noise_sigma_m: self.gps.horizontal_noise_sigma_m * scale,
+                vertical_noise_sigma_m: self.gps.vertical_noise_sigma_m * scale,
+                velocity_noise_sigma_m_s: self.gps.velocity_noise_sigma_m_s * scale,
                 ..self.gps
             },
         }
@@ -480,6 +489,31 @@ mod tests {
             noisy.imu.vibration_reference_speed_rad_s
         );
         assert_eq!(ideal.clone().without_noise(), ideal, "idempotent");
+    }
+
+    #[test]
+    fn scaled_noise_multiplies_every_random_term_and_keeps_the_rest() {
+        let nominal = SensorConfig::default();
+        let doubled = nominal.clone().with_noise_scaled(2.0);
+        doubled.validate().unwrap();
+        assert_eq!(
+            doubled.imu.gyro_noise_density_rad_s_sqrt_hz,
+            2.0 * nominal.imu.gyro_noise_density_rad_s_sqrt_hz
+        );
+        assert_eq!(
+            doubled.imu.vibration_amplitude_frd_m_s2,
+            nominal.imu.vibration_amplitude_frd_m_s2.map(|a| 2.0 * a)
+        );
+        assert_eq!(
+            doubled.baro.noise_sigma_pa,
+            2.0 * nominal.baro.noise_sigma_pa
+        );
+        assert_eq!(
+            doubled.gps.horizontal_noise_sigma_m,
+            2.0 * nominal.gps.horizontal_noise_sigma_m
+        );
+        assert_eq!(doubled.camera.latency_s, nominal.camera.latency_s);
+        assert_eq!(nominal.clone().with_noise_scaled(1.0), nominal);
     }
 
     #[test]
