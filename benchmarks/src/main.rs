@@ -165,6 +165,21 @@ enum Command {
         #[arg(long, value_enum, default_value = "cross")]
         placement: Placement,
     },
+    /// PX4 SITL in lockstep against hil-server and against jMAVSim (the simulator a PX4 user would
+    /// otherwise run) at each speed factor: real-time factor from PX4's own clock, each simulator's CPU per
+    /// simulated second. Needs PX4_SITL_BIN and jMAVSim's run-jmavsim.
+    Px4 {
+        /// PX4_SIM_SPEED_FACTOR values to run at (jMAVSim and hil-server at the same factor, and hil-server
+        /// also at `--speed max`).
+        #[arg(long, value_delimiter = ',', default_value = "1,10,20,50")]
+        factors: Vec<f64>,
+        /// Measured wall seconds per run.
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+        /// jMAVSim's `run-jmavsim` script.
+        #[arg(long, value_name = "FILE")]
+        jmavsim: PathBuf,
+    },
     /// Serial budget of each message set against a line, and the bytes a flight actually sends.
     Budget {
         /// Line speed, baud.
@@ -173,6 +188,27 @@ enum Command {
         /// Simulated seconds of the measured (tapped, in-process) flight.
         #[arg(long, default_value_t = 60.0)]
         sim_seconds: f64,
+    },
+    /// Wall time from SIGINT to the server's exit: at `--speed max` flying the reference firmware (UDP), and
+    /// at the largest accepted speed in a freewheel nobody answers (more steps than the machine can take).
+    Shutdown {
+        /// Runs of each.
+        #[arg(long, default_value_t = 5)]
+        repeats: usize,
+    },
+    /// A lockstep flight at `--speed 5` (reference firmware, UDP) with a `tcpin` ground-station link that
+    /// `stuck` clients connect to and never read, against runs with nobody connected: the loop's pace, the
+    /// server's send lateness, answer timeouts and the clients dropped.
+    SlowGcs {
+        /// Clients that never read.
+        #[arg(long, default_value_t = 5)]
+        stuck: usize,
+        /// Measured wall seconds per run.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Pairs of runs (none stuck, `stuck` stuck).
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
     },
     /// Peak RSS (VmHWM) of server and firmware over a bench-like flight (UDP, recording, like the bench).
     Memory {
@@ -296,8 +332,19 @@ fn main() -> Result<()> {
             seconds,
             placement,
         } => ctx.realtime(imu_hz, seconds, placement)?,
+        Command::Px4 {
+            factors,
+            seconds,
+            jmavsim,
+        } => px4_vs_jmavsim(&ctx, &factors, seconds, &jmavsim)?,
         Command::Budget { baud, sim_seconds } => budget(&ctx, baud, sim_seconds)?,
         Command::Memory { sim_seconds } => ctx.memory(sim_seconds)?,
+        Command::Shutdown { repeats } => ctx.shutdown(repeats)?,
+        Command::SlowGcs {
+            stuck,
+            seconds,
+            repeats,
+        } => ctx.slow_gcs(stuck, seconds, repeats)?,
         Command::Hot { path, iterations } => hot(&ctx, path, iterations)?,
         Command::Pong { socket } => {
             pingpong::pong(socket, |port| println!("{port}"))?;
@@ -800,6 +847,184 @@ impl Ctx {
     }
 }
 
+impl Ctx {
+    /// SIGINT to exit, ms, `repeats` times each at `--speed max` flying and in a freewheel at the largest
+    /// speed.
+    fn shutdown(&self, repeats: usize) -> Result<Value> {
+        let mut flying = Vec::new();
+        let mut freewheel = Vec::new();
+        for i in 0..repeats {
+            flying.push(runtime()?.block_on(self.shutdown_flying(i))?);
+            freewheel.push(self.shutdown_freewheel(i)?);
+        }
+        let spread = |ms: &[f64]| json!({"runs_ms": ms, "spread": Spread::of(ms)});
+        eprintln!(
+            "shutdown: flying at max {flying:?} ms, freewheel at {MAX_SPEED} {freewheel:?} ms"
+        );
+        Ok(json!({
+            "figure": "shutdown",
+            "flying_at_max": spread(&flying),
+            "freewheel_at_largest_speed": spread(&freewheel),
+            "largest_speed": MAX_SPEED,
+            "load": procfs::load_average(),
+        }))
+    }
+
+    async fn shutdown_flying(&self, index: usize) -> Result<f64> {
+        let tag = format!("shutdown-max-{index}");
+        let gcs = Gcs::udp().await?;
+        let gcs_port = gcs.port().context("the ground station has no port")?;
+        let extra = ["--speed".to_string(), "max".into()];
+        let mut processes = self.start(
+            &tag,
+            SocketKind::Udp,
+            FirmwareKind::Reference,
+            Placement::Cross,
+            &extra,
+            gcs_port,
+        )?;
+        let flown = gcs.arm_and_take_off(Duration::from_secs(60)).await;
+        let ms = match flown {
+            Ok(()) => {
+                tokio::time::sleep(Duration::from_secs(1)).await;
+                interrupt_and_time(&mut processes.server)
+            }
+            Err(e) => Err(e),
+        };
+        let summary = processes.stop()?;
+        ms.with_context(|| format!("{tag}; server summary:\n{summary}"))
+    }
+
+    fn shutdown_freewheel(&self, index: usize) -> Result<f64> {
+        let tag = format!("shutdown-freewheel-{index}");
+        // Someone must listen on the server's ground-station port; nobody reads.
+        let gcs = std::net::UdpSocket::bind("127.0.0.1:0")?;
+        let port = gcs_cli::ports::free_udp_port()?;
+        let mut server = spawn::spawn(
+            &Self::bin("hil-server")?,
+            &[
+                "--airframe".into(),
+                self.airframe.display().to_string(),
+                "--firmware".into(),
+                format!("udpin:127.0.0.1:{port}"),
+                "--gcs".into(),
+                format!("udpout:127.0.0.1:{}", gcs.local_addr()?.port()),
+                "--speed".into(),
+                MAX_SPEED.to_string(),
+            ],
+            &Placement::Cross.cores().0,
+            &self.out.join(format!("{tag}.server.summary")),
+            &self.out.join(format!("{tag}.server.log")),
+            Duration::from_secs(1),
+        )?;
+        std::thread::sleep(Duration::from_secs(2));
+        let ms = interrupt_and_time(&mut server);
+        server.stop()?;
+        ms.with_context(|| format!("{tag} (logs in {})", self.out.display()))
+    }
+
+    /// Pairs of `--speed 5` flights without and with `stuck` TCP ground stations that never read.
+    fn slow_gcs(&self, stuck: usize, seconds: f64, repeats: usize) -> Result<Value> {
+        let mut runs = Vec::new();
+        for i in 0..repeats {
+            for clients in [0, stuck] {
+                runs.push(runtime()?.block_on(self.slow_gcs_run(clients, seconds, i))?);
+            }
+        }
+        Ok(json!({
+            "figure": "slow_gcs",
+            "speed": 5,
+            "seconds": seconds,
+            "runs": runs,
+            "load": procfs::load_average(),
+        }))
+    }
+
+    async fn slow_gcs_run(&self, stuck: usize, seconds: f64, index: usize) -> Result<Value> {
+        let tag = format!("slow-gcs-{stuck}-{index}");
+        let gcs = Gcs::udp().await?;
+        let gcs_port = gcs.port().context("the ground station has no port")?;
+        let tcp_port = gcs_cli::ports::free_tcp_port()?;
+        let extra = [
+            "--speed".to_string(),
+            "5".into(),
+            "--gcs".into(),
+            format!("tcpin:127.0.0.1:{tcp_port}"),
+        ];
+        let processes = self.start(
+            &tag,
+            SocketKind::Udp,
+            FirmwareKind::Reference,
+            Placement::Cross,
+            &extra,
+            gcs_port,
+        )?;
+        let measured = async {
+            gcs.arm_and_take_off(Duration::from_secs(60)).await?;
+            // Settle, then the window: the clients connect at its start.
+            let now_usec = gcs.sim_usec().unwrap_or(0);
+            gcs.wait_sim(now_usec + 2_000_000, Duration::from_secs(30))
+                .await;
+            let clients = (0..stuck)
+                .map(|_| stuck_client(tcp_port))
+                .collect::<Result<Vec<_>>>()?;
+            let window = Duration::from_secs_f64(seconds);
+            let (rtf, lateness_us) = tokio::join!(gcs.real_time_factor(window), async {
+                // The server's `jitter_us`: the latest paced send of each housekeeping second, µs.
+                let mut worst: f64 = 0.0;
+                let end = Instant::now() + window;
+                while Instant::now() < end {
+                    tokio::time::sleep(Duration::from_millis(250)).await;
+                    worst = worst.max(gcs.sim_value("jitter_us").unwrap_or(0.0));
+                }
+                worst
+            });
+            Ok::<_, anyhow::Error>((rtf?, lateness_us, gcs.altitude_m(), clients))
+        }
+        .await;
+        let printed = processes.stop()?;
+        let (rtf, lateness_us, altitude_m, clients) =
+            measured.with_context(|| format!("{tag}; server summary:\n{printed}"))?;
+        drop(clients);
+        let summary = read_summary(&self.out.join(format!("{tag}.server.summary")))?;
+        let (timeouts, refused) = (summary.faults.answer_timeouts, summary.faults.peers_refused);
+        eprintln!(
+            "{tag}: RTF {rtf:.2}, worst lateness in the window {lateness_us:.0} µs, answer timeouts \
+             {timeouts:?} (whole run), peers refused {refused:?}"
+        );
+        Ok(json!({
+            "stuck": stuck,
+            "rtf": rtf,
+            "window_worst_lateness_us": lateness_us,
+            "altitude_m": altitude_m,
+            "answer_timeouts_whole_run": timeouts,
+            "peers_refused": refused,
+            "server_lateness_whole_run_us": summary.jitter,
+        }))
+    }
+}
+
+/// The largest speed hil-server accepts.
+const MAX_SPEED: f64 = hil_server::clock::MAX_SPEED;
+
+/// Sends SIGINT to `server` and waits for it to exit; the wall time between, ms.
+fn interrupt_and_time(server: &mut ChildProcess) -> Result<f64> {
+    let t0 = Instant::now();
+    server.signal(gcs_cli::process::Signal::INT)?;
+    if server.wait_timeout(Duration::from_secs(30))?.is_none() {
+        bail!("the server was still running 30 s after SIGINT");
+    }
+    Ok(t0.elapsed().as_secs_f64() * 1e3)
+}
+
+/// A TCP client of `127.0.0.1:port` with a small receive buffer that never reads.
+fn stuck_client(port: u16) -> Result<std::net::TcpStream> {
+    let socket = socket2::Socket::new(socket2::Domain::IPV4, socket2::Type::STREAM, None)?;
+    socket.set_recv_buffer_size(4096)?;
+    socket.connect(&std::net::SocketAddr::from(([127, 0, 0, 1], port)).into())?;
+    Ok(socket.into())
+}
+
 fn firmware_name(kind: FirmwareKind) -> &'static str {
     match kind {
         FirmwareKind::Reference => "reference",
@@ -1062,6 +1287,40 @@ fn recording(
         }),
         "load": procfs::load_average(),
     }))
+}
+
+/// PX4 SITL against hil-server and against jMAVSim at each factor (and hil-server at `max` beside it),
+/// alternating the simulators, one run each.
+fn px4_vs_jmavsim(ctx: &Ctx, factors: &[f64], seconds: f64, jmavsim: &Path) -> Result<Value> {
+    let build = gcs_cli::px4::Px4Build::from_env()
+        .context("PX4_SITL_BIN is not set: it names the PX4 SITL build's bin/px4")??;
+    let hil_server = Ctx::bin("hil-server")?;
+    let bench = benchmarks::px4::Px4Bench {
+        build: &build,
+        hil_server: &hil_server,
+        jmavsim,
+        out: &ctx.out,
+    };
+    let mut runs = Vec::new();
+    for &factor in factors {
+        for (simulator, max) in [
+            (benchmarks::px4::Simulator::HilServer, false),
+            (benchmarks::px4::Simulator::Jmavsim, false),
+            (benchmarks::px4::Simulator::HilServer, true),
+        ] {
+            let run = bench.measure(simulator, factor, max, seconds)?;
+            eprintln!(
+                "px4: {simulator:?} at {} (PX4 factor {factor}): RTF {:.2}, simulator {:.1} % of a core, \
+                 {:.4} CPU s per simulated s",
+                run.simulator_speed,
+                run.rtf,
+                run.simulator_core_percent,
+                run.simulator_cpu_per_sim_s
+            );
+            runs.push(run);
+        }
+    }
+    Ok(json!({ "mode": "px4", "seconds": seconds, "runs": runs }))
 }
 
 /// Serial budget: the server's budget module per IMU rate, and a tapped in-process flight's real bytes.

@@ -214,8 +214,12 @@ pub async fn run_with_params_file(
                     }
                     None => sim_out.answer_undecoded(&firmware, &frame),
                 },
-                Some(LinkEvent::Connected { peer }) => tracing::info!(%peer, "simulator connected"),
+                Some(LinkEvent::Connected { peer }) => {
+                    tracing::info!(%peer, "simulator connected");
+                    dispatch(firmware.sim_connected(), &mut sim_out, &mut gcs_out);
+                }
                 Some(LinkEvent::Disconnected { peer }) => tracing::warn!(%peer, "simulator disconnected"),
+                Some(LinkEvent::Refused { peer, reason }) => tracing::warn!(%peer, "simulator link: {reason}"),
                 None => {
                     return Err(RunError::SimulatorClosed { address: sim.address().to_string() });
                 }
@@ -232,6 +236,7 @@ pub async fn run_with_params_file(
                 },
                 Some(LinkEvent::Connected { peer }) => tracing::info!(%peer, "ground station connected"),
                 Some(LinkEvent::Disconnected { peer }) => tracing::warn!(%peer, "ground station disconnected"),
+                Some(LinkEvent::Refused { peer, reason }) => tracing::warn!(%peer, "ground-station link: {reason}"),
                 None => {
                     tracing::warn!("ground-station link closed; flying on without it");
                     gcs = None;

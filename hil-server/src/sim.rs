@@ -3,12 +3,15 @@
 //!
 //! Simulated time is `steps × period_us` in whole microseconds, so every HIL_SENSOR's `time_usec` is
 //! exact; physics runs in substeps of at most [`PHYSICS_MAX_STEP_S`] within each period. All physics and
-//! sensor models are vehicle-model's: this module only schedules them, and passes the motor commands and
-//! the sensor samples through the injected failures ([`crate::failure`]) and the motor commands through
-//! the weak motors of [`Config::motor_thrust_factor`].
+//! sensor models are vehicle-model's: this module only schedules them, passes the motor commands and the
+//! sensor samples through the injected failures ([`crate::failure`]) and the motor commands through the
+//! weak motors of [`Config::motor_thrust_factor`], and keeps the last guard: a step whose truth or sensors
+//! are not finite is never handed on — the vehicle and its sensors are reset and sampled again, and the
+//! step names what was not finite ([`Step::non_finite`]).
 
 use nalgebra::{UnitQuaternion, Vector3};
 use vehicle_model::environment::WindConfig;
+use vehicle_model::limits;
 use vehicle_model::sensors::{SensorFrame, SensorSuite};
 use vehicle_model::target::GroundTarget;
 use vehicle_model::vehicle::{Hold, Vehicle};
@@ -34,6 +37,9 @@ pub struct Step {
     pub reset: bool,
     /// A timed hold ended at this step.
     pub hold_released: bool,
+    /// What was not finite at this step (then the vehicle and its sensors were reset and `truth` and
+    /// `sensors` are those of the reset vehicle).
+    pub non_finite: Option<&'static str>,
 }
 
 /// The world the firmware flies in.
@@ -90,9 +96,9 @@ impl Simulation {
         self.period_us
     }
 
-    /// Simulated time, µs.
+    /// Simulated time, µs (saturating).
     pub fn time_usec(&self) -> u64 {
-        self.steps * self.period_us
+        self.steps.saturating_mul(self.period_us)
     }
 
     /// Simulated time, s.
@@ -129,10 +135,19 @@ impl Simulation {
         if hold_released {
             self.release();
         }
-        let truth = self.vehicle.truth();
+        let mut truth = self.vehicle.truth();
         let mut sensors = self
             .sensors
             .sample(&truth, self.vehicle.environment(), &self.target);
+        let non_finite = non_finite(&truth, &sensors, &self.target_position_ned_m());
+        if non_finite.is_some() {
+            self.reset_vehicle();
+            self.sensors.reset();
+            truth = self.vehicle.truth();
+            sensors = self
+                .sensors
+                .sample(&truth, self.vehicle.environment(), &self.target);
+        }
         self.failures.sensors(&mut sensors);
         Step {
             time_usec,
@@ -140,6 +155,7 @@ impl Simulation {
             sensors,
             reset: std::mem::take(&mut self.jumped),
             hold_released,
+            non_finite,
         }
     }
 
@@ -203,6 +219,23 @@ impl Simulation {
                 pos.z
             ));
         }
+        let height = &limits::HEIGHT_ABOVE_HOME_M;
+        if !height.contains(-pos.z) {
+            return Err(format!(
+                "param3 (up m) would put the vehicle {} m above home; the model covers {height}",
+                limits::number(-pos.z)
+            ));
+        }
+        let horizontal = &limits::HORIZONTAL_OFFSET_M;
+        for (param, direction, offset) in [(1, "north", pos.x), (2, "east", pos.y)] {
+            if !horizontal.contains(offset) {
+                return Err(format!(
+                    "param{param} ({direction} m) would put the vehicle {} m {direction} of home; the \
+                     model covers {horizontal}",
+                    limits::number(offset)
+                ));
+            }
+        }
         if duration_s > 0.0 {
             self.hold(pos, truth.state.att_frd_to_ned, duration_s);
         } else {
@@ -226,8 +259,10 @@ impl Simulation {
             pos_ned_m,
             att_frd_to_ned,
         }));
-        self.hold_until_usec =
-            (duration_s > 0.0).then(|| self.time_usec() + (duration_s * 1e6).round() as u64);
+        self.hold_until_usec = (duration_s > 0.0).then(|| {
+            self.time_usec()
+                .saturating_add((duration_s * 1e6).round() as u64)
+        });
     }
 
     /// Ends any hold; true if there was one.
@@ -279,6 +314,68 @@ impl Simulation {
             self.target.stop(now);
         }
     }
+}
+
+/// The first quantity of a step that is not finite, by name; `None` when all are.
+fn non_finite(
+    truth: &Truth,
+    sensors: &SensorFrame,
+    target_ned_m: &Vector3<f64>,
+) -> Option<&'static str> {
+    let finite = |values: &[f64]| values.iter().all(|v| v.is_finite());
+    let vector = |v: &Vector3<f64>| finite(v.as_slice());
+    let s = &truth.state;
+    let mut checks: Vec<(&'static str, bool)> = vec![
+        ("truth position", vector(&s.pos_ned_m)),
+        ("truth velocity", vector(&s.vel_ned_m_s)),
+        ("truth attitude", finite(s.att_frd_to_ned.coords.as_slice())),
+        ("truth body rate", vector(&s.rate_frd_rad_s)),
+        ("rotor speeds", finite(&s.rotor_speed_rad_s)),
+        ("truth acceleration", vector(&truth.accel_ned_m_s2)),
+        (
+            "truth angular acceleration",
+            vector(&truth.ang_accel_frd_rad_s2),
+        ),
+        ("wind", vector(&truth.wind_ned_m_s)),
+        ("target position", vector(target_ned_m)),
+        ("accelerometer", vector(&sensors.imu.accel_frd_m_s2)),
+        ("gyroscope", vector(&sensors.imu.gyro_frd_rad_s)),
+    ];
+    if let Some(mag) = &sensors.mag {
+        checks.push(("magnetometer", vector(&mag.field_frd_gauss)));
+    }
+    if let Some(baro) = &sensors.baro {
+        let values = [
+            baro.pressure_hpa,
+            baro.pressure_alt_m,
+            baro.temperature_degc,
+        ];
+        checks.push(("barometer", finite(&values)));
+    }
+    if let Some(range) = sensors.range.and_then(|r| r.range_m) {
+        checks.push(("rangefinder", range.is_finite()));
+    }
+    if let Some(mark) = sensors.camera.and_then(|c| c.mark) {
+        let values = [mark.angle_x_rad, mark.angle_y_rad, mark.distance_m];
+        let pixel = [mark.pixel.0, mark.pixel.1];
+        checks.push((
+            "camera",
+            finite(&values) && finite(&pixel) && vector(&mark.rel_pos_ned_m),
+        ));
+    }
+    if let Some(gps) = &sensors.gps {
+        let values = [
+            gps.lat_deg,
+            gps.lon_deg,
+            gps.alt_msl_m,
+            gps.eph_m,
+            gps.epv_m,
+        ];
+        checks.push(("GPS", finite(&values) && vector(&gps.vel_ned_m_s)));
+    }
+    checks
+        .into_iter()
+        .find_map(|(name, ok)| (!ok).then_some(name))
 }
 
 #[cfg(test)]
@@ -369,6 +466,17 @@ pub(crate) mod tests {
         assert_eq!(sim.truth().state.pos_ned_m, Vector3::new(1.0, 2.0, -3.0));
         assert!(sim.step(&[0.0; 4]).reset, "a teleport sets the reset bit");
         assert!(sim.displace(Vector3::new(0.0, 0.0, 5.0), 0.0).is_err());
+        let too_high = sim.displace(Vector3::new(0.0, 0.0, -5e4), 0.0).unwrap_err();
+        assert!(
+            too_high.contains("param3") && too_high.contains("0..=10000 m"),
+            "{too_high}"
+        );
+        let too_far = sim.displace(Vector3::new(0.0, 9e3, 0.0), 0.0);
+        assert!(too_far.is_ok(), "{too_far:?}");
+        let too_far = sim.displace(Vector3::new(0.0, 9e3, 0.0), 0.0).unwrap_err();
+        assert!(too_far.contains("param2 (east m)"), "{too_far}");
+        sim.displace(Vector3::new(0.0, -9e3, 0.0), 0.0)
+            .expect("back");
         let before = sim.truth().state.pos_ned_m;
         sim.displace(Vector3::new(0.0, 0.0, 1.0), 2.0)
             .expect("still above");
@@ -381,6 +489,38 @@ pub(crate) mod tests {
         sim.reset_vehicle();
         assert_eq!(sim.truth().state.pos_ned_m, Vector3::zeros());
         assert!(sim.time_usec() > 0, "reset keeps the clock");
+    }
+
+    #[test]
+    fn a_non_finite_state_is_never_handed_on_the_vehicle_is_reset_with_a_reason() {
+        let mut sim = sim();
+        for _ in 0..10 {
+            sim.step(&[0.6; 4]);
+        }
+        assert_eq!(sim.step(&[0.6; 4]).non_finite, None);
+        let before = sim.time_usec();
+        sim.vehicle.set_state(RigidBodyState {
+            vel_ned_m_s: Vector3::new(f64::NAN, 0.0, 0.0),
+            ..sim.truth().state
+        });
+        let step = sim.step(&[0.6; 4]);
+        assert_eq!(step.non_finite, Some("truth position"));
+        assert!(step.reset, "the firmware is told with the reset bit");
+        assert_eq!(
+            step.truth.state.pos_ned_m,
+            Vector3::zeros(),
+            "landed at the origin"
+        );
+        assert_eq!(
+            non_finite(&step.truth, &step.sensors, &sim.target_position_ned_m()),
+            None
+        );
+        assert_eq!(
+            step.time_usec,
+            before + sim.period_us(),
+            "the clock goes on"
+        );
+        assert_eq!(sim.step(&[0.6; 4]).non_finite, None);
     }
 
     #[test]
