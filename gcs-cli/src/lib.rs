@@ -26,6 +26,9 @@
 //! - [`process`]: child processes owned by PID (log files, signals, stop on drop) and the workspace's
 //!   binaries next to the running one; the bench, the end-to-end tests and the benchmarks start theirs so.
 //! - [`bench`]: the whole bench run with its child processes (`hil-server`, `hil-firmware`).
+//! - [`inprocess`]: server, reference firmware and ground station in one process, on a simulated clock.
+//! - [`sweep`]: Monte Carlo sweeps of seeds and variations on every core, sharded for Slurm and
+//!   Kubernetes, merged, with their reports.
 
 pub mod analysis;
 pub mod bench;

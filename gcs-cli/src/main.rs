@@ -5,13 +5,19 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context as _;
-use clap::{Parser, Subcommand, ValueEnum};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
 use gcs_cli::bench::{self, BenchOptions};
 use gcs_cli::checks::CheckKind;
 use gcs_cli::experiments::ExperimentKind;
 use gcs_cli::px4::{PX4_SITL_BIN_ENV, Px4Build};
 use gcs_cli::run::{self, DEFAULT_AIRFRAME, Plan};
+use gcs_cli::sweep::{self, Shard, SweepOptions};
 use protocol::address::Address;
+
+/// Set on Ctrl-C or SIGTERM: a sweep stops starting runs.
+static CANCELLED: AtomicBool = AtomicBool::new(false);
 
 /// Where QGroundControl listens, and so where hil-server sends by default.
 const DEFAULT_LINK: &str = "udpin:127.0.0.1:14550";
@@ -124,6 +130,53 @@ enum Command {
         /// Gust standard deviation per axis, m/s (light gusts by default; 0 for still air).
         #[arg(long, value_name = "M_S", default_value_t = 0.3)]
         gust_sigma: f64,
+    },
+    /// Monte Carlo sweep: every run of PLAN.toml (seeds × variations) flown in process on --jobs threads;
+    /// DIR/runs.jsonl, runs.parquet, sweep.md, sweep.json and plots/. Exit status 0 only if the plan's
+    /// criteria hold. `hil-gcs sweep merge` joins shards.
+    Sweep(SweepArgs),
+}
+
+/// `hil-gcs sweep`.
+#[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+struct SweepArgs {
+    #[command(subcommand)]
+    command: Option<SweepCommand>,
+    /// The plan (see fixtures/sweeps/ for examples).
+    #[arg(value_name = "PLAN.toml", required = true)]
+    plan: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long, value_name = "DIR", default_value = "sweep")]
+    out: PathBuf,
+    /// Parallel jobs [default: every core].
+    #[arg(long, value_name = "N")]
+    jobs: Option<usize>,
+    /// Fly only shard I of N (0-based: the runs whose index mod N is I). Without it a Slurm array task
+    /// takes its shard from SLURM_ARRAY_TASK_ID and SLURM_ARRAY_TASK_COUNT.
+    #[arg(long, value_name = "I/N")]
+    shard: Option<Shard>,
+    /// Cut the plan into N shards, this one's index from SLURM_ARRAY_TASK_ID or Kubernetes'
+    /// JOB_COMPLETION_INDEX.
+    #[arg(long, value_name = "N")]
+    shards: Option<usize>,
+    /// Replay run N of the plan alone (the replay command of runs.jsonl and sweep.md), with its figures
+    /// and the bench's summary.md.
+    #[arg(long, value_name = "N", conflicts_with_all = ["jobs", "shard", "shards"])]
+    run: Option<usize>,
+}
+
+#[derive(Debug, Subcommand)]
+enum SweepCommand {
+    /// Join the output directories of every shard of a sweep into the report of the whole plan (the same
+    /// as the unsharded sweep's). Refuses a shard given twice and names a missing one.
+    Merge {
+        /// The shards' output directories, in any order.
+        #[arg(value_name = "DIR", required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output directory of the merged report.
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
     },
 }
 
@@ -245,7 +298,38 @@ async fn dispatch(command: Command) -> anyhow::Result<bool> {
             };
             bench::run(options).await.map(|summary| summary.pass)
         }
+        Command::Sweep(args) => tokio::task::spawn_blocking(move || run_sweep(args))
+            .await
+            .context("the sweep panicked")?,
     }
+}
+
+/// `hil-gcs sweep` and `hil-gcs sweep merge`, on the calling (blocking) thread; prints the verdict.
+fn run_sweep(args: SweepArgs) -> anyhow::Result<bool> {
+    let report = match (args.command, args.plan) {
+        (Some(SweepCommand::Merge { dirs, out }), _) => sweep::merge(&dirs, &out)?,
+        (None, Some(plan)) => match args.run {
+            Some(index) => {
+                let record = sweep::replay(&plan, index, &args.out)?;
+                println!("{}", sweep::record::describe(&record));
+                return Ok(record.pass);
+            }
+            None => {
+                let shard =
+                    Shard::resolve(args.shard, args.shards, &|name| std::env::var(name).ok())?;
+                let options = SweepOptions {
+                    plan,
+                    out: args.out,
+                    jobs: args.jobs,
+                    shard,
+                };
+                sweep::sweep(&options, &CANCELLED)?
+            }
+        },
+        (None, None) => anyhow::bail!("hil-gcs sweep: give PLAN.toml, or `merge DIR...`"),
+    };
+    print!("{}", report.text());
+    Ok(report.pass)
 }
 
 /// `NAME=VALUE` of `--param`.
@@ -287,7 +371,10 @@ async fn main() -> ExitCode {
     } else {
         tokio::select! {
             r = dispatch(cli.command) => r,
-            why = interrupted() => why.and_then(|why| Err(anyhow::anyhow!(why))),
+            why = interrupted() => {
+                CANCELLED.store(true, Ordering::Relaxed);
+                why.and_then(|why| Err(anyhow::anyhow!(why)))
+            }
         }
     };
     match result {

@@ -19,13 +19,16 @@ const PASSED: RGBColor = RGBColor(30, 90, 200);
 const FAILED: RGBColor = RGBColor(200, 60, 40);
 const BOUND: RGBColor = RGBColor(40, 40, 40);
 
+/// A run's point against a parameter: (passed the metric, parameter value, metric value).
+type Point = (bool, f64, f64);
+
 /// One metric's figure.
 struct MetricFigure<'a> {
     stats: &'a MetricStats,
     /// (run passed this metric, value) of the runs with a value.
     values: Vec<(bool, f64)>,
-    /// Per varied parameter: its key and (passed, parameter value, metric value).
-    against: Vec<(String, Vec<(bool, f64, f64)>)>,
+    /// Per varied parameter: its key and the runs' points.
+    against: Vec<(String, Vec<Point>)>,
 }
 
 /// Writes one figure per metric of `stats` into `dir` (named `<metric>.png` / `.svg`); `varied` are the
@@ -140,7 +143,7 @@ fn scatter<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     m: &MetricStats,
     key: &str,
-    points: &[(bool, f64, f64)],
+    points: &[Point],
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let (x0, x1) = padded_range(points.iter().map(|p| p.1));
     let (y0, y1) = padded_range(points.iter().map(|p| p.2).chain([0.0, m.bound]));

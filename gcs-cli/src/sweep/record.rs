@@ -110,6 +110,47 @@ impl RunRecord {
     }
 }
 
+/// A run in words, for the terminal: its verdict, values, every metric and the check rows that failed.
+pub fn describe(run: &RunRecord) -> String {
+    use std::fmt::Write as _;
+    let mut s = format!(
+        "run {} (seed {}): {} — {:.0} simulated s in {:.1} s\n",
+        run.run,
+        run.seed,
+        if run.pass { "PASS" } else { "FAIL" },
+        run.sim_s,
+        run.wall_s
+    );
+    for (key, value) in &run.variations {
+        let _ = writeln!(s, "  {key} = {value}");
+    }
+    for m in &run.experiments {
+        let value = m
+            .value
+            .map_or("no data".to_string(), |v| format!("{v:.3} {}", m.unit));
+        let verdict = if m.pass { "pass" } else { "FAIL" };
+        let _ = writeln!(
+            s,
+            "  {}: {value} (bound {} {}) {verdict}",
+            m.metric, m.bound, m.unit
+        );
+    }
+    for c in run.checks.iter().filter(|c| !c.pass) {
+        let why = c.reason.as_deref().unwrap_or("failed");
+        let _ = writeln!(
+            s,
+            "  check {}: {} / {}: {why}",
+            c.check, c.perturbation, c.signal
+        );
+    }
+    let passed = run.checks.iter().filter(|c| c.pass).count();
+    let _ = writeln!(s, "  check rows passed: {passed} of {}", run.checks.len());
+    for note in &run.notes {
+        let _ = writeln!(s, "  note: {note}");
+    }
+    s
+}
+
 /// Writes `runs` to `path`, one JSON object a line.
 pub fn write_jsonl(path: &Path, runs: &[RunRecord]) -> anyhow::Result<()> {
     let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
@@ -354,7 +395,7 @@ pub(crate) mod tests {
     fn jsonl_reads_back_what_was_written_bit_for_bit() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("runs.jsonl");
-        let runs = vec![record(0, Some(3.141592653589793)), record(1, None)];
+        let runs = vec![record(0, Some(0.1 + 0.2)), record(1, None)];
         write_jsonl(&path, &runs).unwrap();
         assert_eq!(read_jsonl(&path).unwrap(), runs);
         std::fs::write(&path, "{\"run\": 1}\n").unwrap();

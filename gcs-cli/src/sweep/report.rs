@@ -414,11 +414,8 @@ impl Report {
         if let Some(shard) = self.shard {
             let _ = writeln!(
                 s,
-                "| shard | {} of {} (runs with index mod {} = {}) |",
-                shard.index + 1,
-                shard.count,
-                shard.count,
-                shard.index
+                "| shard | {}/{} (the runs whose index mod {} is {}; `--shard` is 0-based) |",
+                shard.index, shard.count, shard.count, shard.index
             );
         }
         if !p.parameters.is_empty() {
@@ -728,9 +725,10 @@ fn worst_ratio(run: &RunRecord) -> f64 {
         .fold(f64::NEG_INFINITY, f64::max)
 }
 
-/// The first few reasons a run failed (or its worst metric when it passed).
+/// The first few reasons a run failed: its failing metrics and rows, then its notes (or, when it passed,
+/// its metric closest to its bound).
 fn why(run: &RunRecord) -> String {
-    let mut reasons: Vec<String> = run.notes.iter().take(1).cloned().collect();
+    let mut reasons: Vec<String> = Vec::new();
     reasons.extend(
         run.experiments
             .iter()
@@ -749,6 +747,10 @@ fn why(run: &RunRecord) -> String {
             c.reason.as_deref().unwrap_or("failed")
         )
     }));
+    if !run.pass {
+        // What stopped a step, after the rows it failed.
+        reasons.extend(run.notes.iter().cloned());
+    }
     if reasons.is_empty() {
         return match run.experiments.iter().max_by(|a, b| {
             let ratio =
