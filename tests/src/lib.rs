@@ -3,8 +3,8 @@
 //! Helpers for the cross-process tests in `tests/tests/`: locating the workspace's binaries, picking free
 //! loopback ports, and running child processes ([`gcs_cli::process`]) that are stopped by PID when the test
 //! lets go of them; [`gcs`] is the tests' ground station, [`proxy`] puts faults between processes,
-//! [`noise`] is what a stray sender throws at a port, [`px4`] runs real PX4 SITL, [`terminal`] a real
-//! terminal.
+//! [`noise`] is what a stray sender throws at a port, [`px4`] runs real PX4 SITL, [`slurm`] a real
+//! single-node Slurm, [`terminal`] a real terminal.
 //!
 //! The binaries are built by `cargo build --workspace --bins` (the README's test command does it first); the
 //! Python tools live in the pinned venv `.venv/` that `scripts/python-env.sh` creates (the README's test
@@ -14,6 +14,7 @@ pub mod gcs;
 pub mod noise;
 pub mod proxy;
 pub mod px4;
+pub mod slurm;
 pub mod terminal;
 
 use std::path::{Path, PathBuf};

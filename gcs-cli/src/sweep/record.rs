@@ -349,6 +349,7 @@ fn levels<T: Copy>(values: &[Option<T>]) -> (Vec<T>, Vec<i16>) {
 pub(crate) mod tests {
     use parquet::file::reader::{FileReader as _, SerializedFileReader};
     use parquet::record::Field;
+    use rand::RngCore as _;
 
     use super::*;
 
@@ -395,9 +396,19 @@ pub(crate) mod tests {
     fn jsonl_reads_back_what_was_written_bit_for_bit() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("runs.jsonl");
-        let runs = vec![record(0, Some(0.1 + 0.2)), record(1, None)];
+        let mut runs = vec![record(0, Some(0.1 + 0.2)), record(1, None)];
+        // Values whose shortest decimal form a fast float parser gets wrong by an ulp now and then.
+        let mut rng = rand_pcg::Pcg64::new(7, 0);
+        runs.extend((2..200).map(|run| {
+            let value = f64::from_bits(0x3ff0_0000_0000_0000 | (rng.next_u64() >> 12));
+            record(run, Some(value * 3.7))
+        }));
         write_jsonl(&path, &runs).unwrap();
-        assert_eq!(read_jsonl(&path).unwrap(), runs);
+        let read = read_jsonl(&path).unwrap();
+        assert_eq!(read.len(), runs.len());
+        for (read, written) in read.iter().zip(&runs) {
+            assert_eq!(read, written, "run {}", written.run);
+        }
         std::fs::write(&path, "{\"run\": 1}\n").unwrap();
         let e = format!("{:#}", read_jsonl(&path).unwrap_err());
         assert!(e.contains("runs.jsonl line 1"), "{e}");
