@@ -463,3 +463,48 @@ fn a_single_node_slurm_flies_the_sweep_as_an_array_job_and_its_merge_is_the_loca
     assert_eq!(runs_flown(&merged), runs_flown(local), "{context}");
     assert_eq!(report_judged(&merged), report_judged(local), "{context}");
 }
+
+#[test]
+fn px4_sitl_flies_a_sweep_one_instance_per_job() {
+    let test = "px4_sitl_flies_a_sweep_one_instance_per_job";
+    let Some(build) = end_to_end::px4::build(test) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let plan = fixture("sweeps/px4-hover.toml").display().to_string();
+    let px4 = build.binary().display().to_string();
+    let done = hil_gcs(
+        dir.path(),
+        &["sweep", &plan, "--out", "px4", "--jobs", "2"],
+        &[(gcs_cli::px4::PX4_SITL_BIN_ENV, &px4)],
+    );
+    let out = dir.path().join("px4");
+    let runs = runs(&out);
+    let context = format!("{}\n{}", done.stdout, done.stderr);
+    // PX4 flies in wall-clock time at its speed factor: how well it hovers depends on the machine's load,
+    // so this asserts that every run was flown and judged, and that the exit status follows the verdict.
+    let verdict = report(&out)["pass"] == true;
+    assert_eq!(done.code, if verdict { 0 } else { 1 }, "{context}");
+    assert_eq!(runs.len(), 2, "{context}");
+    for run in &runs {
+        assert!(run["sim_s"].as_f64().unwrap() > 20.0, "{run}");
+        let metrics = run["experiments"].as_array().unwrap();
+        assert_eq!(metrics.len(), 2, "{run}");
+        assert!(
+            metrics.iter().all(|m| m["value"].is_f64()),
+            "the hover was flown: {run}"
+        );
+        assert_eq!(run["notes"], serde_json::json!([]), "{run}");
+    }
+    // Each job had a PX4 instance of its own, each with its own working directory and log.
+    let workdirs: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with("px4-"))
+        .collect();
+    assert_eq!(workdirs.len(), 2, "{context}");
+    for workdir in &workdirs {
+        assert!(workdir.path().join("px4.log").is_file(), "{context}");
+    }
+    assert_eq!(report(&out)["plan"]["firmware"], format!("px4 {px4}"));
+}

@@ -242,6 +242,8 @@ fn px4_slots(plan: &Plan, jobs: usize, out: &Path) -> anyhow::Result<Vec<Option<
         return Ok((0..jobs).map(|_| None).collect());
     };
     let build = Px4Build::at(binary).context("`px4`")?;
+    // PX4 runs in its working directory: a relative one would not find itself from there.
+    let out = std::path::absolute(out).with_context(|| format!("the path of {}", out.display()))?;
     let mut slots = Vec::new();
     let mut from = 0;
     for _ in 0..jobs {
