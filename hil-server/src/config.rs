@@ -215,7 +215,7 @@ pub struct Options {
     pub allow_overbudget: bool,
 
     /// Lockstep: wall milliseconds (1..=60000) to wait for the firmware's answer before reporting a timeout
-    /// and resending the last HIL_SENSOR (UDP and serial only: TCP delivers it) [default: 500]
+    /// and resending the last HIL_SENSOR [default: 500]
     #[arg(long, value_name = "MS")]
     pub answer_timeout_ms: Option<u64>,
 
@@ -411,7 +411,7 @@ pub struct Config {
     pub seed: u64,
     /// MCAP file to record to.
     pub record: Option<PathBuf>,
-    /// Lockstep: wall time to wait for an answer before a timeout report (and a resend over UDP or serial).
+    /// Lockstep: wall time to wait for an answer before a timeout report and a resend.
     pub answer_timeout: Duration,
     /// Wall time without any firmware frame before the "no firmware" hint.
     pub firmware_wait: Duration,

@@ -13,9 +13,8 @@
 //!   resent HIL_SENSOR) is counted as a duplicate, which is not a fault; stale (older) and unexpected
 //!   answers are faults; all three are ignored. `--speed X` caps the pace at X × real time; `max` steps as
 //!   soon as the answer is in.
-//! - No answer within the answer timeout: a warning naming the HIL_SENSOR and, on a link that can lose it
-//!   (UDP, serial), a resend of it (a lost datagram must not deadlock), never a step. Over TCP nothing is
-//!   resent: PX4 takes a second HIL_SENSOR of the same time for a bad IMU sample and stops answering.
+//! - No answer within the answer timeout: a warning naming the HIL_SENSOR and a resend of it (a lost UDP
+//!   datagram must not deadlock), never a step.
 //! - The firmware (re)connecting — a sender that speaks like a firmware taking the link over, reported by
 //!   the link as `Connected` ([`FIRMWARE_PEERS`]: never garbage or a silent connection, never while the
 //!   firmware served is alive) — gets a reset vehicle and a fresh clock from 0, back in freewheel. Other
@@ -124,7 +123,6 @@ pub async fn run(
         ports.push(Port {
             name: names[index].clone(),
             address: link.address().to_string(),
-            reliable: link.address().is_reliable(),
             sender: link.sender(),
             stats: link.stats(),
             frames_in: 0,
@@ -197,8 +195,6 @@ fn link_name(index: usize) -> String {
 struct Port {
     name: String,
     address: String,
-    /// TCP: what is written is delivered (a HIL_SENSOR is never resent on it).
-    reliable: bool,
     sender: LinkSender,
     stats: Arc<LinkStats>,
     frames_in: u64,
@@ -227,8 +223,7 @@ enum Phase {
 struct Awaiting {
     time_usec: u64,
     since: Instant,
-    /// Answer timeouts so far (each one a resend where the link can lose frames).
-    timeouts: u32,
+    resends: u32,
     /// When the matching answer came, with its motor commands.
     answered: Option<(Instant, MotorCommands)>,
 }
@@ -633,7 +628,7 @@ impl Server {
             self.awaiting = Some(Awaiting {
                 time_usec: t,
                 since: now,
-                timeouts: 0,
+                resends: 0,
                 answered: None,
             });
         }
@@ -699,31 +694,22 @@ impl Server {
             return;
         };
         self.faults.answer_timeouts += 1;
-        awaiting.timeouts += 1;
+        awaiting.resends += 1;
         awaiting.since = now;
         self.awaiting = Some(awaiting);
-        // Over TCP the HIL_SENSOR was delivered: a slow firmware (PX4 on a loaded machine) is waited for.
-        // Resending it there is harmful, not just useless: PX4 rejects an IMU sample stamped like the last
-        // one, and its lockstep, which waits for that sample's modules, never answers again.
-        let resend = !self.ports[FIRMWARE].reliable;
         let text = format!(
             "lockstep timeout: no HIL_ACTUATOR_CONTROLS for HIL_SENSOR t = {:.3} s (time_usec {}) within {} ms; \
-             {} (is the firmware stalled, or not in lockstep?)",
+             resending it (is the firmware stalled, or not in lockstep?)",
             awaiting.time_usec as f64 * 1e-6,
             awaiting.time_usec,
-            self.config.answer_timeout.as_millis(),
-            if resend {
-                "resending it"
-            } else {
-                "still waiting (the link delivers it: nothing is resent)"
-            }
+            self.config.answer_timeout.as_millis()
         );
-        if awaiting.timeouts == 1 {
+        if awaiting.resends == 1 {
             self.report(Level::Warning, text);
         } else {
-            tracing::debug!("{text} (timeout {})", awaiting.timeouts);
+            tracing::debug!("{text} (resend {})", awaiting.resends);
         }
-        if let Some(sensor) = self.last_sensor.clone().filter(|_| resend) {
+        if let Some(sensor) = self.last_sensor.clone() {
             self.send_firmware(&sensor);
         }
     }
@@ -818,7 +804,7 @@ impl Server {
 
     /// Freewheel → lockstep on the answer to the last HIL_SENSOR (sent at `time_usec`), which is awaited
     /// from here. The only way into lockstep, so lockstep always has an awaited HIL_SENSOR: its answer
-    /// steps, its absence times out (and resends it where the link can lose it).
+    /// steps, its absence times out and resends it.
     fn enter_lockstep(&mut self, now: Instant, time_usec: u64) {
         self.phase = Phase::Lockstep;
         self.pacer
@@ -826,7 +812,7 @@ impl Server {
         self.awaiting = Some(Awaiting {
             time_usec,
             since: now,
-            timeouts: 0,
+            resends: 0,
             answered: None,
         });
     }
@@ -843,13 +829,13 @@ impl Server {
             return "unexpected";
         };
         if time_usec == awaiting.time_usec && awaiting.answered.is_none() {
-            if awaiting.timeouts > 0 {
+            if awaiting.resends > 0 {
                 self.report(
                     Level::Info,
                     format!(
-                        "firmware answered HIL_SENSOR t = {:.3} s after {} answer timeout(s)",
+                        "firmware answered HIL_SENSOR t = {:.3} s after {} resend(s)",
                         time_usec as f64 * 1e-6,
-                        awaiting.timeouts
+                        awaiting.resends
                     ),
                 );
             }

@@ -12,7 +12,7 @@ use crate::record::RecordSummary;
 /// Faults counted during a run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Faults {
-    /// Lockstep answers that did not come within the answer timeout (each followed by a resend over UDP or serial).
+    /// Lockstep answers that did not come within the answer timeout (each followed by a resend).
     pub answer_timeouts: u64,
     /// Answers to an older HIL_SENSOR than the one awaited (ignored).
     pub stale_answers: u64,

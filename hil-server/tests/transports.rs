@@ -42,34 +42,6 @@ async fn lockstep_over_tcp_and_a_reconnect_restarts_the_clock() {
 }
 
 #[tokio::test]
-async fn over_tcp_a_late_answer_is_waited_for_and_the_sensor_never_resent() {
-    let mut config = iris_config();
-    config.speed = Speed::Max;
-    config.answer_timeout = std::time::Duration::from_millis(20);
-    let listener = open_firmware_link("tcpin:127.0.0.1:0").await;
-    let port = listener.local_addr().expect("bound").port();
-    let (gcs_server_end, gcs_end) = protocol::link::Link::pair();
-    let server = start(config, listener, vec![gcs_server_end]);
-    let mut gcs = Peer::gcs(gcs_end);
-
-    let mut firmware = Peer::connect_firmware(&format!("tcpout:127.0.0.1:{port}")).await;
-    let first = fresh_clock(&mut firmware, PERIOD_US).await;
-    let last = px4_steps(&mut firmware, first.time_usec, PERIOD_US, 10).await;
-    // Unanswered: the timeout is reported (the resend would be queued on the firmware's link before it)...
-    let report = gcs.statustext_containing("lockstep timeout").await;
-    assert!(report.contains(&format!("time_usec {last}")), "{report}");
-    assert!(report.contains("nothing is resent"), "{report}");
-    // ...and the late answer steps: the next HIL_SENSOR is one period on, never `last` again.
-    firmware.answer(last, &[0.0; 4]);
-    let next = firmware.next_sensor().await.time_usec;
-    assert_eq!(next, last + PERIOD_US, "a HIL_SENSOR was resent over TCP");
-
-    let summary = server.stop().await;
-    assert!(summary.faults.answer_timeouts >= 1);
-    assert_eq!(summary.faults.duplicate_answers, 0);
-}
-
-#[tokio::test]
 async fn lockstep_over_udp_and_a_new_peer_restarts_the_clock() {
     let mut config = iris_config();
     config.speed = Speed::Max;

@@ -69,12 +69,6 @@ pub struct AddressError {
 }
 
 impl Address {
-    /// True for TCP, whose transport delivers every byte in order or reports the connection lost: a frame
-    /// written is never silently lost, so it is never worth resending.
-    pub fn is_reliable(&self) -> bool {
-        matches!(self, Address::TcpIn { .. } | Address::TcpOut { .. })
-    }
-
     /// True for a network address on the loopback interface (`127.0.0.0/8`, `::1`, `localhost`); false for
     /// other hosts, serial devices and in-process links. (Listeners are checked again after name resolution.)
     pub fn is_loopback(&self) -> bool {
