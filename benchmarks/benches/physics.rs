@@ -1,6 +1,6 @@
 //! Physics micro-benchmarks: one RK4 step of the full model (four first-order rotors, thrust and drag ∝ ω²,
 //! blade flapping, rotor and frame drag, gyroscopic moment, ground contact), flying and on the ground, and
-//! one 250 Hz IMU period in the server's substeps (`hil_server::sim::PHYSICS_MAX_STEP_S`: one 4 ms step,
+//! one 250 Hz IMU period in the server's substeps (`hil_server::PHYSICS_MAX_STEP_S`: one 4 ms step,
 //! what the server runs per lockstep cycle).
 
 use std::hint::black_box;
@@ -41,7 +41,7 @@ fn imu_period_250hz_flying(bencher: divan::Bencher) {
         vehicle.advance(
             black_box(0.004),
             black_box(&commands),
-            hil_server::sim::PHYSICS_MAX_STEP_S,
+            hil_server::PHYSICS_MAX_STEP_S,
         )
     });
 }

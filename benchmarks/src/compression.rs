@@ -14,7 +14,7 @@ use serde::Serialize;
 
 use crate::stats::Spread;
 
-/// zstd levels measured after the recorder's own ([`hil_server::record::ZSTD_LEVEL`]).
+/// zstd levels measured after the recorder's own ([`hil_server::ZSTD_LEVEL`]).
 const FAST_LEVELS: [i32; 2] = [-1, -5];
 
 /// A recording's chunks compressed again in one call each.
@@ -64,7 +64,7 @@ pub fn measure(path: &Path, repeats: usize) -> Result<ChunkCompression> {
         bail!("{}: no chunks to compress", path.display());
     }
     let uncompressed_bytes: u64 = chunks.iter().map(|c| c.len() as u64).sum();
-    let recorder_level = i32::try_from(hil_server::record::ZSTD_LEVEL)?;
+    let recorder_level = i32::try_from(hil_server::ZSTD_LEVEL)?;
     let levels = std::iter::once(recorder_level)
         .chain(FAST_LEVELS)
         .map(|level| compress_all(&chunks, level, repeats))

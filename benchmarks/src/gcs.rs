@@ -15,7 +15,7 @@ use anyhow::{Context, Result, bail};
 use gcs_cli::flight::Flight;
 use gcs_cli::session::Session;
 use gcs_cli::telemetry::Telemetry;
-use hil_server::router::HIL_STATE_QUATERNION_ID;
+use hil_server::HIL_STATE_QUATERNION_ID;
 use mavlink::dialects::common::{MavCmd, MavResult};
 use protocol::ids::{SIM_COMPONENT_ID, SIM_SYSTEM_ID};
 use protocol::link::Link;

@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use firmware::{Firmware, FirmwareConfig};
-use hil_server::summary::Faults;
-use hil_server::{Config, Speed, Summary};
+use hil_server::Faults;
+use hil_server::{Config, ServerSummary, Speed};
 use mavlink::Message as _;
 use protocol::link::{Link, LinkEvent};
 use serde::Serialize;
@@ -146,7 +146,7 @@ async fn flight(options: &FlightOptions) -> Result<FlightResult> {
     }
     .await;
     let _ = stop_server.send(());
-    let summary: Summary = server.await??;
+    let summary: ServerSummary = server.await??;
     let _ = stop_firmware.send(());
     let _ = firmware_task.await;
     let (hover_rtf, altitude_m) = flown?;

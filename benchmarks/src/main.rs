@@ -14,8 +14,8 @@ use benchmarks::stats::Spread;
 use benchmarks::{frames, procfs};
 use clap::{Parser, Subcommand, ValueEnum};
 use gcs_cli::process::{ChildProcess, sibling_binary};
-use hil_server::budget::LinkBudget;
-use hil_server::{Config, Summary};
+use hil_server::LinkBudget;
+use hil_server::{Config, ServerSummary};
 use serde::Serialize;
 use serde_json::{Value, json};
 use vehicle_model::Airframe;
@@ -462,7 +462,7 @@ fn summary_json_args(stdout: &Path) -> [String; 2] {
 }
 
 /// The exit summary a server started with [`summary_json_args`] wrote next to its printed one.
-fn read_summary(stdout: &Path) -> Result<Summary> {
+fn read_summary(stdout: &Path) -> Result<ServerSummary> {
     let path = stdout.with_extension("json");
     let text = std::fs::read_to_string(&path)
         .with_context(|| format!("reading the server's summary {}", path.display()))?;
@@ -1005,7 +1005,7 @@ impl Ctx {
 }
 
 /// The largest speed hil-server accepts.
-const MAX_SPEED: f64 = hil_server::clock::MAX_SPEED;
+const MAX_SPEED: f64 = hil_server::MAX_SPEED;
 
 /// Sends SIGINT to `server` and waits for it to exit; the wall time between, ms.
 fn interrupt_and_time(server: &mut ChildProcess) -> Result<f64> {
@@ -1331,7 +1331,7 @@ fn budget(ctx: &Ctx, baud: u32, sim_seconds: f64) -> Result<Value> {
         let mut config = Config::new(airframe.clone());
         config.imu_rate_hz = imu_hz;
         let budget = LinkBudget::new(&config, baud);
-        let items = |items: &[hil_server::budget::BudgetItem]| {
+        let items = |items: &[hil_server::BudgetItem]| {
             items
                 .iter()
                 .map(|i| {

@@ -125,10 +125,9 @@ impl Pacer {
 }
 
 /// How long before its instant the alarm thread stops sleeping and spins: a condition-variable timeout
-/// wakes up late by the VM's timer latency (≈ 50–100 µs here, even at `SCHED_FIFO`; the thread's timer
-/// slack is [`ALARM_TIMER_SLACK_NS`]); spinning the last stretch rings within tens of microseconds of the
-/// instant, at the cost of up to this much CPU per ring (100 µs: 2.5 % of a core at 250 Hz; 200 µs rang
-/// ≈ 10 µs sooner at the median for 5 %).
+/// wakes up late by the machine's timer latency (even at `SCHED_FIFO`, and with the thread's timer slack
+/// at [`ALARM_TIMER_SLACK_NS`]); spinning the last stretch rings close to the instant, at the cost of up to
+/// this much CPU per ring. A longer spin rings little sooner for twice the CPU (BENCHMARKS.md, real time).
 pub const SPIN_BEFORE: Duration = Duration::from_micros(100);
 
 /// A wake-up at a monotonic instant, kept by a thread of its own that sleeps on a condition variable
@@ -239,8 +238,8 @@ impl AlarmShared {
 
 /// Timer slack of the alarm thread, ns. Linux lets a sleep of a normal thread end up to its slack (50 µs by
 /// default) late, so timer wake-ups can be coalesced; the alarm wants its wake-up on time. 1 ns (0 would
-/// mean "the default"): server send lateness at 250 Hz, p50 / p99 median of seven alternating runs, 30 /
-/// 170 µs → 20 / 100 µs (BENCHMARKS.md, F15).
+/// mean "the default"): it cut the server's send lateness at the median and the 99th percentile
+/// (BENCHMARKS.md, F15).
 pub const ALARM_TIMER_SLACK_NS: u64 = 1;
 
 /// Sets the calling thread's timer slack to [`ALARM_TIMER_SLACK_NS`] through `/proc/<tid>/timerslack_ns`

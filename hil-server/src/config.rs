@@ -37,7 +37,7 @@ pub const MAX_IMU_HZ: u32 = 1000;
 /// How the simulated clock advances.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, Deserialize)]
 #[serde(rename_all = "lowercase")]
-pub enum Mode {
+pub enum ClockMode {
     /// SITL: one IMU period per HIL_ACTUATOR_CONTROLS answer, with a freewheel start and timeouts.
     #[default]
     Lockstep,
@@ -45,11 +45,11 @@ pub enum Mode {
     Realtime,
 }
 
-impl fmt::Display for Mode {
+impl fmt::Display for ClockMode {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(match self {
-            Mode::Lockstep => "lockstep",
-            Mode::Realtime => "realtime",
+            ClockMode::Lockstep => "lockstep",
+            ClockMode::Realtime => "realtime",
         })
     }
 }
@@ -176,7 +176,7 @@ pub struct Options {
     /// lockstep (SITL: one IMU period per firmware answer) or realtime (HITL: paced by the wall clock)
     /// [default: lockstep]
     #[arg(long, value_enum)]
-    pub mode: Option<Mode>,
+    pub mode: Option<ClockMode>,
 
     /// Simulated seconds per wall second, 0.01 to 1000, or `max` (lockstep only: as fast as the firmware
     /// answers).
@@ -402,7 +402,7 @@ pub struct Config {
     /// The simulated airframe (with its sensor suite parameters).
     pub airframe: Airframe,
     /// Lockstep or real time.
-    pub mode: Mode,
+    pub mode: ClockMode,
     /// Speed factor.
     pub speed: Speed,
     /// IMU rate, Hz; the IMU period is `1e6 / imu_rate_hz` rounded to whole microseconds.
@@ -479,7 +479,7 @@ impl Config {
     pub fn new(airframe: Airframe) -> Config {
         Config {
             airframe,
-            mode: Mode::Lockstep,
+            mode: ClockMode::Lockstep,
             speed: Speed::default(),
             imu_rate_hz: 250,
             seed: 0,
@@ -679,7 +679,7 @@ impl Settings {
         config.vision_position = options.vision_position;
         config.mode = options.mode.unwrap_or_default();
         config.speed = options.speed.unwrap_or_default();
-        if config.mode == Mode::Realtime && config.speed == Speed::Max {
+        if config.mode == ClockMode::Realtime && config.speed == Speed::Max {
             return Err(invalid(
                 "speed",
                 "`max` needs --mode lockstep: in real time the wall clock paces the sensors",
@@ -897,7 +897,7 @@ mod tests {
         assert_eq!(s.firmware.to_string(), DEFAULT_FIRMWARE);
         assert_eq!(s.gcs.len(), 1);
         assert_eq!(s.gcs[0].to_string(), DEFAULT_GCS);
-        assert_eq!(s.config.mode, Mode::Lockstep);
+        assert_eq!(s.config.mode, ClockMode::Lockstep);
         assert_eq!(s.config.speed, Speed::Factor(1.0));
         assert_eq!(s.config.imu_rate_hz, 250);
         assert_eq!(s.config.imu_period_us(), 4000);
@@ -926,7 +926,7 @@ mod tests {
             "1,-1",
         ])
         .expect("valid flags");
-        assert_eq!(s.config.mode, Mode::Realtime);
+        assert_eq!(s.config.mode, ClockMode::Realtime);
         assert_eq!(s.config.speed, Speed::Factor(0.5));
         assert_eq!(s.config.imu_period_us(), 2000);
         assert_eq!(s.gcs.len(), 2);

@@ -12,7 +12,7 @@ use protocol::sim_control::{SimCommand, TargetPathKind};
 use vehicle_model::environment::WindConfig;
 use vehicle_model::limits::number;
 
-use crate::config::{Mode, TargetKind};
+use crate::config::{ClockMode, TargetKind};
 use crate::sim::Simulation;
 
 /// What became of a command.
@@ -46,7 +46,7 @@ impl Outcome {
 }
 
 /// Carries out a COMMAND_LONG from a ground station.
-pub fn execute(sim: &mut Simulation, mode: Mode, command: &COMMAND_LONG_DATA) -> Outcome {
+pub fn execute(sim: &mut Simulation, mode: ClockMode, command: &COMMAND_LONG_DATA) -> Outcome {
     if command.command == MavCmd::MAV_CMD_INJECT_FAILURE {
         return inject_failure(sim, command);
     }
@@ -101,7 +101,7 @@ fn target_kind(kind: TargetPathKind) -> TargetKind {
     }
 }
 
-fn apply(sim: &mut Simulation, mode: Mode, command: SimCommand) -> Outcome {
+fn apply(sim: &mut Simulation, mode: ClockMode, command: SimCommand) -> Outcome {
     match command {
         SimCommand::HoldAttitude {
             roll_offset_deg,
@@ -145,7 +145,7 @@ fn apply(sim: &mut Simulation, mode: Mode, command: SimCommand) -> Outcome {
             Outcome::accepted("vehicle reset: landed at the origin (clock kept)".into())
         }
         SimCommand::Pause { paused } => {
-            if paused && mode == Mode::Realtime {
+            if paused && mode == ClockMode::Realtime {
                 return Outcome::denied(
                     "PAUSE refused: needs --mode lockstep (a HITL board keeps its own clock)"
                         .into(),
@@ -279,7 +279,7 @@ mod tests {
             yaw_offset_deg: 0.0,
             duration_s: 0.0,
         });
-        let outcome = execute(&mut sim, Mode::Lockstep, &hold);
+        let outcome = execute(&mut sim, ClockMode::Lockstep, &hold);
         assert!(outcome.is_accepted(), "{outcome:?}");
         crate::sim::tests::step_through_the_hand_move(&mut sim);
         assert!((sim.truth().euler_rad().0 - 10f64.to_radians()).abs() < 1e-9);
@@ -289,11 +289,11 @@ mod tests {
             down_m_s: 0.0,
             gust_sigma_m_s: 0.5,
         });
-        assert!(execute(&mut sim, Mode::Lockstep, &wind).is_accepted());
+        assert!(execute(&mut sim, ClockMode::Lockstep, &wind).is_accepted());
         assert_eq!(sim.wind().mean_ned_m_s.x, 2.0);
         assert_eq!(sim.wind().gust_sigma_m_s, 0.5);
         let pause = long(SimCommand::Pause { paused: true });
-        assert!(execute(&mut sim, Mode::Lockstep, &pause).is_accepted());
+        assert!(execute(&mut sim, ClockMode::Lockstep, &pause).is_accepted());
         assert!(sim.is_paused());
     }
 
@@ -307,7 +307,7 @@ mod tests {
             duration_s: 1.0,
         });
         bad.param4 = -1.0;
-        let outcome = execute(&mut sim, Mode::Lockstep, &bad);
+        let outcome = execute(&mut sim, ClockMode::Lockstep, &bad);
         assert_eq!(outcome.result, MavResult::MAV_RESULT_DENIED);
         assert!(outcome.detail.contains("param4"), "{}", outcome.detail);
 
@@ -318,12 +318,12 @@ mod tests {
             hold_s: 0.0,
         });
         assert_eq!(
-            execute(&mut sim, Mode::Lockstep, &below).result,
+            execute(&mut sim, ClockMode::Lockstep, &below).result,
             MavResult::MAV_RESULT_DENIED
         );
 
         let pause = long(SimCommand::Pause { paused: true });
-        let outcome = execute(&mut sim, Mode::Realtime, &pause);
+        let outcome = execute(&mut sim, ClockMode::Realtime, &pause);
         assert_eq!(outcome.result, MavResult::MAV_RESULT_DENIED);
         assert!(!sim.is_paused());
 
@@ -332,7 +332,7 @@ mod tests {
             ..long(SimCommand::Release)
         };
         assert_eq!(
-            execute(&mut sim, Mode::Lockstep, &unknown).result,
+            execute(&mut sim, ClockMode::Lockstep, &unknown).result,
             MavResult::MAV_RESULT_UNSUPPORTED
         );
         assert_eq!(

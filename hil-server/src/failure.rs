@@ -176,6 +176,7 @@ impl Failures {
     }
 
     /// Whether any failure is in force.
+    #[cfg(test)]
     pub fn any(&self) -> bool {
         self.sensors
             .iter()

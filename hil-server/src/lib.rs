@@ -7,22 +7,29 @@
 //! math: it schedules them and moves messages.
 //!
 //! ## Layout
-//! - [`config`]: flags and `--config FILE.toml` (same keys), validated into [`Config`] and [`Settings`].
-//! - [`clock`]: [`Speed`], the [`clock::Pacer`] mapping simulated time to wall deadlines, send-jitter stats.
-//! - [`sim`]: [`sim::Simulation`] — vehicle, sensor suite and ground target on the simulated clock (IMU at
+//! The modules are private; what the binary, the tests and the benchmarks use is re-exported here.
+//! - `config`: flags and `--config FILE.toml` (same keys), validated into [`Config`] and [`Settings`];
+//!   [`ClockMode`] (lockstep or real time).
+//! - `clock`: [`Speed`], the pacer mapping simulated time to wall deadlines, the alarm, send-jitter stats
+//!   ([`JitterSnapshot`]).
+//! - `sim`: the simulation — vehicle, sensor suite and ground target on the simulated clock (IMU at
 //!   `--imu-hz`, magnetometer ~100 Hz, barometer ~50 Hz, ultrasonic 10 Hz, camera 25 Hz, GPS when enabled;
-//!   physics substeps ≤ 4 ms), holds and perturbations, and a reset of any step that is not finite.
-//! - [`router`]: which frames go to the firmware, to the ground stations, or to the simulator itself.
-//! - [`control`]: sim-control commands carried out, and the COMMAND_ACK result of each.
-//! - [`failure`]: MAV_CMD_INJECT_FAILURE realised on the sensor samples and the motor commands.
-//! - [`publish`]: the simulator's own telemetry to ground stations (truth, motors received, statistics).
-//! - [`record`]: the MCAP recorder: its queue and thread, its channels ([`record::Topic`]) with schemas
-//!   derived from the record types, and the writing of each record.
-//! - [`budget`]: the serial link budget check.
-//! - [`server`]: [`run`], the loop: lockstep (freewheel start, one IMU period per answer, timeouts,
-//!   reconnects) and real time; the firmware link's peer policy ([`server::FIRMWARE_PEERS`]); the last
-//!   guard against non-finite steps; yielding at any speed.
-//! - [`summary`]: the exit [`Summary`].
+//!   physics substeps ≤ [`PHYSICS_MAX_STEP_S`]), holds and perturbations, and a reset of any step that is
+//!   not finite.
+//! - `router`: which frames go to the firmware, to the ground stations, or to the simulator itself.
+//! - `control`: sim-control commands carried out, and the COMMAND_ACK result of each.
+//! - `failure`: MAV_CMD_INJECT_FAILURE realised on the sensor samples and the motor commands.
+//! - `publish`: the simulator's own telemetry to ground stations (truth, motors received, statistics).
+//! - `record`: the MCAP recorder: its queue and thread, its channels ([`Topic`]) with schemas derived from
+//!   the record types, and the writing of each record.
+//! - `budget`: the serial link budget check ([`LinkBudget`]).
+//! - `stepper`: the lockstep and real-time rules as a pure state machine (freewheel start, one IMU period
+//!   per answer, timeouts and resends, duplicate and stale answers, reconnects, real-time pacing), events
+//!   in, actions and deadlines out, tested without sockets.
+//! - `server`: [`run`], the loop that drives the stepper: links, sending, routing, sim control,
+//!   publishing, recording (one hand-over point to the recorder); the firmware link's peer policy
+//!   ([`FIRMWARE_PEERS`]); the last guard against non-finite steps; yielding at any speed.
+//! - `summary`: the exit [`ServerSummary`].
 //!
 //! The binary (`src/main.rs`) parses the command line, opens the links, checks the serial budget and
 //! calls [`run`] with SIGINT/SIGTERM as the shutdown future; tests pass links opened on port 0 or made with
@@ -72,22 +79,29 @@
 //! them), NAMED_VALUE_FLOAT statistics, SYSTEM_TIME, and every server report as STATUSTEXT.
 //! Ground-station traffic not addressed to component 51 goes to the firmware.
 
-pub mod budget;
-pub mod clock;
-pub mod config;
-pub mod control;
-pub mod failure;
-pub mod publish;
-pub mod record;
-pub mod router;
-pub mod server;
-pub mod sim;
-pub mod summary;
+mod budget;
+mod clock;
+mod config;
+mod control;
+mod failure;
+mod publish;
+mod record;
+mod router;
+mod server;
+mod sim;
+mod stepper;
+mod summary;
 
-pub use clock::Speed;
-pub use config::{Config, Mode, Settings};
-pub use server::{ServerError, run};
-pub use summary::Summary;
+pub use budget::{BudgetItem, LinkBudget, OverBudget};
+pub use clock::{JitterSnapshot, MAX_SPEED, MIN_SPEED, Speed, SpeedError};
+pub use config::{Cli, ClockMode, Config, ConfigError, Settings, TargetKind, TargetSetup};
+pub use record::{
+    Direction as FrameDirection, RecordError, RecordSummary, Topic, ZSTD_LEVEL, link_topic,
+};
+pub use router::HIL_STATE_QUATERNION_ID;
+pub use server::{FIRMWARE_PEERS, ServerError, run};
+pub use sim::PHYSICS_MAX_STEP_S;
+pub use summary::{Faults, LinkSummary, ServerSummary};
 
 #[cfg(test)]
 mod test_support {

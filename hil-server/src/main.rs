@@ -6,10 +6,10 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use hil_server::budget::LinkBudget;
-use hil_server::config::{Cli, Settings};
-use hil_server::server::FIRMWARE_PEERS;
-use hil_server::{Mode, Summary};
+use hil_server::FIRMWARE_PEERS;
+use hil_server::LinkBudget;
+use hil_server::{Cli, Settings};
+use hil_server::{ClockMode, ServerSummary};
 use protocol::address::Address;
 use protocol::link::{Link, LinkOptions, PeerPolicy};
 use tracing_subscriber::EnvFilter;
@@ -45,17 +45,17 @@ async fn main() -> ExitCode {
 }
 
 /// Writes the exit summary to `path` as JSON.
-fn write_json(path: &Path, summary: &Summary) -> Result<()> {
+fn write_json(path: &Path, summary: &ServerSummary) -> Result<()> {
     let json = serde_json::to_string_pretty(summary).context("encoding the exit summary")?;
     std::fs::write(path, json + "\n")
         .with_context(|| format!("writing the exit summary to {}", path.display()))
 }
 
-async fn serve(cli: Cli) -> Result<Summary> {
+async fn serve(cli: Cli) -> Result<ServerSummary> {
     let settings = Settings::load(cli)?;
     tracing::info!("airframe {}", settings.airframe_path.display());
     if let Address::Serial { baud, .. } = &settings.firmware {
-        if settings.config.mode == Mode::Lockstep {
+        if settings.config.mode == ClockMode::Lockstep {
             tracing::warn!(
                 "lockstep over serial: PX4 HITL has no lockstep (the board keeps its own clock); \
                  use --mode realtime for a real board"

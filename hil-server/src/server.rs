@@ -1,36 +1,16 @@
-//! The server loop: one task owns the simulation; link readers feed it events; it steps the world on the
-//! lockstep answers or the wall clock, routes traffic, answers sim control, publishes and records.
-//!
-//! Lockstep (docs/px4-contract.md):
-//! - **Freewheel** until the firmware answers the last HIL_SENSOR sent on the current clock: one HIL_SENSOR
-//!   per IMU period, paced by the speed factor (real time under `--speed max`: nobody is answering yet),
-//!   zero motor commands, a HEARTBEAT before every HIL_SENSOR. Any other answer (to an older sensor, or to
-//!   one of a clock before a restart) is counted stale or unexpected and freewheel goes on.
-//! - Then **one IMU period per answer**: the first answer whose `time_usec` is the last HIL_SENSOR's
-//!   applies its motor commands and steps once. PX4 answers only once its lockstep components have finished
-//!   the step, stamped with the time of the HIL_SENSOR it took, and sends HIL_ACTUATOR_CONTROLS again
-//!   whenever its outputs are published within the same step: such a repeat (and a second answer to a
-//!   resent HIL_SENSOR) is counted as a duplicate, which is not a fault; stale (older) and unexpected
-//!   answers are faults; all three are ignored. `--speed X` caps the pace at X × real time; `max` steps as
-//!   soon as the answer is in.
-//! - No answer within the answer timeout: a warning naming the HIL_SENSOR and a resend of it (a lost UDP
-//!   datagram must not deadlock), never a step.
-//! - The firmware (re)connecting — a sender that speaks like a firmware taking the link over, reported by
-//!   the link as `Connected` ([`FIRMWARE_PEERS`]: never garbage or a silent connection, never while the
-//!   firmware served is alive) — gets a reset vehicle and a fresh clock from 0, back in freewheel. Other
-//!   senders and connections the link holds or refuses are reported and never reset anything. A disconnect
-//!   or a second of silence is reported at once.
-//!
-//! Real time: HIL_SENSOR every IMU period on a monotonic clock (bursting to catch up, re-anchored after a
-//! second behind), the latest motor commands applied (zero once older than 0.2 s of simulated time).
+//! The server loop: one task owns the simulation; link readers feed it events; the [`Stepper`] says when the
+//! world steps and with which motor commands (the lockstep and real-time rules, docs/px4-contract.md); the
+//! loop carries that out, routes traffic, answers sim control, publishes and records. Everything the
+//! recording gets passes through [`Server::record`].
 
 use std::future::Future;
 use std::sync::Arc;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use mavlink::dialects::common::{
-    COMMAND_LONG_DATA, HIL_ACTUATOR_CONTROLS_DATA, MavMessage, MavResult, MavSeverity,
+    COMMAND_LONG_DATA, HIL_ACTUATOR_CONTROLS_DATA, MavCmd, MavMessage, MavResult, MavSeverity,
 };
+use nalgebra::Vector3;
 use protocol::frame::{Frame, FrameEncoder};
 use protocol::ids::{SIM_COMPONENT_ID, SIM_SYSTEM_ID};
 use protocol::link::{Link, LinkEvent, LinkSender, PeerPolicy};
@@ -39,37 +19,26 @@ use protocol::stats::LinkStats;
 use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 use tokio::time::Instant;
-use vehicle_model::MotorCommands;
+use vehicle_model::sensors::SensorFrame;
+use vehicle_model::{MotorCommands, Truth};
 
-use crate::clock::{Alarm, JitterStats, Pacer, Speed};
-use crate::config::{Config, Mode};
+use crate::clock::{Alarm, JitterStats};
+use crate::config::{ClockMode, Config};
 use crate::control::{self, Outcome};
 use crate::publish;
 use crate::record::{Direction, Level, MotorRecord, Recorder, SimControlRecord, WhenBehind};
 use crate::router::{self, FromFirmware, FromGcs};
 use crate::sim::{Simulation, Step};
-use crate::summary::{Faults, LinkSummary, Summary};
+use crate::stepper::{Action, Answer, HOUSEKEEPING, LINK_LOSS, Stepper};
+use crate::summary::{Faults, LinkSummary, ServerSummary};
 
-/// Wall time without a firmware frame after which the firmware counts as lost.
-pub const LINK_LOSS: Duration = Duration::from_secs(1);
 /// The peer policy of the firmware link (open it with this in [`protocol::LinkOptions::peers`]): one
 /// firmware, taken over by another sender that speaks like one only after [`LINK_LOSS`] of silence.
 pub const FIRMWARE_PEERS: PeerPolicy = PeerPolicy::Firmware { alive: LINK_LOSS };
-/// Interval of the GCS heartbeat and statistics, and of the firmware heartbeat while time stands still.
-pub const HOUSEKEEPING: Duration = Duration::from_secs(1);
 /// Simulated interval of the truth published to ground stations (50 Hz).
 pub const TRUTH_INTERVAL_US: u64 = 20_000;
-/// Simulated age after which real-time motor commands count as stale and the motors stop (as Gazebo does).
-pub const STALE_COMMANDS_US: u64 = 200_000;
-/// Simulated interval of the firmware heartbeat once it answers.
-const FIRMWARE_HEARTBEAT_US: u64 = 1_000_000;
-/// How far the real-time clock may fall behind before it is re-anchored.
-const MAX_LAG: Duration = Duration::from_secs(1);
 /// Index of the firmware link among the server's links.
 const FIRMWARE: usize = 0;
-/// Most clock-driven steps one poll takes while the clock is behind; then the loop looks at its links and
-/// the shutdown signal before it steps on (a speed the machine cannot keep up with must not lock it up).
-const MAX_BURST_STEPS: u32 = 64;
 /// Longest wall time the loop runs without yielding to the runtime, which then polls its sockets, timers
 /// and signals: at any speed a busy loop yields at least this often, so SIGINT is seen within about that.
 const YIELD_EVERY: Duration = Duration::from_millis(1);
@@ -97,20 +66,20 @@ pub enum ServerError {
 /// Runs the simulator until `shutdown` completes (or the firmware link closes for good).
 ///
 /// `firmware` is the link to the flight firmware, `gcs` the ground-station links; open them on port 0 or
-/// with `Link::pair()` in tests. Returns the run's [`Summary`] after finishing the recording.
+/// with `Link::pair()` in tests. Returns the run's [`ServerSummary`] after finishing the recording.
 pub async fn run(
     config: Config,
     firmware: Link,
     gcs: Vec<Link>,
     shutdown: impl Future,
-) -> Result<Summary, ServerError> {
+) -> Result<ServerSummary, ServerError> {
     let links: Vec<Link> = std::iter::once(firmware).chain(gcs).collect();
     let names: Vec<String> = (0..links.len()).map(link_name).collect();
     let recorder = match &config.record {
         Some(path) => {
             let when_behind = match config.mode {
-                Mode::Lockstep => WhenBehind::Wait,
-                Mode::Realtime => WhenBehind::Drop,
+                ClockMode::Lockstep => WhenBehind::Wait,
+                ClockMode::Realtime => WhenBehind::Drop,
             };
             Some(Recorder::create(path, &names, when_behind)?)
         }
@@ -158,7 +127,7 @@ pub async fn run(
     tokio::pin!(shutdown);
     let mut yielded = Instant::now();
     while !server.stopped {
-        alarm.set(server.next_wake());
+        alarm.set(server.stepper.next_deadline());
         tokio::select! {
             biased;
             _ = &mut shutdown => break,
@@ -207,25 +176,37 @@ enum Inbound {
     Closed(usize),
 }
 
-/// Where the lockstep protocol stands.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Phase {
-    /// Before the firmware's first answer: stepping on the clock with zero commands.
-    Freewheel,
-    /// Stepping on answers.
-    Lockstep,
-    /// Stepping on the clock with the latest commands.
-    Realtime,
+/// What the server sends on the current clock: a (re)connected firmware gets a new one.
+#[derive(Debug, Default)]
+struct ClockStreams {
+    /// The last HIL_SENSOR sent (resent when its answer is late).
+    last_sensor: Option<MavMessage>,
+    /// Simulated µs between HIL_STATE_QUATERNION to the firmware: none until it asks for them.
+    state_interval_us: Option<u64>,
+    state_next_usec: u64,
+    truth_next_usec: u64,
+    actuators_next_usec: u64,
 }
 
-/// The lockstep answer being waited for.
-#[derive(Debug, Clone, Copy)]
-struct Awaiting {
-    time_usec: u64,
-    since: Instant,
-    resends: u32,
-    /// When the matching answer came, with its motor commands.
-    answered: Option<(Instant, MotorCommands)>,
+/// What the server hands the recorder ([`Server::record`]).
+enum ToRecord<'a> {
+    /// A frame received or sent on link `link`, with its decoded copy when `decoded_copy`.
+    Frame {
+        link: usize,
+        direction: Direction,
+        frame: &'a Frame,
+        decoded_copy: bool,
+    },
+    /// Ground truth and the mark's position after a step.
+    Truth(&'a Truth, &'a Vector3<f64>),
+    /// The sensor samples of a step.
+    Sensors(&'a SensorFrame),
+    /// A HIL_ACTUATOR_CONTROLS with its verdict.
+    Motors(&'a MotorRecord),
+    /// A report.
+    Event(Level, &'a str),
+    /// A sim-control command and its outcome.
+    SimControl(&'a SimControlRecord),
 }
 
 struct Server {
@@ -235,42 +216,24 @@ struct Server {
     recorder: Option<Recorder>,
     to_firmware: FrameEncoder,
     to_gcs: FrameEncoder,
-    phase: Phase,
-    pacer: Pacer,
+    /// When to step, with which commands; answers, timeouts, connections.
+    stepper: Stepper,
+    streams: ClockStreams,
+    /// Simulated µs between truth messages to ground stations; `None`: off.
+    truth_interval_us: Option<u64>,
+    /// Simulated µs between the firmware's HIL_ACTUATOR_CONTROLS forwarded to ground stations; `None`
+    /// (the default): none forwarded.
+    actuators_interval_us: Option<u64>,
     jitter: JitterStats,
-    faults: Faults,
     cycles: u64,
-    lockstep_answers: u64,
+    refused_commands: u64,
+    non_finite_steps: u64,
     stopped: bool,
     started: Instant,
     /// Simulated µs of the clocks before the current one (recording time stays monotonic).
     epoch_usec: u64,
-    last_sensor: Option<MavMessage>,
-    awaiting: Option<Awaiting>,
-    last_answered_usec: Option<u64>,
-    /// Real time: the latest commands and the simulated time they came.
-    latest_commands: Option<(u64, MotorCommands)>,
-    stale_reported: bool,
-    applied: MotorCommands,
-    firmware_answered: bool,
-    firmware_heard: Option<Instant>,
-    firmware_connected_once: bool,
-    firmware_lost_reported: bool,
-    no_firmware_hinted: bool,
     clamped_reported: bool,
     non_finite_reported: Option<Instant>,
-    state_interval_us: Option<u64>,
-    state_next_usec: u64,
-    /// Simulated µs between truth messages to ground stations; `None`: off.
-    truth_interval_us: Option<u64>,
-    truth_next_usec: u64,
-    /// Simulated µs between the firmware's HIL_ACTUATOR_CONTROLS forwarded to ground stations; `None`
-    /// (the default): none forwarded.
-    actuators_interval_us: Option<u64>,
-    actuators_next_usec: u64,
-    firmware_heartbeat_next_usec: u64,
-    firmware_heartbeat_next_wall: Instant,
-    housekeeping_next: Instant,
     rtf_window: (Instant, u64),
     statustext_id: u16,
 }
@@ -278,49 +241,25 @@ struct Server {
 impl Server {
     fn new(config: Config, ports: Vec<Port>, recorder: Option<Recorder>) -> Self {
         let now = Instant::now();
-        let phase = match config.mode {
-            Mode::Lockstep => Phase::Freewheel,
-            Mode::Realtime => Phase::Realtime,
-        };
-        let sim = Simulation::new(&config);
-        let pacer = Pacer::new(clock_speed(&config, phase), now, 0);
         Server {
-            sim,
+            sim: Simulation::new(&config),
+            stepper: Stepper::new(&config, &ports[FIRMWARE].address, now),
             ports,
             recorder,
             to_firmware: FrameEncoder::new(SIM_SYSTEM_ID, SIM_COMPONENT_ID),
             to_gcs: FrameEncoder::new(SIM_SYSTEM_ID, SIM_COMPONENT_ID),
-            phase,
-            pacer,
+            streams: ClockStreams::default(),
+            truth_interval_us: Some(TRUTH_INTERVAL_US),
+            actuators_interval_us: None,
             jitter: JitterStats::default(),
-            faults: Faults::default(),
             cycles: 0,
-            lockstep_answers: 0,
+            refused_commands: 0,
+            non_finite_steps: 0,
             stopped: false,
             started: now,
             epoch_usec: 0,
-            last_sensor: None,
-            awaiting: None,
-            last_answered_usec: None,
-            latest_commands: None,
-            stale_reported: false,
-            applied: [0.0; 4],
-            firmware_answered: false,
-            firmware_heard: None,
-            firmware_connected_once: false,
-            firmware_lost_reported: false,
-            no_firmware_hinted: false,
             clamped_reported: false,
             non_finite_reported: None,
-            state_interval_us: None,
-            state_next_usec: 0,
-            truth_interval_us: Some(TRUTH_INTERVAL_US),
-            truth_next_usec: 0,
-            actuators_interval_us: None,
-            actuators_next_usec: 0,
-            firmware_heartbeat_next_usec: 0,
-            firmware_heartbeat_next_wall: now,
-            housekeeping_next: now,
             rtf_window: (now, 0),
             statustext_id: 0,
             config,
@@ -334,6 +273,28 @@ impl Server {
 
     fn log_ns(&self) -> u64 {
         self.total_usec().saturating_mul(1000)
+    }
+
+    /// Hands `item` to the recorder, stamped with the simulated time over all clocks: the one place
+    /// where the server's traffic, truth, sensors, motor commands, reports and sim control are recorded.
+    fn record(&self, item: ToRecord<'_>) {
+        let Some(recorder) = &self.recorder else {
+            return;
+        };
+        let log_ns = self.log_ns();
+        match item {
+            ToRecord::Frame {
+                link,
+                direction,
+                frame,
+                decoded_copy,
+            } => recorder.frame(log_ns, link, direction, frame, decoded_copy),
+            ToRecord::Truth(truth, target_ned_m) => recorder.truth(log_ns, truth, target_ned_m),
+            ToRecord::Sensors(sensors) => recorder.sensors(log_ns, sensors),
+            ToRecord::Motors(record) => recorder.motors(log_ns, record),
+            ToRecord::Event(level, text) => recorder.event(log_ns, level, text),
+            ToRecord::SimControl(record) => recorder.sim_control(log_ns, record),
+        }
     }
 
     // ---- sending -------------------------------------------------------------------------------------
@@ -358,10 +319,12 @@ impl Server {
         match sent {
             Ok(()) => {
                 port.frames_out += 1;
-                if let Some(recorder) = &self.recorder {
-                    let decoded_copy = origin == Origin::Own;
-                    recorder.frame(self.log_ns(), index, Direction::Tx, frame, decoded_copy);
-                }
+                self.record(ToRecord::Frame {
+                    link: index,
+                    direction: Direction::Tx,
+                    frame,
+                    decoded_copy: origin == Origin::Own,
+                });
             }
             Err(e) => tracing::debug!("{}: frame {} not sent: {e}", port.name, frame.msg_id),
         }
@@ -400,188 +363,92 @@ impl Server {
                 MavSeverity::MAV_SEVERITY_WARNING
             }
         };
-        if let Some(recorder) = &self.recorder {
-            recorder.event(self.log_ns(), level, &text);
-        }
+        self.record(ToRecord::Event(level, &text));
         for message in self.statustext(severity, &text) {
             self.send_gcs(&message, Origin::Own);
         }
     }
 
-    // ---- timing --------------------------------------------------------------------------------------
-
-    /// Simulated time at the end of the next step, µs.
-    fn next_step_usec(&self) -> u64 {
-        self.sim.time_usec().saturating_add(self.sim.period_us())
-    }
-
-    /// The next instant something may be due (a step, a timeout, housekeeping, a loss check).
-    fn next_wake(&self) -> Instant {
-        let mut wake = self.housekeeping_next;
-        let next_usec = self.next_step_usec();
-        let step_due = match self.phase {
-            _ if self.sim.is_paused() => None,
-            Phase::Freewheel | Phase::Realtime => self.pacer.deadline(next_usec),
-            Phase::Lockstep => match self.awaiting {
-                Some(Awaiting {
-                    answered: Some(_), ..
-                }) => Some(self.pacer.deadline(next_usec).unwrap_or_else(Instant::now)),
-                Some(a) => Some(a.since + self.config.answer_timeout),
-                None => None,
-            },
-        };
-        if let Some(due) = step_due {
-            wake = wake.min(due);
-        }
-        if let (Some(heard), false) = (self.firmware_heard, self.firmware_lost_reported) {
-            wake = wake.min(heard + LINK_LOSS);
-        }
-        wake
-    }
+    // ---- the stepper's actions ---------------------------------------------------------------------
 
     /// Does whatever is due at `now`.
     fn poll(&mut self, now: Instant) {
-        self.step_if_due(now);
-        if let (Phase::Lockstep, Some(a), false) = (self.phase, self.awaiting, self.sim.is_paused())
-            && a.answered.is_none()
-            && now >= a.since + self.config.answer_timeout
-        {
-            self.answer_timeout(now);
-        }
-        if let (Some(heard), false) = (self.firmware_heard, self.firmware_lost_reported)
-            && now >= heard + LINK_LOSS
-        {
-            self.firmware_lost_reported = true;
-            self.faults.firmware_lost += 1;
-            self.report(
-                Level::Warning,
-                format!(
-                    "firmware lost: nothing received on {} for {} s (at simulated t = {:.3} s)",
-                    self.ports[FIRMWARE].address,
-                    LINK_LOSS.as_secs_f64(),
-                    self.sim.time_s()
-                ),
-            );
-        }
-        if now >= self.housekeeping_next {
-            self.housekeeping(now);
-        }
+        self.stepper.handle_timeout(now);
+        self.act(now);
     }
 
-    fn step_if_due(&mut self, now: Instant) {
-        if self.sim.is_paused() {
-            return;
-        }
-        let mut burst = 0;
-        match self.phase {
-            Phase::Freewheel | Phase::Realtime => loop {
-                burst += 1;
-                if burst > MAX_BURST_STEPS {
-                    return;
-                }
-                let next_usec = self.next_step_usec();
-                let Some(mut deadline) = self.pacer.deadline(next_usec) else {
-                    return;
-                };
-                if deadline > now {
-                    return;
-                }
-                if now.duration_since(deadline) > MAX_LAG {
-                    self.faults.clock_slips += 1;
-                    tracing::warn!(
-                        "clock fell {:.3} s behind at simulated t = {:.3} s; re-anchored (is the machine overloaded?)",
-                        now.duration_since(deadline).as_secs_f64(),
-                        self.sim.time_s()
-                    );
-                    self.pacer.reanchor(now, next_usec);
-                    deadline = now;
-                }
-                self.jitter.record(now.duration_since(deadline));
-                let commands = self.clock_commands();
-                self.step(now, &commands);
-            },
-            Phase::Lockstep => {
-                let Some(Awaiting {
-                    answered: Some((answered_at, commands)),
-                    ..
-                }) = self.awaiting
-                else {
-                    return;
-                };
-                let next_usec = self.next_step_usec();
-                if let Some(deadline) = self.pacer.deadline(next_usec) {
-                    if deadline > now {
-                        return;
+    /// Carries out what the stepper asks for, in order.
+    fn act(&mut self, now: Instant) {
+        while let Some(action) = self.stepper.poll_action() {
+            match action {
+                Action::Step {
+                    time_usec,
+                    commands,
+                    heartbeat,
+                    late,
+                } => {
+                    if let Some(late) = late {
+                        self.jitter.record(late);
                     }
-                    if answered_at <= deadline {
-                        // The clock, not the firmware, held this step back.
-                        self.jitter.record(now.duration_since(deadline));
-                    } else {
-                        // The firmware is slower than the speed factor: pace from here, never catch up.
-                        self.pacer.reanchor(now, next_usec);
-                    }
-                }
-                self.step(now, &commands);
-            }
-        }
-    }
-
-    /// Commands for a clock-driven step: zero in freewheel, the latest fresh ones in real time.
-    fn clock_commands(&mut self) -> MotorCommands {
-        if self.phase == Phase::Freewheel {
-            return [0.0; 4];
-        }
-        let now_usec = self.sim.time_usec();
-        match self.latest_commands {
-            Some((at, commands)) if now_usec.saturating_sub(at) <= STALE_COMMANDS_US => {
-                self.stale_reported = false;
-                commands
-            }
-            Some(_) => {
-                if !self.stale_reported {
-                    self.stale_reported = true;
-                    self.report(
-                        Level::Warning,
-                        format!(
-                            "no HIL_ACTUATOR_CONTROLS for {} ms of simulated time: motors stopped",
-                            STALE_COMMANDS_US / 1000
-                        ),
+                    let step = self.step(now, &commands, heartbeat);
+                    debug_assert_eq!(
+                        step, time_usec,
+                        "one clock: the stepper's and the simulation's"
                     );
                 }
-                [0.0; 4]
+                Action::Resend { time_usec } => {
+                    if let Some(sensor) = self.streams.last_sensor.clone() {
+                        debug_assert!(
+                            matches!(&sensor, MavMessage::HIL_SENSOR(s) if s.time_usec == time_usec)
+                        );
+                        self.send_firmware(&sensor);
+                    }
+                }
+                Action::NewClock => {
+                    self.epoch_usec += self.sim.time_usec();
+                    self.sim.restart();
+                    self.streams = ClockStreams::default();
+                }
+                Action::Housekeeping { firmware_heartbeat } => {
+                    self.housekeeping(now, firmware_heartbeat)
+                }
+                Action::Report(level, text) => self.report(level, text),
             }
-            None => [0.0; 4],
         }
     }
 
     // ---- one IMU period ------------------------------------------------------------------------------
 
-    fn step(&mut self, now: Instant, commands: &MotorCommands) {
+    /// Steps the simulation, sends and records it; returns its `time_usec`.
+    fn step(&mut self, now: Instant, commands: &MotorCommands, heartbeat: bool) -> u64 {
         let step = self.sim.step(commands);
         if let Some(what) = step.non_finite {
             self.non_finite(now, what, step.time_usec);
         }
         self.cycles += 1;
-        self.applied = *commands;
         if step.hold_released {
             self.report(
                 Level::Info,
                 format!("hold released at t = {:.3} s", step.truth.time_s),
             );
         }
-        self.send_sensors(now, &step);
-        self.publish_truth(&step);
-        if let Some(recorder) = &self.recorder {
-            let log_ns = self.log_ns();
-            recorder.truth(log_ns, &step.truth, &self.sim.target_position_ned_m());
-            recorder.sensors(log_ns, &step.sensors);
+        if heartbeat {
+            self.send_firmware(&mapping::heartbeat(HeartbeatKind::Simulator));
         }
+        self.send_sensors(&step);
+        self.publish_truth(&step, commands);
+        self.record(ToRecord::Truth(
+            &step.truth,
+            &self.sim.target_position_ned_m(),
+        ));
+        self.record(ToRecord::Sensors(&step.sensors));
+        step.time_usec
     }
 
     /// Counts a step that was not finite (the simulation has reset the vehicle) and reports it: the first
     /// at once, then at most one report per [`HOUSEKEEPING`] period.
     fn non_finite(&mut self, now: Instant, what: &str, time_usec: u64) {
-        self.faults.non_finite += 1;
+        self.non_finite_steps += 1;
         if self
             .non_finite_reported
             .is_some_and(|at| now < at + HOUSEKEEPING)
@@ -595,32 +462,18 @@ impl Server {
                 "{what} not finite at simulated t = {:.3} s: not sent; vehicle reset, landed at the origin \
                  ({} such steps so far, counted in `non-finite`)",
                 time_usec as f64 * 1e-6,
-                self.faults.non_finite
+                self.non_finite_steps
             ),
         );
     }
 
-    fn send_sensors(&mut self, now: Instant, step: &Step) {
+    fn send_sensors(&mut self, step: &Step) {
         let t = step.time_usec;
-        if !self.firmware_answered
-            || t >= self.firmware_heartbeat_next_usec
-            || now >= self.firmware_heartbeat_next_wall
-        {
-            self.firmware_heartbeat(now);
-        }
         let s = &step.sensors;
         let hil_sensor =
             mapping::hil_sensor(t, &s.imu, s.mag.as_ref(), s.baro.as_ref(), 0, step.reset);
         self.send_firmware(&hil_sensor);
-        self.last_sensor = Some(hil_sensor);
-        if self.phase == Phase::Lockstep {
-            self.awaiting = Some(Awaiting {
-                time_usec: t,
-                since: now,
-                resends: 0,
-                answered: None,
-            });
-        }
+        self.streams.last_sensor = Some(hil_sensor);
         if let Some(range) = &s.range {
             self.send_firmware(&mapping::distance_sensor((t / 1000) as u32, range));
         }
@@ -639,37 +492,27 @@ impl Server {
         if let Some(gps) = &s.gps {
             self.send_firmware(&mapping::hil_gps(t, gps));
         }
-        if let Some(interval) = self.state_interval_us
-            && t >= self.state_next_usec
-        {
-            self.state_next_usec = next_due(self.state_next_usec, interval, t);
+        if due(
+            &mut self.streams.state_next_usec,
+            self.streams.state_interval_us,
+            t,
+        ) {
             let state = mapping::hil_state_quaternion(t, &step.truth, self.sim.environment());
             self.send_firmware(&state);
         }
     }
 
-    fn firmware_heartbeat(&mut self, now: Instant) {
-        self.send_firmware(&mapping::heartbeat(HeartbeatKind::Simulator));
-        self.firmware_heartbeat_next_usec =
-            self.sim.time_usec().saturating_add(FIRMWARE_HEARTBEAT_US);
-        self.firmware_heartbeat_next_wall = now + HOUSEKEEPING;
-    }
-
-    fn publish_truth(&mut self, step: &Step) {
+    fn publish_truth(&mut self, step: &Step, applied: &MotorCommands) {
         let t = step.time_usec;
-        let Some(interval_us) = self.truth_interval_us else {
-            return;
-        };
-        if t < self.truth_next_usec {
+        if !due(&mut self.streams.truth_next_usec, self.truth_interval_us, t) {
             return;
         }
-        self.truth_next_usec = next_due(self.truth_next_usec, interval_us, t);
         let target = self.sim.target_position_ned_m();
         let messages = [
             mapping::hil_state_quaternion(t, &step.truth, self.sim.environment()),
             publish::debug_vect("truth_pos", t, &step.truth.state.pos_ned_m),
             publish::debug_vect("target_pos", t, &target),
-            publish::servo_output_raw(t, &self.applied),
+            publish::servo_output_raw(t, applied),
         ];
         for message in &messages {
             self.send_gcs(message, Origin::Derived);
@@ -677,31 +520,6 @@ impl Server {
     }
 
     // ---- lockstep ------------------------------------------------------------------------------------
-
-    fn answer_timeout(&mut self, now: Instant) {
-        let Some(mut awaiting) = self.awaiting else {
-            return;
-        };
-        self.faults.answer_timeouts += 1;
-        awaiting.resends += 1;
-        awaiting.since = now;
-        self.awaiting = Some(awaiting);
-        let text = format!(
-            "lockstep timeout: no HIL_ACTUATOR_CONTROLS for HIL_SENSOR t = {:.3} s (time_usec {}) within {} ms; \
-             resending it (is the firmware stalled, or not in lockstep?)",
-            awaiting.time_usec as f64 * 1e-6,
-            awaiting.time_usec,
-            self.config.answer_timeout.as_millis()
-        );
-        if awaiting.resends == 1 {
-            self.report(Level::Warning, text);
-        } else {
-            tracing::debug!("{text} (resend {})", awaiting.resends);
-        }
-        if let Some(sensor) = self.last_sensor.clone() {
-            self.send_firmware(&sensor);
-        }
-    }
 
     fn on_actuators(&mut self, now: Instant, data: &HIL_ACTUATOR_CONTROLS_DATA) {
         let controls = mapping::read_actuator_controls(data);
@@ -720,168 +538,21 @@ impl Server {
                 );
             }
         }
-        let first_answer = !self.firmware_answered;
-        self.firmware_answered = true;
-        let armed = if controls.armed { "armed" } else { "disarmed" };
-        let verdict = match self.phase {
-            Phase::Realtime => {
-                if first_answer {
-                    self.report(
-                        Level::Info,
-                        format!(
-                            "firmware answered (time_usec {}, {armed}): real time",
-                            controls.time_usec
-                        ),
-                    );
-                }
-                self.latest_commands = Some((self.sim.time_usec(), controls.motors));
-                "applied"
-            }
-            Phase::Freewheel if self.last_sensor_usec() == Some(controls.time_usec) => {
-                self.report(
-                    Level::Info,
-                    format!(
-                        "firmware answered (time_usec {}, {armed}): lockstep from here",
-                        controls.time_usec
-                    ),
-                );
-                self.enter_lockstep(now, controls.time_usec);
-                self.lockstep_answer(now, controls.time_usec, controls.motors)
-            }
-            Phase::Freewheel => {
-                // Not an answer to the last HIL_SENSOR of this clock: one sent before a restart and
-                // answered after it (a TCP client can be written the old clock's sensors before the server
-                // handles its connection), or an older one of ours. Lockstep on it would await an answer
-                // that may never come; freewheel on until the last HIL_SENSOR is answered.
-                let last = self.last_sensor_usec();
-                tracing::debug!(
-                    "answer for time_usec {} in freewheel (last HIL_SENSOR {last:?}): ignored",
-                    controls.time_usec
-                );
-                if last.is_some_and(|t| controls.time_usec < t) {
-                    self.faults.stale_answers += 1;
-                    "stale"
-                } else {
-                    self.faults.unexpected_answers += 1;
-                    "unexpected"
-                }
-            }
-            Phase::Lockstep => self.lockstep_answer(now, controls.time_usec, controls.motors),
+        let answer = Answer {
+            time_usec: controls.time_usec,
+            motors: controls.motors,
+            armed: controls.armed,
         };
-        if let Some(recorder) = &self.recorder {
-            recorder.motors(
-                self.log_ns(),
-                &MotorRecord {
-                    time_usec: controls.time_usec,
-                    motors: controls.motors.map(|u| u as f32),
-                    armed: controls.armed,
-                    lockstep: controls.lockstep,
-                    clamped: controls.clamped,
-                    verdict,
-                },
-            );
-        }
-    }
-
-    /// `time_usec` of the last HIL_SENSOR sent on the current clock.
-    fn last_sensor_usec(&self) -> Option<u64> {
-        match &self.last_sensor {
-            Some(MavMessage::HIL_SENSOR(sensor)) => Some(sensor.time_usec),
-            _ => None,
-        }
-    }
-
-    /// Freewheel → lockstep on the answer to the last HIL_SENSOR (sent at `time_usec`), which is awaited
-    /// from here. The only way into lockstep, so lockstep always has an awaited HIL_SENSOR: its answer
-    /// steps, its absence times out and resends it.
-    fn enter_lockstep(&mut self, now: Instant, time_usec: u64) {
-        self.phase = Phase::Lockstep;
-        self.pacer
-            .set_speed(self.config.speed, now, self.sim.time_usec());
-        self.awaiting = Some(Awaiting {
-            time_usec,
-            since: now,
-            resends: 0,
-            answered: None,
-        });
-    }
-
-    /// Matches an answer against the awaited HIL_SENSOR; returns the verdict.
-    fn lockstep_answer(
-        &mut self,
-        now: Instant,
-        time_usec: u64,
-        motors: MotorCommands,
-    ) -> &'static str {
-        let Some(mut awaiting) = self.awaiting else {
-            self.faults.unexpected_answers += 1;
-            return "unexpected";
-        };
-        if time_usec == awaiting.time_usec && awaiting.answered.is_none() {
-            if awaiting.resends > 0 {
-                self.report(
-                    Level::Info,
-                    format!(
-                        "firmware answered HIL_SENSOR t = {:.3} s after {} resend(s)",
-                        time_usec as f64 * 1e-6,
-                        awaiting.resends
-                    ),
-                );
-            }
-            awaiting.answered = Some((now, motors));
-            self.awaiting = Some(awaiting);
-            self.last_answered_usec = Some(time_usec);
-            self.lockstep_answers += 1;
-            "applied"
-        } else if Some(time_usec) == self.last_answered_usec {
-            self.faults.duplicate_answers += 1;
-            "duplicate"
-        } else if time_usec < awaiting.time_usec {
-            self.faults.stale_answers += 1;
-            "stale"
-        } else {
-            self.faults.unexpected_answers += 1;
-            tracing::debug!(
-                "answer for time_usec {time_usec}, which was never sent (last HIL_SENSOR {})",
-                awaiting.time_usec
-            );
-            "unexpected"
-        }
-    }
-
-    /// A fresh clock for a (re)connected firmware.
-    fn restart(&mut self, now: Instant) {
-        self.epoch_usec += self.sim.time_usec();
-        self.sim.restart();
-        self.phase = match self.config.mode {
-            Mode::Lockstep => Phase::Freewheel,
-            Mode::Realtime => Phase::Realtime,
-        };
-        self.pacer = Pacer::new(clock_speed(&self.config, self.phase), now, 0);
-        self.awaiting = None;
-        self.last_sensor = None;
-        self.last_answered_usec = None;
-        self.latest_commands = None;
-        self.applied = [0.0; 4];
-        self.firmware_answered = false;
-        self.state_interval_us = None;
-        self.state_next_usec = 0;
-        self.truth_next_usec = 0;
-        self.firmware_heartbeat_next_usec = 0;
-    }
-
-    /// Back to freewheel after the firmware went away (its answers cannot come).
-    fn lose_firmware(&mut self, now: Instant) {
-        if self.phase == Phase::Lockstep {
-            self.phase = Phase::Freewheel;
-            self.pacer = Pacer::new(
-                clock_speed(&self.config, self.phase),
-                now,
-                self.sim.time_usec(),
-            );
-        }
-        self.awaiting = None;
-        self.firmware_answered = false;
+        let verdict = self.stepper.on_answer(now, &answer);
+        self.act(now);
+        self.record(ToRecord::Motors(&MotorRecord {
+            time_usec: controls.time_usec,
+            motors: controls.motors.map(|u| u as f32),
+            armed: controls.armed,
+            lockstep: controls.lockstep,
+            clamped: controls.clamped,
+            verdict: verdict.as_str(),
+        }));
     }
 
     // ---- inbound -------------------------------------------------------------------------------------
@@ -907,38 +578,25 @@ impl Server {
         match (index, event) {
             (index, LinkEvent::Frame(frame)) => {
                 self.ports[index].frames_in += 1;
-                if let Some(recorder) = &self.recorder {
-                    recorder.frame(self.log_ns(), index, Direction::Rx, &frame, true);
-                }
+                self.record(ToRecord::Frame {
+                    link: index,
+                    direction: Direction::Rx,
+                    frame: &frame,
+                    decoded_copy: true,
+                });
                 if index == FIRMWARE {
                     self.on_firmware_frame(now, &frame);
                 } else {
-                    self.on_gcs_frame(index, &frame);
+                    self.on_gcs_frame(now, index, &frame);
                 }
             }
             (FIRMWARE, LinkEvent::Connected { peer }) => {
-                if self.firmware_connected_once {
-                    self.faults.reconnects += 1;
-                    self.report(
-                        Level::Warning,
-                        format!("firmware reconnected from {peer}: vehicle reset, fresh clock"),
-                    );
-                } else {
-                    self.firmware_connected_once = true;
-                    self.report(Level::Info, format!("firmware connected from {peer}"));
-                }
-                self.restart(now);
+                self.stepper.on_connected(now, &peer);
+                self.act(now);
             }
             (FIRMWARE, LinkEvent::Disconnected { peer }) => {
-                if !self.firmware_lost_reported {
-                    self.faults.firmware_lost += 1;
-                }
-                self.firmware_lost_reported = true;
-                self.lose_firmware(now);
-                self.report(
-                    Level::Warning,
-                    format!("firmware disconnected ({peer}); waiting for it to come back"),
-                );
+                self.stepper.on_disconnected(now, &peer);
+                self.act(now);
             }
             (index, LinkEvent::Connected { peer }) => {
                 tracing::info!(
@@ -961,42 +619,38 @@ impl Server {
     }
 
     fn on_firmware_frame(&mut self, now: Instant, frame: &Frame) {
-        self.firmware_heard = Some(now);
-        if self.firmware_lost_reported {
-            self.firmware_lost_reported = false;
-            if self.firmware_connected_once || self.firmware_answered {
-                self.report(Level::Info, "firmware heard again".into());
-            }
-        }
+        self.stepper.on_frame(now);
+        self.act(now);
         match router::from_firmware(frame) {
             FromFirmware::Actuators(data) => {
                 self.on_actuators(now, &data);
                 // Only at the interval a ground station asked for (at the IMU rate, and × speed, they
                 // would crowd out everything else on its link).
                 let t = self.sim.time_usec();
-                if let Some(interval_us) = self.actuators_interval_us
-                    && t >= self.actuators_next_usec
-                {
-                    self.actuators_next_usec = next_due(self.actuators_next_usec, interval_us, t);
+                if due(
+                    &mut self.streams.actuators_next_usec,
+                    self.actuators_interval_us,
+                    t,
+                ) {
                     self.send_every_gcs(frame, Origin::Forwarded);
                 }
             }
             FromFirmware::StateInterval(command) => {
                 let outcome = control::set_interval(
-                    &mut self.state_interval_us,
+                    &mut self.streams.state_interval_us,
                     &command,
                     None,
                     "HIL_STATE_QUATERNION to the firmware",
                 );
                 if outcome.is_accepted() {
-                    self.state_next_usec = self.sim.time_usec();
+                    self.streams.state_next_usec = self.sim.time_usec();
                 }
                 self.answer_firmware_command(frame, &command, outcome);
             }
             FromFirmware::SimCommand(command) => {
                 let outcome = control::from_firmware(&mut self.sim, &command);
                 if !outcome.is_accepted() {
-                    self.faults.refused_commands += 1;
+                    self.refused_commands += 1;
                 }
                 self.answer_firmware_command(frame, &command, outcome);
             }
@@ -1029,18 +683,13 @@ impl Server {
         self.report(level, format!("firmware: {}", outcome.detail));
     }
 
-    fn on_gcs_frame(&mut self, index: usize, frame: &Frame) {
+    fn on_gcs_frame(&mut self, now: Instant, index: usize, frame: &Frame) {
         match router::from_gcs(frame) {
             FromGcs::SimCommand(command) => {
                 let was_paused = self.sim.is_paused();
                 let outcome = control::execute(&mut self.sim, self.config.mode, &command);
-                if was_paused && !self.sim.is_paused() {
-                    let now = Instant::now();
-                    let next = self.sim.time_usec();
-                    self.pacer.reanchor(now, next);
-                    if let Some(awaiting) = &mut self.awaiting {
-                        awaiting.since = now;
-                    }
+                if was_paused != self.sim.is_paused() {
+                    self.stepper.set_paused(now, self.sim.is_paused());
                 }
                 self.answer_gcs_command(index, frame, command.command, &outcome);
                 self.record_command(index, frame, &command, &outcome);
@@ -1053,7 +702,7 @@ impl Server {
                     "truth to ground stations",
                 );
                 if outcome.is_accepted() {
-                    self.truth_next_usec = self.sim.time_usec();
+                    self.streams.truth_next_usec = self.sim.time_usec();
                 }
                 self.answer_gcs_command(index, frame, command.command, &outcome);
                 self.record_command(index, frame, &command, &outcome);
@@ -1066,7 +715,7 @@ impl Server {
                     "HIL_ACTUATOR_CONTROLS to ground stations",
                 );
                 if outcome.is_accepted() {
-                    self.actuators_next_usec = self.sim.time_usec();
+                    self.streams.actuators_next_usec = self.sim.time_usec();
                 }
                 self.answer_gcs_command(index, frame, command.command, &outcome);
                 self.record_command(index, frame, &command, &outcome);
@@ -1081,7 +730,7 @@ impl Server {
                     component,
                 );
                 self.send_every_gcs(&ack, Origin::Own);
-                self.faults.refused_commands += 1;
+                self.refused_commands += 1;
                 let name = self.ports[index].name.clone();
                 self.report(
                     Level::Warning,
@@ -1116,7 +765,7 @@ impl Server {
         &mut self,
         index: usize,
         frame: &Frame,
-        command: mavlink::dialects::common::MavCmd,
+        command: MavCmd,
         outcome: &Outcome,
     ) {
         let (system, component) = sender(frame);
@@ -1131,7 +780,7 @@ impl Server {
                 format!("sim control from {name}: {}", outcome.detail),
             );
         } else {
-            self.faults.refused_commands += 1;
+            self.refused_commands += 1;
             self.report(
                 Level::Warning,
                 format!("sim control from {name}: {}", outcome.detail),
@@ -1146,31 +795,28 @@ impl Server {
         command: &COMMAND_LONG_DATA,
         outcome: &Outcome,
     ) {
-        if let Some(recorder) = &self.recorder {
-            let c = command;
-            recorder.sim_control(
-                self.log_ns(),
-                &SimControlRecord {
-                    link: self.ports[index].name.clone(),
-                    from: sender(frame),
-                    command: c.command as u32,
-                    params: [
-                        c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
-                    ],
-                    result: format!("{:?}", outcome.result),
-                    detail: outcome.detail.clone(),
-                },
-            );
+        if self.recorder.is_none() {
+            return;
         }
+        let c = command;
+        self.record(ToRecord::SimControl(&SimControlRecord {
+            link: self.ports[index].name.clone(),
+            from: sender(frame),
+            command: c.command as u32,
+            params: [
+                c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+            ],
+            result: format!("{:?}", outcome.result),
+            detail: outcome.detail.clone(),
+        }));
     }
 
     // ---- housekeeping --------------------------------------------------------------------------------
 
-    fn housekeeping(&mut self, now: Instant) {
-        self.housekeeping_next = now + HOUSEKEEPING;
+    fn housekeeping(&mut self, now: Instant, firmware_heartbeat: bool) {
         self.send_gcs(&mapping::heartbeat(HeartbeatKind::Simulator), Origin::Own);
-        if now >= self.firmware_heartbeat_next_wall {
-            self.firmware_heartbeat(now);
+        if firmware_heartbeat {
+            self.send_firmware(&mapping::heartbeat(HeartbeatKind::Simulator));
         }
         let total = self.total_usec();
         let (since, usec_then) = self.rtf_window;
@@ -1187,7 +833,7 @@ impl Server {
             ("sim_time", self.sim.time_s()),
             ("rtf", rtf),
             ("fw_crc_err", firmware.crc_errors as f64),
-            ("fw_lost", self.faults.firmware_lost as f64),
+            ("fw_lost", self.stepper.faults().firmware_lost as f64),
             ("clamped", firmware.clamped_controls as f64),
             ("jitter_us", self.jitter.take_interval_max_us() as f64),
         ];
@@ -1195,25 +841,14 @@ impl Server {
             self.send_gcs(&publish::named_value(boot_ms, name, value), Origin::Own);
         }
         self.send_gcs(&publish::system_time(unix_usec(), boot_ms), Origin::Own);
-        if self.firmware_heard.is_none()
-            && !self.no_firmware_hinted
-            && now.duration_since(self.started) >= self.config.firmware_wait
-        {
-            self.no_firmware_hinted = true;
-            let hint = no_firmware_hint(&self.ports[FIRMWARE].address);
-            self.report(
-                Level::Warning,
-                format!(
-                    "no firmware after {:.0} s on {}: {hint}",
-                    self.config.firmware_wait.as_secs_f64(),
-                    self.ports[FIRMWARE].address
-                ),
-            );
-        }
     }
 
-    async fn finish(mut self) -> Summary {
-        let mut faults = self.faults;
+    async fn finish(mut self) -> ServerSummary {
+        let mut faults = Faults {
+            refused_commands: self.refused_commands,
+            non_finite: self.non_finite_steps,
+            ..self.stepper.faults()
+        };
         let links: Vec<LinkSummary> = self
             .ports
             .iter()
@@ -1239,11 +874,11 @@ impl Server {
                 .ok(),
             None => None,
         };
-        Summary {
+        ServerSummary {
             sim_time_s: self.total_usec() as f64 * 1e-6,
             wall_time_s: self.started.elapsed().as_secs_f64(),
             cycles: self.cycles,
-            lockstep_answers: self.lockstep_answers,
+            lockstep_answers: self.stepper.lockstep_answers(),
             faults,
             jitter: self
                 .jitter
@@ -1251,15 +886,6 @@ impl Server {
             links,
             record,
         }
-    }
-}
-
-/// The pacer speed of a phase: only lockstep may run unpaced; freewheel waits for a booting firmware in
-/// wall time, so there `max` means 1×.
-fn clock_speed(config: &Config, phase: Phase) -> Speed {
-    match (phase, config.speed) {
-        (Phase::Freewheel | Phase::Realtime, Speed::Max) => Speed::Factor(1.0),
-        (_, speed) => speed,
     }
 }
 
@@ -1275,6 +901,18 @@ fn next_due(due: u64, interval: u64, now: u64) -> u64 {
     }
 }
 
+/// Whether a stream with `interval_us` (`None`: off) is due at simulated `t`; if so, `next_usec` moves
+/// to its next due time.
+fn due(next_usec: &mut u64, interval_us: Option<u64>, t: u64) -> bool {
+    match interval_us {
+        Some(interval_us) if t >= *next_usec => {
+            *next_usec = next_due(*next_usec, interval_us, t);
+            true
+        }
+        _ => false,
+    }
+}
+
 fn sender(frame: &Frame) -> (u8, u8) {
     (
         u8::try_from(frame.header.system_id).unwrap_or(u8::MAX),
@@ -1286,17 +924,6 @@ fn unix_usec() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0, |d| u64::try_from(d.as_micros()).unwrap_or(u64::MAX))
-}
-
-/// What to check when no firmware shows up on `address`.
-fn no_firmware_hint(address: &str) -> &'static str {
-    if address.starts_with("serial:") {
-        "is the board connected and in HITL mode (SYS_HITL = 1), and is no ground station holding the port?"
-    } else if address.starts_with("tcpin:") {
-        "is PX4 started with a none_* airframe (PX4_SIM_MODEL=none_iris make px4_sitl none)?"
-    } else {
-        "is the firmware started with the matching address (hil-firmware --sim udpout:…)?"
-    }
 }
 
 #[cfg(test)]
@@ -1318,12 +945,5 @@ mod tests {
         assert_eq!(sent, 200);
         assert_eq!(next_due(0, 10, 100), 110, "never schedules in the past");
         assert_eq!(next_due(8000, u64::MAX, 8000), u64::MAX, "saturates: never");
-    }
-
-    #[test]
-    fn hints_name_the_likely_cause() {
-        assert!(no_firmware_hint("tcpin:127.0.0.1:4560").contains("none_iris"));
-        assert!(no_firmware_hint("serial:/dev/ttyACM0:921600").contains("ground station"));
-        assert!(no_firmware_hint("udpin:127.0.0.1:14560").contains("hil-firmware"));
     }
 }

@@ -88,6 +88,7 @@ impl Simulation {
     }
 
     /// IMU period, µs.
+    #[cfg(test)]
     pub fn period_us(&self) -> u64 {
         self.period_us
     }
@@ -103,6 +104,7 @@ impl Simulation {
     }
 
     /// Ground truth now.
+    #[cfg(test)]
     pub fn truth(&self) -> Truth {
         self.vehicle.truth()
     }

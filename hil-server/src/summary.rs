@@ -1,5 +1,5 @@
 //! What a run came to: returned by [`crate::run`], printed by the binary at exit and written as JSON with
-//! `--summary-json FILE` (read back with `serde_json::from_str::<Summary>`).
+//! `--summary-json FILE` (read back with `serde_json::from_str::<ServerSummary>`).
 
 use std::fmt;
 
@@ -82,7 +82,7 @@ pub struct LinkSummary {
 
 /// The exit summary.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Summary {
+pub struct ServerSummary {
     /// Simulated time over all clocks of the run (a fresh clock after a reconnect adds on), s.
     pub sim_time_s: f64,
     /// Wall time of the run, s.
@@ -101,7 +101,7 @@ pub struct Summary {
     pub record: Option<RecordSummary>,
 }
 
-impl fmt::Display for Summary {
+impl fmt::Display for ServerSummary {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
             f,
@@ -185,7 +185,7 @@ mod tests {
 
     #[test]
     fn the_json_summary_reads_back_as_it_was_written() {
-        let summary = Summary {
+        let summary = ServerSummary {
             sim_time_s: 9.62,
             wall_time_s: 2.434,
             cycles: 2405,
@@ -225,7 +225,10 @@ mod tests {
             }),
         };
         let json = serde_json::to_string(&summary).unwrap();
-        assert_eq!(serde_json::from_str::<Summary>(&json).unwrap(), summary);
+        assert_eq!(
+            serde_json::from_str::<ServerSummary>(&json).unwrap(),
+            summary
+        );
         let text = summary.to_string();
         assert!(
             text.contains(

@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 
 use common::{Peer, iris_config, px4_steps, start};
 use hil_server::Speed;
-use hil_server::record::{Direction, Topic, link_topic};
+use hil_server::{FrameDirection, Topic, link_topic};
 use mavlink::MessageData;
 use mavlink::dialects::common::{
     HIL_ACTUATOR_CONTROLS_DATA, HIL_SENSOR_DATA, HIL_STATE_QUATERNION_DATA, MavCmd, MavResult,
@@ -72,7 +72,7 @@ async fn recording_has_every_channel_and_matches_the_summary() {
     for topic in Topic::ALL.map(|t| t.name().to_string()).into_iter().chain(
         ["firmware", "gcs0"]
             .iter()
-            .flat_map(|l| [Direction::Rx, Direction::Tx].map(|d| link_topic(l, d))),
+            .flat_map(|l| [FrameDirection::Rx, FrameDirection::Tx].map(|d| link_topic(l, d))),
     ) {
         assert!(topics.contains(&topic), "{topic} missing from {topics:?}");
     }

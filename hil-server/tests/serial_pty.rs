@@ -10,8 +10,8 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use common::{iris_config, start};
-use hil_server::Mode;
-use hil_server::budget::LinkBudget;
+use hil_server::ClockMode;
+use hil_server::LinkBudget;
 use mavlink::dialects::common::MavMessage;
 use protocol::address::Address;
 use protocol::frame::{Frame, FrameEncoder, FrameParser};
@@ -72,7 +72,7 @@ fn board(mut master: TTYPort) -> BoardLog {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn realtime_hil_over_a_pty_at_250_hz() {
     let mut config = iris_config();
-    config.mode = Mode::Realtime;
+    config.mode = ClockMode::Realtime;
     let budget = LinkBudget::new(&config, BAUD)
         .check()
         .expect("250 Hz fits 921600 baud");

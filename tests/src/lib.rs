@@ -24,8 +24,8 @@ use std::time::{Duration, Instant};
 pub use firmware::RunSummary as FirmwareSummary;
 pub use gcs_cli::process::Signal;
 use gcs_cli::process::{ChildProcess, sibling_binary};
-pub use hil_server::Summary as ServerSummary;
-use hil_server::summary::LinkSummary;
+use hil_server::LinkSummary;
+pub use hil_server::ServerSummary;
 use serde::de::DeserializeOwned;
 use serde_json::Value;
 

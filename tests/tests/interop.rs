@@ -14,7 +14,7 @@ use end_to_end::{
     Process, ServerSummary, fixture, free_udp_port, number, one_flight_at_a_time, run_python,
     script_result, stop_with_summary, strings, summary_link, venv_program,
 };
-use hil_server::record::{Direction, Topic, link_topic};
+use hil_server::{FrameDirection, Topic, link_topic};
 use mavlink::MessageData;
 use mavlink::dialects::common::{HIL_ACTUATOR_CONTROLS_DATA, HIL_SENSOR_DATA};
 use serde_json::Value;
@@ -376,7 +376,7 @@ fn python_mcap_reads_the_recording_with_the_servers_counts() {
     assert_eq!(topics.len() as u64, channels, "channels: {topics:?}");
     // The topics every recording has, whatever happened in the run (one firmware and one GCS link here).
     let links = ["firmware", "gcs0"]
-        .map(|link| [Direction::Rx, Direction::Tx].map(|d| link_topic(link, d)));
+        .map(|link| [FrameDirection::Rx, FrameDirection::Tx].map(|d| link_topic(link, d)));
     for topic in Topic::ALL
         .map(Topic::name)
         .into_iter()

@@ -9,8 +9,8 @@
 use std::path::Path;
 use std::time::Duration;
 
-use hil_server::server::FIRMWARE_PEERS;
-use hil_server::{Config, Summary};
+use hil_server::FIRMWARE_PEERS;
+use hil_server::{Config, ServerSummary};
 use mavlink::dialects::common::{
     COMMAND_ACK_DATA, HIL_SENSOR_DATA, MavCmd, MavMessage, STATUSTEXT_DATA,
 };
@@ -53,7 +53,7 @@ async fn open_with(address: &str, peers: PeerPolicy) -> Link {
 /// A server running on a task, stopped by [`Running::stop`].
 pub struct Running {
     stop: oneshot::Sender<()>,
-    task: JoinHandle<Result<Summary, hil_server::ServerError>>,
+    task: JoinHandle<Result<ServerSummary, hil_server::ServerError>>,
 }
 
 /// Starts the server with `config` on the given links.
@@ -67,7 +67,7 @@ pub fn start(config: Config, firmware: Link, gcs: Vec<Link>) -> Running {
 
 impl Running {
     /// Stops the server and returns its summary.
-    pub async fn stop(self) -> Summary {
+    pub async fn stop(self) -> ServerSummary {
         let _ = self.stop.send(());
         tokio::time::timeout(HANG_GUARD, self.task)
             .await
