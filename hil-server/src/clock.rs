@@ -427,29 +427,27 @@ mod tests {
         );
     }
 
-    #[tokio::test]
-    async fn alarm_rings_after_its_instant_and_the_latest_setting_wins() {
+    /// Sets an alarm `first` and then `second` after now and waits for it to ring: never before `second`.
+    async fn the_latest_setting_wins(first: Duration, second: Duration) {
         let alarm = Alarm::new();
         let start = Instant::now();
-        alarm.set(start + Duration::from_secs(3600));
-        let at = start + Duration::from_millis(2);
-        alarm.set(at);
+        alarm.set(start + first);
+        alarm.set(start + second);
         alarm.rung().await;
-        assert!(Instant::now() >= at);
+        assert!(
+            Instant::now() >= start + second,
+            "rang before {second:?}, the latest setting"
+        );
+    }
+
+    #[tokio::test]
+    async fn alarm_rings_after_its_instant_and_the_latest_setting_wins() {
+        the_latest_setting_wins(Duration::from_secs(3600), Duration::from_millis(2)).await;
     }
 
     #[tokio::test]
     async fn a_later_setting_replaces_an_earlier_one_without_ringing_early() {
-        let alarm = Alarm::new();
-        let start = Instant::now();
-        alarm.set(start + Duration::from_millis(1));
-        let later = start + Duration::from_millis(30);
-        alarm.set(later);
-        alarm.rung().await;
-        assert!(
-            Instant::now() >= later,
-            "rang at the replaced, earlier instant"
-        );
+        the_latest_setting_wins(Duration::from_millis(1), Duration::from_millis(30)).await;
     }
 
     #[cfg(target_os = "linux")]

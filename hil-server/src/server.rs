@@ -176,16 +176,81 @@ enum Inbound {
     Closed(usize),
 }
 
-/// What the server sends on the current clock: a (re)connected firmware gets a new one.
-#[derive(Debug, Default)]
+/// A stream on the simulated clock: its interval (`None`: off) and when it is next due.
+#[derive(Debug, Clone, Copy, Default)]
+struct Stream {
+    interval_us: Option<u64>,
+    next_usec: u64,
+}
+
+impl Stream {
+    /// Whether the stream is due at simulated `t`; if so, it moves on to its next due time.
+    fn due(&mut self, t: u64) -> bool {
+        match self.interval_us {
+            Some(interval_us) if t >= self.next_usec => {
+                self.next_usec = next_due(self.next_usec, interval_us, t);
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// Carries out a SET_MESSAGE_INTERVAL for the stream named `what` (`default_us` for "default"); an
+    /// accepted one is due from simulated `now_usec`.
+    fn set_interval(
+        &mut self,
+        command: &COMMAND_LONG_DATA,
+        default_us: Option<u64>,
+        what: &str,
+        now_usec: u64,
+    ) -> Outcome {
+        let outcome = control::set_interval(&mut self.interval_us, command, default_us, what);
+        if outcome.is_accepted() {
+            self.next_usec = now_usec;
+        }
+        outcome
+    }
+}
+
+/// What the server sends on the current clock: a (re)connected firmware gets [`ClockStreams::restarted`].
+#[derive(Debug)]
 struct ClockStreams {
     /// The last HIL_SENSOR sent (resent when its answer is late).
     last_sensor: Option<MavMessage>,
-    /// Simulated µs between HIL_STATE_QUATERNION to the firmware: none until it asks for them.
-    state_interval_us: Option<u64>,
-    state_next_usec: u64,
-    truth_next_usec: u64,
-    actuators_next_usec: u64,
+    /// HIL_STATE_QUATERNION to the firmware: none until it asks for them.
+    state: Stream,
+    /// Truth to ground stations.
+    truth: Stream,
+    /// The firmware's HIL_ACTUATOR_CONTROLS forwarded to ground stations: none by default.
+    actuators: Stream,
+}
+
+impl ClockStreams {
+    fn new() -> ClockStreams {
+        ClockStreams {
+            last_sensor: None,
+            state: Stream::default(),
+            truth: Stream {
+                interval_us: Some(TRUTH_INTERVAL_US),
+                next_usec: 0,
+            },
+            actuators: Stream::default(),
+        }
+    }
+
+    /// The streams of a fresh clock: the intervals the ground stations set kept, all due from 0; the
+    /// firmware asks for its own again.
+    fn restarted(&self) -> ClockStreams {
+        let from_zero = |stream: Stream| Stream {
+            next_usec: 0,
+            ..stream
+        };
+        ClockStreams {
+            truth: from_zero(self.truth),
+            actuators: from_zero(self.actuators),
+            ..ClockStreams::new()
+        }
+    }
 }
 
 /// What the server hands the recorder ([`Server::record`]).
@@ -219,11 +284,6 @@ struct Server {
     /// When to step, with which commands; answers, timeouts, connections.
     stepper: Stepper,
     streams: ClockStreams,
-    /// Simulated µs between truth messages to ground stations; `None`: off.
-    truth_interval_us: Option<u64>,
-    /// Simulated µs between the firmware's HIL_ACTUATOR_CONTROLS forwarded to ground stations; `None`
-    /// (the default): none forwarded.
-    actuators_interval_us: Option<u64>,
     jitter: JitterStats,
     cycles: u64,
     refused_commands: u64,
@@ -248,9 +308,7 @@ impl Server {
             recorder,
             to_firmware: FrameEncoder::new(SIM_SYSTEM_ID, SIM_COMPONENT_ID),
             to_gcs: FrameEncoder::new(SIM_SYSTEM_ID, SIM_COMPONENT_ID),
-            streams: ClockStreams::default(),
-            truth_interval_us: Some(TRUTH_INTERVAL_US),
-            actuators_interval_us: None,
+            streams: ClockStreams::new(),
             jitter: JitterStats::default(),
             cycles: 0,
             refused_commands: 0,
@@ -407,7 +465,7 @@ impl Server {
                 Action::NewClock => {
                     self.epoch_usec += self.sim.time_usec();
                     self.sim.restart();
-                    self.streams = ClockStreams::default();
+                    self.streams = self.streams.restarted();
                 }
                 Action::Housekeeping { firmware_heartbeat } => {
                     self.housekeeping(now, firmware_heartbeat)
@@ -492,11 +550,7 @@ impl Server {
         if let Some(gps) = &s.gps {
             self.send_firmware(&mapping::hil_gps(t, gps));
         }
-        if due(
-            &mut self.streams.state_next_usec,
-            self.streams.state_interval_us,
-            t,
-        ) {
+        if self.streams.state.due(t) {
             let state = mapping::hil_state_quaternion(t, &step.truth, self.sim.environment());
             self.send_firmware(&state);
         }
@@ -504,7 +558,7 @@ impl Server {
 
     fn publish_truth(&mut self, step: &Step, applied: &MotorCommands) {
         let t = step.time_usec;
-        if !due(&mut self.streams.truth_next_usec, self.truth_interval_us, t) {
+        if !self.streams.truth.due(t) {
             return;
         }
         let target = self.sim.target_position_ned_m();
@@ -626,25 +680,17 @@ impl Server {
                 self.on_actuators(now, &data);
                 // Only at the interval a ground station asked for (at the IMU rate, and × speed, they
                 // would crowd out everything else on its link).
-                let t = self.sim.time_usec();
-                if due(
-                    &mut self.streams.actuators_next_usec,
-                    self.actuators_interval_us,
-                    t,
-                ) {
+                if self.streams.actuators.due(self.sim.time_usec()) {
                     self.send_every_gcs(frame, Origin::Forwarded);
                 }
             }
             FromFirmware::StateInterval(command) => {
-                let outcome = control::set_interval(
-                    &mut self.streams.state_interval_us,
+                let outcome = self.streams.state.set_interval(
                     &command,
                     None,
                     "HIL_STATE_QUATERNION to the firmware",
+                    self.sim.time_usec(),
                 );
-                if outcome.is_accepted() {
-                    self.streams.state_next_usec = self.sim.time_usec();
-                }
                 self.answer_firmware_command(frame, &command, outcome);
             }
             FromFirmware::SimCommand(command) => {
@@ -695,28 +741,20 @@ impl Server {
                 self.record_command(index, frame, &command, &outcome);
             }
             FromGcs::TruthInterval(command) => {
-                let outcome = control::set_interval(
-                    &mut self.truth_interval_us,
+                let t = self.sim.time_usec();
+                let outcome = self.streams.truth.set_interval(
                     &command,
                     Some(TRUTH_INTERVAL_US),
                     "truth to ground stations",
+                    t,
                 );
-                if outcome.is_accepted() {
-                    self.streams.truth_next_usec = self.sim.time_usec();
-                }
                 self.answer_gcs_command(index, frame, command.command, &outcome);
                 self.record_command(index, frame, &command, &outcome);
             }
             FromGcs::ActuatorInterval(command) => {
-                let outcome = control::set_interval(
-                    &mut self.actuators_interval_us,
-                    &command,
-                    None,
-                    "HIL_ACTUATOR_CONTROLS to ground stations",
-                );
-                if outcome.is_accepted() {
-                    self.streams.actuators_next_usec = self.sim.time_usec();
-                }
+                let t = self.sim.time_usec();
+                let what = "HIL_ACTUATOR_CONTROLS to ground stations";
+                let outcome = self.streams.actuators.set_interval(&command, None, what, t);
                 self.answer_gcs_command(index, frame, command.command, &outcome);
                 self.record_command(index, frame, &command, &outcome);
             }
@@ -898,18 +936,6 @@ fn next_due(due: u64, interval: u64, now: u64) -> u64 {
         now.saturating_add(interval)
     } else {
         next
-    }
-}
-
-/// Whether a stream with `interval_us` (`None`: off) is due at simulated `t`; if so, `next_usec` moves
-/// to its next due time.
-fn due(next_usec: &mut u64, interval_us: Option<u64>, t: u64) -> bool {
-    match interval_us {
-        Some(interval_us) if t >= *next_usec => {
-            *next_usec = next_due(*next_usec, interval_us, t);
-            true
-        }
-        _ => false,
     }
 }
 

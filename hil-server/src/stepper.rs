@@ -312,6 +312,7 @@ impl Stepper {
     }
 
     /// Simulated time on the current clock, µs, once the steps asked for are taken.
+    #[cfg(test)]
     pub fn time_usec(&self) -> u64 {
         self.session.time_usec
     }

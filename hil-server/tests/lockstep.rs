@@ -5,7 +5,7 @@ mod common;
 
 use std::time::Duration;
 
-use common::{HANG_GUARD, Peer, iris_config, px4_steps, start};
+use common::{HANG_GUARD, Peer, iris_config, px4_steps, start, start_with_firmware_and_gcs};
 use hil_server::Speed;
 use mavlink::dialects::common::{MavCmd, MavMessage, MavResult};
 use protocol::link::{Link, LinkEvent};
@@ -114,11 +114,7 @@ async fn a_missing_answer_is_reported_and_the_sensor_resent() {
     let mut config = iris_config();
     config.speed = Speed::Max;
     config.answer_timeout = Duration::from_millis(20);
-    let (server_end, firmware_end) = Link::pair();
-    let (gcs_server_end, gcs_end) = Link::pair();
-    let server = start(config, server_end, vec![gcs_server_end]);
-    let mut firmware = Peer::firmware(firmware_end);
-    let mut gcs = Peer::gcs(gcs_end);
+    let (server, mut firmware, mut gcs) = start_with_firmware_and_gcs(config);
 
     let first = firmware.next_sensor().await.time_usec;
     let last = px4_steps(&mut firmware, first, PERIOD_US, 10).await;
@@ -208,11 +204,7 @@ async fn silence_is_reported_as_firmware_lost_and_absence_with_a_hint() {
     let mut config = iris_config();
     config.speed = Speed::Max;
     config.firmware_wait = Duration::from_millis(10);
-    let (server_end, firmware_end) = Link::pair();
-    let (gcs_server_end, gcs_end) = Link::pair();
-    let server = start(config, server_end, vec![gcs_server_end]);
-    let mut firmware = Peer::firmware(firmware_end);
-    let mut gcs = Peer::gcs(gcs_end);
+    let (server, mut firmware, mut gcs) = start_with_firmware_and_gcs(config);
 
     let hint = gcs.statustext_containing("no firmware after").await;
     assert!(hint.contains("hil-firmware --sim"), "{hint}");

@@ -4,19 +4,24 @@
 
 mod common;
 
-use common::{Peer, fresh_clock, iris_config, open, open_firmware_link, px4_steps, start};
+use common::{Peer, Running, fresh_clock, iris_config, open, open_firmware_link, px4_steps, start};
 use hil_server::Speed;
 use protocol::mapping::{self, FIELDS_RESET, HeartbeatKind};
 
 const PERIOD_US: u64 = 4000;
 
-#[tokio::test]
-async fn lockstep_over_tcp_and_a_reconnect_restarts_the_clock() {
+/// A server at `--speed max` whose firmware link listens at `address` (port 0); with the port it took.
+async fn start_at_max_speed(address: &str) -> (Running, u16) {
     let mut config = iris_config();
     config.speed = Speed::Max;
-    let listener = open_firmware_link("tcpin:127.0.0.1:0").await;
-    let port = listener.local_addr().expect("bound").port();
-    let server = start(config, listener, Vec::new());
+    let link = open_firmware_link(address).await;
+    let port = link.local_addr().expect("bound").port();
+    (start(config, link, Vec::new()), port)
+}
+
+#[tokio::test]
+async fn lockstep_over_tcp_and_a_reconnect_restarts_the_clock() {
+    let (server, port) = start_at_max_speed("tcpin:127.0.0.1:0").await;
 
     // PX4 says HEARTBEAT as it connects: that, not the connection, makes it the firmware.
     let mut firmware = Peer::connect_firmware(&format!("tcpout:127.0.0.1:{port}")).await;
@@ -43,11 +48,7 @@ async fn lockstep_over_tcp_and_a_reconnect_restarts_the_clock() {
 
 #[tokio::test]
 async fn lockstep_over_udp_and_a_new_peer_restarts_the_clock() {
-    let mut config = iris_config();
-    config.speed = Speed::Max;
-    let socket = open_firmware_link("udpin:127.0.0.1:0").await;
-    let port = socket.local_addr().expect("bound").port();
-    let server = start(config, socket, Vec::new());
+    let (server, port) = start_at_max_speed("udpin:127.0.0.1:0").await;
 
     // Over UDP the firmware speaks first (the server then knows where to send).
     let mut firmware = Peer::firmware(open(&format!("udpout:127.0.0.1:{port}")).await);
@@ -73,11 +74,7 @@ async fn lockstep_over_udp_and_a_new_peer_restarts_the_clock() {
 #[tokio::test]
 async fn strangers_on_the_firmware_port_never_reset_the_flight() {
     for scheme in ["udp", "tcp"] {
-        let mut config = iris_config();
-        config.speed = Speed::Max;
-        let link = open_firmware_link(&format!("{scheme}in:127.0.0.1:0")).await;
-        let port = link.local_addr().expect("bound").port();
-        let server = start(config, link, Vec::new());
+        let (server, port) = start_at_max_speed(&format!("{scheme}in:127.0.0.1:0")).await;
         let mut firmware = speaking_firmware(scheme, port).await;
         let first = fresh_clock(&mut firmware, PERIOD_US).await;
         let mut time_usec = px4_steps(&mut firmware, first.time_usec, PERIOD_US, 50).await;

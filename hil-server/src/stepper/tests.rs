@@ -79,6 +79,18 @@ fn into_lockstep(stepper: &mut Stepper, at: Instant) {
     assert!(said[0].1.contains("lockstep from here"), "{said:?}");
 }
 
+/// A lockstep stepper at `max` that has stepped once on the first answer and awaits the next: with the
+/// instant it stepped and the awaited HIL_SENSOR's `time_usec`.
+fn awaiting_an_answer() -> (Stepper, Instant, u64) {
+    let (mut stepper, start, period_us) = connected(ClockMode::Lockstep, Speed::Max);
+    let now = start + Duration::from_micros(period_us);
+    into_lockstep(&mut stepper, now);
+    stepper.handle_timeout(now);
+    assert_eq!(steps(&drain(&mut stepper)).len(), 1);
+    let t = stepper.time_usec();
+    (stepper, now, t)
+}
+
 #[test]
 fn freewheel_steps_on_the_clock_with_zero_commands_and_a_heartbeat_each_until_the_last_sensor_is_answered()
  {
@@ -213,12 +225,7 @@ fn a_speed_factor_caps_the_lockstep_pace_and_a_slow_firmware_is_never_caught_up_
 
 #[test]
 fn a_missing_answer_times_out_and_resends_the_sensor_and_never_steps() {
-    let (mut stepper, start, period_us) = connected(ClockMode::Lockstep, Speed::Max);
-    let entered = start + Duration::from_micros(period_us);
-    into_lockstep(&mut stepper, entered);
-    stepper.handle_timeout(entered);
-    drain(&mut stepper);
-    let t = stepper.time_usec();
+    let (mut stepper, entered, t) = awaiting_an_answer();
     let timeout = Duration::from_millis(500);
     assert_eq!(
         stepper.deadline(Timer::AnswerTimeout),
@@ -275,12 +282,8 @@ fn a_missing_answer_times_out_and_resends_the_sensor_and_never_steps() {
 
 #[test]
 fn stale_and_never_sent_answers_in_lockstep_are_faults_and_step_nothing() {
-    let (mut stepper, start, period_us) = connected(ClockMode::Lockstep, Speed::Max);
-    let now = start + Duration::from_micros(period_us);
-    into_lockstep(&mut stepper, now);
-    stepper.handle_timeout(now);
-    drain(&mut stepper);
-    let t = stepper.time_usec();
+    let (mut stepper, now, t) = awaiting_an_answer();
+    let period_us = iris_config().imu_period_us();
     let awaited_timeout = stepper.deadline(Timer::AnswerTimeout);
     assert_eq!(
         stepper.on_answer(now, &answer(t - 2 * period_us, [0.9; 4])),
@@ -410,12 +413,7 @@ fn a_disconnect_falls_back_to_freewheel_and_silence_is_reported_once_per_loss() 
 
 #[test]
 fn a_pause_stops_steps_and_timeouts_and_a_resume_counts_from_then() {
-    let (mut stepper, start, period_us) = connected(ClockMode::Lockstep, Speed::Max);
-    let now = start + Duration::from_micros(period_us);
-    into_lockstep(&mut stepper, now);
-    stepper.handle_timeout(now);
-    drain(&mut stepper);
-    let t = stepper.time_usec();
+    let (mut stepper, now, t) = awaiting_an_answer();
     stepper.set_paused(now, true);
     assert_eq!(stepper.deadline(Timer::AnswerTimeout), None);
     let resumed = now + Duration::from_secs(30);

@@ -65,6 +65,15 @@ pub fn start(config: Config, firmware: Link, gcs: Vec<Link>) -> Running {
     Running { stop, task }
 }
 
+/// Starts the server with `config`, a firmware and a ground station in process (`Link::pair()`); returns
+/// it with the firmware's end and the ground station's.
+pub fn start_with_firmware_and_gcs(config: Config) -> (Running, Peer, Peer) {
+    let (server_end, firmware_end) = Link::pair();
+    let (gcs_server_end, gcs_end) = Link::pair();
+    let server = start(config, server_end, vec![gcs_server_end]);
+    (server, Peer::firmware(firmware_end), Peer::gcs(gcs_end))
+}
+
 impl Running {
     /// Stops the server and returns its summary.
     pub async fn stop(self) -> ServerSummary {
