@@ -92,6 +92,7 @@ impl Simulation {
     }
 
     /// IMU period, µs.
+    #[cfg(test)]
     pub fn period_us(&self) -> u64 {
         self.period_us
     }
@@ -107,6 +108,7 @@ impl Simulation {
     }
 
     /// Ground truth now.
+    #[cfg(test)]
     pub fn truth(&self) -> Truth {
         self.vehicle.truth()
     }

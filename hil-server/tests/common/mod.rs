@@ -9,8 +9,8 @@
 use std::path::Path;
 use std::time::Duration;
 
-use hil_server::server::FIRMWARE_PEERS;
-use hil_server::{Config, Summary};
+use hil_server::FIRMWARE_PEERS;
+use hil_server::{Config, ServerSummary};
 use mavlink::dialects::common::{
     COMMAND_ACK_DATA, HIL_SENSOR_DATA, MavCmd, MavMessage, STATUSTEXT_DATA,
 };
@@ -53,7 +53,7 @@ async fn open_with(address: &str, peers: PeerPolicy) -> Link {
 /// A server running on a task, stopped by [`Running::stop`].
 pub struct Running {
     stop: oneshot::Sender<()>,
-    task: JoinHandle<Result<Summary, hil_server::ServerError>>,
+    task: JoinHandle<Result<ServerSummary, hil_server::ServerError>>,
 }
 
 /// Starts the server with `config` on the given links.
@@ -65,9 +65,18 @@ pub fn start(config: Config, firmware: Link, gcs: Vec<Link>) -> Running {
     Running { stop, task }
 }
 
+/// Starts the server with `config`, a firmware and a ground station in process (`Link::pair()`); returns
+/// it with the firmware's end and the ground station's.
+pub fn start_with_firmware_and_gcs(config: Config) -> (Running, Peer, Peer) {
+    let (server_end, firmware_end) = Link::pair();
+    let (gcs_server_end, gcs_end) = Link::pair();
+    let server = start(config, server_end, vec![gcs_server_end]);
+    (server, Peer::firmware(firmware_end), Peer::gcs(gcs_end))
+}
+
 impl Running {
     /// Stops the server and returns its summary.
-    pub async fn stop(self) -> Summary {
+    pub async fn stop(self) -> ServerSummary {
         let _ = self.stop.send(());
         tokio::time::timeout(HANG_GUARD, self.task)
             .await
