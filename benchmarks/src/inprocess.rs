@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use firmware::{Firmware, FirmwareConfig};
 use gcs_cli::inprocess::{Loop, Stopped, UnderTest};
-use hil_server::summary::Faults;
+use hil_server::Faults;
 use hil_server::{Config, Speed};
 use serde::Serialize;
 use vehicle_model::Airframe;

@@ -58,7 +58,7 @@ pub struct Loop {
     /// The ground-station end of the server's ground-station link (wrap it in a
     /// [`crate::session::Session`]); taken by the caller.
     pub gcs: Option<Link>,
-    server: JoinHandle<Result<hil_server::Summary, hil_server::ServerError>>,
+    server: JoinHandle<Result<hil_server::ServerSummary, hil_server::ServerError>>,
     firmware: Option<FirmwareTask>,
     tap: Option<JoinHandle<(Tapped, Tapped)>>,
     stop_server: oneshot::Sender<()>,
@@ -73,7 +73,7 @@ struct FirmwareTask {
 /// What a stopped loop reports.
 pub struct Stopped {
     /// The server's exit summary.
-    pub server: hil_server::Summary,
+    pub server: hil_server::ServerSummary,
     /// Tapped loops: bytes per message kind, server → firmware and firmware → server.
     pub tapped: Option<(Tapped, Tapped)>,
 }
