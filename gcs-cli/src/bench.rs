@@ -393,7 +393,9 @@ pub async fn run(options: BenchOptions) -> anyhow::Result<Summary> {
         };
         return Err(e.context(hint));
     }
-    if let UnderTest::External(address @ (Address::TcpIn { .. } | Address::TcpOut { .. })) = &under_test {
+    if let UnderTest::External(address @ (Address::TcpIn { .. } | Address::TcpOut { .. })) =
+        &under_test
+    {
         check_px4_speed_factor(&session, address, &options.speed).await?;
     }
     let parameters = match under_test.style() {

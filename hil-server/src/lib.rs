@@ -94,8 +94,8 @@ mod summary;
 
 pub use budget::{BudgetItem, LinkBudget, OverBudget};
 pub use clock::{JitterSnapshot, MAX_SPEED, MIN_SPEED, Speed, SpeedError};
-pub use failure::Failures;
 pub use config::{Cli, ClockMode, Config, ConfigError, Settings, TargetKind, TargetSetup};
+pub use failure::Failures;
 pub use record::{
     Direction as FrameDirection, RecordError, RecordSummary, Topic, ZSTD_LEVEL, link_topic,
 };

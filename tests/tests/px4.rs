@@ -333,7 +333,8 @@ fn the_bench_flies_px4_and_every_check_passes() {
 
 #[test]
 fn a_px4_started_at_another_speed_factor_than_the_bench_is_refused_naming_both() {
-    let Some(build) = px4::build("a_px4_started_at_another_speed_factor_than_the_bench_is_refused") else {
+    let Some(build) = px4::build("a_px4_started_at_another_speed_factor_than_the_bench_is_refused")
+    else {
         return;
     };
     let _flight = one_flight_at_a_time();
@@ -341,7 +342,10 @@ fn a_px4_started_at_another_speed_factor_than_the_bench_is_refused_naming_both()
     let ports = px4::free_instance();
     let px4 = px4::start(&build, ports, dir.path(), SPEED_FACTOR);
     let args = beside(ports, 5.0);
-    let (code, process) = bench(&dir.path().join("report"), &args.each_ref().map(String::as_str));
+    let (code, process) = bench(
+        &dir.path().join("report"),
+        &args.each_ref().map(String::as_str),
+    );
     drop(px4);
     assert_ne!(code, 0, "{}", process.logs());
     let stderr = process.stderr();

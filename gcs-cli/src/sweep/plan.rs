@@ -815,8 +815,8 @@ fn failure_plan(key: &str, raw: RawFailure) -> anyhow::Result<(FailurePlan, Para
         ],
     );
     if let mavlink::dialects::common::MavMessage::COMMAND_LONG(data) = &command
-        && let Err(why) = hil_server::Failures::default()
-            .inject(data, &[0.0; vehicle_model::ROTOR_COUNT])
+        && let Err(why) =
+            hil_server::Failures::default().inject(data, &[0.0; vehicle_model::ROTOR_COUNT])
     {
         bail!("`{key}`: {why}");
     }
