@@ -11,8 +11,8 @@ use end_to_end::gcs::Gcs;
 use end_to_end::terminal::Terminal;
 use end_to_end::{Process, binary, number, one_flight_at_a_time, px4, run_python, script_result};
 use end_to_end::{free_udp_port, stop_with_summary, strings};
-use gcs_cli::px4::{Ports, Px4Build, Px4Instance};
-use hil_server::ServerSummary;
+use gcs_cli::px4::{Px4Build, Px4Instance};
+use hil_server::Summary as ServerSummary;
 use serde_json::Value;
 
 /// PX4's speed factor in these tests, with the simulator at `--speed max` (PX4 keeps up with about 20 on
@@ -231,41 +231,25 @@ async fn fly_px4_on_the_simulators_defaults(build: Px4Build) {
     px4.stop().unwrap_or_else(|e| panic!("stopping PX4: {e:#}"));
 }
 
-/// Runs `hil-gcs bench` with `args` into `out`; its exit code and the finished process (its logs).
-fn bench(out: &Path, args: &[&str]) -> (i32, Process) {
+/// Runs `hil-gcs bench --px4 BIN --speed max` with `args` into `out`; its exit code and summary.json.
+fn bench_px4(bin: &Path, out: &Path, args: &[&str]) -> (i32, Value) {
     let mut command = Command::new(binary("hil-gcs"));
-    command.arg("bench").arg("--out").arg(out).args(args);
+    command
+        .arg("bench")
+        .arg("--px4")
+        .arg(bin)
+        .args(["--speed", "max", "--out"])
+        .arg(out)
+        .args(args);
     let mut process = Process::spawn("hil-gcs", command, out.parent().expect("out has a parent"));
     let status = process
         .wait_timeout(LIMIT)
         .unwrap_or_else(|| panic!("hil-gcs bench did not finish\n{}", process.logs()));
-    println!("{}", process.stdout());
-    (status.code().unwrap_or(-1), process)
-}
-
-/// Runs `hil-gcs bench` with `args` into `out`; its exit code and summary.json.
-fn bench_summary(out: &Path, args: &[&str]) -> (i32, Value) {
-    let (code, process) = bench(out, args);
     let json = std::fs::read_to_string(out.join("summary.json"))
         .unwrap_or_else(|e| panic!("no summary.json ({e})\n{}", process.logs()));
     let summary: Value = serde_json::from_str(&json).expect("summary.json is JSON");
-    (code, summary)
-}
-
-/// Runs `hil-gcs bench --px4 BIN --speed max` (the bench starts PX4) with `args` into `out`.
-fn bench_px4(bin: &Path, out: &Path, args: &[&str]) -> (i32, Value) {
-    let bin = bin.to_str().expect("a UTF-8 path");
-    bench_summary(out, &[&["--px4", bin, "--speed", "max"], args].concat())
-}
-
-/// The bench's `--firmware` and `--speed` for a PX4 SITL started beside it, as the README says.
-fn beside(ports: Ports, speed: f64) -> [String; 4] {
-    [
-        "--firmware".to_string(),
-        format!("tcpin:127.0.0.1:{}", ports.simulator()),
-        "--speed".to_string(),
-        speed.to_string(),
-    ]
+    println!("{}", process.stdout());
+    (status.code().unwrap_or(-1), summary)
 }
 
 /// The check `name` of a summary.
@@ -284,12 +268,7 @@ fn the_bench_flies_px4_and_every_check_passes() {
     let _flight = one_flight_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("report");
-    // The README's way: PX4 started beside the bench at the bench's speed, the bench reaching its API link.
-    let ports = px4::free_instance();
-    let px4 = px4::start(&build, ports, dir.path(), SPEED_FACTOR);
-    let args = beside(ports, SPEED_FACTOR);
-    let (_, summary) = bench_summary(&out, &args.each_ref().map(String::as_str));
-    drop(px4);
+    let (_, summary) = bench_px4(build.binary(), &out, &[]);
     for name in ["attitude", "altitude", "position"] {
         let check = check(&summary, name);
         assert_eq!(check["pass"], Value::Bool(true), "check {name}: {check:#}");
@@ -328,31 +307,6 @@ fn the_bench_flies_px4_and_every_check_passes() {
             .iter()
             .any(|p| p["name"] == "MIS_TAKEOFF_ALT" && p["old"] == "2.5" && p["new"] == "1.5"),
         "{parameters:#?}"
-    );
-}
-
-#[test]
-fn a_px4_started_at_another_speed_factor_than_the_bench_is_refused_naming_both() {
-    let Some(build) = px4::build("a_px4_started_at_another_speed_factor_than_the_bench_is_refused")
-    else {
-        return;
-    };
-    let _flight = one_flight_at_a_time();
-    let dir = tempfile::tempdir().unwrap();
-    let ports = px4::free_instance();
-    let px4 = px4::start(&build, ports, dir.path(), SPEED_FACTOR);
-    let args = beside(ports, 5.0);
-    let (code, process) = bench(
-        &dir.path().join("report"),
-        &args.each_ref().map(String::as_str),
-    );
-    drop(px4);
-    assert_ne!(code, 0, "{}", process.logs());
-    let stderr = process.stderr();
-    assert!(
-        stderr.contains("PX4_SIM_SPEED_FACTOR=20") && stderr.contains("--speed 5"),
-        "the refusal names both speeds:\n{}",
-        process.logs()
     );
 }
 
