@@ -12,7 +12,7 @@ use end_to_end::terminal::Terminal;
 use end_to_end::{Process, binary, number, one_flight_at_a_time, px4, run_python, script_result};
 use end_to_end::{free_udp_port, stop_with_summary, strings};
 use gcs_cli::px4::{Px4Build, Px4Instance};
-use hil_server::Summary as ServerSummary;
+use hil_server::ServerSummary;
 use serde_json::Value;
 
 /// PX4's speed factor in these tests, with the simulator at `--speed max` (PX4 keeps up with about 20 on
