@@ -1,75 +1,52 @@
-//! The battery the firmware reports (BATTERY_STATUS, SYS_STATUS): a charge count from the current its motor
-//! commands draw, the resting voltage from the charge left, the sag under load from the internal
-//! resistance. The simulator has no battery of its own yet, so this is the firmware's estimate, as PX4 SITL's
-//! `battery_simulator` is PX4's; the parameters carry PX4's names (`BAT1_*`).
+//! The battery the firmware reports (BATTERY_STATUS, SYS_STATUS) and flies on: what its battery monitor
+//! says. In HIL that is the simulator's BATTERY_STATUS on the simulator link, taken as PX4's MAVLink
+//! receiver takes it — from the own system and a component other than the autopilot's (the simulator is
+//! component 51) — and read as PX4 reads it ([`protocol::mapping::read_battery_status`]: the pack is the
+//! sum of the cell voltages). The charge state comes from the charge left against PX4's thresholds
+//! (`BAT_LOW_THR`, `BAT_CRIT_THR`, `BAT_EMERGEN_THR`). Until a monitor is heard the battery is unknown:
+//! SYS_STATUS says so (voltage u16::MAX, current and remaining −1) and no BATTERY_STATUS is sent.
+//!
+//! The heard voltage over the full pack of the firmware's airframe file (its `[battery]`, as PX4 is told
+//! `BAT1_N_CELLS` × `BAT1_V_CHARGED`) is the supply fraction the actuator layer compensates (PX4's
+//! `MC_BAT_SCALE_EN`), so the vehicle keeps its thrust as the pack sags and drains.
 
-use vehicle_model::MotorCommands;
+use mavlink::dialects::common::MavBatteryChargeState;
 
-/// Battery and power-draw parameters.
+/// The charge left (0..1) below which the battery is low, critical, an emergency (PX4's `BAT_LOW_THR`,
+/// `BAT_CRIT_THR`, `BAT_EMERGEN_THR`, their defaults).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BatteryConfig {
-    /// Cells in series (BAT1_N_CELLS).
-    pub cells: u8,
-    /// Resting voltage of a full cell, V (BAT1_V_CHARGED).
-    pub full_cell_v: f64,
-    /// Resting voltage of an empty cell, V (BAT1_V_EMPTY).
-    pub empty_cell_v: f64,
-    /// Capacity, mAh (BAT1_CAPACITY).
-    pub capacity_mah: f64,
-    /// Pack internal resistance, Ω (BAT1_R_INTERNAL).
-    pub internal_resistance_ohm: f64,
-    /// Current one motor draws at full command, A; it scales with the command cubed (rotor power ∝ ω³).
-    pub motor_max_current_a: f64,
-    /// Current of the avionics, A.
-    pub idle_current_a: f64,
+pub struct BatteryThresholds {
+    /// Below this the charge state is LOW.
+    pub low: f64,
+    /// Below this, CRITICAL.
+    pub critical: f64,
+    /// Below this, EMERGENCY.
+    pub emergency: f64,
 }
 
-impl Default for BatteryConfig {
-    /// A 4S 5000 mAh pack (PX4's SITL battery voltages); about 10 A at an Iris hover.
+impl Default for BatteryThresholds {
+    /// PX4's defaults: 15 %, 7 %, 5 %.
     fn default() -> Self {
         Self {
-            cells: 4,
-            full_cell_v: 4.05,
-            empty_cell_v: 3.5,
-            capacity_mah: 5000.0,
-            internal_resistance_ohm: 0.02,
-            motor_max_current_a: 7.0,
-            idle_current_a: 0.3,
+            low: 0.15,
+            critical: 0.07,
+            emergency: 0.05,
         }
     }
 }
 
-/// The battery's state as reported.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct BatteryState {
-    /// Charge drawn since start, mAh.
-    pub consumed_mah: f64,
-    /// Present current, A.
-    pub current_a: f64,
-}
-
-impl BatteryState {
-    /// One control period: the current the motor commands draw for `dt_s`.
-    pub fn update(&mut self, config: &BatteryConfig, motors: &MotorCommands, dt_s: f64) {
-        let motor_a: f64 = motors
-            .iter()
-            .map(|u| config.motor_max_current_a * u.clamp(0.0, 1.0).powi(3))
-            .sum();
-        self.current_a = config.idle_current_a + motor_a;
-        self.consumed_mah += self.current_a * dt_s / 3.6;
-    }
-
-    /// Fraction of the capacity left, 0..1.
-    pub fn remaining(&self, config: &BatteryConfig) -> f64 {
-        (1.0 - self.consumed_mah / config.capacity_mah).clamp(0.0, 1.0)
-    }
-
-    /// Terminal voltage: the resting voltage, linear in the charge left between empty and full, less the
-    /// sag under the present current, V.
-    pub fn voltage_v(&self, config: &BatteryConfig) -> f64 {
-        let cell = config.empty_cell_v
-            + self.remaining(config) * (config.full_cell_v - config.empty_cell_v);
-        f64::from(config.cells) * cell - config.internal_resistance_ohm * self.current_a
+impl BatteryThresholds {
+    /// The charge state of a battery with `remaining` (0..1) left, the lowest threshold first (as PX4).
+    pub fn charge_state(&self, remaining: f64) -> MavBatteryChargeState {
+        if remaining < self.emergency {
+            MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_EMERGENCY
+        } else if remaining < self.critical {
+            MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_CRITICAL
+        } else if remaining < self.low {
+            MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_LOW
+        } else {
+            MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_OK
+        }
     }
 }
 
@@ -78,26 +55,18 @@ mod tests {
     use super::*;
 
     #[test]
-    fn full_at_rest_sags_under_load_and_drains() {
-        let config = BatteryConfig::default();
-        let mut battery = BatteryState::default();
-        battery.update(&config, &[0.0; 4], 0.004);
-        assert!((battery.voltage_v(&config) - (16.2 - 0.02 * 0.3)).abs() < 1e-3);
-        let hover = [0.72; 4];
-        battery.update(&config, &hover, 0.004);
-        assert!(
-            (9.0..12.0).contains(&battery.current_a),
-            "{} A at hover",
-            battery.current_a
+    fn charge_states_follow_px4s_thresholds() {
+        let thresholds = BatteryThresholds::default();
+        let states = [0.9, 0.15, 0.1, 0.06, 0.01].map(|r| thresholds.charge_state(r));
+        assert_eq!(
+            states,
+            [
+                MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_OK,
+                MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_OK,
+                MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_LOW,
+                MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_CRITICAL,
+                MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_EMERGENCY,
+            ]
         );
-        let loaded = battery.voltage_v(&config);
-        assert!(loaded < 16.2 - 0.15, "sag: {loaded} V");
-        // Ten minutes of hover: about a third of 5000 mAh.
-        for _ in 0..150_000 {
-            battery.update(&config, &hover, 0.004);
-        }
-        let remaining = battery.remaining(&config);
-        assert!((0.55..0.75).contains(&remaining), "{remaining}");
-        assert!(battery.voltage_v(&config) < loaded);
     }
 }

@@ -20,13 +20,14 @@ mod telemetry;
 
 use mavlink::MavHeader;
 use mavlink::dialects::common::{
-    DISTANCE_SENSOR_DATA, HIL_GPS_DATA, HIL_SENSOR_DATA, LANDING_TARGET_DATA, MavLandedState,
-    MavMessage, MavSeverity, VISION_POSITION_ESTIMATE_DATA,
+    BATTERY_STATUS_DATA, DISTANCE_SENSOR_DATA, HIL_GPS_DATA, HIL_SENSOR_DATA, LANDING_TARGET_DATA,
+    MavLandedState, MavMessage, MavSeverity, VISION_POSITION_ESTIMATE_DATA,
 };
 use nalgebra::{UnitQuaternion, Vector3};
 use protocol::command::RawCommand;
 use protocol::ids::{AUTOPILOT_COMPONENT_ID, SIM_COMPONENT_ID, SIM_SYSTEM_ID};
 use protocol::mapping;
+use vehicle_model::battery::BatteryReading;
 use vehicle_model::control::{
     AttitudeSetpoint, Cascade, Gains, NavState, PositionSetpoint, TorqueThrust,
 };
@@ -35,7 +36,7 @@ use vehicle_model::estimate::{Estimator, EstimatorConfig};
 use vehicle_model::sensors::GpsSample;
 use vehicle_model::{Airframe, MotorCommands, ROTOR_COUNT};
 
-use crate::battery::{BatteryConfig, BatteryState};
+use crate::battery::BatteryThresholds;
 use crate::commander::{CommanderConfig, LandDetector};
 use crate::defect::Defect;
 use crate::mission::Plans;
@@ -218,7 +219,10 @@ pub struct Firmware {
     pending_failure: Option<(Route, MavHeader)>,
     /// Tangent of the camera's narrower half field of view (how far off the mark a leg may go per metre).
     mark_view_tan: f64,
-    battery: BatteryState,
+    /// The battery monitor's latest BATTERY_STATUS ([`crate::battery`]); `None` before one is heard.
+    battery: Option<BatteryReading>,
+    /// The full pack's open-circuit voltage as the airframe file has it, V (the supply fraction's base).
+    battery_full_v: f64,
     /// The motor commands of the latest cycle.
     motors: MotorCommands,
     statustext_chunk_id: u16,
@@ -238,7 +242,7 @@ impl Firmware {
             settings: Settings {
                 gains: *gains,
                 commander: config.commander,
-                battery: BatteryConfig::default(),
+                battery: BatteryThresholds::default(),
                 failure_injection: false,
             },
             settings_revision: 0,
@@ -280,7 +284,8 @@ impl Firmware {
             mark_view_tan: (0.5 * camera.fov_x_deg.min(camera.fov_y_deg))
                 .to_radians()
                 .tan(),
-            battery: BatteryState::default(),
+            battery: None,
+            battery_full_v: airframe.battery.full_v(),
             motors: [0.0; ROTOR_COUNT],
             statustext_chunk_id: 0,
             out: Vec::new(),
@@ -341,6 +346,13 @@ impl Firmware {
                 self.on_vision_position(data);
             }
             MavMessage::HIL_GPS(data) if origin == Route::Sim => self.on_gps(data),
+            // As PX4's MAVLink receiver: from any link, the own system, not the autopilot itself.
+            MavMessage::BATTERY_STATUS(data)
+                if header.system_id == u32::from(SYSTEM_ID)
+                    && header.component_id != COMPONENT_ID =>
+            {
+                self.on_battery_status(data)
+            }
             MavMessage::COMMAND_ACK(data)
                 if origin == Route::Sim && header.component_id == SIM_COMPONENT_ID =>
             {
@@ -540,7 +552,6 @@ impl Firmware {
         let nav = self.estimator.nav_state();
         let motors = self.cycle(&nav, dt_s);
         self.motors = motors;
-        self.battery.update(&self.settings.battery, &motors, dt_s);
         let controls = mapping::hil_actuator_controls(data.time_usec, &motors, self.armed, true);
         self.send(Route::Sim, controls);
         self.stream_telemetry(wall_s);
@@ -608,6 +619,14 @@ impl Firmware {
     }
 
     /// HIL_GPS: the fix kept for telemetry; while disarmed home follows the fixes, low-passed.
+    /// The battery monitor's reading: reported on, and the supply fraction the actuator layer compensates.
+    fn on_battery_status(&mut self, data: &BATTERY_STATUS_DATA) {
+        let reading = mapping::read_battery_status(data);
+        self.cascade
+            .set_supply_fraction(reading.voltage_v / self.battery_full_v);
+        self.battery = Some(reading);
+    }
+
     fn on_gps(&mut self, data: &HIL_GPS_DATA) {
         let fix = mapping::read_hil_gps(data);
         if !self.armed && self.home.gps_fixes < HOME_GPS_FIXES {

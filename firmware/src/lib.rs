@@ -22,7 +22,8 @@
 //!   mission speeds.
 //! - [`params`]: the parameters ground stations tune ([`params::Settings`], the table, the file format).
 //! - [`mission`]: the stored mission, fence and rally plans and which items each accepts.
-//! - [`battery`]: the battery the firmware reports, estimated from its motor commands.
+//! - [`battery`]: the battery the firmware reports and flies on: its battery monitor's BATTERY_STATUS as
+//!   heard, with PX4's charge-state thresholds.
 //! - [`messages`]: HEARTBEAT and AUTOPILOT_VERSION builders.
 //! - [`schedule`]: [`schedule::Rate`], a periodic stream on the simulated clock.
 //! - [`runner`]: the async runner owning the links (it also answers command ids the dialect lacks, and saves
@@ -39,7 +40,9 @@
 //! ## On the HIL link
 //! In: HIL_SENSOR (`id` 0 drives the loop; `fields_updated` says which groups are fresh; the reset bit is
 //! ignored as PX4 does), DISTANCE_SENSOR, LANDING_TARGET (or VISION_POSITION_ESTIMATE from a simulator
-//! that sends no LANDING_TARGET), HIL_GPS (home altitude, GLOBAL_POSITION_INT). Ground truth is never read.
+//! that sends no LANDING_TARGET), HIL_GPS (home altitude, GLOBAL_POSITION_INT), BATTERY_STATUS from a
+//! component other than the autopilot (the simulator's battery monitor, taken from any link as PX4 takes
+//! it; [`battery`]). Ground truth is never read.
 //! Out: exactly one HIL_ACTUATOR_CONTROLS per primary HIL_SENSOR, echoing its `time_usec`, flags LOCKSTEP,
 //! mode 1 (+128 armed), motors 0..3 in the airframe's output order, zeros while disarmed, always in [0, 1].
 //!
@@ -48,7 +51,7 @@
 //! enabled / health bits, pre-arm bit 1<<28, the battery), EXTENDED_SYS_STATE 1 Hz, ATTITUDE 50 Hz,
 //! LOCAL_POSITION_NED 50 Hz (estimator frame: horizontally relative to the mark, z above the floor),
 //! ATTITUDE_TARGET 50 Hz while flying, POSITION_TARGET_LOCAL_NED 25 Hz while armed, GLOBAL_POSITION_INT 5 Hz
-//! with a GPS fix, GPS_RAW_INT 5 Hz once a GPS is heard, VFR_HUD 5 Hz, BATTERY_STATUS 1 Hz ([`battery`]),
+//! with a GPS fix, GPS_RAW_INT 5 Hz once a GPS is heard, VFR_HUD 5 Hz, BATTERY_STATUS 1 Hz once a battery monitor is heard ([`battery`]),
 //! MISSION_CURRENT 1 Hz and on every change, HOME_POSITION 0.5 Hz once known (latitude, longitude and
 //! altitude low-passed from the GPS fixes while on the floor), STATUSTEXT on events (ASCII; longer texts in
 //! MAVLink 2 chunks ending on word boundaries, filled to 50 bytes with spaces).

@@ -3,7 +3,7 @@
 //! (REAL32, or INT32 encoded bytewise in PARAM_VALUE's float, as PX4 does and announces with
 //! MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), with its range. Names follow PX4's where the meaning
 //! is PX4's (`MIS_TAKEOFF_ALT`, `MPC_TKO_SPEED`, `MPC_LAND_SPEED`, `MPC_XY_CRUISE`, `NAV_ACC_RAD`,
-//! `BAT1_*`, `SYS_FAILURE_EN`), the firmware's own otherwise (`POS_*`, `ATT_*`, `ACT_*` the cascade, `CMD_*` the commander).
+//! `BAT_*_THR`, `SYS_FAILURE_EN`), the firmware's own otherwise (`POS_*`, `ATT_*`, `ACT_*` the cascade, `CMD_*` the commander).
 //!
 //! [`Settings`] holds the values the flight stack reads; [`PARAMS`] lists every parameter with how to read
 //! and write it there. Files use QGroundControl's parameter-file format (`# …` comments, then one
@@ -15,7 +15,7 @@ use std::sync::LazyLock;
 use mavlink::dialects::common::MavParamType;
 use vehicle_model::control::Gains;
 
-use crate::battery::BatteryConfig;
+use crate::battery::BatteryThresholds;
 use crate::commander::CommanderConfig;
 
 /// What the flight stack reads that a ground station may tune.
@@ -25,8 +25,8 @@ pub struct Settings {
     pub gains: Gains,
     /// The commander's heights, speeds and timeouts (missions included).
     pub commander: CommanderConfig,
-    /// The battery the firmware estimates.
-    pub battery: BatteryConfig,
+    /// The charge left below which the battery is low, critical, an emergency.
+    pub battery: BatteryThresholds,
     /// MAV_CMD_INJECT_FAILURE is passed on to the simulator (PX4's SYS_FAILURE_EN; off by default, as in
     /// PX4).
     pub failure_injection: bool,
@@ -274,33 +274,9 @@ pub static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             commander.sensor_timeout_wall_s
         ),
         real!("CMD_AID_TOUT", 0.05, 10.0, "s", commander.aiding_timeout_s),
-        ParamSpec {
-            name: "BAT1_N_CELLS",
-            kind: ParamKind::Int,
-            min: 1.0,
-            max: 14.0,
-            unit: "",
-            get: |s| f64::from(s.battery.cells),
-            set: |s, v| s.battery.cells = v as u8,
-        },
-        real!("BAT1_V_CHARGED", 3.0, 4.5, "V", battery.full_cell_v),
-        real!("BAT1_V_EMPTY", 2.5, 4.0, "V", battery.empty_cell_v),
-        real!("BAT1_CAPACITY", 100.0, 1e5, "mAh", battery.capacity_mah),
-        real!(
-            "BAT1_R_INTERNAL",
-            0.0,
-            1.0,
-            "Ohm",
-            battery.internal_resistance_ohm
-        ),
-        real!(
-            "BAT_MOTOR_I_MAX",
-            0.0,
-            200.0,
-            "A",
-            battery.motor_max_current_a
-        ),
-        real!("BAT_IDLE_I", 0.0, 20.0, "A", battery.idle_current_a),
+        real!("BAT_LOW_THR", 0.12, 0.5, "", battery.low),
+        real!("BAT_CRIT_THR", 0.05, 0.25, "", battery.critical),
+        real!("BAT_EMERGEN_THR", 0.03, 0.1, "", battery.emergency),
         ParamSpec {
             name: "SYS_FAILURE_EN",
             kind: ParamKind::Int,
@@ -395,7 +371,7 @@ mod tests {
         Settings {
             gains: Gains::default(),
             commander: CommanderConfig::default(),
-            battery: BatteryConfig::default(),
+            battery: BatteryThresholds::default(),
             failure_injection: false,
         }
     }
@@ -432,14 +408,16 @@ mod tests {
             refusal.contains("POS_XY_P") && refusal.contains("outside"),
             "{refusal}"
         );
-        let (_, cells) = find("BAT1_N_CELLS").expect("BAT1_N_CELLS");
+        let (_, failure) = find("SYS_FAILURE_EN").expect("SYS_FAILURE_EN");
         assert!(
-            cells
-                .with(&defaults(), 3.5)
+            failure
+                .with(&defaults(), 0.5)
                 .unwrap_err()
                 .contains("integer")
         );
-        assert_eq!(cells.with(&defaults(), 6.0).unwrap().battery.cells, 6);
+        assert!(failure.with(&defaults(), 1.0).unwrap().failure_injection);
+        let (_, low) = find("BAT_LOW_THR").expect("BAT_LOW_THR");
+        assert_eq!(low.with(&defaults(), 0.2).unwrap().battery.low, 0.2);
         let (_, takeoff) = find("MIS_TAKEOFF_ALT").expect("MIS_TAKEOFF_ALT");
         let next = takeoff.with(&defaults(), 2.5).unwrap();
         assert_eq!(next.commander.default_takeoff_height_m, 2.5);

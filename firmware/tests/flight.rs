@@ -1,14 +1,15 @@
 //! Flights of the firmware core against a small test-only simulator: `vehicle_model`'s plant and sensor
 //! suite, their samples mapped to MAVLink by `protocol::mapping` and handed to [`Firmware::handle`] in
-//! lockstep, the HIL_ACTUATOR_CONTROLS answer applied to the plant. No sockets, no wall clock: the test's
-//! wall time advances with the simulated time unless a stall is staged.
+//! lockstep, the HIL_ACTUATOR_CONTROLS answer applied to the plant, and the plant's battery read every
+//! 200 ms into BATTERY_STATUS from component 51, as hil-server sends it. No sockets, no wall clock: the
+//! test's wall time advances with the simulated time unless a stall is staged.
 
 use firmware::testing::{GCS, SIM, actuator_answers, gcs_ack, iris_x, statustexts};
 use firmware::{Firmware, FlightMode, Landed, Outgoing, Route};
 use mavlink::MavHeader;
 use mavlink::dialects::common::{
-    MISSION_COUNT_DATA, MISSION_ITEM_INT_DATA, MavCmd, MavFrame, MavMessage, MavMissionResult,
-    MavMissionType, MavModeFlag, MavResult, SET_ATTITUDE_TARGET_DATA,
+    MISSION_COUNT_DATA, MISSION_ITEM_INT_DATA, MavBatteryChargeState, MavCmd, MavFrame, MavMessage,
+    MavMissionResult, MavMissionType, MavModeFlag, MavResult, SET_ATTITUDE_TARGET_DATA,
     SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
 use nalgebra::UnitQuaternion;
@@ -21,6 +22,8 @@ const IMU_RATE_HZ: f64 = 250.0;
 const DT_S: f64 = 1.0 / IMU_RATE_HZ;
 /// The plant's integration step, s.
 const PHYSICS_STEP_S: f64 = 0.001;
+/// Simulated interval of the battery reading, µs (hil-server's).
+const BATTERY_INTERVAL_US: u64 = 200_000;
 
 /// The test-only simulator with the firmware in the loop.
 struct Bench {
@@ -41,6 +44,8 @@ struct Bench {
     statustexts: Vec<String>,
     /// Every message the firmware sent toward the ground station since the last [`Bench::take_gcs`].
     gcs: Vec<MavMessage>,
+    /// The plant's battery readings sent to the firmware, in order.
+    battery_sent: Vec<vehicle_model::battery::BatteryReading>,
 }
 
 impl Bench {
@@ -71,6 +76,7 @@ impl Bench {
             landing_target_on: true,
             statustexts: Vec::new(),
             gcs: Vec::new(),
+            battery_sent: Vec::new(),
         }
     }
 
@@ -149,6 +155,16 @@ impl Bench {
             }
             let message = mapping::vision_position_estimate(capture_usec, &mark);
             self.deliver(Route::Sim, &SIM, &message);
+        }
+        if time_usec.is_multiple_of(BATTERY_INTERVAL_US) {
+            let battery = self.vehicle.battery();
+            let undefined = MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_UNDEFINED;
+            self.deliver(
+                Route::Sim,
+                &SIM,
+                &mapping::battery_status(&battery, undefined),
+            );
+            self.battery_sent.push(battery);
         }
         self.vehicle.advance(DT_S, &self.motors, PHYSICS_STEP_S);
         self.wall_s += DT_S;
@@ -290,6 +306,90 @@ fn arm_is_refused_until_the_estimator_is_ready_then_accepted() {
             .base_mode
             .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
     );
+}
+
+/// A long hover drains the pack: the firmware's BATTERY_STATUS is the plant's reading as it heard it
+/// (voltage, current, charge), the charge falls as the current says, and the firmware holds its height by
+/// commanding more as the voltage falls (its supply compensation).
+#[test]
+fn a_long_hover_drains_the_pack_and_the_firmwares_battery_follows_the_plants() {
+    let mut bench = Bench::airborne(5);
+    bench.run(3.0);
+    let mean_command = |bench: &mut Bench, seconds: f64| {
+        let steps = (seconds * IMU_RATE_HZ).round() as usize;
+        let mut sum = 0.0;
+        for _ in 0..steps {
+            bench.step();
+            sum += bench.motors.iter().sum::<f64>() / 4.0;
+        }
+        sum / steps as f64
+    };
+    let early_command = mean_command(&mut bench, 5.0);
+    let early = *bench.battery_sent.last().expect("battery readings sent");
+    bench.run(170.0);
+    let (horizontal, vertical) = bench.hold_error(5.0, 0.0, 0.0, 1.5);
+    let late_command = mean_command(&mut bench, 5.0);
+    bench.gcs.clear();
+    bench.run(1.1);
+    let late = *bench.battery_sent.last().expect("battery readings sent");
+    // Three minutes at some 56 A: about 2.8 Ah of the 10 Ah pack.
+    let drawn = late.consumed_mah - early.consumed_mah;
+    assert!((2_500.0..3_200.0).contains(&drawn), "{early:?} → {late:?}");
+    assert!(
+        late.voltage_v < early.voltage_v - 0.3,
+        "{early:?} → {late:?}"
+    );
+    assert!(
+        late_command > early_command * 1.02,
+        "command {early_command:.4} → {late_command:.4} for the same thrust"
+    );
+    assert!(
+        horizontal < 0.1 && vertical < 0.05,
+        "hover {horizontal:.3} m, height {vertical:.3} m"
+    );
+    // The firmware reports what it heard last (within the 200 ms since).
+    let reported = bench
+        .gcs
+        .iter()
+        .rev()
+        .find_map(|m| match m {
+            MavMessage::BATTERY_STATUS(b) => Some(mapping::read_battery_status(b)),
+            _ => None,
+        })
+        .expect("BATTERY_STATUS to the ground station");
+    let heard = bench
+        .battery_sent
+        .iter()
+        .rev()
+        .find(|b| (b.consumed_mah - reported.consumed_mah).abs() < 1.0)
+        .unwrap_or_else(|| panic!("{reported:?} is no reading sent"));
+    assert_eq!(reported.cells, 4);
+    assert!(
+        (reported.voltage_v - heard.voltage_v).abs() < 0.004,
+        "{reported:?} {heard:?}"
+    );
+    assert!(
+        (reported.current_a - heard.current_a).abs() < 0.01,
+        "{reported:?} {heard:?}"
+    );
+    assert!(
+        (reported.remaining - heard.remaining).abs() <= 0.005,
+        "{reported:?} {heard:?}"
+    );
+    let status = bench
+        .gcs
+        .iter()
+        .rev()
+        .find_map(|m| match m {
+            MavMessage::SYS_STATUS(s) => Some(s.clone()),
+            _ => None,
+        })
+        .expect("SYS_STATUS");
+    assert_eq!(
+        status.voltage_battery,
+        mapping::millivolts(reported.voltage_v)
+    );
+    assert!(status.battery_remaining < 75, "{status:?}");
 }
 
 #[test]

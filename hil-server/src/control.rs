@@ -8,12 +8,22 @@
 
 use mavlink::dialects::common::{COMMAND_LONG_DATA, MavCmd, MavResult};
 use nalgebra::Vector3;
-use protocol::sim_control::{SimCommand, TargetPathKind};
+use protocol::sim_control::{LinkDirection, SimCommand, TargetPathKind};
 use vehicle_model::environment::WindConfig;
 use vehicle_model::limits::number;
 
 use crate::config::{Mode, TargetKind};
+use crate::link_fault::{Direction, Fault, LinkFault};
 use crate::sim::Simulation;
+
+/// The firmware link as sim control may change it: its faults, and whether it is reliable (TCP, where
+/// the server never resends a HIL_SENSOR, so a loss would stall lockstep for good).
+pub struct FirmwareLink<'a, O, I> {
+    /// The link's faults.
+    pub faults: &'a mut LinkFault<O, I>,
+    /// TCP.
+    pub reliable: bool,
+}
 
 /// What became of a command.
 #[derive(Debug, Clone, PartialEq)]
@@ -46,17 +56,22 @@ impl Outcome {
 }
 
 /// Carries out a COMMAND_LONG from a ground station.
-pub fn execute(sim: &mut Simulation, mode: Mode, command: &COMMAND_LONG_DATA) -> Outcome {
+pub fn execute<O, I>(
+    sim: &mut Simulation,
+    firmware_link: FirmwareLink<'_, O, I>,
+    mode: Mode,
+    command: &COMMAND_LONG_DATA,
+) -> Outcome {
     if command.command == MavCmd::MAV_CMD_INJECT_FAILURE {
         return inject_failure(sim, command);
     }
     match SimCommand::from_command_long(command) {
-        Ok(Some(sim_command)) => apply(sim, mode, sim_command),
+        Ok(Some(sim_command)) => apply(sim, firmware_link, mode, sim_command),
         Ok(None) => Outcome {
             result: MavResult::MAV_RESULT_UNSUPPORTED,
             detail: format!(
                 "{:?} is not a simulator command (sim control uses MAV_CMD_USER_1..5 and \
-                 MAV_CMD_WAYPOINT_USER_1..2)",
+                 MAV_CMD_WAYPOINT_USER_1..3)",
                 command.command
             ),
         },
@@ -101,8 +116,18 @@ fn target_kind(kind: TargetPathKind) -> TargetKind {
     }
 }
 
-fn apply(sim: &mut Simulation, mode: Mode, command: SimCommand) -> Outcome {
+fn apply<O, I>(
+    sim: &mut Simulation,
+    firmware_link: FirmwareLink<'_, O, I>,
+    mode: Mode,
+    command: SimCommand,
+) -> Outcome {
     match command {
+        SimCommand::LinkFault {
+            latency_ms,
+            loss,
+            direction,
+        } => link_fault(firmware_link, latency_ms, loss, direction),
         SimCommand::HoldAttitude {
             roll_offset_deg,
             pitch_offset_deg,
@@ -184,6 +209,49 @@ fn apply(sim: &mut Simulation, mode: Mode, command: SimCommand) -> Outcome {
             ))
         }
     }
+}
+
+/// LINK_FAULT: sets the latency and loss of one direction of the firmware link or both (0 and 0 clear).
+fn link_fault<O, I>(
+    link: FirmwareLink<'_, O, I>,
+    latency_ms: f64,
+    loss: f64,
+    direction: LinkDirection,
+) -> Outcome {
+    if loss > 0.0 && link.reliable {
+        return Outcome::denied(
+            "LINK_FAULT param2 (loss fraction) refused on a TCP firmware link: TCP loses nothing, so the \
+             server never resends a HIL_SENSOR over it and a lost one would stall lockstep for good; \
+             latency only"
+                .into(),
+        );
+    }
+    let fault = Fault {
+        latency: std::time::Duration::from_secs_f64(latency_ms / 1000.0),
+        loss,
+    };
+    let directions: &[Direction] = match direction {
+        LinkDirection::Both => &[Direction::ToFirmware, Direction::FromFirmware],
+        LinkDirection::ToFirmware => &[Direction::ToFirmware],
+        LinkDirection::FromFirmware => &[Direction::FromFirmware],
+    };
+    for &d in directions {
+        link.faults.set(d, fault);
+    }
+    let which = match direction {
+        LinkDirection::Both => "both ways",
+        LinkDirection::ToFirmware => "to the firmware",
+        LinkDirection::FromFirmware => "from the firmware",
+    };
+    Outcome::accepted(if latency_ms == 0.0 && loss == 0.0 {
+        format!("link faults cleared {which}")
+    } else {
+        format!(
+            "firmware link {which}: {} ms added, {} % lost",
+            number(latency_ms as f32),
+            number((loss * 100.0) as f32)
+        )
+    })
 }
 
 fn until(duration_s: f64) -> String {
@@ -270,6 +338,44 @@ mod tests {
         }
     }
 
+    fn link(faults: &mut LinkFault<(), ()>, reliable: bool) -> FirmwareLink<'_, (), ()> {
+        FirmwareLink { faults, reliable }
+    }
+
+    #[test]
+    fn link_faults_are_set_per_direction_and_loss_is_refused_over_tcp() {
+        let mut sim = Simulation::new(&iris_config());
+        let mut faults = LinkFault::new(0);
+        let fault = long(SimCommand::LinkFault {
+            latency_ms: 30.0,
+            loss: 0.2,
+            direction: LinkDirection::ToFirmware,
+        });
+        let outcome = execute(&mut sim, link(&mut faults, false), Mode::Lockstep, &fault);
+        assert!(outcome.is_accepted(), "{outcome:?}");
+        assert_eq!(
+            outcome.detail,
+            "firmware link to the firmware: 30 ms added, 20 % lost"
+        );
+        let set = faults.fault(Direction::ToFirmware);
+        assert_eq!(
+            (set.latency.as_millis(), set.loss),
+            (30, f64::from(0.2_f32))
+        );
+        assert_eq!(faults.fault(Direction::FromFirmware), Fault::default());
+        let refused = execute(&mut sim, link(&mut faults, true), Mode::Lockstep, &fault);
+        assert_eq!(refused.result, MavResult::MAV_RESULT_DENIED);
+        assert!(refused.detail.contains("TCP"), "{}", refused.detail);
+        let clear = long(SimCommand::LinkFault {
+            latency_ms: 0.0,
+            loss: 0.0,
+            direction: LinkDirection::Both,
+        });
+        let outcome = execute(&mut sim, link(&mut faults, true), Mode::Lockstep, &clear);
+        assert_eq!(outcome.detail, "link faults cleared both ways");
+        assert!(!faults.is_active());
+    }
+
     #[test]
     fn valid_commands_are_accepted_and_applied() {
         let mut sim = Simulation::new(&iris_config());
@@ -279,7 +385,12 @@ mod tests {
             yaw_offset_deg: 0.0,
             duration_s: 0.0,
         });
-        let outcome = execute(&mut sim, Mode::Lockstep, &hold);
+        let outcome = execute(
+            &mut sim,
+            link(&mut LinkFault::new(0), false),
+            Mode::Lockstep,
+            &hold,
+        );
         assert!(outcome.is_accepted(), "{outcome:?}");
         crate::sim::tests::step_through_the_hand_move(&mut sim);
         assert!((sim.truth().euler_rad().0 - 10f64.to_radians()).abs() < 1e-9);
@@ -289,11 +400,27 @@ mod tests {
             down_m_s: 0.0,
             gust_sigma_m_s: 0.5,
         });
-        assert!(execute(&mut sim, Mode::Lockstep, &wind).is_accepted());
+        assert!(
+            execute(
+                &mut sim,
+                link(&mut LinkFault::new(0), false),
+                Mode::Lockstep,
+                &wind
+            )
+            .is_accepted()
+        );
         assert_eq!(sim.wind().mean_ned_m_s.x, 2.0);
         assert_eq!(sim.wind().gust_sigma_m_s, 0.5);
         let pause = long(SimCommand::Pause { paused: true });
-        assert!(execute(&mut sim, Mode::Lockstep, &pause).is_accepted());
+        assert!(
+            execute(
+                &mut sim,
+                link(&mut LinkFault::new(0), false),
+                Mode::Lockstep,
+                &pause
+            )
+            .is_accepted()
+        );
         assert!(sim.is_paused());
     }
 
@@ -307,7 +434,12 @@ mod tests {
             duration_s: 1.0,
         });
         bad.param4 = -1.0;
-        let outcome = execute(&mut sim, Mode::Lockstep, &bad);
+        let outcome = execute(
+            &mut sim,
+            link(&mut LinkFault::new(0), false),
+            Mode::Lockstep,
+            &bad,
+        );
         assert_eq!(outcome.result, MavResult::MAV_RESULT_DENIED);
         assert!(outcome.detail.contains("param4"), "{}", outcome.detail);
 
@@ -318,12 +450,23 @@ mod tests {
             hold_s: 0.0,
         });
         assert_eq!(
-            execute(&mut sim, Mode::Lockstep, &below).result,
+            execute(
+                &mut sim,
+                link(&mut LinkFault::new(0), false),
+                Mode::Lockstep,
+                &below
+            )
+            .result,
             MavResult::MAV_RESULT_DENIED
         );
 
         let pause = long(SimCommand::Pause { paused: true });
-        let outcome = execute(&mut sim, Mode::Realtime, &pause);
+        let outcome = execute(
+            &mut sim,
+            link(&mut LinkFault::new(0), false),
+            Mode::Realtime,
+            &pause,
+        );
         assert_eq!(outcome.result, MavResult::MAV_RESULT_DENIED);
         assert!(!sim.is_paused());
 
@@ -332,7 +475,13 @@ mod tests {
             ..long(SimCommand::Release)
         };
         assert_eq!(
-            execute(&mut sim, Mode::Lockstep, &unknown).result,
+            execute(
+                &mut sim,
+                link(&mut LinkFault::new(0), false),
+                Mode::Lockstep,
+                &unknown
+            )
+            .result,
             MavResult::MAV_RESULT_UNSUPPORTED
         );
         assert_eq!(

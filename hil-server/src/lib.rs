@@ -15,6 +15,8 @@
 //! - [`router`]: which frames go to the firmware, to the ground stations, or to the simulator itself.
 //! - [`control`]: sim-control commands carried out, and the COMMAND_ACK result of each.
 //! - [`failure`]: MAV_CMD_INJECT_FAILURE realised on the sensor samples and the motor commands.
+//! - [`link_fault`]: latency and loss added on the firmware link (sim control LINK_FAULT), at the server's
+//!   send and receive edge, counted apart from the link's own losses.
 //! - [`publish`]: the simulator's own telemetry to ground stations (truth, motors received, statistics).
 //! - [`record`]: the MCAP recorder: its queue and thread, its channels ([`record::Topic`]) with schemas
 //!   derived from the record types, and the writing of each record.
@@ -48,6 +50,7 @@
 //! | 31014 | `MAV_CMD_USER_5` | PAUSE: freeze simulated time (lockstep only: the firmware waits; refused in real time) | 1 = pause, 0 = resume | — | — | — |
 //! | 31000 | `MAV_CMD_WAYPOINT_USER_1` | WIND: mean wind and gusts | north m/s | east m/s | down m/s | gust σ m/s |
 //! | 31001 | `MAV_CMD_WAYPOINT_USER_2` | TARGET: start or stop the ground target, optionally a new path from where it stands | 1 = start, 0 = stop | path: 0 parked, 1 line, 2 circle, NaN = keep | speed m/s, NaN = keep | — |
+//! | 31002 | `MAV_CMD_WAYPOINT_USER_3` | LINK_FAULT: latency and loss on the firmware link until set again ([`link_fault`]; loss refused over TCP, where the server never resends) | latency ms (0–10 000) | loss fraction (0–1) | 0 both ways, 1 to the firmware, 2 from it | — |
 //!
 //! Line paths use the configured `target-heading-deg`, circles `target-radius-m` around `target-at`.
 //!
@@ -55,7 +58,10 @@
 //! HIL_SENSOR every IMU period (mag and baro bits only on fresh samples, bit 31 after a reset or
 //! teleport), DISTANCE_SENSOR at the rangefinder rate, LANDING_TARGET for each camera sighting of the mark
 //! relative to the image (PX4's form: angles and size, no position; stamped with the capture time; also as
-//! VISION_POSITION_ESTIMATE with `--vision-position`), HIL_GPS (10 Hz, on unless `--indoor`), HEARTBEAT from
+//! VISION_POSITION_ESTIMATE with `--vision-position`), HIL_GPS (10 Hz, on unless `--indoor`), BATTERY_STATUS
+//! (5 Hz, the plant's pack as a power module reads it: per-cell voltages, current, charge drawn and left;
+//! from component 51, which PX4's MAVLink receiver takes as an external battery; the pack is full again on
+//! a fresh clock, not on RESET), HEARTBEAT from
 //! component 51 (every cycle until the firmware first answers, then 1 Hz), and HIL_STATE_QUATERNION at the
 //! interval the firmware asks for with SET_MESSAGE_INTERVAL (PX4 asks for 5000 µs). The home (GPS,
 //! barometer, World Magnetic Model field) is PX4's default unless `--home` or `PX4_HOME_LAT/LON/ALT` move it.
@@ -77,6 +83,7 @@ pub mod clock;
 pub mod config;
 pub mod control;
 pub mod failure;
+pub mod link_fault;
 pub mod publish;
 pub mod record;
 pub mod router;

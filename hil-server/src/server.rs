@@ -30,7 +30,8 @@ use std::sync::Arc;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use mavlink::dialects::common::{
-    COMMAND_LONG_DATA, HIL_ACTUATOR_CONTROLS_DATA, MavMessage, MavResult, MavSeverity,
+    COMMAND_LONG_DATA, HIL_ACTUATOR_CONTROLS_DATA, MavBatteryChargeState, MavMessage, MavResult,
+    MavSeverity,
 };
 use protocol::frame::{Frame, FrameEncoder};
 use protocol::ids::{SIM_COMPONENT_ID, SIM_SYSTEM_ID};
@@ -44,7 +45,8 @@ use vehicle_model::MotorCommands;
 
 use crate::clock::{Alarm, JitterStats, Pacer, Speed};
 use crate::config::{Config, Mode};
-use crate::control::{self, Outcome};
+use crate::control::{self, FirmwareLink, Outcome};
+use crate::link_fault::LinkFault;
 use crate::publish;
 use crate::record::{Direction, Level, MotorRecord, Recorder, SimControlRecord, WhenBehind};
 use crate::router::{self, FromFirmware, FromGcs};
@@ -278,6 +280,8 @@ struct Server {
     housekeeping_next: Instant,
     rtf_window: (Instant, u64),
     statustext_id: u16,
+    /// Latency and loss sim control adds on the firmware link.
+    link_fault: LinkFault<(Frame, Origin), Frame>,
 }
 
 impl Server {
@@ -328,6 +332,7 @@ impl Server {
             housekeeping_next: now,
             rtf_window: (now, 0),
             statustext_id: 0,
+            link_fault: LinkFault::new(config.seed),
             config,
         }
     }
@@ -350,6 +355,20 @@ impl Server {
     /// real time sends a ground station one datagram per truth period instead of one per cycle
     /// (BENCHMARKS.md, F16). A frame forwarded to the firmware takes only the spare half of its queue.
     fn send_frame(&mut self, index: usize, frame: &Frame, origin: Origin) {
+        if index == FIRMWARE && self.link_fault.is_active() {
+            if let Some((frame, origin)) = self
+                .link_fault
+                .outbound(Instant::now(), (frame.clone(), origin))
+            {
+                self.deliver_frame(index, &frame, origin);
+            }
+            return;
+        }
+        self.deliver_frame(index, frame, origin);
+    }
+
+    /// [`Server::send_frame`] past the firmware link's faults.
+    fn deliver_frame(&mut self, index: usize, frame: &Frame, origin: Origin) {
         let port = &mut self.ports[index];
         if !port.open {
             return;
@@ -441,11 +460,20 @@ impl Server {
         if let (Some(heard), false) = (self.firmware_heard, self.firmware_lost_reported) {
             wake = wake.min(heard + LINK_LOSS);
         }
+        if let Some(due) = self.link_fault.next_due() {
+            wake = wake.min(due);
+        }
         wake
     }
 
     /// Does whatever is due at `now`.
     fn poll(&mut self, now: Instant) {
+        while let Some(frame) = self.link_fault.due_inbound(now) {
+            self.on_frame(FIRMWARE, frame);
+        }
+        while let Some((frame, origin)) = self.link_fault.due_outbound(now) {
+            self.deliver_frame(FIRMWARE, &frame, origin);
+        }
         self.step_if_due(now);
         if let (Phase::Lockstep, Some(a), false) = (self.phase, self.awaiting, self.sim.is_paused())
             && a.answered.is_none()
@@ -643,6 +671,10 @@ impl Server {
         }
         if let Some(gps) = &s.gps {
             self.send_firmware(&mapping::hil_gps(t, gps));
+        }
+        if let Some(battery) = &step.battery {
+            let charge_state = MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_UNDEFINED;
+            self.send_firmware(&mapping::battery_status(battery, charge_state));
         }
         if let Some(interval) = self.state_interval_us
             && t >= self.state_next_usec
@@ -919,17 +951,12 @@ impl Server {
             }
         };
         match (index, event) {
-            (index, LinkEvent::Frame(frame)) => {
-                self.ports[index].frames_in += 1;
-                if let Some(recorder) = &self.recorder {
-                    recorder.frame(self.log_ns(), index, Direction::Rx, &frame, true);
-                }
-                if index == FIRMWARE {
-                    self.on_firmware_frame(now, &frame);
-                } else {
-                    self.on_gcs_frame(index, &frame);
+            (FIRMWARE, LinkEvent::Frame(frame)) if self.link_fault.is_active() => {
+                if let Some(frame) = self.link_fault.inbound(now, *frame) {
+                    self.on_frame(FIRMWARE, frame);
                 }
             }
+            (index, LinkEvent::Frame(frame)) => self.on_frame(index, *frame),
             (FIRMWARE, LinkEvent::Connected { peer }) => {
                 if self.firmware_connected_once {
                     self.faults.reconnects += 1;
@@ -971,6 +998,19 @@ impl Server {
                 let text = format!("{} link {}: {peer} {reason}", port.name, port.address);
                 self.report(Level::Warning, text);
             }
+        }
+    }
+
+    /// A frame received on link `index` (past the firmware link's faults).
+    fn on_frame(&mut self, index: usize, frame: Frame) {
+        self.ports[index].frames_in += 1;
+        if let Some(recorder) = &self.recorder {
+            recorder.frame(self.log_ns(), index, Direction::Rx, &frame, true);
+        }
+        if index == FIRMWARE {
+            self.on_firmware_frame(Instant::now(), &frame);
+        } else {
+            self.on_gcs_frame(index, &frame);
         }
     }
 
@@ -1047,7 +1087,12 @@ impl Server {
         match router::from_gcs(frame) {
             FromGcs::SimCommand(command) => {
                 let was_paused = self.sim.is_paused();
-                let outcome = control::execute(&mut self.sim, self.config.mode, &command);
+                let firmware_link = FirmwareLink {
+                    faults: &mut self.link_fault,
+                    reliable: self.ports[FIRMWARE].reliable,
+                };
+                let outcome =
+                    control::execute(&mut self.sim, firmware_link, self.config.mode, &command);
                 if was_paused && !self.sim.is_paused() {
                     let now = Instant::now();
                     let next = self.sim.time_usec();
@@ -1263,6 +1308,7 @@ impl Server {
                 .jitter
                 .snapshot(Duration::from_micros(self.config.imu_period_us())),
             links,
+            link_faults: self.link_fault.counts(),
             record,
         }
     }

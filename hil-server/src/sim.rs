@@ -4,11 +4,13 @@
 //! Simulated time is `steps × period_us` in whole microseconds, so every HIL_SENSOR's `time_usec` is
 //! exact; physics runs in substeps of at most [`PHYSICS_MAX_STEP_S`] within each period. All physics and
 //! sensor models are vehicle-model's: this module only schedules them, passes the motor commands and the
-//! sensor samples through the injected failures ([`crate::failure`]), and keeps the last guard: a step
+//! sensor samples through the injected failures ([`crate::failure`]), reads the plant's battery as a
+//! power module does every [`BATTERY_INTERVAL_US`] ([`Step::battery`]), and keeps the last guard: a step
 //! whose truth or sensors are not finite is never handed on — the vehicle and its sensors are reset and
 //! sampled again, and the step names what was not finite ([`Step::non_finite`]).
 
 use nalgebra::{UnitQuaternion, Vector3};
+use vehicle_model::battery::BatteryReading;
 use vehicle_model::environment::WindConfig;
 use vehicle_model::limits;
 use vehicle_model::sensors::{SensorFrame, SensorSuite};
@@ -23,6 +25,9 @@ use crate::failure::Failures;
 /// bounds the error of a 4 ms step far inside one IMU sample's noise).
 pub const PHYSICS_MAX_STEP_S: f64 = 0.004;
 
+/// Simulated interval of the battery reading (BATTERY_STATUS to the firmware, 5 Hz).
+pub const BATTERY_INTERVAL_US: u64 = 200_000;
+
 /// What one IMU period produced.
 #[derive(Debug, Clone, Copy)]
 pub struct Step {
@@ -32,6 +37,8 @@ pub struct Step {
     pub truth: Truth,
     /// The sensor samples due at that time.
     pub sensors: SensorFrame,
+    /// The battery monitor's reading, when due (every [`BATTERY_INTERVAL_US`]).
+    pub battery: Option<BatteryReading>,
     /// The state jumped since the previous step (fresh clock, reset, teleport): HIL_SENSOR's reset bit.
     pub reset: bool,
     /// A timed hold ended at this step.
@@ -143,10 +150,13 @@ impl Simulation {
                 .sample(&truth, self.vehicle.environment(), &self.target);
         }
         self.failures.sensors(&mut sensors);
+        let battery =
+            (time_usec % BATTERY_INTERVAL_US < self.period_us).then(|| self.vehicle.battery());
         Step {
             time_usec,
             truth,
             sensors,
+            battery,
             reset: std::mem::take(&mut self.jumped),
             hold_released,
             non_finite,
@@ -397,6 +407,31 @@ pub(crate) mod tests {
         assert!(!second.reset);
         assert!((second.truth.time_s - 0.008).abs() < 1e-12);
         assert_eq!(second.sensors.imu.time_s, second.truth.time_s);
+    }
+
+    /// The battery is read every 200 ms simulated, and drains under the motors.
+    #[test]
+    fn the_battery_is_read_at_its_interval_and_drains() {
+        let mut sim = sim();
+        let steps: Vec<Step> = (0..100).map(|_| sim.step(&[0.6; 4])).collect();
+        let read: Vec<u64> = steps
+            .iter()
+            .filter_map(|s| s.battery.map(|_| s.time_usec))
+            .collect();
+        assert_eq!(read, [200_000, 400_000]);
+        let first = steps[49].battery.expect("read at 200 ms");
+        let second = steps[99].battery.expect("read at 400 ms");
+        assert!(second.consumed_mah > first.consumed_mah && first.consumed_mah > 0.0);
+        assert!(
+            second.voltage_v < first.voltage_v + 1e-9,
+            "{first:?} {second:?}"
+        );
+        sim.restart();
+        assert_eq!(
+            sim.vehicle.battery().consumed_mah,
+            0.0,
+            "a fresh clock, a full pack"
+        );
     }
 
     #[test]

@@ -7,6 +7,7 @@ use protocol::stats::LinkStatsSnapshot;
 use serde::{Deserialize, Serialize};
 
 use crate::clock::JitterSnapshot;
+use crate::link_fault::LinkFaultCounts;
 use crate::record::RecordSummary;
 
 /// Faults counted during a run.
@@ -97,6 +98,9 @@ pub struct Summary {
     pub jitter: JitterSnapshot,
     /// Per-link traffic, the firmware link first.
     pub links: Vec<LinkSummary>,
+    /// What sim control's LINK_FAULT did on the firmware link (not in the links' own losses).
+    #[serde(default)]
+    pub link_faults: LinkFaultCounts,
     /// The recording, when there was one.
     pub record: Option<RecordSummary>,
 }
@@ -145,6 +149,18 @@ impl fmt::Display for Summary {
             x.duplicate_answers,
             x.frames_unsent
         )?;
+        let l = &self.link_faults;
+        if *l != LinkFaultCounts::default() {
+            writeln!(
+                f,
+                "link faults (sim control LINK_FAULT, not in the losses above): to the firmware {} dropped, \
+                 {} delayed; from it {} dropped, {} delayed",
+                l.dropped_to_firmware,
+                l.delayed_to_firmware,
+                l.dropped_from_firmware,
+                l.delayed_from_firmware
+            )?;
+        }
         if self.jitter.samples > 0 {
             writeln!(
                 f,
@@ -215,6 +231,11 @@ mod tests {
                     ..LinkStatsSnapshot::default()
                 },
             }],
+            link_faults: LinkFaultCounts {
+                dropped_to_firmware: 41,
+                delayed_from_firmware: 7,
+                ..LinkFaultCounts::default()
+            },
             record: Some(RecordSummary {
                 path: "run.mcap".into(),
                 bytes: 1517718,
@@ -227,6 +248,13 @@ mod tests {
         let json = serde_json::to_string(&summary).unwrap();
         assert_eq!(serde_json::from_str::<Summary>(&json).unwrap(), summary);
         let text = summary.to_string();
+        assert!(
+            text.contains(
+                "link faults (sim control LINK_FAULT, not in the losses above): to the firmware 41 \
+                 dropped, 0 delayed; from it 0 dropped, 7 delayed\n"
+            ),
+            "{text}"
+        );
         assert!(
             text.contains(
                 "firmware  udpin:127.0.0.1:53746        frames in     1995, out     3512; bytes in 80311 \

@@ -5,14 +5,16 @@
 //! type's limits (a NaN becomes 0), never wrap.
 
 use mavlink::dialects::common::{
-    COMMAND_ACK_DATA, COMMAND_LONG_DATA, DISTANCE_SENSOR_DATA, HEARTBEAT_DATA,
+    BATTERY_STATUS_DATA, COMMAND_ACK_DATA, COMMAND_LONG_DATA, DISTANCE_SENSOR_DATA, HEARTBEAT_DATA,
     HIL_ACTUATOR_CONTROLS_DATA, HIL_GPS_DATA, HIL_OPTICAL_FLOW_DATA, HIL_SENSOR_DATA,
     HIL_STATE_QUATERNION_DATA, HilActuatorControlsFlags, HilSensorUpdatedFlags,
-    LANDING_TARGET_DATA, LandingTargetType, MavAutopilot, MavBool, MavCmd, MavDistanceSensor,
-    MavFrame, MavMessage, MavModeFlag, MavResult, MavSensorOrientation, MavSeverity, MavState,
-    MavType, STATUSTEXT_DATA, VISION_POSITION_ESTIMATE_DATA,
+    LANDING_TARGET_DATA, LandingTargetType, MavAutopilot, MavBatteryChargeState,
+    MavBatteryFunction, MavBatteryType, MavBool, MavCmd, MavDistanceSensor, MavFrame, MavMessage,
+    MavModeFlag, MavResult, MavSensorOrientation, MavSeverity, MavState, MavType, STATUSTEXT_DATA,
+    VISION_POSITION_ESTIMATE_DATA,
 };
 use nalgebra::Vector3;
+use vehicle_model::battery::BatteryReading;
 use vehicle_model::sensors::{
     BaroSample, GpsSample, ImuSample, MagSample, MarkObservation, RangeSample,
 };
@@ -296,6 +298,65 @@ pub fn read_hil_gps(data: &HIL_GPS_DATA) -> GpsSample {
         eph_m: cm(data.eph.into()),
         epv_m: cm(data.epv.into()),
         satellites: data.satellites_visible,
+    }
+}
+
+/// Volts as MAVLink's millivolts, rounded (u16::MAX is "unknown", so the largest value is one below).
+pub fn millivolts(volts: f64) -> u16 {
+    (volts * 1000.0).round().clamp(0.0, f64::from(u16::MAX - 1)) as u16
+}
+
+/// Amperes as MAVLink's centiamperes, rounded (−1 is "unknown", so a current is never below 0).
+pub fn centiamps(amps: f64) -> i16 {
+    (amps * 100.0).round().clamp(0.0, f64::from(i16::MAX)) as i16
+}
+
+/// BATTERY_STATUS of a LiPo pack: each cell's voltage in `voltages[0..cells]` (the pack's terminal
+/// voltage shared equally; the rest u16::MAX, so a reader summing the cells, as PX4 does, gets the pack
+/// and its cell count), current cA, charge drawn mAh, remaining %, id 0, function ALL, time remaining 0
+/// (unknown), with the charge state given.
+pub fn battery_status(battery: &BatteryReading, charge_state: MavBatteryChargeState) -> MavMessage {
+    let cells = (battery.cells as usize).clamp(1, 10);
+    let mut voltages = [u16::MAX; 10];
+    for cell in &mut voltages[..cells] {
+        *cell = millivolts(battery.voltage_v / cells as f64);
+    }
+    MavMessage::BATTERY_STATUS(BATTERY_STATUS_DATA {
+        current_consumed: battery.consumed_mah.round().clamp(0.0, f64::from(i32::MAX)) as i32,
+        energy_consumed: -1,
+        temperature: i16::MAX,
+        voltages,
+        current_battery: centiamps(battery.current_a),
+        id: 0,
+        battery_function: MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
+        mavtype: MavBatteryType::MAV_BATTERY_TYPE_LIPO,
+        battery_remaining: (battery.remaining.clamp(0.0, 1.0) * 100.0).round() as i8,
+        time_remaining: 0,
+        charge_state,
+        ..BATTERY_STATUS_DATA::DEFAULT
+    })
+}
+
+/// Reads BATTERY_STATUS as PX4's MAVLink receiver does: the pack's voltage is the sum of `voltages` up to
+/// the first u16::MAX (their count the cells), current from cA (−1, unknown, reads 0), charge drawn
+/// (−1 reads 0), remaining from % (−1, unknown, reads as full).
+pub fn read_battery_status(data: &BATTERY_STATUS_DATA) -> BatteryReading {
+    let cells: Vec<f64> = data
+        .voltages
+        .iter()
+        .take_while(|&&mv| mv != u16::MAX)
+        .map(|&mv| f64::from(mv) / 1000.0)
+        .collect();
+    BatteryReading {
+        cells: cells.len() as u32,
+        voltage_v: cells.iter().sum(),
+        current_a: f64::from(data.current_battery.max(0)) / 100.0,
+        consumed_mah: f64::from(data.current_consumed.max(0)),
+        remaining: if data.battery_remaining < 0 {
+            1.0
+        } else {
+            f64::from(data.battery_remaining.min(100)) / 100.0
+        },
     }
 }
 
@@ -675,6 +736,47 @@ mod tests {
     use vehicle_model::RigidBodyState;
 
     use super::*;
+
+    #[test]
+    fn battery_status_carries_each_cell_and_reads_back_as_px4_sums_them() {
+        let pack = BatteryReading {
+            cells: 4,
+            voltage_v: 15.68,
+            current_a: 56.3,
+            consumed_mah: 1234.4,
+            remaining: 0.877,
+        };
+        let message = battery_status(&pack, MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_OK);
+        let MavMessage::BATTERY_STATUS(data) = &message else {
+            panic!("{message:?}")
+        };
+        assert_eq!(data.voltages[..5], [3920, 3920, 3920, 3920, u16::MAX]);
+        assert_eq!(data.current_battery, 5630);
+        assert_eq!(data.current_consumed, 1234);
+        assert_eq!(data.battery_remaining, 88);
+        let heard = read_battery_status(data);
+        assert_eq!(heard.cells, 4);
+        assert!((heard.voltage_v - 15.68).abs() < 1e-9, "{heard:?}");
+        assert!((heard.current_a - 56.3).abs() < 1e-9);
+        assert_eq!(heard.remaining, 0.88);
+        // One pack voltage in cell 0 (the other form MAVLink allows), unknown current and charge.
+        let mut voltages = [u16::MAX; 10];
+        voltages[0] = 16_200;
+        let heard = read_battery_status(&BATTERY_STATUS_DATA {
+            voltages,
+            current_battery: -1,
+            battery_remaining: -1,
+            current_consumed: -1,
+            ..BATTERY_STATUS_DATA::DEFAULT
+        });
+        assert_eq!(
+            (heard.cells, heard.voltage_v, heard.current_a),
+            (1, 16.2, 0.0)
+        );
+        assert_eq!((heard.remaining, heard.consumed_mah), (1.0, 0.0));
+        assert_eq!(millivolts(1e9), u16::MAX - 1);
+        assert_eq!(centiamps(-3.0), 0);
+    }
 
     fn text_of(message: &MavMessage) -> (Vec<u8>, u16, u8) {
         match message {

@@ -11,10 +11,36 @@
 //! | [`SimCommand::Pause`] | 31014 USER_5 | p1 1 = pause, 0 = resume |
 //! | [`SimCommand::Wind`] | 31000 WAYPOINT_USER_1 | p1 north, p2 east, p3 down m/s, p4 gust σ m/s |
 //! | [`SimCommand::Target`] | 31001 WAYPOINT_USER_2 | p1 1 = start, 0 = stop; p2 path 0 parked, 1 line, 2 circle (NaN keeps); p3 speed m/s (NaN keeps) |
+//! | [`SimCommand::LinkFault`] | 31002 WAYPOINT_USER_3 | p1 added latency ms, p2 loss fraction, p3 direction 0 both, 1 to the firmware, 2 from it (0 ms and 0 clear it) |
 
 use mavlink::dialects::common::{COMMAND_LONG_DATA, MavCmd, MavMessage};
 use thiserror::Error;
 use vehicle_model::limits::{self, Range, number};
+
+/// Which way on the firmware link a LINK_FAULT applies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LinkDirection {
+    /// Both ways (param 0).
+    Both,
+    /// Frames to the firmware (param 1).
+    ToFirmware,
+    /// Frames from the firmware (param 2).
+    FromFirmware,
+}
+
+/// Latency a LINK_FAULT may add: up to 10 s (beyond any answer timeout worth testing).
+pub const LINK_LATENCY_MS: Range = Range {
+    min: 0.0,
+    max: 10_000.0,
+    unit: "ms",
+};
+
+/// Fraction of the frames a LINK_FAULT may lose (1: the link is cut).
+pub const LINK_LOSS: Range = Range {
+    min: 0.0,
+    max: 1.0,
+    unit: "",
+};
 
 /// The moving target's path shapes a TARGET command can select.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -81,6 +107,15 @@ pub enum SimCommand {
         /// New speed, m/s; `None` keeps the current one.
         speed_m_s: Option<f64>,
     },
+    /// Add latency and loss on the firmware link, one way or both, until set again (0 ms and 0 clear).
+    LinkFault {
+        /// Latency added to every frame that is not lost, ms.
+        latency_ms: f64,
+        /// Fraction of the frames lost, 0..=1.
+        loss: f64,
+        /// Which way.
+        direction: LinkDirection,
+    },
 }
 
 /// A COMMAND_LONG for the simulator with a parameter it cannot accept. The message names the parameter
@@ -124,6 +159,8 @@ pub const CMD_PAUSE: MavCmd = MavCmd::MAV_CMD_USER_5;
 pub const CMD_WIND: MavCmd = MavCmd::MAV_CMD_WAYPOINT_USER_1;
 /// Command id of [`SimCommand::Target`].
 pub const CMD_TARGET: MavCmd = MavCmd::MAV_CMD_WAYPOINT_USER_2;
+/// Command id of [`SimCommand::LinkFault`].
+pub const CMD_LINK_FAULT: MavCmd = MavCmd::MAV_CMD_WAYPOINT_USER_3;
 
 /// Reads the parameters of one command, naming the command in every error.
 struct Params<'a> {
@@ -232,6 +269,26 @@ impl SimCommand {
                     speed_m_s,
                 }
             }
+            CMD_LINK_FAULT => {
+                let p = params("LINK_FAULT");
+                let direction = match p.raw(3) {
+                    0.0 => LinkDirection::Both,
+                    1.0 => LinkDirection::ToFirmware,
+                    2.0 => LinkDirection::FromFirmware,
+                    _ => {
+                        return Err(p.error(
+                            3,
+                            "direction",
+                            "0 both, 1 to the firmware, 2 from the firmware",
+                        ));
+                    }
+                };
+                SimCommand::LinkFault {
+                    latency_ms: p.within(1, "latency ms", &LINK_LATENCY_MS)?,
+                    loss: p.within(2, "loss fraction", &LINK_LOSS)?,
+                    direction,
+                }
+            }
             _ => return Ok(None),
         };
         Ok(Some(command))
@@ -289,6 +346,18 @@ impl SimCommand {
                     CMD_TARGET,
                     [flag(running), path, speed_m_s.map_or(f32::NAN, f), 0.0],
                 )
+            }
+            SimCommand::LinkFault {
+                latency_ms,
+                loss,
+                direction,
+            } => {
+                let direction = match direction {
+                    LinkDirection::Both => 0.0,
+                    LinkDirection::ToFirmware => 1.0,
+                    LinkDirection::FromFirmware => 2.0,
+                };
+                (CMD_LINK_FAULT, [f(latency_ms), f(loss), direction, 0.0])
             }
         };
         MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
@@ -352,6 +421,16 @@ mod tests {
                 running: false,
                 path: None,
                 speed_m_s: None,
+            },
+            SimCommand::LinkFault {
+                latency_ms: 20.0,
+                loss: 0.25,
+                direction: LinkDirection::FromFirmware,
+            },
+            SimCommand::LinkFault {
+                latency_ms: 0.0,
+                loss: 0.0,
+                direction: LinkDirection::Both,
             },
         ];
         for command in commands {
@@ -422,6 +501,18 @@ mod tests {
                 "TARGET param2 (path) = 3",
             ),
             (with(CMD_TARGET, [2.0, 1.0, 1.0, 0.0]), "TARGET param1"),
+            (
+                with(CMD_LINK_FAULT, [0.0, 1.5, 0.0, 0.0]),
+                "LINK_FAULT param2 (loss fraction) = 1.5: expected a number within 0..=1",
+            ),
+            (
+                with(CMD_LINK_FAULT, [-5.0, 0.1, 0.0, 0.0]),
+                "LINK_FAULT param1 (latency ms) = -5: expected a number within 0..=10000 ms",
+            ),
+            (
+                with(CMD_LINK_FAULT, [5.0, 0.1, 3.0, 0.0]),
+                "LINK_FAULT param3 (direction) = 3",
+            ),
             (
                 with(CMD_TARGET, [1.0, 1.0, -2.0, 0.0]),
                 "TARGET param3 (speed m/s) = -2",

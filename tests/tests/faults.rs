@@ -443,6 +443,62 @@ fn motor_verdicts(recording: &Recording) -> Vec<(u64, u64, String)> {
         .collect()
 }
 
+/// No step counted twice: every cycle is in /truth/state, each one IMU period after the one before on its
+/// clock (the firmware connecting restarts it once); the applied answers answer consecutive HIL_SENSORs;
+/// every cycle is either freewheel (before the first applied answer) or one applied answer; and the
+/// simulated time is cycles × period. Also checks the recording's duplicate and stale verdicts against the
+/// summary's counts.
+fn assert_one_step_per_answer(record: &Path, summary: &ServerSummary) {
+    let recording = read_recording(record);
+    assert_eq!(recording.error, None);
+    assert_eq!(recording.truth.len() as u64, summary.cycles);
+    let period_s = IMU_PERIOD_US as f64 * 1e-6;
+    let restarts = recording
+        .truth
+        .windows(2)
+        .filter(|w| (w[1].1 - w[0].1 - period_s).abs() > 1e-9)
+        .inspect(|w| assert!((w[1].1 - period_s).abs() < 1e-9, "clock jump {w:?}"))
+        .count();
+    assert!(restarts <= 1, "{restarts} clock restarts");
+    let verdicts = motor_verdicts(&recording);
+    let applied: Vec<(u64, u64)> = verdicts
+        .iter()
+        .filter(|(_, _, v)| v == "applied")
+        .map(|(log_ns, t, _)| (*log_ns, *t))
+        .collect();
+    assert_eq!(applied.len() as u64, summary.lockstep_answers);
+    let (first_log_ns, first) = *applied.first().expect("applied answers");
+    for (i, (_, t)) in applied.iter().enumerate() {
+        assert_eq!(
+            *t,
+            first + i as u64 * IMU_PERIOD_US,
+            "applied answer {i} out of step"
+        );
+    }
+    let count = |verdict: &str| verdicts.iter().filter(|(_, _, v)| v == verdict).count() as u64;
+    assert_eq!(count("duplicate"), summary.faults.duplicate_answers);
+    assert_eq!(count("stale"), summary.faults.stale_answers);
+    let freewheel = recording
+        .truth
+        .iter()
+        .filter(|(log_ns, _)| *log_ns <= first_log_ns)
+        .count() as u64;
+    let stepped = freewheel + summary.lockstep_answers;
+    assert!(
+        summary.cycles == stepped || summary.cycles + 1 == stepped,
+        "{} cycles, {freewheel} freewheel + {} answers",
+        summary.cycles,
+        summary.lockstep_answers
+    );
+    let expected_s = summary.cycles as f64 * period_s;
+    assert!(
+        (summary.sim_time_s - expected_s).abs() <= period_s,
+        "simulated {} s for {} cycles",
+        summary.sim_time_s,
+        summary.cycles
+    );
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn lockstep_survives_loss_duplication_and_reordering() {
     let faults = Faults {
@@ -498,58 +554,7 @@ async fn lockstep_survives_loss_duplication_and_reordering() {
     );
     assert_eq!(summary.faults.unexpected_answers, 0, "{summary:?}");
 
-    // No step counted twice: every cycle is in /truth/state, each one IMU period after the one before on
-    // its clock (the firmware connecting restarts it once); the applied answers answer consecutive
-    // HIL_SENSORs; and every cycle is either freewheel (before the first applied answer) or one applied
-    // answer.
-    let recording = read_recording(&bench.record);
-    assert_eq!(recording.error, None);
-    assert_eq!(recording.truth.len() as u64, summary.cycles);
-    let period_s = IMU_PERIOD_US as f64 * 1e-6;
-    let restarts = recording
-        .truth
-        .windows(2)
-        .filter(|w| (w[1].1 - w[0].1 - period_s).abs() > 1e-9)
-        .inspect(|w| assert!((w[1].1 - period_s).abs() < 1e-9, "clock jump {w:?}"))
-        .count();
-    assert!(restarts <= 1, "{restarts} clock restarts");
-    let verdicts = motor_verdicts(&recording);
-    let applied: Vec<(u64, u64)> = verdicts
-        .iter()
-        .filter(|(_, _, v)| v == "applied")
-        .map(|(log_ns, t, _)| (*log_ns, *t))
-        .collect();
-    assert_eq!(applied.len() as u64, summary.lockstep_answers);
-    let (first_log_ns, first) = *applied.first().expect("applied answers");
-    for (i, (_, t)) in applied.iter().enumerate() {
-        assert_eq!(
-            *t,
-            first + i as u64 * IMU_PERIOD_US,
-            "applied answer {i} out of step"
-        );
-    }
-    let count = |verdict: &str| verdicts.iter().filter(|(_, _, v)| v == verdict).count() as u64;
-    assert_eq!(count("duplicate"), summary.faults.duplicate_answers);
-    assert_eq!(count("stale"), summary.faults.stale_answers);
-    let freewheel = recording
-        .truth
-        .iter()
-        .filter(|(log_ns, _)| *log_ns <= first_log_ns)
-        .count() as u64;
-    let stepped = freewheel + summary.lockstep_answers;
-    assert!(
-        summary.cycles == stepped || summary.cycles + 1 == stepped,
-        "{} cycles, {freewheel} freewheel + {} answers",
-        summary.cycles,
-        summary.lockstep_answers
-    );
-    let expected_s = summary.cycles as f64 * period_s;
-    assert!(
-        (summary.sim_time_s - expected_s).abs() <= period_s,
-        "simulated {} s for {} cycles",
-        summary.sim_time_s,
-        summary.cycles
-    );
+    assert_one_step_per_answer(&bench.record, &summary);
     // Truth on the (clean) GCS link moves forward only, but for the one restart of the clock when the
     // firmware connects (truth the server published in freewheel before that comes first, if any).
     let truth = &bench.gcs.received().truth;
@@ -584,6 +589,125 @@ async fn lockstep_survives_loss_duplication_and_reordering() {
         summary.lockstep_answers,
         summary.sim_time_s
     );
+}
+
+/// Sends sim control's LINK_FAULT (latency ms, loss fraction, direction 0 both ways) and checks it is
+/// ACCEPTED.
+async fn link_fault(bench: &mut Bench, latency_ms: f32, loss: f32) {
+    use protocol::sim_control::CMD_LINK_FAULT;
+    let params = [latency_ms, loss, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let result = bench
+        .gcs
+        .session()
+        .command(1, protocol::ids::SIM_COMPONENT_ID, CMD_LINK_FAULT, params)
+        .await
+        .unwrap_or_else(|e| panic!("{e:#}\n{}", bench.logs()));
+    assert_eq!(
+        result,
+        mavlink::dialects::common::MavResult::MAV_RESULT_ACCEPTED,
+        "LINK_FAULT {latency_ms} ms {loss}\n{}",
+        bench.logs()
+    );
+}
+
+/// Sim control's LINK_FAULT losing 20 % of the frames both ways on the UDP firmware link: the lockstep
+/// resends cover the lost HIL_SENSORs and answers, the reference firmware takes off and hovers, and the
+/// frames the fault dropped are counted apart from the link's own losses; no step is counted twice.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn twenty_percent_link_fault_loss_is_covered_by_the_resends_and_the_firmware_flies() {
+    let _flight = end_to_end::one_flight_at_a_time();
+    let port = free_udp_port();
+    let mut bench = Bench::with_firmware(
+        &format!("udpin:127.0.0.1:{port}"),
+        &format!("udpout:127.0.0.1:{port}"),
+        &["--speed", "max", "--answer-timeout-ms", "20"],
+    )
+    .await;
+    bench.arm().await;
+    link_fault(&mut bench, 0.0, 0.2).await;
+    bench.climb().await;
+    let window = bench.hover_window(2).await;
+    bench.assert_held(&window);
+    link_fault(&mut bench, 0.0, 0.0).await;
+    let summary = bench.stop();
+    let firmware = bench.stop_firmware();
+    let dropped = summary.link_faults;
+    let firmware_link = &firmware.links[0].stats;
+    println!("  link faults: {dropped:?}; the firmware's simulator link: {firmware_link:?}");
+    assert!(
+        dropped.dropped_to_firmware > 0 && dropped.dropped_from_firmware > 0,
+        "{dropped:?}"
+    );
+    assert_eq!(
+        dropped.delayed_to_firmware + dropped.delayed_from_firmware,
+        0
+    );
+    // Each lost HIL_SENSOR or answer is one timeout and one resend; nothing else times out.
+    let timeouts = summary.faults.answer_timeouts;
+    assert!(timeouts > 0, "{summary:?}");
+    assert!(
+        timeouts <= dropped.dropped_to_firmware + dropped.dropped_from_firmware,
+        "{timeouts} timeouts for {dropped:?}"
+    );
+    // The server's link counted every frame the firmware sent before the fault dropped some: the fault's
+    // drops are not the link's sequence losses. The firmware, downstream, sees the ones dropped to it.
+    let server_link = &summary.links[0].stats;
+    assert!(
+        server_link.seq_lost * 10 < dropped.dropped_from_firmware,
+        "{} lost on the link, {dropped:?}",
+        server_link.seq_lost
+    );
+    assert!(
+        firmware_link.seq_lost >= dropped.dropped_to_firmware / 2,
+        "{firmware_link:?} {dropped:?}"
+    );
+    assert_one_step_per_answer(&bench.record, &summary);
+}
+
+/// Sim control's LINK_FAULT adding 10 ms both ways: each lockstep answer comes at least 20 ms of wall
+/// time after its HIL_SENSOR left, so the simulation slows to at most one IMU period per 20 ms, and
+/// lockstep still takes one step per answer (no timeout, no step counted twice); the hover holds.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn link_fault_latency_delays_each_answer_in_wall_time_and_lockstep_stays_one_step_per_answer()
+{
+    let _flight = end_to_end::one_flight_at_a_time();
+    let port = free_udp_port();
+    let mut bench = Bench::with_firmware(
+        &format!("udpin:127.0.0.1:{port}"),
+        &format!("udpout:127.0.0.1:{port}"),
+        &["--speed", "max"],
+    )
+    .await;
+    bench.fly().await;
+    link_fault(&mut bench, 10.0, 0.0).await;
+    let (wall_from, sim_from) = (std::time::Instant::now(), bench.sim_s());
+    let window = bench.hover_window(1).await;
+    let (wall_s, sim_s) = (wall_from.elapsed().as_secs_f64(), bench.sim_s() - sim_from);
+    bench.assert_held(&window);
+    link_fault(&mut bench, 0.0, 0.0).await;
+    let summary = bench.stop();
+    let cycles = sim_s / (IMU_PERIOD_US as f64 * 1e-6);
+    println!(
+        "  with 10 ms each way: {cycles:.0} cycles in {wall_s:.2} s wall; link faults {:?}",
+        summary.link_faults
+    );
+    // A cycle cannot complete faster than the round trip the fault adds (plus the one in flight at each
+    // end of the window).
+    assert!(
+        cycles <= wall_s / 0.020 + 2.0,
+        "{cycles:.0} cycles in {wall_s:.3} s with 20 ms added per round trip"
+    );
+    let delayed = summary.link_faults;
+    assert!(
+        delayed.delayed_to_firmware > 0 && delayed.delayed_from_firmware > 0,
+        "{delayed:?}"
+    );
+    assert_eq!(
+        delayed.dropped_to_firmware + delayed.dropped_from_firmware,
+        0
+    );
+    assert_eq!(summary.faults.answer_timeouts, 0, "{summary:?}");
+    assert_one_step_per_answer(&bench.record, &summary);
 }
 
 // ---- 3. garbage, truncated and corrupted frames --------------------------------------------------------

@@ -128,7 +128,12 @@ fn mavsdk_reads_telemetry_sets_a_parameter_and_flies_a_mission_to_its_end() {
     assert_eq!(r["gps"]["fix_type"], "3", "a 3D fix");
     assert!(number(&r, "/gps/satellites") > 0.0);
     let voltage = number(&r, "/battery/voltage_v");
-    assert!((14.0..16.8).contains(&voltage), "a 4S pack: {voltage} V");
+    // The plant's full 4S pack at rest (16.8 V open-circuit less the avionics' 10 mV), as the firmware
+    // heard it from the simulator; MAVSDK sums the cell voltages.
+    assert!(
+        (16.5..=16.8).contains(&voltage),
+        "a full 4S pack: {voltage} V"
+    );
     assert!(number(&r, "/battery/remaining_percent") > 90.0);
     let home_alt = number(&r, "/home/absolute_altitude_m");
     assert!(

@@ -29,6 +29,7 @@
 //! position_frd_m = [0.13, 0.22, -0.023]
 //! spin = "ccw"       # "ccw" | "cw", seen from above
 //! [sensors]          # optional: crate::sensors::SensorConfig, defaults for missing keys
+//! [battery]          # optional: crate::battery::BatteryConfig, defaults for missing keys
 //! ```
 
 use std::fmt;
@@ -39,6 +40,7 @@ use nalgebra::{Matrix4, Vector3};
 use serde::Deserialize;
 
 use crate::ROTOR_COUNT;
+use crate::battery::BatteryConfig;
 use crate::limits::{Range, number};
 use crate::sensors::SensorConfig;
 
@@ -130,6 +132,8 @@ pub struct Airframe {
     pub aero: AeroParams,
     /// Sensor suite parameters.
     pub sensors: SensorConfig,
+    /// The battery feeding the motors.
+    pub battery: BatteryConfig,
 }
 
 /// Why an airframe file was refused. Every variant names the file; field errors name the field's key path.
@@ -192,6 +196,8 @@ struct RawAirframe {
     rotor: Vec<RawRotor>,
     #[serde(default)]
     sensors: SensorConfig,
+    #[serde(default)]
+    battery: BatteryConfig,
 }
 
 #[derive(Deserialize)]
@@ -431,6 +437,9 @@ impl RawAirframe {
         self.sensors
             .validate()
             .map_err(|e| AirframeError::field(origin, e.field, e.reason))?;
+        self.battery
+            .validate()
+            .map_err(|e| AirframeError::field(origin, e.field, e.reason))?;
 
         let airframe = Airframe {
             name: self.name,
@@ -454,6 +463,7 @@ impl RawAirframe {
                 drag_area_frd_m2: Vector3::from(a.drag_area_frd_m2),
             },
             sensors: self.sensors,
+            battery: self.battery,
         };
         if airframe.mixer().try_inverse().is_none() {
             return Err(AirframeError::field(
@@ -862,6 +872,40 @@ mod tests {
             .expect_err("refused")
             .to_string();
         assert_names(&m, "sensors.camera.frame_rate_hz");
+    }
+
+    /// The `[battery]` table: its own validation and unknown keys, named with their full path; missing
+    /// keys take the defaults.
+    #[test]
+    fn battery_tables_name_file_and_field() {
+        let text = iris_text().replace(
+            "internal_resistance_ohm = 0.02",
+            "internal_resistance_ohm = -0.02",
+        );
+        let m = Airframe::from_toml_str(&text, "bad/iris.toml")
+            .expect_err("refused")
+            .to_string();
+        assert_eq!(
+            m,
+            "bad/iris.toml: field `battery.internal_resistance_ohm`: must be within 0..=10 Ohm, got -0.02"
+        );
+        let m = refused("cells = 4", "cells = 4\ncell = 4");
+        assert_names(&m, "battery.cell");
+        let m = refused("cells = 4", "cells = \"four\"");
+        assert_names(&m, "battery.cells");
+        let m = refused("[0.05, 3.61]", "[0.05, 9.0]");
+        assert_names(&m, "battery.open_circuit_cell_v[1]");
+        let start = iris_text()
+            .find("[battery]")
+            .expect("iris-x.toml has a [battery] table");
+        let end = iris_text()[start..]
+            .find("\n\n")
+            .map_or(iris_text().len(), |n| start + n);
+        let without = format!("{}{}", &iris_text()[..start], &iris_text()[end..]);
+        let airframe =
+            Airframe::from_toml_str(&without, "iris.toml").expect("loads without [battery]");
+        assert_eq!(airframe.battery, BatteryConfig::default());
+        assert_eq!(fixtures::iris_x().battery, BatteryConfig::default());
     }
 
     #[test]

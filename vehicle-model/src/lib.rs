@@ -7,6 +7,8 @@
 //! - [`environment`]: gravity, ISA atmosphere (its layers to 84.852 km), magnetic field, wind.
 //! - [`limits`]: the envelope the model is built for: the ranges sim control and the configuration may
 //!   ask of it.
+//! - [`battery`]: the pack feeding the motors: current from the rotors' power, sag, charge, the voltage
+//!   the motors' speed follows.
 //! - [`rotor`]: the first-order actuator dynamic.
 //! - [`aero`]: blade flapping, rotor drag, air friction.
 //! - [`dynamics`]: Newton–Euler with the rotor gyroscopic moment, ground contact, RK4.
@@ -18,6 +20,7 @@
 //! - [`estimate`]: the estimators the reference firmware runs on sensor samples.
 pub mod aero;
 pub mod airframe;
+pub mod battery;
 pub mod control;
 pub mod dynamics;
 pub mod environment;

@@ -23,13 +23,12 @@ impl Range {
 
 impl fmt::Display for Range {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(
-            f,
-            "{}..={} {}",
-            number(self.min),
-            number(self.max),
-            self.unit
-        )
+        write!(f, "{}..={}", number(self.min), number(self.max))?;
+        if self.unit.is_empty() {
+            Ok(())
+        } else {
+            write!(f, " {}", self.unit)
+        }
     }
 }
 

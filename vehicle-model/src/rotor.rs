@@ -1,8 +1,8 @@
 //! The rotors: first-order actuator dynamic, thrust and reaction torque per rotor, and the rotors' angular
 //! momentum (for the gyroscopic moment).
 //!
-//! Actuator: ω̇ = (ω_target − ω)/T with ω_target = clamp(K·u, ω_min, ω_max) for u > 0 and 0 for u = 0 (motor
-//! off), T = T_up while speeding up and T_down while slowing down. With the command held over a step the
+//! Actuator: ω̇ = (ω_target − ω)/T with ω_target = clamp(K·u·V/V_full, ω_min, ω_max) for u > 0 and 0 for
+//! u = 0 (motor off; V/V_full the battery's terminal over its full voltage, [`crate::battery`]), T = T_up while speeding up and T_down while slowing down. With the command held over a step the
 //! target is constant and ω approaches it monotonically, so the step has the exact solution
 //! ω(t) = ω_target + (ω₀ − ω_target)·e^(−t/T) ([`speed_after`]): exact for any step length, unconditionally
 //! stable, and the RK4 stages of the rigid body read it at their own times.
@@ -24,13 +24,15 @@ pub fn sanitize_command(u: f64) -> f64 {
     }
 }
 
-/// Steady-state speed a command aims at, rad/s: 0 for u ≤ 0, else K·u clamped to the motor's speed limits.
-pub fn speed_target_rad_s(motor: &MotorParams, u: f64) -> f64 {
+/// Steady-state speed a command aims at, rad/s: 0 for u ≤ 0, else K·u·s clamped to the motor's speed
+/// limits, s = V / V_full the supply's terminal voltage over the voltage K was measured at (1 for a full
+/// pack at rest): the ESC switches the pack's voltage, so the speed follows it.
+pub fn speed_target_rad_s(motor: &MotorParams, u: f64, supply_fraction: f64) -> f64 {
     let u = sanitize_command(u);
     if u <= 0.0 {
         0.0
     } else {
-        (motor.gain_rad_s * u).clamp(motor.min_speed_rad_s, motor.max_speed_rad_s)
+        (motor.gain_rad_s * u * supply_fraction).clamp(motor.min_speed_rad_s, motor.max_speed_rad_s)
     }
 }
 
@@ -58,6 +60,11 @@ pub fn speed_rate_rad_s2(motor: &MotorParams, speed_rad_s: f64, target_rad_s: f6
 /// Thrust of one rotor, N (along body −z): b·ω².
 pub fn thrust_n(airframe: &Airframe, speed_rad_s: f64) -> f64 {
     airframe.thrust_coeff_n_per_rad2_s2 * speed_rad_s * speed_rad_s
+}
+
+/// Shaft power one rotor takes, W: its drag torque times its speed, d·ω³.
+pub fn shaft_power_w(airframe: &Airframe, speed_rad_s: f64) -> f64 {
+    airframe.drag_coeff_nm_per_rad2_s2 * speed_rad_s.abs().powi(3)
 }
 
 /// Reaction (drag) torque of one rotor on the body about +z FRD, N·m: s·d·ω² (s = +1 CCW, −1 CW).
@@ -95,10 +102,22 @@ mod tests {
         assert_eq!(sanitize_command(f64::NAN), 0.0);
         assert_eq!(sanitize_command(f64::INFINITY), 0.0);
         let motor = fixtures::iris_x().motor;
-        assert_eq!(speed_target_rad_s(&motor, 0.0), 0.0);
-        assert_eq!(speed_target_rad_s(&motor, 0.01), motor.min_speed_rad_s);
-        assert_eq!(speed_target_rad_s(&motor, 0.5), 0.5 * motor.gain_rad_s);
-        assert_eq!(speed_target_rad_s(&motor, 3.0), motor.max_speed_rad_s);
+        assert_eq!(speed_target_rad_s(&motor, 0.0, 1.0), 0.0);
+        assert_eq!(speed_target_rad_s(&motor, 0.01, 1.0), motor.min_speed_rad_s);
+        assert_eq!(speed_target_rad_s(&motor, 0.5, 1.0), 0.5 * motor.gain_rad_s);
+        assert_eq!(speed_target_rad_s(&motor, 3.0, 1.0), motor.max_speed_rad_s);
+    }
+
+    /// The top speed follows the supply voltage: at 90 % of V_full full command reaches 90 % of K, and
+    /// the hover speed needs a command larger by 1/0.9.
+    #[test]
+    fn top_speed_follows_the_supply_voltage() {
+        let motor = fixtures::iris_x().motor;
+        assert_eq!(speed_target_rad_s(&motor, 1.0, 0.9), 0.9 * motor.gain_rad_s);
+        let hover = 793.0;
+        let u_full = hover / motor.gain_rad_s;
+        assert!((speed_target_rad_s(&motor, u_full / 0.9, 0.9) - hover).abs() < 1e-9);
+        assert!(speed_target_rad_s(&motor, u_full, 0.9) < hover);
     }
 
     #[test]

@@ -1,7 +1,8 @@
 //! The simulated vehicle: an airframe, its state, its environment, stepped by RK4.
 //!
-//! [`Vehicle::step`] is one fixed RK4 step (allocation-free): the gusts advance once, then the rigid body
-//! is integrated with the wind held for the step, rotors on their exact first-order solution, ground
+//! [`Vehicle::step`] is one fixed RK4 step (allocation-free): the battery delivers the rotors' present
+//! power (its terminal voltage sets the speed each command aims at, [`crate::battery`]), the gusts advance
+//! once, then the rigid body is integrated with the wind held for the step, rotors on their exact first-order solution, ground
 //! contact as described in [`crate::dynamics`]. [`Vehicle::advance`] splits a longer interval into equal
 //! substeps. A [`Hold`] is a hand holding the vehicle: pose fixed, at rest, rotors still running. The hand
 //! takes [`HAND_MOVE_S`] to carry the vehicle into a new hold, at constant velocity and body rate, so the
@@ -10,6 +11,7 @@
 use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::airframe::Airframe;
+use crate::battery::{Battery, BatteryReading};
 use crate::dynamics;
 use crate::environment::{Environment, Gusts, WindConfig};
 use crate::rotor;
@@ -48,12 +50,15 @@ pub struct Vehicle {
     accel_ned_m_s2: Vector3<f64>,
     ang_accel_frd_rad_s2: Vector3<f64>,
     on_ground: bool,
+    battery: Battery,
 }
 
 impl Vehicle {
-    /// A vehicle landed at the origin, level, facing north, rotors at rest, time 0; `seed` drives the gusts.
+    /// A vehicle landed at the origin, level, facing north, rotors at rest, its pack full, time 0; `seed`
+    /// drives the gusts.
     pub fn new(airframe: Airframe, environment: Environment, seed: u64) -> Vehicle {
         let wind_ned_m_s = environment.wind.mean_ned_m_s;
+        let battery = Battery::full(&airframe.battery);
         let mut vehicle = Vehicle {
             airframe,
             environment,
@@ -66,6 +71,7 @@ impl Vehicle {
             accel_ned_m_s2: Vector3::zeros(),
             ang_accel_frd_rad_s2: Vector3::zeros(),
             on_ground: true,
+            battery,
         };
         vehicle.refresh_truth();
         vehicle
@@ -76,7 +82,16 @@ impl Vehicle {
         if !(dt_s.is_finite() && dt_s > 0.0) {
             return;
         }
-        let targets = commands.map(|u| rotor::speed_target_rad_s(&self.airframe.motor, u));
+        let shaft_power_w: f64 = self
+            .state
+            .rotor_speed_rad_s
+            .iter()
+            .map(|&speed| rotor::shaft_power_w(&self.airframe, speed))
+            .sum();
+        self.battery
+            .draw(&self.airframe.battery, shaft_power_w, dt_s);
+        let supply = self.battery.supply_fraction(&self.airframe.battery);
+        let targets = commands.map(|u| rotor::speed_target_rad_s(&self.airframe.motor, u, supply));
         self.wind_ned_m_s = self.gusts.update(&self.environment.wind, dt_s);
         self.state = match self.hold {
             Some(hold) => {
@@ -136,6 +151,11 @@ impl Vehicle {
         }
     }
 
+    /// The battery as a battery monitor reads it (its working point at the latest step).
+    pub fn battery(&self) -> BatteryReading {
+        self.battery.reading(&self.airframe.battery)
+    }
+
     /// Simulated time since creation or reset, s.
     pub fn time_s(&self) -> f64 {
         self.time_s
@@ -188,10 +208,12 @@ impl Vehicle {
         self.refresh_truth();
     }
 
-    /// Back to the state of [`Vehicle::new`]: landed at the origin, rotors at rest, time 0, no hold, gusts
-    /// restarted from the seed. The wind last set with [`Vehicle::set_wind`] is kept.
+    /// Back to the state of [`Vehicle::new`]: landed at the origin, rotors at rest, pack full, time 0, no
+    /// hold, gusts restarted from the seed. The wind last set with [`Vehicle::set_wind`] is kept. (A
+    /// teleport with [`Vehicle::set_state`] keeps the pack's charge.)
     pub fn reset(&mut self) {
         self.gusts.reset();
+        self.battery = Battery::full(&self.airframe.battery);
         self.state = RigidBodyState::default();
         self.time_s = 0.0;
         self.hold = None;
@@ -310,9 +332,16 @@ mod step_accuracy;
 mod tests {
     use super::*;
     use crate::airframe::fixtures;
+    use crate::battery::BatteryConfig;
     use crate::state::ROTOR_COUNT;
 
     const DT: f64 = 1e-3;
+
+    /// The airframe on a supply that never sags or drains: the physics tests' plant.
+    fn ideal_supply(mut airframe: Airframe) -> Airframe {
+        airframe.battery = BatteryConfig::ideal();
+        airframe
+    }
 
     fn airborne(airframe: &Airframe, environment: &Environment, speed_rad_s: f64) -> Vehicle {
         let mut vehicle = Vehicle::new(airframe.clone(), environment.clone(), 1);
@@ -328,7 +357,7 @@ mod tests {
     #[test]
     fn hover_command_holds_position() {
         let env = Environment::default();
-        for airframe in [fixtures::iris_x(), fixtures::paper_plus()] {
+        for airframe in [fixtures::iris_x(), fixtures::paper_plus()].map(ideal_supply) {
             let g = env.gravity_m_s2;
             let mut vehicle = airborne(&airframe, &env, airframe.hover_speed_rad_s(g));
             let u = [airframe.hover_command(g); ROTOR_COUNT];
@@ -353,7 +382,7 @@ mod tests {
     #[test]
     fn motor_step_reaches_63_percent_at_one_time_constant() {
         let env = Environment::default();
-        for airframe in [fixtures::iris_x(), fixtures::paper_plus()] {
+        for airframe in [fixtures::iris_x(), fixtures::paper_plus()].map(ideal_supply) {
             let motor = airframe.motor;
             let (low, high) = (0.3, 0.8);
             let (w_low, w_high) = (motor.gain_rad_s * low, motor.gain_rad_s * high);
@@ -385,7 +414,7 @@ mod tests {
     /// Must-show 3: free fall follows ½·g·t² until contact; contact stops it and z never passes the floor.
     #[test]
     fn free_fall_then_contact() {
-        let mut airframe = fixtures::iris_x();
+        let mut airframe = ideal_supply(fixtures::iris_x());
         airframe.aero.drag_area_frd_m2 = Vector3::zeros();
         let env = Environment::default();
         let g = env.gravity_m_s2;
@@ -456,7 +485,7 @@ mod tests {
     /// rotational energy to 1e-7 relative over 10 s at 1 kHz.
     #[test]
     fn torque_free_tumble_conserves_momentum_and_energy() {
-        let mut airframe = fixtures::iris_x();
+        let mut airframe = ideal_supply(fixtures::iris_x());
         let env = torque_free(&mut airframe);
         let mut vehicle = airborne(&airframe, &env, 0.0);
         let mut state = vehicle.truth().state;
@@ -481,12 +510,12 @@ mod tests {
     /// With rotors spinning at constant speed, I·ω + h_r (world) is what is conserved: the −ω × h_r term.
     #[test]
     fn spinning_rotors_conserve_total_angular_momentum() {
-        let mut airframe = fixtures::iris_x();
+        let mut airframe = ideal_supply(fixtures::iris_x());
         let env = torque_free(&mut airframe);
         let u = [0.6, 0.6, 0.0, 0.0];
         let mut vehicle = airborne(&airframe, &env, 0.0);
         let mut state = vehicle.truth().state;
-        state.rotor_speed_rad_s = u.map(|u| rotor::speed_target_rad_s(&airframe.motor, u));
+        state.rotor_speed_rad_s = u.map(|u| rotor::speed_target_rad_s(&airframe.motor, u, 1.0));
         state.rate_frd_rad_s = Vector3::new(0.7, -0.4, 0.3);
         vehicle.set_state(state);
         let (l0, e0) = momentum_and_energy(&vehicle);
@@ -510,7 +539,7 @@ mod tests {
     /// Must-show 6: terminal velocity in free fall is √(2·m·g / (ρ·C·A)) within 1 % (ρ at the height reached).
     #[test]
     fn terminal_velocity() {
-        let airframe = fixtures::iris_x();
+        let airframe = ideal_supply(fixtures::iris_x());
         let env = Environment::default();
         let g = env.gravity_m_s2;
         let mut vehicle = airborne(&airframe, &env, 0.0);
@@ -533,7 +562,7 @@ mod tests {
 
     #[test]
     fn starts_landed_and_lifts_off_only_when_thrust_wins() {
-        let airframe = fixtures::iris_x();
+        let airframe = ideal_supply(fixtures::iris_x());
         let env = Environment::default();
         let g = env.gravity_m_s2;
         let mut vehicle = Vehicle::new(airframe.clone(), env, 3);
@@ -566,7 +595,7 @@ mod tests {
 
     #[test]
     fn hold_keeps_the_pose_and_reads_at_rest_then_releases_at_rest() {
-        let airframe = fixtures::iris_x();
+        let airframe = ideal_supply(fixtures::iris_x());
         let env = Environment::default();
         let g = env.gravity_m_s2;
         let mut vehicle = airborne(&airframe, &env, airframe.hover_speed_rad_s(g));
@@ -617,7 +646,7 @@ mod tests {
 
     #[test]
     fn same_seed_same_gusty_flight_and_reset_restarts_it() {
-        let airframe = fixtures::iris_x();
+        let airframe = ideal_supply(fixtures::iris_x());
         let env = Environment {
             wind: WindConfig {
                 mean_ned_m_s: Vector3::new(3.0, 1.0, 0.0),
@@ -658,7 +687,7 @@ mod tests {
 
     #[test]
     fn advance_uses_equal_substeps_and_bad_input_is_harmless() {
-        let airframe = fixtures::iris_x();
+        let airframe = ideal_supply(fixtures::iris_x());
         let env = Environment::default();
         let u = [0.75; ROTOR_COUNT];
         let mut a = airborne(&airframe, &env, 800.0);
@@ -684,7 +713,7 @@ mod tests {
     /// near 0.2 rad nose-down.
     #[test]
     fn iris_flies_5_m_s_at_about_0_2_rad_pitch() {
-        let airframe = fixtures::iris_x();
+        let airframe = ideal_supply(fixtures::iris_x());
         let env = Environment::default();
         let g = env.gravity_m_s2;
         let mut vehicle = airborne(&airframe, &env, airframe.hover_speed_rad_s(g));
@@ -732,5 +761,42 @@ mod tests {
         );
         let pitch = pitch_sum / n_avg as f64;
         assert!((pitch + 0.2).abs() < 0.03, "flown trim pitch {pitch} rad");
+    }
+
+    /// The battery in the loop: once the pack sags under the hover current, the hover command of a full
+    /// pack at rest reaches only V/V_full of the hover speed and the vehicle sinks; full command reaches
+    /// K·V/V_full, the top speed at that voltage.
+    #[test]
+    fn the_rotor_speed_follows_the_sagging_pack() {
+        let airframe = fixtures::iris_x();
+        let env = Environment::default();
+        let g = env.gravity_m_s2;
+        let hover = airframe.hover_speed_rad_s(g);
+        let mut vehicle = airborne(&airframe, &env, hover);
+        vehicle.advance(2.0, &[airframe.hover_command(g); ROTOR_COUNT], DT);
+        let fraction = vehicle.battery().voltage_v / airframe.battery.full_v();
+        assert!((0.9..0.95).contains(&fraction), "{:?}", vehicle.battery());
+        for w in vehicle.truth().state.rotor_speed_rad_s {
+            assert!(
+                (w - hover * fraction).abs() < 0.5,
+                "{w} rad/s at {fraction}"
+            );
+        }
+        assert!(vehicle.truth().state.vel_ned_m_s.z > 0.5, "it sinks");
+        vehicle.advance(0.5, &[1.0; ROTOR_COUNT], DT);
+        let fraction = vehicle.battery().voltage_v / airframe.battery.full_v();
+        assert!(fraction < 0.9, "more sag at full power: {fraction}");
+        for w in vehicle.truth().state.rotor_speed_rad_s {
+            let top = airframe.motor.gain_rad_s * fraction;
+            assert!((w - top).abs() < 1.0, "{w} rad/s against {top}");
+        }
+        // A reset recharges the pack; a teleport does not.
+        let drawn = vehicle.battery().consumed_mah;
+        assert!(drawn > 30.0, "{drawn} mAh in 2.5 s");
+        vehicle.set_state(RigidBodyState::default());
+        assert_eq!(vehicle.battery().consumed_mah, drawn);
+        vehicle.reset();
+        assert_eq!(vehicle.battery().consumed_mah, 0.0);
+        assert_eq!(vehicle.battery().voltage_v, airframe.battery.full_v());
     }
 }

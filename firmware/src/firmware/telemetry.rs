@@ -18,12 +18,13 @@
 //! | HOME_POSITION | 242 | 0.5 Hz (once home is known) |
 
 use mavlink::dialects::common::{
-    ATTITUDE_DATA, ATTITUDE_TARGET_DATA, AttitudeTargetTypemask, BATTERY_STATUS_DATA,
-    EXTENDED_SYS_STATE_DATA, GLOBAL_POSITION_INT_DATA, GPS_RAW_INT_DATA, GpsFixType,
-    HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA, MavBatteryChargeState, MavBatteryFunction,
-    MavBatteryType, MavFrame, MavMessage, MavState, MavSysStatusSensor, MavVtolState,
+    ATTITUDE_DATA, ATTITUDE_TARGET_DATA, AttitudeTargetTypemask, EXTENDED_SYS_STATE_DATA,
+    GLOBAL_POSITION_INT_DATA, GPS_RAW_INT_DATA, GpsFixType, HOME_POSITION_DATA,
+    LOCAL_POSITION_NED_DATA, MavFrame, MavMessage, MavState, MavSysStatusSensor, MavVtolState,
     POSITION_TARGET_LOCAL_NED_DATA, PositionTargetTypemask, SYS_STATUS_DATA, VFR_HUD_DATA,
 };
+
+use protocol::mapping;
 
 use super::{Firmware, Route};
 use crate::messages;
@@ -170,7 +171,7 @@ impl Firmware {
             Stream::GlobalPositionInt => self.global_position(),
             Stream::GpsRawInt => self.gps_raw(),
             Stream::VfrHud => Some(self.vfr_hud()),
-            Stream::BatteryStatus => Some(self.battery_status()),
+            Stream::BatteryStatus => self.battery_status(),
             Stream::MissionCurrent => Some(self.mission_current()),
             Stream::HomePosition => self.home_position(),
         }
@@ -264,9 +265,13 @@ impl Firmware {
             onboard_control_sensors_present: present,
             onboard_control_sensors_enabled: enabled,
             onboard_control_sensors_health: health & present,
-            voltage_battery: millivolts(self.battery.voltage_v(&self.settings.battery)),
-            current_battery: centiamps(self.battery.current_a),
-            battery_remaining: self.battery_percent(),
+            voltage_battery: self
+                .battery
+                .map_or(u16::MAX, |b| mapping::millivolts(b.voltage_v)),
+            current_battery: self.battery.map_or(-1, |b| mapping::centiamps(b.current_a)),
+            battery_remaining: self
+                .battery
+                .map_or(-1, |b| (b.remaining * 100.0).round() as i8),
             ..SYS_STATUS_DATA::DEFAULT
         })
     }
@@ -437,35 +442,12 @@ impl Firmware {
         })
     }
 
-    /// Charge left, percent.
-    fn battery_percent(&self) -> i8 {
-        (self.battery.remaining(&self.settings.battery) * 100.0).round() as i8
-    }
-
-    /// BATTERY_STATUS: the pack's voltage (cell voltages unknown), current, charge used and left.
-    fn battery_status(&self) -> MavMessage {
-        let config = &self.settings.battery;
-        let mut voltages = [u16::MAX; 10];
-        voltages[0] = millivolts(self.battery.voltage_v(config));
-        let remaining = self.battery_percent();
-        MavMessage::BATTERY_STATUS(BATTERY_STATUS_DATA {
-            current_consumed: self.battery.consumed_mah.round() as i32,
-            energy_consumed: -1,
-            temperature: i16::MAX,
-            voltages,
-            current_battery: centiamps(self.battery.current_a),
-            id: 0,
-            battery_function: MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
-            mavtype: MavBatteryType::MAV_BATTERY_TYPE_LIPO,
-            battery_remaining: remaining,
-            time_remaining: 0,
-            charge_state: match remaining {
-                r if r > 30 => MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_OK,
-                r if r > 15 => MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_LOW,
-                _ => MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_CRITICAL,
-            },
-            ..BATTERY_STATUS_DATA::DEFAULT
-        })
+    /// BATTERY_STATUS of the battery heard ([`crate::battery`]), its charge state from the thresholds;
+    /// `None` before a battery monitor is heard.
+    fn battery_status(&self) -> Option<MavMessage> {
+        let battery = self.battery?;
+        let charge_state = self.settings.battery.charge_state(battery.remaining);
+        Some(mapping::battery_status(&battery, charge_state))
     }
 
     /// HOME_POSITION once the home altitude is known: altitude AMSL (barometer or GPS), the local position
@@ -487,14 +469,4 @@ impl Firmware {
             time_usec: self.clock.time_usec.unwrap_or(0),
         }))
     }
-}
-
-/// Volts as MAVLink's millivolts (u16::MAX is "unknown", so the largest value is one below).
-fn millivolts(volts: f64) -> u16 {
-    (volts * 1000.0).round().clamp(0.0, f64::from(u16::MAX - 1)) as u16
-}
-
-/// Amperes as MAVLink's centiamperes (−1 is "unknown").
-fn centiamps(amps: f64) -> i16 {
-    (amps * 100.0).round().clamp(0.0, f64::from(i16::MAX)) as i16
 }

@@ -911,35 +911,108 @@ fn home_position_is_answered_on_get_home_position_and_the_version_names_the_prot
     );
 }
 
+fn sys_status(out: &[Outgoing]) -> mavlink::dialects::common::SYS_STATUS_DATA {
+    out.iter()
+        .rev()
+        .find_map(|o| match &o.message {
+            MavMessage::SYS_STATUS(s) => Some(s.clone()),
+            _ => None,
+        })
+        .expect("SYS_STATUS")
+}
+
+/// The battery is the one heard: unknown (and no BATTERY_STATUS) until the simulator's monitor speaks,
+/// then its voltage, current and charge, with PX4's charge states; the autopilot's own component and other
+/// systems are not battery monitors.
 #[test]
-fn battery_and_hud_are_streamed() {
+fn the_battery_reported_is_the_one_heard() {
     let mut fw = firmware();
-    let (out, _) = run(&mut fw, 0, 2.0);
+    let (out, time) = run(&mut fw, 0, 2.0);
+    assert_eq!(
+        count(&out, 147),
+        0,
+        "no BATTERY_STATUS before a monitor is heard"
+    );
+    assert!(
+        out.iter()
+            .any(|o| matches!(o.message, MavMessage::VFR_HUD(_)))
+    );
+    let status = sys_status(&out);
+    assert_eq!(
+        (
+            status.voltage_battery,
+            status.current_battery,
+            status.battery_remaining
+        ),
+        (u16::MAX, -1, -1),
+        "unknown"
+    );
+    let pack = |voltage_v: f64, remaining: f64| {
+        mapping::battery_status(
+            &vehicle_model::battery::BatteryReading {
+                cells: 4,
+                voltage_v,
+                current_a: 56.25,
+                consumed_mah: 420.0,
+                remaining,
+            },
+            mavlink::dialects::common::MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_UNDEFINED,
+        )
+    };
+    let autopilot = MavHeader {
+        component_id: COMPONENT_ID,
+        ..SIM
+    };
+    let stranger = MavHeader {
+        system_id: 2,
+        ..SIM
+    };
+    for header in [autopilot, stranger] {
+        fw.handle(Route::Sim, &header, &pack(10.0, 0.1), 0.0);
+    }
+    let (out, time) = run(&mut fw, time, 1.1);
+    assert_eq!(count(&out, 147), 0, "{out:?}");
+    fw.handle(Route::Sim, &SIM, &pack(15.68, 0.96), 0.0);
+    let (out, time) = run(&mut fw, time, 1.1);
     let battery = out
         .iter()
         .find_map(|o| match &o.message {
             MavMessage::BATTERY_STATUS(b) => Some(b.clone()),
             _ => None,
         })
-        .expect("BATTERY_STATUS");
-    assert!(
-        (16_000..16_300).contains(&battery.voltages[0]),
-        "{battery:?}"
+        .expect("BATTERY_STATUS once heard");
+    assert_eq!(battery.voltages[..5], [3920, 3920, 3920, 3920, u16::MAX]);
+    assert_eq!(
+        (
+            battery.current_battery,
+            battery.current_consumed,
+            battery.battery_remaining
+        ),
+        (5625, 420, 96)
     );
-    assert_eq!(battery.battery_remaining, 100);
-    assert!(
-        out.iter()
-            .any(|o| matches!(o.message, MavMessage::VFR_HUD(_)))
+    assert_eq!(
+        battery.charge_state,
+        mavlink::dialects::common::MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_OK
     );
-    let status = out
-        .iter()
-        .find_map(|o| match &o.message {
-            MavMessage::SYS_STATUS(s) => Some(s.clone()),
-            _ => None,
-        })
-        .expect("SYS_STATUS");
-    assert_eq!(status.voltage_battery, battery.voltages[0]);
-    assert_eq!(status.battery_remaining, 100);
+    let status = sys_status(&out);
+    assert_eq!(
+        (
+            status.voltage_battery,
+            status.current_battery,
+            status.battery_remaining
+        ),
+        (15_680, 5625, 96)
+    );
+    fw.handle(Route::Sim, &SIM, &pack(13.9, 0.1), 0.0);
+    let (out, _) = run(&mut fw, time, 1.1);
+    let low = out.iter().rev().find_map(|o| match &o.message {
+        MavMessage::BATTERY_STATUS(b) => Some(b.charge_state),
+        _ => None,
+    });
+    assert_eq!(
+        low,
+        Some(mavlink::dialects::common::MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_LOW)
+    );
 }
 
 #[test]

@@ -7,9 +7,11 @@ use super::gains::ActuatorGains;
 use crate::airframe::MotorParams;
 use crate::{Airframe, MotorCommands, ROTOR_COUNT, rotor};
 
-/// ω² = A⁻¹·[U₁, τ_x, τ_y, τ_z], saturated, ω_d = √ω², u = (T·ω̇_d + ω_d)/K clamped to `[0, 1]`.
+/// ω² = A⁻¹·[U₁, τ_x, τ_y, τ_z], saturated, ω_d = √ω², u = (T·ω̇_d + ω_d)/(K·s) clamped to `[0, 1]`, s the
+/// supply's voltage over the full pack's ([`ActuatorController::set_supply_fraction`], 1 until told: the
+/// compensation of a sagging and draining battery PX4 makes with `MC_BAT_SCALE_EN`).
 ///
-/// Saturation keeps every ω² within [Ω_min², Ω_top²] (Ω_top = min(Ω_max, K): the speed command 1 holds) in
+/// Saturation keeps every ω² within [Ω_min², Ω_top²] (Ω_top = min(Ω_max, K·s): the speed command 1 holds) in
 /// priority order: roll and pitch torque first (scaled down only if no collective thrust fits them), then the
 /// collective thrust (shifted as little as possible), then yaw torque (scaled down to what is left).
 /// ω̇_d is the derivative of ω_d through a first-order filter; T is the motor's time constant up or down.
@@ -28,6 +30,8 @@ pub struct ActuatorController {
     filtered_speed_rad_s: [f64; ROTOR_COUNT],
     /// The motor model run on the commands sent.
     speed_estimate_rad_s: [f64; ROTOR_COUNT],
+    /// s: the supply's voltage over the full pack's.
+    supply_fraction: f64,
 }
 
 impl ActuatorController {
@@ -52,7 +56,23 @@ impl ActuatorController {
             gains: *gains,
             filtered_speed_rad_s: [0.0; ROTOR_COUNT],
             speed_estimate_rad_s: [0.0; ROTOR_COUNT],
+            supply_fraction: 1.0,
         }
+    }
+
+    /// The supply's terminal voltage over the full pack's open-circuit voltage (where the motor gain K
+    /// holds), from a battery monitor: commands are scaled up by its inverse and the top speed down by it.
+    /// A value that is not finite or outside 0.1..=1.5 is ignored (no monitor, or a broken one).
+    pub fn set_supply_fraction(&mut self, supply_fraction: f64) {
+        if !(supply_fraction.is_finite() && (0.1..=1.5).contains(&supply_fraction)) {
+            return;
+        }
+        self.supply_fraction = supply_fraction;
+        let top_speed = self
+            .motor
+            .max_speed_rad_s
+            .min(self.motor.gain_rad_s * supply_fraction);
+        self.top_speed_sq = top_speed * top_speed;
     }
 
     /// New gains in flight (the filter and the motor model keep their state).
@@ -134,11 +154,12 @@ impl ActuatorController {
                 } else {
                     self.motor.time_constant_down_s
                 };
-                let u = (self.gains.lag_compensation * lag * rate + speed) / self.motor.gain_rad_s;
+                let u = (self.gains.lag_compensation * lag * rate + speed)
+                    / (self.motor.gain_rad_s * self.supply_fraction);
                 *command = rotor::sanitize_command(u);
             }
             // The plant's own motor model, run on the command sent.
-            let target = rotor::speed_target_rad_s(&self.motor, *command);
+            let target = rotor::speed_target_rad_s(&self.motor, *command, self.supply_fraction);
             self.speed_estimate_rad_s[i] =
                 rotor::speed_after(&self.motor, self.speed_estimate_rad_s[i], target, dt_s);
         }

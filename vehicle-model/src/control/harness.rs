@@ -123,6 +123,9 @@ pub(crate) struct Flight {
     pub sensing: Option<Sensing>,
     /// Fly on the estimate (true) or on the truth (false).
     pub on_estimate: bool,
+    /// The full pack's voltage as the controller's airframe has it, V: the plant's battery reading over it
+    /// is the supply fraction the actuator layer compensates.
+    pub controller_full_v: f64,
 }
 
 impl Flight {
@@ -140,6 +143,7 @@ impl Flight {
             target: GroundTarget::new(TargetPath::default()),
             sensing: None,
             on_estimate: false,
+            controller_full_v: controller_airframe.battery.full_v(),
         }
     }
 
@@ -217,6 +221,8 @@ impl Flight {
         };
         let attitude = self.cascade.position(&nav, setpoint, DT_S);
         let torque_thrust = self.cascade.attitude(&nav, &attitude, DT_S);
+        self.cascade
+            .set_supply_fraction(self.vehicle.battery().voltage_v / self.controller_full_v);
         let commands = self.cascade.actuator(&torque_thrust, DT_S);
         self.vehicle.advance(DT_S, &commands, PHYSICS_STEP_S);
         attitude

@@ -147,6 +147,12 @@ impl Cascade {
         self.actuator.update(torque_thrust, dt_s)
     }
 
+    /// Tells the actuator layer the supply's voltage over the full pack's (see
+    /// [`ActuatorController::set_supply_fraction`]).
+    pub fn set_supply_fraction(&mut self, supply_fraction: f64) {
+        self.actuator.set_supply_fraction(supply_fraction);
+    }
+
     /// Tells the actuator layer the rotors' speeds (e.g. at rest after disarm, or spinning after a teleport).
     pub fn set_rotor_speed_estimate(&mut self, rotor_speed_rad_s: [f64; crate::ROTOR_COUNT]) {
         self.actuator.set_rotor_speed_estimate(rotor_speed_rad_s);

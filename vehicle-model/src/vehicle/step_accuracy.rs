@@ -1,7 +1,8 @@
 //! How long a physics step may be: RK4 at 1, 2 and 4 ms against a 0.1 ms reference over an aggressive
 //! open-loop manoeuvre with every model term on (first-order rotors, thrust and drag ∝ ω², blade flapping,
 //! rotor and frame drag in a steady wind, gyroscopic moment), the commands held for each 4 ms period as
-//! the simulator holds them for one 250 Hz IMU period.
+//! the simulator holds them for one 250 Hz IMU period. The supply is ideal here: the battery's working
+//! point is taken once per step (explicitly, not in the RK4 stages), an error of its own.
 //!
 //! The bound that matters is what the sensors see: the errors in body rate and specific force at each
 //! period's end against the white noise of one 250 Hz IMU sample (gyro σ = 1.9e-4 rad/s/√Hz · √250 ≈
@@ -130,7 +131,8 @@ fn errors(reference: &[Truth], run: &[Truth], gravity_m_s2: f64) -> Errors {
 /// moving at over 15 m/s through the air.
 #[test]
 fn the_manoeuvre_is_aggressive() {
-    let airframe = fixtures::iris_x();
+    let mut airframe = fixtures::iris_x();
+    airframe.battery = crate::battery::BatteryConfig::ideal();
     let environment = windy();
     let flight = fly(&airframe, &environment, REFERENCE_STEP_S);
     let peak_rate = flight
@@ -165,7 +167,8 @@ fn the_manoeuvre_is_aggressive() {
 /// 4.7e-7 rad, position 3.1 µm after 4 s; at 1 ms each about 256 times smaller.
 #[test]
 fn rk4_steps_up_to_4_ms_are_far_inside_the_sensor_noise() {
-    let airframe = fixtures::iris_x();
+    let mut airframe = fixtures::iris_x();
+    airframe.battery = crate::battery::BatteryConfig::ideal();
     let environment = windy();
     let g = environment.gravity_m_s2;
     let reference = fly(&airframe, &environment, REFERENCE_STEP_S);
