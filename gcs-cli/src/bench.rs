@@ -31,20 +31,28 @@ use crate::session::{ParamValue, Session};
 /// Wall-clock time allowed for the children to start and both heartbeats to arrive.
 const STARTUP_TIMEOUT: Duration = Duration::from_secs(15);
 /// The same for PX4, which boots only once the simulator answers and takes seconds more at real time.
-const PX4_STARTUP_TIMEOUT: Duration = Duration::from_secs(90);
+pub(crate) const PX4_STARTUP_TIMEOUT: Duration = Duration::from_secs(90);
 /// The simulator's port for PX4 instance 0; an instance's port is this plus the instance.
 const PX4_SIMULATOR_PORT: u16 = 4560;
 /// PX4's speed factor when the bench runs it at `--speed max`: its wall-clock timeouts are scaled by it, and
 /// it keeps up with about this much on two cores (BENCHMARKS.md).
-const PX4_MAX_SPEED_FACTOR: f64 = 20.0;
+pub(crate) const PX4_MAX_SPEED_FACTOR: f64 = 20.0;
 
 /// The PX4 parameters the bench sets before flying PX4: name, value and why.
-pub fn px4_parameters() -> [(&'static str, String, &'static str); 1] {
-    [(
-        "MIS_TAKEOFF_ALT",
-        TAKEOFF_HEIGHT_M.to_string(),
-        "take off to the bench's take-off height, the paper's hover height (PX4's default is 2.5 m)",
-    )]
+pub fn px4_parameters() -> [(&'static str, String, &'static str); 2] {
+    [
+        (
+            "MIS_TAKEOFF_ALT",
+            TAKEOFF_HEIGHT_M.to_string(),
+            "take off to the bench's take-off height, the paper's hover height (PX4's default is 2.5 m)",
+        ),
+        (
+            "EKF2_HGT_REF",
+            "2".to_string(),
+            "height from the range sensor, as the paper's altitude is from its ultrasonic (PX4's default, GPS, \
+             puts the GPS height error of tens of cm into every altitude figure)",
+        ),
+    ]
 }
 /// Wall-clock time a child gets to exit after SIGTERM before it is killed: the server drains its recording
 /// queue and writes the MCAP summary first, which takes seconds on a loaded machine.
@@ -423,7 +431,7 @@ pub async fn run(options: BenchOptions) -> anyhow::Result<Summary> {
 
 /// Sets each `NAME=VALUE` on the autopilot (typed as the autopilot reports the parameter) and returns what
 /// changed, with the old values.
-async fn set_parameters(
+pub(crate) async fn set_parameters(
     session: &Session,
     parameters: &[(String, String)],
 ) -> anyhow::Result<Vec<ParameterChange>> {

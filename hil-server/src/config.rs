@@ -215,7 +215,7 @@ pub struct Options {
     pub allow_overbudget: bool,
 
     /// Lockstep: wall milliseconds (1..=60000) to wait for the firmware's answer before reporting a timeout
-    /// and resending the last HIL_SENSOR (UDP and serial only: TCP delivers it) [default: 500]
+    /// and resending the last HIL_SENSOR [default: 500]
     #[arg(long, value_name = "MS")]
     pub answer_timeout_ms: Option<u64>,
 
@@ -411,7 +411,7 @@ pub struct Config {
     pub seed: u64,
     /// MCAP file to record to.
     pub record: Option<PathBuf>,
-    /// Lockstep: wall time to wait for an answer before a timeout report (and a resend over UDP or serial).
+    /// Lockstep: wall time to wait for an answer before a timeout report and a resend.
     pub answer_timeout: Duration,
     /// Wall time without any firmware frame before the "no firmware" hint.
     pub firmware_wait: Duration,
@@ -421,6 +421,10 @@ pub struct Config {
     pub target: TargetSetup,
     /// Camera sightings also go out as VISION_POSITION_ESTIMATE.
     pub vision_position: bool,
+    /// Thrust of each motor (output order) as a fraction of the airframe's, 0..=1: a weak motor (a worn
+    /// motor or a damaged propeller) whose rotor reaches √f of the commanded speed, so f of the thrust at
+    /// any command. All 1 by default; the sweep's `weak-motor-thrust` sets one.
+    pub motor_thrust_factor: [f64; vehicle_model::ROTOR_COUNT],
 }
 
 /// The ground target's path and the geometry that TARGET sim commands use when they switch paths.
@@ -489,6 +493,7 @@ impl Config {
             environment: Environment::default(),
             target: TargetSetup::default(),
             vision_position: false,
+            motor_thrust_factor: [1.0; vehicle_model::ROTOR_COUNT],
         }
     }
 

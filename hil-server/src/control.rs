@@ -16,15 +16,6 @@ use crate::config::{Mode, TargetKind};
 use crate::link_fault::{Direction, Fault, LinkFault};
 use crate::sim::Simulation;
 
-/// The firmware link as sim control may change it: its faults, and whether it is reliable (TCP, where
-/// the server never resends a HIL_SENSOR, so a loss would stall lockstep for good).
-pub struct FirmwareLink<'a, O, I> {
-    /// The link's faults.
-    pub faults: &'a mut LinkFault<O, I>,
-    /// TCP.
-    pub reliable: bool,
-}
-
 /// What became of a command.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Outcome {
@@ -55,10 +46,10 @@ impl Outcome {
     }
 }
 
-/// Carries out a COMMAND_LONG from a ground station.
+/// Carries out a COMMAND_LONG from a ground station (LINK_FAULT on `firmware_link`'s faults).
 pub fn execute<O, I>(
     sim: &mut Simulation,
-    firmware_link: FirmwareLink<'_, O, I>,
+    firmware_link: &mut LinkFault<O, I>,
     mode: Mode,
     command: &COMMAND_LONG_DATA,
 ) -> Outcome {
@@ -118,7 +109,7 @@ fn target_kind(kind: TargetPathKind) -> TargetKind {
 
 fn apply<O, I>(
     sim: &mut Simulation,
-    firmware_link: FirmwareLink<'_, O, I>,
+    firmware_link: &mut LinkFault<O, I>,
     mode: Mode,
     command: SimCommand,
 ) -> Outcome {
@@ -213,19 +204,11 @@ fn apply<O, I>(
 
 /// LINK_FAULT: sets the latency and loss of one direction of the firmware link or both (0 and 0 clear).
 fn link_fault<O, I>(
-    link: FirmwareLink<'_, O, I>,
+    faults: &mut LinkFault<O, I>,
     latency_ms: f64,
     loss: f64,
     direction: LinkDirection,
 ) -> Outcome {
-    if loss > 0.0 && link.reliable {
-        return Outcome::denied(
-            "LINK_FAULT param2 (loss fraction) refused on a TCP firmware link: TCP loses nothing, so the \
-             server never resends a HIL_SENSOR over it and a lost one would stall lockstep for good; \
-             latency only"
-                .into(),
-        );
-    }
     let fault = Fault {
         latency: std::time::Duration::from_secs_f64(latency_ms / 1000.0),
         loss,
@@ -236,7 +219,7 @@ fn link_fault<O, I>(
         LinkDirection::FromFirmware => &[Direction::FromFirmware],
     };
     for &d in directions {
-        link.faults.set(d, fault);
+        faults.set(d, fault);
     }
     let which = match direction {
         LinkDirection::Both => "both ways",
@@ -338,20 +321,16 @@ mod tests {
         }
     }
 
-    fn link(faults: &mut LinkFault<(), ()>, reliable: bool) -> FirmwareLink<'_, (), ()> {
-        FirmwareLink { faults, reliable }
-    }
-
     #[test]
-    fn link_faults_are_set_per_direction_and_loss_is_refused_over_tcp() {
+    fn link_faults_are_set_per_direction_and_cleared() {
         let mut sim = Simulation::new(&iris_config());
-        let mut faults = LinkFault::new(0);
+        let mut faults = LinkFault::<(), ()>::new(0);
         let fault = long(SimCommand::LinkFault {
             latency_ms: 30.0,
             loss: 0.2,
             direction: LinkDirection::ToFirmware,
         });
-        let outcome = execute(&mut sim, link(&mut faults, false), Mode::Lockstep, &fault);
+        let outcome = execute(&mut sim, &mut faults, Mode::Lockstep, &fault);
         assert!(outcome.is_accepted(), "{outcome:?}");
         assert_eq!(
             outcome.detail,
@@ -363,15 +342,12 @@ mod tests {
             (30, f64::from(0.2_f32))
         );
         assert_eq!(faults.fault(Direction::FromFirmware), Fault::default());
-        let refused = execute(&mut sim, link(&mut faults, true), Mode::Lockstep, &fault);
-        assert_eq!(refused.result, MavResult::MAV_RESULT_DENIED);
-        assert!(refused.detail.contains("TCP"), "{}", refused.detail);
         let clear = long(SimCommand::LinkFault {
             latency_ms: 0.0,
             loss: 0.0,
             direction: LinkDirection::Both,
         });
-        let outcome = execute(&mut sim, link(&mut faults, true), Mode::Lockstep, &clear);
+        let outcome = execute(&mut sim, &mut faults, Mode::Lockstep, &clear);
         assert_eq!(outcome.detail, "link faults cleared both ways");
         assert!(!faults.is_active());
     }
@@ -387,7 +363,7 @@ mod tests {
         });
         let outcome = execute(
             &mut sim,
-            link(&mut LinkFault::new(0), false),
+            &mut LinkFault::<(), ()>::new(0),
             Mode::Lockstep,
             &hold,
         );
@@ -403,7 +379,7 @@ mod tests {
         assert!(
             execute(
                 &mut sim,
-                link(&mut LinkFault::new(0), false),
+                &mut LinkFault::<(), ()>::new(0),
                 Mode::Lockstep,
                 &wind
             )
@@ -415,7 +391,7 @@ mod tests {
         assert!(
             execute(
                 &mut sim,
-                link(&mut LinkFault::new(0), false),
+                &mut LinkFault::<(), ()>::new(0),
                 Mode::Lockstep,
                 &pause
             )
@@ -436,7 +412,7 @@ mod tests {
         bad.param4 = -1.0;
         let outcome = execute(
             &mut sim,
-            link(&mut LinkFault::new(0), false),
+            &mut LinkFault::<(), ()>::new(0),
             Mode::Lockstep,
             &bad,
         );
@@ -452,7 +428,7 @@ mod tests {
         assert_eq!(
             execute(
                 &mut sim,
-                link(&mut LinkFault::new(0), false),
+                &mut LinkFault::<(), ()>::new(0),
                 Mode::Lockstep,
                 &below
             )
@@ -463,7 +439,7 @@ mod tests {
         let pause = long(SimCommand::Pause { paused: true });
         let outcome = execute(
             &mut sim,
-            link(&mut LinkFault::new(0), false),
+            &mut LinkFault::<(), ()>::new(0),
             Mode::Realtime,
             &pause,
         );
@@ -477,7 +453,7 @@ mod tests {
         assert_eq!(
             execute(
                 &mut sim,
-                link(&mut LinkFault::new(0), false),
+                &mut LinkFault::<(), ()>::new(0),
                 Mode::Lockstep,
                 &unknown
             )

@@ -50,7 +50,7 @@
 //! | 31014 | `MAV_CMD_USER_5` | PAUSE: freeze simulated time (lockstep only: the firmware waits; refused in real time) | 1 = pause, 0 = resume | — | — | — |
 //! | 31000 | `MAV_CMD_WAYPOINT_USER_1` | WIND: mean wind and gusts | north m/s | east m/s | down m/s | gust σ m/s |
 //! | 31001 | `MAV_CMD_WAYPOINT_USER_2` | TARGET: start or stop the ground target, optionally a new path from where it stands | 1 = start, 0 = stop | path: 0 parked, 1 line, 2 circle, NaN = keep | speed m/s, NaN = keep | — |
-//! | 31002 | `MAV_CMD_WAYPOINT_USER_3` | LINK_FAULT: latency and loss on the firmware link until set again ([`link_fault`]; loss refused over TCP, where the server never resends) | latency ms (0–10 000) | loss fraction (0–1) | 0 both ways, 1 to the firmware, 2 from it | — |
+//! | 31002 | `MAV_CMD_WAYPOINT_USER_3` | LINK_FAULT: latency and loss on the firmware link until set again ([`link_fault`]; a lost HIL_SENSOR or answer is resent after the answer timeout, as any loss) | latency ms (0–10 000) | loss fraction (0–1) | 0 both ways, 1 to the firmware, 2 from it | — |
 //!
 //! Line paths use the configured `target-heading-deg`, circles `target-radius-m` around `target-at`.
 //!
