@@ -447,8 +447,8 @@ fn motor_verdicts(recording: &Recording) -> Vec<(u64, u64, String)> {
 /// clock (the firmware connecting restarts it once); the applied answers answer consecutive HIL_SENSORs;
 /// every cycle is either freewheel (before the first applied answer) or one applied answer; and the
 /// simulated time is cycles × period. Also checks the recording's duplicate and stale verdicts against the
-/// summary's counts.
-fn assert_one_step_per_answer(record: &Path, summary: &ServerSummary) {
+/// summary's counts. Returns the freewheel cycles.
+fn assert_one_step_per_answer(record: &Path, summary: &ServerSummary) -> u64 {
     let recording = read_recording(record);
     assert_eq!(recording.error, None);
     assert_eq!(recording.truth.len() as u64, summary.cycles);
@@ -497,6 +497,7 @@ fn assert_one_step_per_answer(record: &Path, summary: &ServerSummary) {
         summary.sim_time_s,
         summary.cycles
     );
+    freewheel
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -554,7 +555,7 @@ async fn lockstep_survives_loss_duplication_and_reordering() {
     );
     assert_eq!(summary.faults.unexpected_answers, 0, "{summary:?}");
 
-    assert_one_step_per_answer(&bench.record, &summary);
+    let freewheel = assert_one_step_per_answer(&bench.record, &summary);
     // Truth on the (clean) GCS link moves forward only, but for the one restart of the clock when the
     // firmware connects (truth the server published in freewheel before that comes first, if any).
     let truth = &bench.gcs.received().truth;
