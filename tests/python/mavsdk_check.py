@@ -112,7 +112,7 @@ async def check(port, give_up_s, connect_s, out):
         out["params"].update(
             cruise_before=before,
             cruise_after=after,
-            cells=await param.get_param_int("BAT1_N_CELLS"),
+            failure_enabled=await param.get_param_int("SYS_FAILURE_EN"),
         )
         print(f"params {len(out['params']['names'])}, MPC_XY_CRUISE {before} -> {after}", flush=True)
 

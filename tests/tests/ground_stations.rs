@@ -154,14 +154,16 @@ fn mavsdk_reads_telemetry_sets_a_parameter_and_flies_a_mission_to_its_end() {
         "ATT_RP_P",
         "MIS_TAKEOFF_ALT",
         "MPC_XY_CRUISE",
-        "BAT1_N_CELLS",
+        "BAT_LOW_THR",
+        "SYS_FAILURE_EN",
     ] {
         assert!(names.contains(&name), "{name} not listed: {names:?}");
     }
     assert!(number(&r, "/params/int") >= 2.0 && number(&r, "/params/float") >= 40.0);
     assert_eq!(number(&r, "/params/cruise_before"), 0.5);
     assert!((number(&r, "/params/cruise_after") - 0.4).abs() < 1e-6);
-    assert_eq!(number(&r, "/params/cells"), 4.0);
+    // An INT32 read back by name: failure injection off until enabled, as PX4's default.
+    assert_eq!(number(&r, "/params/failure_enabled"), 0.0);
 
     // The mission: none at first, four items up and down again, flown item by item to its end.
     assert_eq!(number(&r, "/mission/downloaded_before"), 0.0);
