@@ -614,6 +614,11 @@ async fn link_fault(bench: &mut Bench, latency_ms: f32, loss: f32) {
 /// Sim control's LINK_FAULT losing 20 % of the frames both ways on the UDP firmware link: the lockstep
 /// resends cover the lost HIL_SENSORs and answers, the reference firmware takes off and hovers, and the
 /// frames the fault dropped are counted apart from the link's own losses; no step is counted twice.
+#[expect(
+    clippy::await_holding_lock,
+    reason = "the guard keeps the other test threads' flights off; each test has a runtime of its own, \
+              so nothing awaited here waits on it"
+)]
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn twenty_percent_link_fault_loss_is_covered_by_the_resends_and_the_firmware_flies() {
     let _flight = end_to_end::one_flight_at_a_time();
@@ -668,6 +673,11 @@ async fn twenty_percent_link_fault_loss_is_covered_by_the_resends_and_the_firmwa
 /// Sim control's LINK_FAULT adding 10 ms both ways: each lockstep answer comes at least 20 ms of wall
 /// time after its HIL_SENSOR left, so the simulation slows to at most one IMU period per 20 ms, and
 /// lockstep still takes one step per answer (no timeout, no step counted twice); the hover holds.
+#[expect(
+    clippy::await_holding_lock,
+    reason = "the guard keeps the other test threads' flights off; each test has a runtime of its own, \
+              so nothing awaited here waits on it"
+)]
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn link_fault_latency_delays_each_answer_in_wall_time_and_lockstep_stays_one_step_per_answer()
 {
