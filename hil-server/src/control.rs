@@ -8,11 +8,12 @@
 
 use mavlink::dialects::common::{COMMAND_LONG_DATA, MavCmd, MavResult};
 use nalgebra::Vector3;
-use protocol::sim_control::{SimCommand, TargetPathKind};
+use protocol::sim_control::{LinkDirection, SimCommand, TargetPathKind};
 use vehicle_model::environment::WindConfig;
 use vehicle_model::limits::number;
 
 use crate::config::{ClockMode, TargetKind};
+use crate::link_fault::{Direction, Fault, LinkFault};
 use crate::sim::Simulation;
 
 /// What became of a command.
@@ -45,18 +46,23 @@ impl Outcome {
     }
 }
 
-/// Carries out a COMMAND_LONG from a ground station.
-pub fn execute(sim: &mut Simulation, mode: ClockMode, command: &COMMAND_LONG_DATA) -> Outcome {
+/// Carries out a COMMAND_LONG from a ground station (LINK_FAULT on `firmware_link`'s faults).
+pub fn execute<O, I>(
+    sim: &mut Simulation,
+    firmware_link: &mut LinkFault<O, I>,
+    mode: ClockMode,
+    command: &COMMAND_LONG_DATA,
+) -> Outcome {
     if command.command == MavCmd::MAV_CMD_INJECT_FAILURE {
         return inject_failure(sim, command);
     }
     match SimCommand::from_command_long(command) {
-        Ok(Some(sim_command)) => apply(sim, mode, sim_command),
+        Ok(Some(sim_command)) => apply(sim, firmware_link, mode, sim_command),
         Ok(None) => Outcome {
             result: MavResult::MAV_RESULT_UNSUPPORTED,
             detail: format!(
                 "{:?} is not a simulator command (sim control uses MAV_CMD_USER_1..5 and \
-                 MAV_CMD_WAYPOINT_USER_1..2)",
+                 MAV_CMD_WAYPOINT_USER_1..3)",
                 command.command
             ),
         },
@@ -101,8 +107,18 @@ fn target_kind(kind: TargetPathKind) -> TargetKind {
     }
 }
 
-fn apply(sim: &mut Simulation, mode: ClockMode, command: SimCommand) -> Outcome {
+fn apply<O, I>(
+    sim: &mut Simulation,
+    firmware_link: &mut LinkFault<O, I>,
+    mode: ClockMode,
+    command: SimCommand,
+) -> Outcome {
     match command {
+        SimCommand::LinkFault {
+            latency_ms,
+            loss,
+            direction,
+        } => link_fault(firmware_link, latency_ms, loss, direction),
         SimCommand::HoldAttitude {
             roll_offset_deg,
             pitch_offset_deg,
@@ -184,6 +200,41 @@ fn apply(sim: &mut Simulation, mode: ClockMode, command: SimCommand) -> Outcome 
             ))
         }
     }
+}
+
+/// LINK_FAULT: sets the latency and loss of one direction of the firmware link or both (0 and 0 clear).
+fn link_fault<O, I>(
+    faults: &mut LinkFault<O, I>,
+    latency_ms: f64,
+    loss: f64,
+    direction: LinkDirection,
+) -> Outcome {
+    let fault = Fault {
+        latency: std::time::Duration::from_secs_f64(latency_ms / 1000.0),
+        loss,
+    };
+    let directions: &[Direction] = match direction {
+        LinkDirection::Both => &[Direction::ToFirmware, Direction::FromFirmware],
+        LinkDirection::ToFirmware => &[Direction::ToFirmware],
+        LinkDirection::FromFirmware => &[Direction::FromFirmware],
+    };
+    for &d in directions {
+        faults.set(d, fault);
+    }
+    let which = match direction {
+        LinkDirection::Both => "both ways",
+        LinkDirection::ToFirmware => "to the firmware",
+        LinkDirection::FromFirmware => "from the firmware",
+    };
+    Outcome::accepted(if latency_ms == 0.0 && loss == 0.0 {
+        format!("link faults cleared {which}")
+    } else {
+        format!(
+            "firmware link {which}: {} ms added, {} % lost",
+            number(latency_ms as f32),
+            number((loss * 100.0) as f32)
+        )
+    })
 }
 
 fn until(duration_s: f64) -> String {
@@ -270,6 +321,46 @@ mod tests {
         }
     }
 
+    /// `execute` on a firmware link without faults.
+    fn execute_without_link_faults(
+        sim: &mut Simulation,
+        mode: ClockMode,
+        command: &COMMAND_LONG_DATA,
+    ) -> Outcome {
+        execute(sim, &mut LinkFault::<(), ()>::new(0), mode, command)
+    }
+
+    #[test]
+    fn link_faults_are_set_per_direction_and_cleared() {
+        let mut sim = Simulation::new(&iris_config());
+        let mut faults = LinkFault::<(), ()>::new(0);
+        let fault = long(SimCommand::LinkFault {
+            latency_ms: 30.0,
+            loss: 0.2,
+            direction: LinkDirection::ToFirmware,
+        });
+        let outcome = execute(&mut sim, &mut faults, ClockMode::Lockstep, &fault);
+        assert!(outcome.is_accepted(), "{outcome:?}");
+        assert_eq!(
+            outcome.detail,
+            "firmware link to the firmware: 30 ms added, 20 % lost"
+        );
+        let set = faults.fault(Direction::ToFirmware);
+        assert_eq!(
+            (set.latency.as_millis(), set.loss),
+            (30, f64::from(0.2_f32))
+        );
+        assert_eq!(faults.fault(Direction::FromFirmware), Fault::default());
+        let clear = long(SimCommand::LinkFault {
+            latency_ms: 0.0,
+            loss: 0.0,
+            direction: LinkDirection::Both,
+        });
+        let outcome = execute(&mut sim, &mut faults, ClockMode::Lockstep, &clear);
+        assert_eq!(outcome.detail, "link faults cleared both ways");
+        assert!(!faults.is_active());
+    }
+
     #[test]
     fn valid_commands_are_accepted_and_applied() {
         let mut sim = Simulation::new(&iris_config());
@@ -279,7 +370,7 @@ mod tests {
             yaw_offset_deg: 0.0,
             duration_s: 0.0,
         });
-        let outcome = execute(&mut sim, ClockMode::Lockstep, &hold);
+        let outcome = execute_without_link_faults(&mut sim, ClockMode::Lockstep, &hold);
         assert!(outcome.is_accepted(), "{outcome:?}");
         crate::sim::tests::step_through_the_hand_move(&mut sim);
         assert!((sim.truth().euler_rad().0 - 10f64.to_radians()).abs() < 1e-9);
@@ -289,11 +380,17 @@ mod tests {
             down_m_s: 0.0,
             gust_sigma_m_s: 0.5,
         });
-        assert!(execute(&mut sim, ClockMode::Lockstep, &wind).is_accepted());
+        assert!(
+            execute_without_link_faults(&mut sim, ClockMode::Lockstep, &wind)
+            .is_accepted()
+        );
         assert_eq!(sim.wind().mean_ned_m_s.x, 2.0);
         assert_eq!(sim.wind().gust_sigma_m_s, 0.5);
         let pause = long(SimCommand::Pause { paused: true });
-        assert!(execute(&mut sim, ClockMode::Lockstep, &pause).is_accepted());
+        assert!(
+            execute_without_link_faults(&mut sim, ClockMode::Lockstep, &pause)
+            .is_accepted()
+        );
         assert!(sim.is_paused());
     }
 
@@ -307,7 +404,7 @@ mod tests {
             duration_s: 1.0,
         });
         bad.param4 = -1.0;
-        let outcome = execute(&mut sim, ClockMode::Lockstep, &bad);
+        let outcome = execute_without_link_faults(&mut sim, ClockMode::Lockstep, &bad);
         assert_eq!(outcome.result, MavResult::MAV_RESULT_DENIED);
         assert!(outcome.detail.contains("param4"), "{}", outcome.detail);
 
@@ -318,12 +415,13 @@ mod tests {
             hold_s: 0.0,
         });
         assert_eq!(
-            execute(&mut sim, ClockMode::Lockstep, &below).result,
+            execute_without_link_faults(&mut sim, ClockMode::Lockstep, &below)
+            .result,
             MavResult::MAV_RESULT_DENIED
         );
 
         let pause = long(SimCommand::Pause { paused: true });
-        let outcome = execute(&mut sim, ClockMode::Realtime, &pause);
+        let outcome = execute_without_link_faults(&mut sim, ClockMode::Realtime, &pause);
         assert_eq!(outcome.result, MavResult::MAV_RESULT_DENIED);
         assert!(!sim.is_paused());
 
@@ -332,7 +430,8 @@ mod tests {
             ..long(SimCommand::Release)
         };
         assert_eq!(
-            execute(&mut sim, ClockMode::Lockstep, &unknown).result,
+            execute_without_link_faults(&mut sim, ClockMode::Lockstep, &unknown)
+            .result,
             MavResult::MAV_RESULT_UNSUPPORTED
         );
         assert_eq!(

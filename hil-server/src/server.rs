@@ -8,7 +8,8 @@ use std::sync::Arc;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use mavlink::dialects::common::{
-    COMMAND_LONG_DATA, HIL_ACTUATOR_CONTROLS_DATA, MavCmd, MavMessage, MavResult, MavSeverity,
+    COMMAND_LONG_DATA, HIL_ACTUATOR_CONTROLS_DATA, MavBatteryChargeState, MavCmd, MavMessage, MavResult,
+    MavSeverity,
 };
 use nalgebra::Vector3;
 use protocol::frame::{Frame, FrameEncoder};
@@ -25,6 +26,7 @@ use vehicle_model::{MotorCommands, Truth};
 use crate::clock::{Alarm, JitterStats};
 use crate::config::{ClockMode, Config};
 use crate::control::{self, Outcome};
+use crate::link_fault::LinkFault;
 use crate::publish;
 use crate::record::{Direction, Level, MotorRecord, Recorder, SimControlRecord, WhenBehind};
 use crate::router::{self, FromFirmware, FromGcs};
@@ -127,7 +129,8 @@ pub async fn run(
     tokio::pin!(shutdown);
     let mut yielded = Instant::now();
     while !server.stopped {
-        alarm.set(server.stepper.next_deadline(), server.stepper.wake_spin());
+        let (wake, spin) = server.next_wake();
+        alarm.set(wake, spin);
         tokio::select! {
             biased;
             _ = &mut shutdown => break,
@@ -296,6 +299,8 @@ struct Server {
     non_finite_reported: Option<Instant>,
     rtf_window: (Instant, u64),
     statustext_id: u16,
+    /// Latency and loss sim control adds on the firmware link.
+    link_fault: LinkFault<(Frame, Origin), Frame>,
 }
 
 impl Server {
@@ -320,6 +325,7 @@ impl Server {
             non_finite_reported: None,
             rtf_window: (now, 0),
             statustext_id: 0,
+            link_fault: LinkFault::new(config.seed),
             config,
         }
     }
@@ -364,6 +370,20 @@ impl Server {
     /// real time sends a ground station one datagram per truth period instead of one per cycle
     /// (BENCHMARKS.md, F16). A frame forwarded to the firmware takes only the spare half of its queue.
     fn send_frame(&mut self, index: usize, frame: &Frame, origin: Origin) {
+        if index == FIRMWARE && self.link_fault.is_active() {
+            if let Some((frame, origin)) = self
+                .link_fault
+                .outbound(Instant::now(), (frame.clone(), origin))
+            {
+                self.deliver_frame(index, &frame, origin);
+            }
+            return;
+        }
+        self.deliver_frame(index, frame, origin);
+    }
+
+    /// [`Server::send_frame`] past the firmware link's faults.
+    fn deliver_frame(&mut self, index: usize, frame: &Frame, origin: Origin) {
         let port = &mut self.ports[index];
         if !port.open {
             return;
@@ -429,8 +449,25 @@ impl Server {
 
     // ---- the stepper's actions ---------------------------------------------------------------------
 
-    /// Does whatever is due at `now`.
+    /// When the loop must wake next, and how long before that to spin: the stepper's deadline or a frame
+    /// the firmware link's faults hold back, whichever is first.
+    fn next_wake(&self) -> (Instant, Duration) {
+        let stepper = self.stepper.next_deadline();
+        match self.link_fault.next_due() {
+            Some(due) if due < stepper => (due, Duration::ZERO),
+            _ => (stepper, self.stepper.wake_spin()),
+        }
+    }
+
+    /// Does whatever is due at `now`: frames the firmware link's faults held back, then the stepper's
+    /// timeouts.
     fn poll(&mut self, now: Instant) {
+        while let Some(frame) = self.link_fault.due_inbound(now) {
+            self.on_frame(now, FIRMWARE, frame);
+        }
+        while let Some((frame, origin)) = self.link_fault.due_outbound(now) {
+            self.deliver_frame(FIRMWARE, &frame, origin);
+        }
         self.stepper.handle_timeout(now);
         self.act(now);
     }
@@ -550,6 +587,10 @@ impl Server {
         if let Some(gps) = &s.gps {
             self.send_firmware(&mapping::hil_gps(t, gps));
         }
+        if let Some(battery) = &step.battery {
+            let charge_state = MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_UNDEFINED;
+            self.send_firmware(&mapping::battery_status(battery, charge_state));
+        }
         if self.streams.state.due(t) {
             let state = mapping::hil_state_quaternion(t, &step.truth, self.sim.environment());
             self.send_firmware(&state);
@@ -630,20 +671,12 @@ impl Server {
             }
         };
         match (index, event) {
-            (index, LinkEvent::Frame(frame)) => {
-                self.ports[index].frames_in += 1;
-                self.record(ToRecord::Frame {
-                    link: index,
-                    direction: Direction::Rx,
-                    frame: &frame,
-                    decoded_copy: true,
-                });
-                if index == FIRMWARE {
-                    self.on_firmware_frame(now, &frame);
-                } else {
-                    self.on_gcs_frame(now, index, &frame);
+            (FIRMWARE, LinkEvent::Frame(frame)) if self.link_fault.is_active() => {
+                if let Some(frame) = self.link_fault.inbound(now, *frame) {
+                    self.on_frame(now, FIRMWARE, frame);
                 }
             }
+            (index, LinkEvent::Frame(frame)) => self.on_frame(now, index, *frame),
             (FIRMWARE, LinkEvent::Connected { peer }) => {
                 self.stepper.on_connected(now, &peer);
                 self.act(now);
@@ -669,6 +702,22 @@ impl Server {
                 let text = format!("{} link {}: {peer} {reason}", port.name, port.address);
                 self.report(Level::Warning, text);
             }
+        }
+    }
+
+    /// A frame received on link `index` (past the firmware link's faults).
+    fn on_frame(&mut self, now: Instant, index: usize, frame: Frame) {
+        self.ports[index].frames_in += 1;
+        self.record(ToRecord::Frame {
+            link: index,
+            direction: Direction::Rx,
+            frame: &frame,
+            decoded_copy: true,
+        });
+        if index == FIRMWARE {
+            self.on_firmware_frame(now, &frame);
+        } else {
+            self.on_gcs_frame(now, index, &frame);
         }
     }
 
@@ -733,7 +782,12 @@ impl Server {
         match router::from_gcs(frame) {
             FromGcs::SimCommand(command) => {
                 let was_paused = self.sim.is_paused();
-                let outcome = control::execute(&mut self.sim, self.config.mode, &command);
+                let outcome = control::execute(
+                    &mut self.sim,
+                    &mut self.link_fault,
+                    self.config.mode,
+                    &command,
+                );
                 if was_paused != self.sim.is_paused() {
                     self.stepper.set_paused(now, self.sim.is_paused());
                 }
@@ -922,6 +976,7 @@ impl Server {
                 .jitter
                 .snapshot(Duration::from_micros(self.config.imu_period_us())),
             links,
+            link_faults: self.link_fault.counts(),
             record,
         }
     }

@@ -128,7 +128,12 @@ fn mavsdk_reads_telemetry_sets_a_parameter_and_flies_a_mission_to_its_end() {
     assert_eq!(r["gps"]["fix_type"], "3", "a 3D fix");
     assert!(number(&r, "/gps/satellites") > 0.0);
     let voltage = number(&r, "/battery/voltage_v");
-    assert!((14.0..16.8).contains(&voltage), "a 4S pack: {voltage} V");
+    // The plant's full 4S pack at rest (16.8 V open-circuit less the avionics' 10 mV), as the firmware
+    // heard it from the simulator; MAVSDK sums the cell voltages.
+    assert!(
+        (16.5..=16.8).contains(&voltage),
+        "a full 4S pack: {voltage} V"
+    );
     assert!(number(&r, "/battery/remaining_percent") > 90.0);
     let home_alt = number(&r, "/home/absolute_altitude_m");
     assert!(
@@ -149,14 +154,16 @@ fn mavsdk_reads_telemetry_sets_a_parameter_and_flies_a_mission_to_its_end() {
         "ATT_RP_P",
         "MIS_TAKEOFF_ALT",
         "MPC_XY_CRUISE",
-        "BAT1_N_CELLS",
+        "BAT_LOW_THR",
+        "SYS_FAILURE_EN",
     ] {
         assert!(names.contains(&name), "{name} not listed: {names:?}");
     }
     assert!(number(&r, "/params/int") >= 2.0 && number(&r, "/params/float") >= 40.0);
     assert_eq!(number(&r, "/params/cruise_before"), 0.5);
     assert!((number(&r, "/params/cruise_after") - 0.4).abs() < 1e-6);
-    assert_eq!(number(&r, "/params/cells"), 4.0);
+    // An INT32 read back by name: failure injection off until enabled, as PX4's default.
+    assert_eq!(number(&r, "/params/failure_enabled"), 0.0);
 
     // The mission: none at first, four items up and down again, flown item by item to its end.
     assert_eq!(number(&r, "/mission/downloaded_before"), 0.0);
