@@ -31,7 +31,7 @@ fi
 # --no-deps: requirements.txt is the complete, pinned set (MAVProxy's declared GUI dependencies stay out).
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check --no-deps -r "$requirements"
 # What the tests use must import and run, or the venv is not marked up to date.
-"$venv/bin/python" -c 'import pymavlink.mavutil, mcap.reader, zstandard, serial' || {
+"$venv/bin/python" -c 'import pymavlink.mavutil, mcap.reader, zstandard, serial, websockets, google.protobuf.message_factory' || {
     echo "python-env: an installed package does not import (see above)" >&2
     exit 1
 }

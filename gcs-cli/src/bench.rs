@@ -78,8 +78,17 @@ pub struct BenchOptions {
     pub firmware_defect: Option<String>,
     /// Gust standard deviation per axis for the simulator, m/s.
     pub gust_sigma_m_s: f64,
+    /// Serve the run live to Foxglove on this HOST:PORT (`hil-server --foxglove`).
+    pub foxglove: Option<String>,
     /// What to run.
     pub plan: Plan,
+}
+
+/// The reference firmware's gains file beside `airframe`'s fixtures (`fixtures/airframes/X.toml` →
+/// `fixtures/gains/default.toml`), if it is there.
+fn reference_gains(airframe: &Path) -> Option<PathBuf> {
+    let fixtures = airframe.parent()?.parent()?;
+    Some(fixtures.join("gains").join("default.toml")).filter(|path| path.is_file())
 }
 
 /// The bench's child processes; dropping it stops them all (server first, so it finishes its recording).
@@ -301,6 +310,16 @@ pub async fn run(options: BenchOptions) -> anyhow::Result<Summary> {
         "--record".to_string(),
         recording.display().to_string(),
     ];
+    if let Some(address) = &options.foxglove {
+        server_args.extend(["--foxglove".to_string(), address.clone()]);
+    }
+    // The reference firmware flies its built-in gains, fixtures/gains/default.toml: given to both, the
+    // recording's metadata has them.
+    let gains =
+        reference_gains(&airframe).filter(|_| matches!(under_test, UnderTest::Reference(_)));
+    if let Some(gains) = &gains {
+        server_args.extend(["--gains".to_string(), gains.display().to_string()]);
+    }
     if matches!(firmware_link, Address::Serial { .. }) {
         // HITL: the board keeps its own clock, so the bench runs in real time.
         server_args.extend(["--mode".to_string(), "realtime".to_string()]);
@@ -327,6 +346,9 @@ pub async fn run(options: BenchOptions) -> anyhow::Result<Summary> {
                 "--gcs".to_string(),
                 "none".to_string(),
             ];
+            if let Some(gains) = &gains {
+                args.extend(["--gains".to_string(), gains.display().to_string()]);
+            }
             if let Some(defect) = &options.firmware_defect {
                 args.extend(["--defect".to_string(), defect.clone()]);
             }

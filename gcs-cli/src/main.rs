@@ -124,6 +124,10 @@ enum Command {
         /// Gust standard deviation per axis, m/s (light gusts by default; 0 for still air).
         #[arg(long, value_name = "M_S", default_value_t = 0.3)]
         gust_sigma: f64,
+        /// Serve the run live to Foxglove (hil-server --foxglove): the 3D scene and every channel of the
+        /// recording, on HOST:PORT [default when given without a value: 127.0.0.1:8765]
+        #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+        foxglove: Option<String>,
     },
 }
 
@@ -218,6 +222,7 @@ async fn dispatch(command: Command) -> anyhow::Result<bool> {
             firmware_airframe,
             firmware_defect,
             gust_sigma,
+            foxglove,
         } => {
             let px4 = match px4 {
                 None => None,
@@ -241,6 +246,7 @@ async fn dispatch(command: Command) -> anyhow::Result<bool> {
                 firmware_airframe,
                 firmware_defect,
                 gust_sigma_m_s: gust_sigma,
+                foxglove,
                 plan: Plan::everything(),
             };
             bench::run(options).await.map(|summary| summary.pass)
@@ -277,6 +283,7 @@ async fn main() -> ExitCode {
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let cli = Cli::parse();
     let monitor = matches!(cli.command, Command::Monitor { .. });

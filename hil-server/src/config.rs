@@ -7,7 +7,9 @@
 //! table in vehicle-model's `TargetPath` layout (`kind = "waypoints"`, …), which the flags cannot express.
 //! [`Settings::load`] merges and validates them and loads the airframe into the [`Config`] the server runs.
 
+use std::collections::BTreeMap;
 use std::fmt;
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::time::Duration;
@@ -16,6 +18,7 @@ use nalgebra::Vector3;
 use protocol::address::Address;
 use serde::{Deserialize, Deserializer};
 use vehicle_model::airframe::AirframeError;
+use vehicle_model::control::Gains;
 use vehicle_model::environment::{GeoPoint, WindConfig};
 use vehicle_model::limits::{self, Range, number};
 use vehicle_model::target::TargetPath;
@@ -27,6 +30,8 @@ use crate::clock::Speed;
 pub const DEFAULT_AIRFRAME: &str = "fixtures/airframes/iris-x.toml";
 /// PX4 SITL's simulator port: PX4 connects out to the simulator, which listens.
 pub const DEFAULT_FIRMWARE: &str = "tcpin:127.0.0.1:4560";
+/// Where `--foxglove` serves when given without an address (Foxglove's default).
+pub const DEFAULT_FOXGLOVE: &str = "127.0.0.1:8765";
 /// Where ground stations listen (QGroundControl autoconnects to it).
 pub const DEFAULT_GCS: &str = "udpout:127.0.0.1:14550";
 /// Lowest accepted IMU rate, Hz (at least the magnetometer's 100 Hz).
@@ -197,6 +202,18 @@ pub struct Options {
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
 
+    /// Serve the run live to Foxglove (WebSocket, subprotocol foxglove.sdk.v1) on HOST:PORT: the channels
+    /// the recording has, the 3D scene among them. Loopback unless --bind-any [default when given without a
+    /// value: 127.0.0.1:8765]
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = DEFAULT_FOXGLOVE)]
+    #[serde(default, deserialize_with = "de_parsed")]
+    pub foxglove: Option<SocketAddr>,
+
+    /// The firmware's gains file (TOML), recorded in the MCAP's metadata as `gains` (the simulator does not
+    /// read it otherwise)
+    #[arg(long, value_name = "FILE.toml")]
+    pub gains: Option<PathBuf>,
+
     /// Allow listening on non-loopback addresses (e.g. tcpin:0.0.0.0:4560)
     #[arg(long)]
     #[serde(default)]
@@ -314,7 +331,7 @@ impl Options {
     pub fn or(self, file: Options) -> Options {
         let flags = self;
         first_given!(flags, file; airframe, firmware, mode, speed, imu_hz, seed, record,
-            answer_timeout_ms, firmware_wait_s, wind, gust_sigma, gust_time_constant_s, target,
+            foxglove, gains, answer_timeout_ms, firmware_wait_s, wind, gust_sigma, gust_time_constant_s, target,
             target_at, target_speed, target_heading_deg, target_radius_m, home)
     }
 
@@ -329,9 +346,13 @@ impl Options {
             message: e.to_string(),
         })?;
         let dir = path.parent().unwrap_or(Path::new(""));
-        for file in [&mut options.airframe, &mut options.record]
-            .into_iter()
-            .flatten()
+        for file in [
+            &mut options.airframe,
+            &mut options.record,
+            &mut options.gains,
+        ]
+        .into_iter()
+        .flatten()
         {
             if file.is_relative() {
                 *file = dir.join(&*file);
@@ -411,6 +432,10 @@ pub struct Config {
     pub seed: u64,
     /// MCAP file to record to.
     pub record: Option<PathBuf>,
+    /// Where to serve the run live to Foxglove.
+    pub foxglove: Option<SocketAddr>,
+    /// How the run was made, for the recording's metadata records: record name → key → value.
+    pub metadata: RunMetadata,
     /// Lockstep: wall time to wait for an answer before a timeout report and a resend.
     pub answer_timeout: Duration,
     /// Wall time without any firmware frame before the "no firmware" hint.
@@ -422,6 +447,12 @@ pub struct Config {
     /// Camera sightings also go out as VISION_POSITION_ESTIMATE.
     pub vision_position: bool,
 }
+
+/// MCAP metadata records describing a run: record name (`run`, `airframe`, `gains`) → key → value.
+pub type RunMetadata = BTreeMap<String, BTreeMap<String, String>>;
+
+/// The commit the binary was built from (`git rev-parse HEAD` at build time; `unknown` outside a checkout).
+pub const BUILD_COMMIT: &str = env!("HIL_BUILD_COMMIT");
 
 /// The ground target's path and the geometry that TARGET sim commands use when they switch paths.
 #[derive(Debug, Clone, PartialEq)]
@@ -484,6 +515,8 @@ impl Config {
             imu_rate_hz: 250,
             seed: 0,
             record: None,
+            foxglove: None,
+            metadata: RunMetadata::new(),
             answer_timeout: Duration::from_millis(500),
             firmware_wait: Duration::from_secs(10),
             environment: Environment::default(),
@@ -612,6 +645,52 @@ fn within(key: &'static str, part: &str, value: f64, range: &Range) -> Result<f6
     ))
 }
 
+/// The metadata records of a run of `config`: `run` (version, commit, seed, mode, speed, IMU rate, wind and
+/// gusts), `airframe` (its file, name and text) and, with `gains`, `gains` (the file and its text, checked
+/// to be a gains file). The binary adds the command line to `run`.
+fn run_metadata(
+    config: &Config,
+    airframe_path: &Path,
+    gains: Option<&Path>,
+) -> Result<RunMetadata, ConfigError> {
+    let file_record =
+        |key: &'static str, path: &Path| -> Result<BTreeMap<String, String>, ConfigError> {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| invalid(key, format!("cannot read {}: {e}", path.display())))?;
+            Ok(BTreeMap::from([
+                ("path".to_owned(), path.display().to_string()),
+                ("toml".to_owned(), text),
+            ]))
+        };
+    let run = BTreeMap::from([
+        ("version".to_owned(), env!("CARGO_PKG_VERSION").to_owned()),
+        ("commit".to_owned(), BUILD_COMMIT.to_owned()),
+        ("seed".to_owned(), config.seed.to_string()),
+        ("mode".to_owned(), config.mode.to_string()),
+        ("speed".to_owned(), config.speed.to_string()),
+        ("imu_hz".to_owned(), config.imu_rate_hz.to_string()),
+        (
+            "wind_ned_m_s".to_owned(),
+            format!("{:?}", config.environment.wind.mean_ned_m_s.as_slice()),
+        ),
+        (
+            "gust_sigma_m_s".to_owned(),
+            config.environment.wind.gust_sigma_m_s.to_string(),
+        ),
+    ]);
+    let mut airframe = file_record("airframe", airframe_path)?;
+    airframe.insert("name".to_owned(), config.airframe.name.clone());
+    let mut metadata =
+        RunMetadata::from([("run".to_owned(), run), ("airframe".to_owned(), airframe)]);
+    if let Some(path) = gains {
+        let gains = file_record("gains", path)?;
+        Gains::from_toml_str(&gains["toml"], &path.display().to_string())
+            .map_err(|e| invalid("gains", e.to_string()))?;
+        metadata.insert("gains".to_owned(), gains);
+    }
+    Ok(metadata)
+}
+
 /// Longest accepted lockstep answer timeout, ms.
 const MAX_ANSWER_TIMEOUT_MS: u64 = 60_000;
 /// Longest accepted wait before the "no firmware" hint, s.
@@ -697,6 +776,7 @@ impl Settings {
         }
         config.seed = options.seed.unwrap_or(config.seed);
         config.record = options.record;
+        config.foxglove = options.foxglove;
         if let Some(ms) = options.answer_timeout_ms {
             if !(1..=MAX_ANSWER_TIMEOUT_MS).contains(&ms) {
                 return Err(invalid(
@@ -736,6 +816,7 @@ impl Settings {
         }
         config.environment.wind = wind;
         config.target = target;
+        config.metadata = run_metadata(&config, &airframe_path, options.gains.as_deref())?;
         Ok(Settings {
             config,
             airframe_path,
@@ -758,6 +839,17 @@ impl Settings {
     fn check_listeners(self) -> Result<Settings, ConfigError> {
         if self.bind_any {
             return Ok(self);
+        }
+        if let Some(address) = self.config.foxglove
+            && !address.ip().is_loopback()
+        {
+            return Err(invalid(
+                "foxglove",
+                format!(
+                    "{address} would serve beyond loopback; pass --bind-any (or bind-any = true) to \
+                     allow it"
+                ),
+            ));
         }
         let firmware = std::iter::once(("firmware", &self.firmware));
         let gcs = self.gcs.iter().map(|a| ("gcs", a));
@@ -889,6 +981,50 @@ mod tests {
         let mut cli = parse(args);
         cli.options.airframe.get_or_insert(iris);
         Settings::load(cli)
+    }
+
+    #[test]
+    fn foxglove_serves_on_its_default_or_the_given_loopback_address_only() {
+        assert_eq!(settings(&[]).expect("valid").config.foxglove, None);
+        let default = settings(&["--foxglove"]).expect("valid");
+        assert_eq!(
+            default.config.foxglove,
+            Some(DEFAULT_FOXGLOVE.parse().expect("address"))
+        );
+        let given = settings(&["--foxglove", "127.0.0.1:9000"]).expect("valid");
+        assert_eq!(given.config.foxglove.map(|a| a.port()), Some(9000));
+        let wide = settings(&["--foxglove", "0.0.0.0:8765"]).expect_err("beyond loopback");
+        assert!(
+            wide.to_string()
+                .contains("`foxglove`: 0.0.0.0:8765 would serve beyond loopback"),
+            "{wide}"
+        );
+        let allowed = settings(&["--foxglove", "0.0.0.0:8765", "--bind-any"]).expect("allowed");
+        assert!(allowed.config.foxglove.is_some());
+    }
+
+    #[test]
+    fn the_metadata_says_how_the_run_was_made_and_holds_the_airframe_and_gains_files() {
+        let gains = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/gains/default.toml");
+        let gains = gains.display().to_string();
+        let s =
+            settings(&["--seed", "7", "--gust-sigma", "0.3", "--gains", &gains]).expect("valid");
+        let metadata = &s.config.metadata;
+        let run = &metadata["run"];
+        assert_eq!(run["seed"], "7");
+        assert_eq!(run["gust_sigma_m_s"], "0.3");
+        assert_eq!(run["version"], env!("CARGO_PKG_VERSION"));
+        assert_eq!(run["commit"], BUILD_COMMIT);
+        assert_eq!(metadata["airframe"]["name"], "iris-x");
+        assert!(metadata["airframe"]["toml"].contains("[[rotor]]"));
+        assert!(
+            metadata["gains"]["toml"].contains("[position]"),
+            "{:?}",
+            metadata["gains"]
+        );
+        let not_gains = iris().display().to_string();
+        let refused = settings(&["--gains", &not_gains]).expect_err("an airframe is no gains file");
+        assert!(refused.to_string().starts_with("`gains`: "), "{refused}");
     }
 
     #[test]

@@ -7,7 +7,8 @@
 //! math: it schedules them and moves messages.
 //!
 //! ## Layout
-//! - [`config`]: flags and `--config FILE.toml` (same keys), validated into [`Config`] and [`Settings`].
+//! - [`config`]: flags and `--config FILE.toml` (same keys), validated into [`Config`] and [`Settings`],
+//!   and the run's metadata records (version, commit, seed, airframe and gains files).
 //! - [`clock`]: [`Speed`], the [`clock::Pacer`] mapping simulated time to wall deadlines, send-jitter stats.
 //! - [`sim`]: [`sim::Simulation`] — vehicle, sensor suite and ground target on the simulated clock (IMU at
 //!   `--imu-hz`, magnetometer ~100 Hz, barometer ~50 Hz, ultrasonic 10 Hz, camera 25 Hz, GPS when enabled;
@@ -16,8 +17,13 @@
 //! - [`control`]: sim-control commands carried out, and the COMMAND_ACK result of each.
 //! - [`failure`]: MAV_CMD_INJECT_FAILURE realised on the sensor samples and the motor commands.
 //! - [`publish`]: the simulator's own telemetry to ground stations (truth, motors received, statistics).
-//! - [`record`]: the MCAP recorder: its queue and thread, its channels ([`record::Topic`]) with schemas
-//!   derived from the record types, and the writing of each record.
+//! - [`record`]: the MCAP recorder and the live view's publisher: its queue and thread, its channels
+//!   ([`record::Topic`]) with Foxglove's well-known schemas or schemas derived from the record types, the
+//!   run's metadata, and the writing of each record, once, to the file and to the live viewers.
+//! - [`scene`]: the 3D scene of the run (frame tree and entities: the airframe from its file, rotors
+//!   turning, thrust, the ground target, the trail, the hand's hold), stepped by the recorder.
+//! - [`live`]: the Foxglove WebSocket server (`--foxglove`) on a runtime of its own; slow viewers lose
+//!   messages, never loop time.
 //! - [`budget`]: the serial link budget check.
 //! - [`server`]: [`run`], the loop: lockstep (freewheel start, one IMU period per answer, timeouts,
 //!   reconnects) and real time; the firmware link's peer policy ([`server::FIRMWARE_PEERS`]); the last
@@ -77,9 +83,11 @@ pub mod clock;
 pub mod config;
 pub mod control;
 pub mod failure;
+pub mod live;
 pub mod publish;
 pub mod record;
 pub mod router;
+pub mod scene;
 pub mod server;
 pub mod sim;
 pub mod summary;

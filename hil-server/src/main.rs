@@ -1,6 +1,7 @@
 //! `hil-server`: the HIL simulator binary. Logs go to stderr, the exit summary to stdout (and as JSON to
 //! `--summary-json FILE`).
 
+use std::io::IsTerminal;
 use std::path::Path;
 use std::process::ExitCode;
 
@@ -18,6 +19,7 @@ use tracing_subscriber::EnvFilter;
 async fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
         .with_env_filter(
             EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
         )
@@ -52,7 +54,11 @@ fn write_json(path: &Path, summary: &Summary) -> Result<()> {
 }
 
 async fn serve(cli: Cli) -> Result<Summary> {
-    let settings = Settings::load(cli)?;
+    let mut settings = Settings::load(cli)?;
+    let command_line: Vec<String> = std::env::args().collect();
+    if let Some(run) = settings.config.metadata.get_mut("run") {
+        run.insert("command_line".to_owned(), shell_words(&command_line));
+    }
     tracing::info!("airframe {}", settings.airframe_path.display());
     if let Address::Serial { baud, .. } = &settings.firmware {
         if settings.config.mode == Mode::Lockstep {
@@ -93,6 +99,21 @@ async fn serve(cli: Cli) -> Result<Summary> {
         tracing::info!("recording to {}", record.display());
     }
     Ok(hil_server::run(settings.config, firmware, gcs, shutdown_signal()).await?)
+}
+
+/// `args` as a shell would take them back: words with anything but `[A-Za-z0-9_./:=,+-]` single-quoted.
+fn shell_words(args: &[String]) -> String {
+    let plain = |c: char| c.is_ascii_alphanumeric() || "_./:=,+-".contains(c);
+    args.iter()
+        .map(|arg| {
+            if !arg.is_empty() && arg.chars().all(plain) {
+                arg.clone()
+            } else {
+                format!("'{}'", arg.replace('\'', r"'\''"))
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// Completes on SIGINT (Ctrl-C) or SIGTERM.

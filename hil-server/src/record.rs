@@ -1,19 +1,30 @@
-//! MCAP recording (zstd chunks) on a thread of its own, so the simulation loop never waits for the disk.
+//! MCAP recording (zstd chunks) and the live Foxglove view, on a thread of its own, so the simulation loop
+//! never waits for the disk or a viewer. Each record is encoded once and handed to both: the file
+//! (`--record`) and the viewers subscribed to its channel (`--foxglove`, [`crate::live`]), which see the same
+//! channels, schemas and messages.
 //!
 //! Channels (log time = simulated ns since the server started, monotonic across fresh clocks; publish
-//! time = wall-clock ns since the UNIX epoch):
+//! time = wall-clock ns since the UNIX epoch). Foxglove's well-known schemas are protobuf, as the SDK gives
+//! them; the JSON channels carry a JSON Schema derived from their record type (`hil_bench.*`), enums also
+//! as numbers for plotting (`verdict_code`, `result_code`):
 //!
 //! | topic | encoding / schema | content |
 //! |---|---|---|
 //! | `/link/{link}/rx`, `/link/{link}/tx` | `mavlink`, no schema | raw frame bytes as received / sent (v1 or v2, signature included) |
 //! | `/mavlink/{link}/{rx,tx}/{MESSAGE}` | `json`, no schema | `{"header": {…}, "message": {"type": "HEARTBEAT", …}}`: serde of `MavMessage`, one topic per message name; a forwarded frame's only under the link it arrived on; not for HIL_SENSOR, HIL_ACTUATOR_CONTROLS and the server's truth telemetry (see below) |
-//! | `/truth` | `json`, `foxglove.PoseInFrame` | vehicle pose, frame `ned` (position NED m, orientation FRD → NED) |
-//! | `/truth/state` | `json`, no schema | full ground truth: velocities, rates, rotor speeds, acceleration, wind |
-//! | `/target` | `json`, `foxglove.PoseInFrame` | the ground target's mark, frame `ned` |
-//! | `/sensors/{imu,mag,baro,range,camera,gps}` | `json`, no schema | each sample as the firmware got it |
-//! | `/motors` | `json`, no schema | every HIL_ACTUATOR_CONTROLS received and what the server made of it |
-//! | `/events` | `json`, `foxglove.Log` | the server's reports (connects, timeouts, link loss, resets) |
-//! | `/sim_control` | `json`, no schema | each sim-control command, its origin, result and reason |
+//! | `/truth` | `protobuf`, `foxglove.PoseInFrame` | vehicle pose, frame `ned` (position NED m, orientation FRD → NED) |
+//! | `/truth/state` | `json`, `hil_bench.TruthState` | full ground truth: velocities, rates, rotor speeds, acceleration, wind |
+//! | `/target` | `protobuf`, `foxglove.PoseInFrame` | the ground target's mark, frame `ned` |
+//! | `/tf` | `protobuf`, `foxglove.FrameTransforms` | `world` (z up) → `ned` → `base_link` → `rotor_N`, every [`crate::scene::SCENE_PERIOD_NS`] |
+//! | `/scene` | `protobuf`, `foxglove.SceneUpdate` | the airframe, rotors, thrust, ground target, trail and hold ([`crate::scene`]) |
+//! | `/sensors/{imu,mag,baro,range,camera,gps}` | `json`, `hil_bench.Imu`, … | each sample as the firmware got it |
+//! | `/motors` | `json`, `hil_bench.MotorRecord` | every HIL_ACTUATOR_CONTROLS received and what the server made of it |
+//! | `/events` | `protobuf`, `foxglove.Log` | the server's reports (connects, timeouts, link loss, resets) |
+//! | `/sim_control` | `json`, `hil_bench.SimControlRecord` | each sim-control command, its origin, result and reason |
+//!
+//! The file opens with metadata records ([`crate::config::RunMetadata`]): `run` (version, commit, command
+//! line, seed, mode, speed, IMU rate, wind, gusts), `airframe` (path, name and the file's text) and, with
+//! `--gains`, `gains` (path and text).
 //!
 //! HIL_SENSOR and HIL_ACTUATOR_CONTROLS, one each per IMU period, have no decoded `/mavlink/*` copy: their
 //! content is in `/sensors/*` and `/motors`, and their frames in `/link/*`; nor have the HIL_STATE_QUATERNION,
@@ -26,40 +37,44 @@
 //! falls a full queue behind, a lockstep loop waits for it ([`WhenBehind::Wait`]: the recording loses
 //! nothing) and a real-time loop drops further records ([`WhenBehind::Drop`], counted in
 //! [`RecordSummary::dropped`]): a slow disk costs records there, never unbounded memory or loop time.
-//! Records are JSON written by `serde` from typed structs into one reused buffer, compressed with zstd
-//! level 1, the chunk compression the design names (LZ4 would take ≈ 17 % fewer recorder instructions for
+//! Records are JSON written by `serde` from typed structs, or protobuf by the SDK's message types, into one
+//! reused buffer (not at all when the file is off and no viewer subscribes to the channel), compressed with
+//! zstd level 1, the chunk compression the design names (LZ4 would take ≈ 17 % fewer recorder instructions for
 //! files ≈ 1.5× larger: BENCHMARKS.md, F11). Values are written at f32 precision — what HIL_SENSOR and
-//! HIL_ACTUATOR_CONTROLS carry, ≈ 7 significant digits of truth — and times and GPS coordinates at f64.
+//! HIL_ACTUATOR_CONTROLS carry, ≈ 7 significant digits of truth — and times and GPS coordinates at f64
+//! (the Foxglove messages: f64, as their schemas have it).
 //! The thread runs at nice [`RECORDER_NICE`], so the loop takes the core whenever it has work (F13).
 //!
-//! Layout, by job: this module is the queue and the thread ([`Recorder`], [`WhenBehind`]); `topic` names
-//! the channels ([`Topic`], [`Direction`], [`link_topic`]) and gives their schemas, derived from the record
-//! types of `format` (the JSON the channels carry, and what the server hands over: [`MotorRecord`],
-//! [`SimControlRecord`], [`Level`]); `writer` registers the channels and writes each record to its own.
+//! Layout, by job: this module is the queue and the thread ([`Recorder`], [`Outputs`], [`WhenBehind`]);
+//! `topic` names the channels ([`Topic`], [`Direction`], [`link_topic`]) and gives their schemas, the SDK's
+//! or derived from the record types of `format` (the JSON and the Foxglove messages the channels carry, and
+//! what the server hands over: [`MotorRecord`], [`SimControlRecord`], [`Level`]); `writer` registers the
+//! channels in the file and on the live server, steps the scene and writes each record to its own.
 
-mod format;
+pub(crate) mod format;
 mod topic;
 mod writer;
 
 use std::cell::Cell;
 use std::collections::BTreeMap;
-use std::fs::File;
-use std::io::BufWriter;
-use std::path::{Path, PathBuf};
+use std::net::SocketAddr;
+use std::path::PathBuf;
 use std::sync::{Arc, mpsc};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
 use mavlink::MavHeader;
 use mavlink::dialects::common::MavMessage;
-use mcap::WriteOptions;
 use nalgebra::Vector3;
 use protocol::frame::Frame;
 use serde::{Deserialize, Serialize};
-use vehicle_model::Truth;
 use vehicle_model::sensors::SensorFrame;
+use vehicle_model::{Hold, Truth};
 
-pub use format::{Level, MotorRecord, SimControlRecord};
+use crate::config::{Config, Mode};
+use crate::live::LiveError;
+
+pub use format::{Level, MotorRecord, SimControlRecord, VERDICTS};
 pub use topic::{Direction, Topic, link_topic};
 use writer::WriterState;
 
@@ -85,9 +100,9 @@ pub const QUEUE_ITEMS: usize = 8192;
 pub const RECORDER_NICE: i32 = 10;
 
 /// Lowers the calling thread to [`RECORDER_NICE`] (a Unix nice value); a refusal (some sandboxes) only
-/// costs loop time.
+/// costs loop time. The live server's thread runs at it too.
 #[cfg(unix)]
-fn lower_priority() {
+pub(crate) fn lower_priority() {
     use thread_priority::{
         NormalThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
     };
@@ -110,11 +125,18 @@ fn lower_priority() {
     }
 }
 
+/// Elsewhere the recording threads keep the loop's priority.
+#[cfg(not(unix))]
+pub(crate) fn lower_priority() {}
+
 /// What the recording came to.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct RecordSummary {
-    /// The file.
+    /// The file; empty when the run was only served live.
     pub path: PathBuf,
+    /// Where the run was served live to Foxglove, if it was.
+    #[serde(default)]
+    pub live: Option<SocketAddr>,
     /// Its size, bytes.
     pub bytes: u64,
     /// Messages written.
@@ -129,12 +151,30 @@ pub struct RecordSummary {
 
 /// The recording could not be started.
 #[derive(Debug, thiserror::Error)]
-#[error("cannot record to {}: {message}", path.display())]
-pub struct RecordError {
-    /// The file.
-    pub path: PathBuf,
-    /// What went wrong.
-    pub message: String,
+pub enum RecordError {
+    /// The file cannot be created or written.
+    #[error("cannot record to {}: {message}", path.display())]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// The live server cannot start.
+    #[error(transparent)]
+    Live(#[from] LiveError),
+    /// The recording thread cannot start.
+    #[error("cannot start the recording thread: {0}")]
+    Thread(String),
+}
+
+/// Where a run's records go: an MCAP file, a live Foxglove server, or both.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Outputs {
+    /// The MCAP file.
+    pub file: Option<PathBuf>,
+    /// Where to serve Foxglove viewers.
+    pub live: Option<SocketAddr>,
 }
 
 #[allow(
@@ -155,6 +195,7 @@ enum Item {
         log_ns: u64,
         truth: Truth,
         target_ned_m: Vector3<f64>,
+        hold: Option<Hold>,
     },
     Sensors {
         log_ns: u64,
@@ -201,48 +242,71 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// Creates `path` and starts the recording thread; `links` names the links (`firmware`, `gcs0`, …).
-    pub fn create(
-        path: &Path,
+    /// The recorder of a run of `config`, to its `record` file and its `foxglove` live view; `None` when it
+    /// has neither. `links` names the links (`firmware`, `gcs0`, …). A lockstep loop waits for a recorder
+    /// that is behind, a real-time one drops records ([`WhenBehind`]).
+    pub fn for_run(config: &Config, links: &[String]) -> Result<Option<Recorder>, RecordError> {
+        let outputs = Outputs {
+            file: config.record.clone(),
+            live: config.foxglove,
+        };
+        if outputs.file.is_none() && outputs.live.is_none() {
+            return Ok(None);
+        }
+        let when_behind = match config.mode {
+            Mode::Lockstep => WhenBehind::Wait,
+            Mode::Realtime => WhenBehind::Drop,
+        };
+        Self::start(config, &outputs, links, when_behind).map(Some)
+    }
+
+    /// Creates the file, starts the live server and the recording thread, and writes the metadata of
+    /// `config` (its airframe draws the scene).
+    pub fn start(
+        config: &Config,
+        outputs: &Outputs,
         links: &[String],
         when_behind: WhenBehind,
     ) -> Result<Recorder, RecordError> {
-        Self::with_queue(path, links, when_behind, QUEUE_ITEMS)
+        Self::with_queue(config, outputs, links, when_behind, QUEUE_ITEMS)
     }
 
-    /// [`Recorder::create`] with a queue of `queue_items` records.
+    /// [`Recorder::start`] with a queue of `queue_items` records.
     fn with_queue(
-        path: &Path,
+        config: &Config,
+        outputs: &Outputs,
         links: &[String],
         when_behind: WhenBehind,
         queue_items: usize,
     ) -> Result<Recorder, RecordError> {
-        let fail = |message: String| RecordError {
-            path: path.to_owned(),
-            message,
-        };
-        let file = File::create(path).map_err(|e| fail(cause(&e)))?;
-        let options = WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .compression_level(ZSTD_LEVEL)
-            .compression_threads(0)
-            .profile("hil-bench")
-            .library(concat!("hil-server ", env!("CARGO_PKG_VERSION")));
-        let writer = options
-            .create(BufWriter::new(file))
-            .map_err(|e| fail(cause(&e)))?;
-        let mut state =
-            WriterState::new(writer, path.to_owned(), links).map_err(|e| fail(cause(&e)))?;
         let (tx, rx) = mpsc::sync_channel(queue_items);
+        let (started_tx, started_rx) = mpsc::sync_channel(1);
+        let (config, outputs, links) = (config.clone(), outputs.clone(), links.to_vec());
+        // The writer is made on its thread: the live server it may start must be stopped off async code,
+        // where the thread ends.
         let thread = std::thread::Builder::new()
             .name("mcap-recorder".into())
             .spawn(move || {
-                #[cfg(unix)]
                 lower_priority();
+                let mut state = match WriterState::new(&config, &outputs, &links) {
+                    Ok(state) => {
+                        let _ = started_tx.send(Ok(()));
+                        state
+                    }
+                    Err(e) => {
+                        let _ = started_tx.send(Err(e));
+                        return RecordSummary::default();
+                    }
+                };
                 state.run(rx);
                 state.finish()
             })
-            .map_err(|e| fail(cause(&e)))?;
+            .map_err(|e| RecordError::Thread(cause(&e)))?;
+        match started_rx.recv() {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => return Err(e),
+            Err(_) => return Err(RecordError::Thread("it ended before it started".into())),
+        }
         Ok(Recorder {
             tx: Some(tx),
             when_behind,
@@ -296,12 +360,19 @@ impl Recorder {
         });
     }
 
-    /// Ground truth and the mark's position.
-    pub fn truth(&self, log_ns: u64, truth: &Truth, target_ned_m: &Vector3<f64>) {
+    /// Ground truth, the mark's position and the hand's hold, if it holds the vehicle.
+    pub fn truth(
+        &self,
+        log_ns: u64,
+        truth: &Truth,
+        target_ned_m: &Vector3<f64>,
+        hold: Option<&Hold>,
+    ) {
         self.send(Item::Truth {
             log_ns,
             truth: *truth,
             target_ned_m: *target_ned_m,
+            hold: hold.copied(),
         });
     }
 
@@ -389,6 +460,25 @@ fn cause(error: &dyn std::error::Error) -> String {
     text
 }
 
+/// A recorder of the shipped Iris-like airframe's run to `path` only (tests).
+#[cfg(test)]
+pub(crate) fn to_file(
+    path: &std::path::Path,
+    links: &[String],
+    when_behind: WhenBehind,
+) -> Result<Recorder, RecordError> {
+    let outputs = Outputs {
+        file: Some(path.to_owned()),
+        live: None,
+    };
+    Recorder::start(
+        &crate::test_support::iris_config(),
+        &outputs,
+        links,
+        when_behind,
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -397,7 +487,7 @@ mod tests {
     fn a_received_text_that_is_not_utf8_is_recorded_without_failing_the_recording() {
         let dir = tempfile::tempdir().expect("temp dir");
         let path = dir.path().join("run.mcap");
-        let recorder = Recorder::create(&path, &["gcs0".into()], WhenBehind::Wait).expect("create");
+        let recorder = to_file(&path, &["gcs0".into()], WhenBehind::Wait).expect("create");
         let text = mavlink::dialects::common::STATUSTEXT_DATA {
             text: [0xFF; 50].into(),
             ..Default::default()
@@ -421,7 +511,7 @@ mod tests {
     #[cfg(target_os = "linux")]
     fn a_full_disk_is_said_as_such() {
         // /dev/full opens and refuses every write with ENOSPC: at the first write, whenever it comes.
-        let error = match Recorder::create(Path::new("/dev/full"), &[], WhenBehind::Drop) {
+        let error = match to_file(std::path::Path::new("/dev/full"), &[], WhenBehind::Drop) {
             Err(error) => error.to_string(),
             Ok(recorder) => {
                 recorder.event(1, Level::Info, "lost");
@@ -442,8 +532,14 @@ mod tests {
     fn through_a_tiny_queue(when_behind: WhenBehind, sent: u64) -> RecordSummary {
         let dir = tempfile::tempdir().expect("temp dir");
         let path = dir.path().join("run.mcap");
+        let outputs = Outputs {
+            file: Some(path),
+            live: None,
+        };
+        let config = crate::test_support::iris_config();
         let recorder =
-            Recorder::with_queue(&path, &["firmware".into()], when_behind, 1).expect("create");
+            Recorder::with_queue(&config, &outputs, &["firmware".into()], when_behind, 1)
+                .expect("create");
         for i in 0..sent {
             recorder.event(i, Level::Info, "one of many");
         }
@@ -476,7 +572,7 @@ mod tests {
     fn the_recording_thread_runs_below_the_loops_priority() {
         let dir = tempfile::tempdir().expect("temp dir");
         let recorder =
-            Recorder::create(&dir.path().join("run.mcap"), &[], WhenBehind::Drop).expect("create");
+            to_file(&dir.path().join("run.mcap"), &[], WhenBehind::Drop).expect("create");
         let checked = crate::test_support::own_threads_come_to(
             "mcap-recorder",
             &RECORDER_NICE.to_string(),

@@ -45,7 +45,7 @@ use crate::clock::{Alarm, JitterStats, Pacer, Speed};
 use crate::config::{Config, Mode};
 use crate::control::{self, Outcome};
 use crate::publish;
-use crate::record::{Direction, Level, MotorRecord, Recorder, SimControlRecord, WhenBehind};
+use crate::record::{Direction, Level, MotorRecord, Recorder, SimControlRecord};
 use crate::router::{self, FromFirmware, FromGcs};
 use crate::sim::{Simulation, Step};
 use crate::summary::{Faults, LinkSummary, Summary};
@@ -106,16 +106,7 @@ pub async fn run(
 ) -> Result<Summary, ServerError> {
     let links: Vec<Link> = std::iter::once(firmware).chain(gcs).collect();
     let names: Vec<String> = (0..links.len()).map(link_name).collect();
-    let recorder = match &config.record {
-        Some(path) => {
-            let when_behind = match config.mode {
-                Mode::Lockstep => WhenBehind::Wait,
-                Mode::Realtime => WhenBehind::Drop,
-            };
-            Some(Recorder::create(path, &names, when_behind)?)
-        }
-        None => None,
-    };
+    let recorder = Recorder::for_run(&config, &names)?;
     let (tx, mut rx) = mpsc::channel(1024);
     let mut ports = Vec::with_capacity(links.len());
     let mut readers: Vec<JoinHandle<()>> = Vec::with_capacity(links.len());
@@ -573,7 +564,8 @@ impl Server {
         self.publish_truth(&step);
         if let Some(recorder) = &self.recorder {
             let log_ns = self.log_ns();
-            recorder.truth(log_ns, &step.truth, &self.sim.target_position_ned_m());
+            let target_ned_m = self.sim.target_position_ned_m();
+            recorder.truth(log_ns, &step.truth, &target_ned_m, step.hold.as_ref());
             recorder.sensors(log_ns, &step.sensors);
         }
     }
@@ -1157,7 +1149,7 @@ impl Server {
                     params: [
                         c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
                     ],
-                    result: format!("{:?}", outcome.result),
+                    result: outcome.result,
                     detail: outcome.detail.clone(),
                 },
             );

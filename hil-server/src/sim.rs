@@ -36,6 +36,8 @@ pub struct Step {
     pub reset: bool,
     /// A timed hold ended at this step.
     pub hold_released: bool,
+    /// The hand's hold after this step, while it holds the vehicle.
+    pub hold: Option<Hold>,
     /// What was not finite at this step (then the vehicle and its sensors were reset and `truth` and
     /// `sensors` are those of the reset vehicle).
     pub non_finite: Option<&'static str>,
@@ -149,6 +151,7 @@ impl Simulation {
             sensors,
             reset: std::mem::take(&mut self.jumped),
             hold_released,
+            hold: self.vehicle.hold(),
             non_finite,
         }
     }

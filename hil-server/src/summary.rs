@@ -158,14 +158,19 @@ impl fmt::Display for Summary {
             )?;
         }
         if let Some(record) = &self.record {
+            let to = if record.path.as_os_str().is_empty() {
+                String::new()
+            } else {
+                format!(" to {} ({} bytes)", record.path.display(), record.bytes)
+            };
+            let live = record
+                .live
+                .map_or(String::new(), |address| format!(", live on ws://{address}"));
             write!(
                 f,
-                "recorded {} messages on {} channels to {} ({} bytes), {} records dropped (recorder \
-                 behind)",
+                "recorded {} messages on {} channels{to}{live}, {} records dropped (recorder behind)",
                 record.messages,
                 record.channels.len(),
-                record.path.display(),
-                record.bytes,
                 record.dropped
             )?;
             if let Some(error) = &record.error {
@@ -217,6 +222,7 @@ mod tests {
             }],
             record: Some(RecordSummary {
                 path: "run.mcap".into(),
+                live: Some("127.0.0.1:8765".parse().unwrap()),
                 bytes: 1517718,
                 messages: 28930,
                 channels: BTreeMap::from([("/truth/state".to_string(), 2405)]),
@@ -232,6 +238,13 @@ mod tests {
                 "firmware  udpin:127.0.0.1:53746        frames in     1995, out     3512; bytes in 80311 \
                  (skipped 96); CRC errors 2, seq lost 0, unknown ids 0, decode errors 0; \
                  peers refused 0 (0 frames)\n"
+            ),
+            "{text}"
+        );
+        assert!(
+            text.contains(
+                "recorded 28930 messages on 1 channels to run.mcap (1517718 bytes), live on \
+                 ws://127.0.0.1:8765, 0 records dropped"
             ),
             "{text}"
         );

@@ -6,6 +6,8 @@ mod common;
 use std::collections::BTreeMap;
 
 use common::{Peer, iris_config, px4_steps, start};
+use foxglove::Decode;
+use foxglove::messages::{FrameTransforms, Log, PoseInFrame};
 use hil_server::Speed;
 use hil_server::record::{Direction, Topic, link_topic};
 use mavlink::MessageData;
@@ -91,12 +93,21 @@ async fn recording_has_every_channel_and_matches_the_summary() {
         .map(|s| s.name.as_str())
         .collect();
     assert!(
-        schemas.contains(&"foxglove.PoseInFrame") && schemas.contains(&"foxglove.Log"),
+        [
+            "foxglove.PoseInFrame",
+            "foxglove.Log",
+            "foxglove.FrameTransforms",
+            "foxglove.SceneUpdate"
+        ]
+        .iter()
+        .all(|name| schemas.contains(name)),
         "{schemas:?}"
     );
 
     let mut counts: BTreeMap<String, u64> = BTreeMap::new();
     let mut samples: BTreeMap<String, Value> = BTreeMap::new();
+    // The first message of each protobuf channel.
+    let mut protobuf: BTreeMap<String, Vec<u8>> = BTreeMap::new();
     // Raw frames per (topic, message id).
     let mut raw_ids: BTreeMap<(String, u32), u64> = BTreeMap::new();
     for message in mcap::MessageStream::new(&bytes).expect("message stream") {
@@ -107,6 +118,10 @@ async fn recording_has_every_channel_and_matches_the_summary() {
             *raw_ids.entry((topic, msg_id(&message.data))).or_default() += 1;
         } else if message.channel.message_encoding == "json" && !samples.contains_key(&topic) {
             samples.insert(topic, serde_json::from_slice(&message.data).expect("JSON"));
+        } else if message.channel.message_encoding == "protobuf" {
+            protobuf
+                .entry(topic)
+                .or_insert_with(|| message.data.to_vec());
         }
     }
     let raw = |topic: &str, id: u32| raw_ids.get(&(topic.to_owned(), id)).copied().unwrap_or(0);
@@ -165,10 +180,24 @@ async fn recording_has_every_channel_and_matches_the_summary() {
     let heartbeat = &samples["/mavlink/firmware/tx/HEARTBEAT"];
     assert_eq!(heartbeat["message"]["type"], "HEARTBEAT");
     assert_eq!(heartbeat["header"]["component_id"], 51);
-    let pose = &samples["/truth"];
-    assert_eq!(pose["frame_id"], "ned");
-    assert!(pose["pose"]["orientation"]["w"].is_number());
-    assert!(samples["/events"]["message"].is_string());
+    let pose = PoseInFrame::decode(&protobuf["/truth"][..]).expect("a foxglove.PoseInFrame");
+    assert_eq!(pose.frame_id, "ned");
+    let w = pose
+        .pose
+        .and_then(|p| p.orientation)
+        .expect("orientation")
+        .w;
+    assert!(w.abs() <= 1.0, "{w}");
+    let event = Log::decode(&protobuf["/events"][..]).expect("a foxglove.Log");
+    assert!(!event.message.is_empty());
+    let tf = FrameTransforms::decode(&protobuf["/tf"][..]).expect("foxglove.FrameTransforms");
+    assert_eq!(
+        tf.transforms.len(),
+        6,
+        "world→ned, ned→base_link, four rotors"
+    );
     assert_eq!(samples["/sim_control"]["link"], "firmware");
+    assert!(samples["/sim_control"]["result_code"].is_number());
     assert!(samples["/motors"]["verdict"].is_string());
+    assert!(samples["/motors"]["verdict_code"].is_number());
 }

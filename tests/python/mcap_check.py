@@ -3,18 +3,21 @@
 
     mcap_check.py FILE.mcap
 
-Lists every channel, counts the messages of each by reading them all (file order), and checks each message:
-`json` channels must hold a JSON document, `mavlink` channels one whole MAVLink frame (v1 or v2, length as its
-header says), sequence numbers must run 1, 2, 3, … per channel and log times must not go backwards. Also
-counts the raw frames of each `mavlink` channel per message id, and reports the file's own summary
-statistics, to compare with the counts read. The last line printed is `RESULT {json}`, which the Rust test
-parses.
+Lists every channel with its schema (name and encoding), counts the messages of each by reading them all
+(file order), and checks each message: `json` channels must hold a JSON document, `protobuf` channels a
+message of their schema (decoded with python `protobuf` from the FileDescriptorSet the file holds), `mavlink`
+channels one whole MAVLink frame (v1 or v2, length as its header says), sequence numbers must run 1, 2, 3, …
+per channel and log times must not go backwards. Also counts the raw frames of each `mavlink` channel per
+message id, the FrameTransforms of `/tf` per child frame (with its parent), the `/scene` entities by id,
+reads the metadata records, and reports the file's own summary statistics, to compare with the counts read.
+The last line printed is `RESULT {json}`, which the Rust test parses.
 """
 
 import json
 import sys
 from collections import Counter
 
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.reader import make_reader
 
 MAVLINK_V1, MAVLINK_V2 = 0xFE, 0xFD
@@ -39,6 +42,25 @@ def mavlink_msg_id(data):
     return data[5]
 
 
+class ProtobufSchemas:
+    """Message classes built from the file's protobuf schemas (FileDescriptorSets), by schema id."""
+
+    def __init__(self):
+        self.pool = descriptor_pool.DescriptorPool()
+        self.classes = {}
+
+    def decode(self, schema, data):
+        if schema.id not in self.classes:
+            for file in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
+                try:
+                    self.pool.Add(file)
+                except TypeError:
+                    pass  # already there (a shared dependency)
+            descriptor = self.pool.FindMessageTypeByName(schema.name)
+            self.classes[schema.id] = message_factory.GetMessageClass(descriptor)
+        return self.classes[schema.id].FromString(data)
+
+
 def main():
     path = sys.argv[1]
     counts = Counter()
@@ -47,6 +69,9 @@ def main():
     examples = []
     last_sequence = {}
     last_log_time = {}
+    protobuf = ProtobufSchemas()
+    transforms = {}
+    entities = Counter()
     with open(path, "rb") as f:
         reader = make_reader(f)
         header = reader.get_header()
@@ -61,6 +86,20 @@ def main():
                 except ValueError as e:
                     problems["json"] += 1
                     examples.append(f"{topic}: not JSON: {e}")
+            elif channel.message_encoding == "protobuf":
+                try:
+                    decoded = protobuf.decode(schema, message.data)
+                except Exception as e:  # noqa: BLE001  (any decoding failure is a problem to report)
+                    problems["protobuf"] += 1
+                    examples.append(f"{topic}: not a {schema.name}: {e}")
+                else:
+                    if schema.name == "foxglove.FrameTransforms":
+                        for t in decoded.transforms:
+                            seen = transforms.setdefault(t.child_frame_id, {"parent": t.parent_frame_id, "count": 0})
+                            seen["count"] += 1
+                    elif schema.name == "foxglove.SceneUpdate":
+                        for entity in decoded.entities:
+                            entities[entity.id] += 1
             elif channel.message_encoding == "mavlink":
                 if not mavlink_frame_ok(message.data):
                     problems["mavlink"] += 1
@@ -79,6 +118,8 @@ def main():
                 problems["log_time"] += 1
                 examples.append(f"{topic}: log time went back to {message.log_time}")
             last_log_time[channel.id] = message.log_time
+        f.seek(0)
+        metadata = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
     statistics = summary.statistics if summary else None
     out = {
         "profile": header.profile,
@@ -89,12 +130,18 @@ def main():
                 "topic": c.topic,
                 "message_encoding": c.message_encoding,
                 "schema": summary.schemas[c.schema_id].name if c.schema_id in summary.schemas else None,
+                "schema_encoding": (
+                    summary.schemas[c.schema_id].encoding if c.schema_id in summary.schemas else None
+                ),
             }
             for c in sorted(channels.values(), key=lambda c: c.id)
         ],
         "counts": dict(sorted(counts.items())),
         "frame_ids": {topic: dict(sorted(ids.items())) for topic, ids in sorted(frame_ids.items())},
         "messages": sum(counts.values()),
+        "metadata": metadata,
+        "transforms": dict(sorted(transforms.items())),
+        "entities": dict(sorted(entities.items())),
         "statistics": (
             {
                 "message_count": statistics.message_count,

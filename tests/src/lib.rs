@@ -4,7 +4,7 @@
 //! loopback ports, and running child processes ([`gcs_cli::process`]) that are stopped by PID when the test
 //! lets go of them; [`gcs`] is the tests' ground station, [`proxy`] puts faults between processes,
 //! [`noise`] is what a stray sender throws at a port, [`px4`] runs real PX4 SITL, [`terminal`] a real
-//! terminal.
+//! terminal; [`Loopback`] is hil-server and the reference firmware flying each other.
 //!
 //! The binaries are built by `cargo build --workspace --bins` (the README's test command does it first); the
 //! Python tools live in the pinned venv `.venv/` that `scripts/python-env.sh` creates (the README's test
@@ -28,6 +28,68 @@ pub use hil_server::Summary as ServerSummary;
 use hil_server::summary::LinkSummary;
 use serde::de::DeserializeOwned;
 use serde_json::Value;
+
+/// Wall-clock limit for a [`Loopback`] server to finish after SIGINT.
+pub const LOOPBACK_STOP_LIMIT: Duration = Duration::from_secs(20);
+
+/// hil-server and the reference firmware flying each other over UDP loopback.
+pub struct Loopback {
+    /// The server (its logs, its PID).
+    pub server: Process,
+    /// Held so that the firmware is killed (by PID) when the test ends.
+    _firmware: Process,
+}
+
+impl Loopback {
+    /// Starts the server (GCS link `udpout:127.0.0.1:gcs_port`, `--speed speed`, plus `extra` flags) and the
+    /// firmware, which sends its ground-station traffic through the server (`--gcs none`).
+    pub fn start(dir: &Path, gcs_port: u16, speed: &str, extra: &[String]) -> Loopback {
+        let firmware_port = free_udp_port();
+        let airframe = fixture("airframes/iris-x.toml").display().to_string();
+        let mut server_args = strings(&[
+            "--airframe",
+            &airframe,
+            "--firmware",
+            &format!("udpin:127.0.0.1:{firmware_port}"),
+            "--gcs",
+            &format!("udpout:127.0.0.1:{gcs_port}"),
+            "--speed",
+            speed,
+        ]);
+        server_args.extend_from_slice(extra);
+        let server = Process::start_with_summary("hil-server", &server_args, dir);
+        // The firmware's wall-clock HIL_SENSOR failsafe (default 0.5 s) also fires when the firmware itself
+        // was descheduled on a loaded machine (see the report of issue 7); lockstep needs no such guard here.
+        let firmware = Process::start(
+            "hil-firmware",
+            &strings(&[
+                "--airframe",
+                &airframe,
+                "--sim",
+                &format!("udpout:127.0.0.1:{firmware_port}"),
+                "--gcs",
+                "none",
+                "--sensor-timeout-s",
+                "3",
+            ]),
+            dir,
+        );
+        Loopback {
+            server,
+            _firmware: firmware,
+        }
+    }
+
+    /// Stops the server with SIGINT and returns its exit summary.
+    pub fn stop(&mut self) -> ServerSummary {
+        let summary = stop_with_summary(&mut self.server, LOOPBACK_STOP_LIMIT);
+        println!(
+            "hil-server exit summary:\n{}",
+            self.server.stdout().trim_end()
+        );
+        summary
+    }
+}
 
 /// The workspace root (where `fixtures/` lives).
 pub fn workspace_root() -> PathBuf {

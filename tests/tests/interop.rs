@@ -11,8 +11,8 @@ use std::process::Command;
 use std::time::Duration;
 
 use end_to_end::{
-    Process, ServerSummary, fixture, free_udp_port, number, one_flight_at_a_time, run_python,
-    script_result, stop_with_summary, strings, summary_link, venv_program,
+    Loopback, Process, free_udp_port, number, one_flight_at_a_time, run_python, script_result,
+    strings, summary_link, venv_program,
 };
 use hil_server::record::{Direction, Topic, link_topic};
 use mavlink::MessageData;
@@ -25,71 +25,11 @@ const FLIGHT_S: f64 = 20.0;
 const SPEED: f64 = 2.0;
 /// Roll the simulator holds the vehicle at during the perturbation, degrees.
 const HOLD_ROLL_DEG: f64 = 10.0;
-/// Wall-clock limit for the server to finish after SIGINT.
-const SERVER_STOP_LIMIT: Duration = Duration::from_secs(20);
 
 /// MAVProxy's default modules less `terrain` and `adsb`, which import numpy/PIL (not in the lean venv;
 /// terrain would also download elevation tiles).
 const MAVPROXY_MODULES: &str = "log,signing,wp,rally,fence,ftp,param,relay,tuneopt,arm,mode,calibration,\
                                 rc,auxopt,misc,cmdlong,battery,output,layout";
-
-/// hil-server and the reference firmware flying each other over UDP loopback.
-struct Loopback {
-    server: Process,
-    /// Held so that the firmware is killed (by PID) when the test ends.
-    _firmware: Process,
-}
-
-impl Loopback {
-    /// Starts the server (GCS link `udpout:127.0.0.1:gcs_port`, `--speed speed`, plus `extra` flags) and the
-    /// firmware, which sends its ground-station traffic through the server (`--gcs none`).
-    fn start(dir: &Path, gcs_port: u16, speed: &str, extra: &[String]) -> Loopback {
-        let firmware_port = free_udp_port();
-        let airframe = fixture("airframes/iris-x.toml").display().to_string();
-        let mut server_args = strings(&[
-            "--airframe",
-            &airframe,
-            "--firmware",
-            &format!("udpin:127.0.0.1:{firmware_port}"),
-            "--gcs",
-            &format!("udpout:127.0.0.1:{gcs_port}"),
-            "--speed",
-            speed,
-        ]);
-        server_args.extend_from_slice(extra);
-        let server = Process::start_with_summary("hil-server", &server_args, dir);
-        // The firmware's wall-clock HIL_SENSOR failsafe (default 0.5 s) also fires when the firmware itself
-        // was descheduled on a loaded machine (see the report of issue 7); lockstep needs no such guard here.
-        let firmware = Process::start(
-            "hil-firmware",
-            &strings(&[
-                "--airframe",
-                &airframe,
-                "--sim",
-                &format!("udpout:127.0.0.1:{firmware_port}"),
-                "--gcs",
-                "none",
-                "--sensor-timeout-s",
-                "3",
-            ]),
-            dir,
-        );
-        Loopback {
-            server,
-            _firmware: firmware,
-        }
-    }
-
-    /// Stops the server with SIGINT and returns its exit summary.
-    fn stop(&mut self) -> ServerSummary {
-        let summary = stop_with_summary(&mut self.server, SERVER_STOP_LIMIT);
-        println!(
-            "hil-server exit summary:\n{}",
-            self.server.stdout().trim_end()
-        );
-        summary
-    }
-}
 
 /// How many messages `key` (`TYPE/component`) the script counted (0 when none came).
 fn count(value: &Value, key: &str) -> u64 {

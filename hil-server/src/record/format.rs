@@ -1,10 +1,12 @@
 //! The records of the recording: what the server hands over ([`MotorRecord`], [`SimControlRecord`],
-//! [`Level`]) and the JSON each channel carries, written by serde straight from these types (field names are
-//! the recording's format; values at f32 precision, times and GPS coordinates at f64). Those with a Foxglove
-//! schema derive it ([`JsonSchema`]).
+//! [`Level`]), the JSON each JSON channel carries, written by serde straight from these types (field names
+//! are the recording's format; values at f32 precision, times and GPS coordinates at f64; enums also as
+//! numbers, for plotting) with its JSON Schema derived ([`JsonSchema`]), and the Foxglove messages of the
+//! well-known channels (protobuf, the SDK's types).
 
+use foxglove::messages::{self, Timestamp};
 use mavlink::MavHeader;
-use mavlink::dialects::common::MavMessage;
+use mavlink::dialects::common::{MavMessage, MavResult};
 use nalgebra::{UnitQuaternion, Vector3};
 use schemars::JsonSchema;
 use serde::Serialize;
@@ -22,8 +24,12 @@ pub enum Level {
     Warning = 3,
 }
 
+/// What the server made of a HIL_ACTUATOR_CONTROLS ([`MotorRecord::verdict`]); `/motors` carries the name
+/// and, for plotting, its index here as `verdict_code`.
+pub const VERDICTS: [&str; 4] = ["applied", "stale", "duplicate", "unexpected"];
+
 /// One HIL_ACTUATOR_CONTROLS as received, with the server's verdict.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone)]
 pub struct MotorRecord {
     /// The message's `time_usec` (the HIL_SENSOR it answers, in lockstep).
     pub time_usec: u64,
@@ -35,12 +41,43 @@ pub struct MotorRecord {
     pub lockstep: bool,
     /// Values that were non-finite or out of range in this message.
     pub clamped: u32,
-    /// `applied`, `stale` (an older HIL_SENSOR's answer), `duplicate` (answered already) or `unexpected`.
+    /// One of [`VERDICTS`]: `applied`, `stale` (an older HIL_SENSOR's answer), `duplicate` (answered
+    /// already) or `unexpected`.
     pub verdict: &'static str,
 }
 
+/// `/motors`: a [`MotorRecord`], its verdict also as a number.
+#[derive(Serialize, JsonSchema)]
+#[schemars(rename = "hil_bench.MotorRecord")]
+pub(super) struct MotorJson<'a> {
+    time_usec: u64,
+    motors: [f32; 4],
+    armed: bool,
+    lockstep: bool,
+    clamped: u32,
+    verdict: &'a str,
+    /// Index of `verdict` in applied, stale, duplicate, unexpected.
+    verdict_code: u8,
+}
+
+impl MotorJson<'_> {
+    /// The record of `record`.
+    pub(super) fn of(record: &MotorRecord) -> MotorJson<'_> {
+        let code = VERDICTS.iter().position(|v| *v == record.verdict);
+        MotorJson {
+            time_usec: record.time_usec,
+            motors: record.motors,
+            armed: record.armed,
+            lockstep: record.lockstep,
+            clamped: record.clamped,
+            verdict: record.verdict,
+            verdict_code: code.map_or(u8::MAX, |c| c as u8),
+        }
+    }
+}
+
 /// One sim-control command and its outcome.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone)]
 pub struct SimControlRecord {
     /// Link it came from.
     pub link: String,
@@ -50,87 +87,100 @@ pub struct SimControlRecord {
     pub command: u32,
     /// param1..param7.
     pub params: [f32; 7],
-    /// MAV_RESULT name.
-    pub result: String,
+    /// The answer's MAV_RESULT.
+    pub result: MavResult,
     /// What was done, or why not.
     pub detail: String,
 }
 
-/// foxglove `Time`.
+/// `/sim_control`: a [`SimControlRecord`], its MAV_RESULT by name and by number.
 #[derive(Serialize, JsonSchema)]
-struct Timestamp {
-    sec: u64,
-    #[schemars(range(max = 999_999_999))]
-    nsec: u64,
+#[schemars(rename = "hil_bench.SimControlRecord")]
+pub(super) struct SimControlJson<'a> {
+    link: &'a str,
+    from: (u8, u8),
+    command: u32,
+    params: [f32; 7],
+    result: String,
+    /// MAV_RESULT's value.
+    result_code: u8,
+    detail: &'a str,
 }
 
-impl Timestamp {
-    fn of_ns(ns: u64) -> Timestamp {
-        Timestamp {
-            sec: ns / 1_000_000_000,
-            nsec: ns % 1_000_000_000,
+impl SimControlJson<'_> {
+    /// The record of `record`.
+    pub(super) fn of(record: &SimControlRecord) -> SimControlJson<'_> {
+        SimControlJson {
+            link: &record.link,
+            from: record.from,
+            command: record.command,
+            params: record.params,
+            result: format!("{:?}", record.result),
+            result_code: record.result as u8,
+            detail: &record.detail,
         }
     }
 }
 
-/// foxglove `Vector3` / point.
-#[derive(Serialize, JsonSchema)]
-struct Xyz {
-    x: f32,
-    y: f32,
-    z: f32,
+/// A Foxglove timestamp of `ns` nanoseconds (simulated time since the server started).
+pub(crate) fn timestamp(ns: u64) -> Timestamp {
+    Timestamp::new(
+        u32::try_from(ns / 1_000_000_000).unwrap_or(u32::MAX),
+        (ns % 1_000_000_000) as u32,
+    )
 }
 
-/// foxglove `Quaternion`.
-#[derive(Serialize, JsonSchema)]
-struct Xyzw {
-    x: f32,
-    y: f32,
-    z: f32,
-    w: f32,
+/// A Foxglove vector of `v`.
+pub(crate) fn vector3(v: &Vector3<f64>) -> messages::Vector3 {
+    messages::Vector3 {
+        x: v.x,
+        y: v.y,
+        z: v.z,
+    }
 }
 
-/// foxglove `Pose`.
-#[derive(Serialize, JsonSchema)]
-struct Pose {
-    position: Xyz,
-    orientation: Xyzw,
+/// A Foxglove quaternion of `q`.
+pub(crate) fn quaternion(q: &UnitQuaternion<f64>) -> messages::Quaternion {
+    messages::Quaternion {
+        x: q.i,
+        y: q.j,
+        z: q.k,
+        w: q.w,
+    }
 }
 
-/// `/truth` and `/target`: foxglove.PoseInFrame, frame `ned`.
-#[derive(Serialize, JsonSchema)]
-#[schemars(rename = "foxglove.PoseInFrame")]
-pub(super) struct PoseInFrame {
-    timestamp: Timestamp,
-    frame_id: &'static str,
-    pose: Pose,
+/// `/truth` and `/target`: the pose at `pos` (NED, m) with attitude `att` (FRD → NED) in frame `ned`,
+/// stamped `log_ns`.
+pub(super) fn pose_in_ned(
+    log_ns: u64,
+    pos: &Vector3<f64>,
+    att: &UnitQuaternion<f64>,
+) -> messages::PoseInFrame {
+    messages::PoseInFrame {
+        timestamp: Some(timestamp(log_ns)),
+        frame_id: "ned".into(),
+        pose: Some(messages::Pose {
+            position: Some(vector3(pos)),
+            orientation: Some(quaternion(att)),
+        }),
+    }
 }
 
-impl PoseInFrame {
-    /// The pose at `pos` (NED, m) with attitude `att` (FRD → NED), stamped `log_ns`.
-    pub(super) fn ned(log_ns: u64, pos: &Vector3<f64>, att: &UnitQuaternion<f64>) -> PoseInFrame {
-        PoseInFrame {
-            timestamp: Timestamp::of_ns(log_ns),
-            frame_id: "ned",
-            pose: Pose {
-                position: Xyz {
-                    x: pos.x as f32,
-                    y: pos.y as f32,
-                    z: pos.z as f32,
-                },
-                orientation: Xyzw {
-                    x: att.i as f32,
-                    y: att.j as f32,
-                    z: att.k as f32,
-                    w: att.w as f32,
-                },
-            },
-        }
+/// `/events`: the server's report `message` at `level`, stamped `log_ns`.
+pub(super) fn log(log_ns: u64, level: Level, message: &str) -> messages::Log {
+    messages::Log {
+        timestamp: Some(timestamp(log_ns)),
+        level: level as i32,
+        message: message.to_owned(),
+        name: "hil-server".into(),
+        file: String::new(),
+        line: 0,
     }
 }
 
 /// `/truth/state`.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(rename = "hil_bench.TruthState")]
 pub(super) struct TruthState {
     time_s: f64,
     pos_ned_m: [f32; 3],
@@ -166,7 +216,8 @@ impl TruthState {
 }
 
 /// `/sensors/imu`.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(rename = "hil_bench.Imu")]
 pub(super) struct ImuJson {
     time_s: f64,
     accel_frd_m_s2: [f32; 3],
@@ -185,7 +236,8 @@ impl ImuJson {
 }
 
 /// `/sensors/mag`.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(rename = "hil_bench.Mag")]
 pub(super) struct MagJson {
     time_s: f64,
     field_frd_gauss: [f32; 3],
@@ -202,7 +254,8 @@ impl MagJson {
 }
 
 /// `/sensors/baro`.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(rename = "hil_bench.Baro")]
 pub(super) struct BaroJson {
     time_s: f64,
     pressure_hpa: f32,
@@ -223,7 +276,8 @@ impl BaroJson {
 }
 
 /// `/sensors/range`.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(rename = "hil_bench.Range")]
 pub(super) struct RangeJson {
     time_s: f64,
     range_m: Option<f32>,
@@ -244,7 +298,7 @@ impl RangeJson {
 }
 
 /// The mark in a `/sensors/camera` record.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
 struct MarkJson {
     angle_x_rad: f32,
     angle_y_rad: f32,
@@ -254,7 +308,8 @@ struct MarkJson {
 }
 
 /// `/sensors/camera`.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(rename = "hil_bench.Camera")]
 pub(super) struct CameraJson {
     capture_time_s: f64,
     delivery_time_s: f64,
@@ -279,7 +334,8 @@ impl CameraJson {
 }
 
 /// `/sensors/gps`.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(rename = "hil_bench.Gps")]
 pub(super) struct GpsJson {
     time_s: f64,
     lat_deg: f64,
@@ -303,34 +359,6 @@ impl GpsJson {
             eph_m: gps.eph_m as f32,
             epv_m: gps.epv_m as f32,
             satellites: gps.satellites,
-        }
-    }
-}
-
-/// `/events`: foxglove.Log.
-#[derive(Serialize, JsonSchema)]
-#[schemars(rename = "foxglove.Log")]
-pub(super) struct LogJson<'a> {
-    timestamp: Timestamp,
-    /// foxglove `LogLevel`: 0 unknown, 1 debug, 2 info, 3 warning, 4 error, 5 fatal.
-    #[schemars(range(max = 5))]
-    level: u8,
-    message: &'a str,
-    name: &'static str,
-    file: &'static str,
-    line: u32,
-}
-
-impl LogJson<'_> {
-    /// The server's report `message` at `level`, stamped `log_ns`.
-    pub(super) fn new(log_ns: u64, level: Level, message: &str) -> LogJson<'_> {
-        LogJson {
-            timestamp: Timestamp::of_ns(log_ns),
-            level: level as u8,
-            message,
-            name: "hil-server",
-            file: "",
-            line: 0,
         }
     }
 }

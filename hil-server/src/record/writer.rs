@@ -1,73 +1,146 @@
 //! The channels of an open recording and the writing of each record to its channel (on the recording
-//! thread).
+//! thread): each record is encoded once, into the file and to the live viewers subscribed to its channel.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::PathBuf;
-use std::sync::mpsc;
+use std::sync::{Arc, mpsc};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
+use foxglove::{Encode, PartialMetadata, RawChannel, Schema};
 use mavlink::dialects::common::MavMessage;
 use mavlink::{MavHeader, Message};
-use mcap::Writer;
-use mcap::records::MessageHeader;
+use mcap::records::{MessageHeader, Metadata};
+use mcap::{WriteOptions, Writer};
 use nalgebra::UnitQuaternion;
 use serde::Serialize;
 use vehicle_model::sensors::SensorFrame;
+use vehicle_model::{Hold, Truth};
 
 use super::format::{
-    BaroJson, CameraJson, DecodedJson, GpsJson, ImuJson, LogJson, MagJson, PoseInFrame, RangeJson,
-    TruthState,
+    BaroJson, CameraJson, DecodedJson, GpsJson, ImuJson, MagJson, MotorJson, RangeJson,
+    SimControlJson, TruthState, log, pose_in_ned,
 };
-use super::topic::{Direction, Schema, Topic, decoded_topic, link_topic};
-use super::{DRAIN_PERIOD, FLUSH_INTERVAL, Item, QUEUE_ITEMS, RecordSummary};
+use super::topic::{Direction, Topic, decoded_topic, link_topic};
+use super::{
+    DRAIN_PERIOD, FLUSH_INTERVAL, Item, Outputs, QUEUE_ITEMS, RecordError, RecordSummary,
+    ZSTD_LEVEL,
+};
+use crate::config::Config;
+use crate::live::LiveServer;
+use crate::scene::Scene;
 
-/// A registered channel and its running sequence number.
+/// A registered channel: its id in the file, its live twin, and its running sequence number.
 struct Channel {
-    id: u16,
+    file_id: u16,
+    live: Option<Arc<RawChannel>>,
     topic: String,
     sequence: u32,
 }
 
-/// An open recording: its writer, its channels, and the first error.
+/// Where records go: the file (until it fails or is finished) and the live server.
+struct Sinks {
+    file: Option<Writer<BufWriter<File>>>,
+    live: Option<LiveServer>,
+}
+
+impl Sinks {
+    /// Whether a record of `channel` has anywhere to go: the file, or a viewer subscribed to it.
+    fn want(&self, channel: &Channel) -> bool {
+        self.file.is_some() || channel.live.as_ref().is_some_and(|live| live.has_sinks())
+    }
+
+    /// Hands `data`, a message of `channel` at `log_ns`, to the file and the live viewers.
+    fn emit(&mut self, channel: &mut Channel, log_ns: u64, data: &[u8]) -> mcap::McapResult<()> {
+        channel.sequence += 1;
+        if let Some(live) = &channel.live {
+            live.log_with_meta(data, PartialMetadata::with_log_time(log_ns));
+        }
+        match self.file.as_mut() {
+            Some(file) => {
+                let header = MessageHeader {
+                    channel_id: channel.file_id,
+                    sequence: channel.sequence,
+                    log_time: log_ns,
+                    publish_time: wall_ns(),
+                };
+                file.write_to_known_channel(&header, data)
+            }
+            None => Ok(()),
+        }
+    }
+}
+
+/// An open recording: its sinks, its channels, the scene, and the file's first error.
 pub(super) struct WriterState {
-    writer: Option<Writer<BufWriter<File>>>,
-    path: PathBuf,
+    sinks: Sinks,
+    path: Option<PathBuf>,
     links: Vec<String>,
     statics: Vec<Channel>,
     raw: HashMap<(usize, Direction), Channel>,
     decoded: HashMap<(usize, Direction, &'static str), Channel>,
-    /// The JSON of the record being written (reused: no allocation per record).
-    json: Vec<u8>,
+    scene: Scene,
+    /// The encoding of the record being written (reused: no allocation per record).
+    buffer: Vec<u8>,
     error: Option<String>,
     last_flush: Instant,
 }
 
 impl WriterState {
-    /// Registers every [`Topic`] and the raw channels of `links` in a new file.
+    /// Creates the file of `outputs` and starts its live server, registers every [`Topic`] and the raw
+    /// channels of `links`, and writes the metadata records of `config`.
     pub(super) fn new(
-        writer: Writer<BufWriter<File>>,
-        path: PathBuf,
+        config: &Config,
+        outputs: &Outputs,
         links: &[String],
-    ) -> mcap::McapResult<Self> {
+    ) -> Result<Self, RecordError> {
+        let file = match &outputs.file {
+            Some(path) => {
+                let fail = |e: &dyn std::error::Error| RecordError::File {
+                    path: path.clone(),
+                    message: super::cause(e),
+                };
+                let file = File::create(path).map_err(|e| fail(&e))?;
+                let options = WriteOptions::new()
+                    .compression(Some(mcap::Compression::Zstd))
+                    .compression_level(ZSTD_LEVEL)
+                    .compression_threads(0)
+                    .profile("hil-bench")
+                    .library(concat!("hil-server ", env!("CARGO_PKG_VERSION")));
+                Some(options.create(BufWriter::new(file)).map_err(|e| fail(&e))?)
+            }
+            None => None,
+        };
+        let live = outputs.live.map(LiveServer::start).transpose()?;
         let mut state = WriterState {
-            writer: Some(writer),
-            path,
+            sinks: Sinks { file, live },
+            path: outputs.file.clone(),
             links: links.to_vec(),
             statics: Vec::new(),
             raw: HashMap::new(),
             decoded: HashMap::new(),
-            json: Vec::with_capacity(1024),
+            scene: Scene::new(&config.airframe, config.environment.gravity_m_s2),
+            buffer: Vec::with_capacity(1024),
             error: None,
             last_flush: Instant::now(),
         };
+        state.register(config).map_err(|e| RecordError::File {
+            path: outputs.file.clone().unwrap_or_default(),
+            message: e,
+        })?;
+        Ok(state)
+    }
+
+    /// The channels and the metadata records.
+    fn register(&mut self, config: &Config) -> Result<(), String> {
         for topic in Topic::ALL {
+            let (schema, encoding) = topic.schema();
             let channel =
-                state.add_channel(topic.name(), "json", topic.schema(), BTreeMap::new())?;
-            state.statics.push(channel);
+                self.add_channel(topic.name(), encoding, Some(schema), BTreeMap::new())?;
+            self.statics.push(channel);
         }
-        for (link, name) in links.iter().enumerate() {
+        for (link, name) in self.links.clone().iter().enumerate() {
             for direction in [Direction::Rx, Direction::Tx] {
                 let topic = link_topic(name, direction);
                 let metadata = BTreeMap::from([
@@ -77,32 +150,53 @@ impl WriterState {
                     ),
                     ("link".to_owned(), name.clone()),
                 ]);
-                let channel = state.add_channel(&topic, "mavlink", None, metadata)?;
-                state.raw.insert((link, direction), channel);
+                let channel = self.add_channel(&topic, "mavlink", None, metadata)?;
+                self.raw.insert((link, direction), channel);
             }
         }
-        Ok(state)
+        if let Some(file) = self.sinks.file.as_mut() {
+            for (name, metadata) in &config.metadata {
+                file.write_metadata(&Metadata {
+                    name: name.clone(),
+                    metadata: metadata.clone(),
+                })
+                .map_err(|e| super::cause(&e))?;
+            }
+        }
+        Ok(())
     }
 
-    fn writer(&mut self) -> &mut Writer<BufWriter<File>> {
-        self.writer.as_mut().expect("writer present until finish")
-    }
-
+    /// Registers a channel in the file and on the live server.
     fn add_channel(
         &mut self,
         topic: &str,
         encoding: &str,
         schema: Option<Schema>,
         metadata: BTreeMap<String, String>,
-    ) -> mcap::McapResult<Channel> {
-        let writer = self.writer();
-        let schema_id = match schema {
-            Some(schema) => writer.add_schema(&schema.name, "jsonschema", &schema.json)?,
+    ) -> Result<Channel, String> {
+        let live = match &self.sinks.live {
+            Some(live) => Some(
+                live.channel(topic, encoding, schema.clone(), metadata.clone())
+                    .map_err(|e| format!("live channel {topic}: {e}"))?,
+            ),
+            None => None,
+        };
+        let file_id = match self.sinks.file.as_mut() {
+            Some(file) => {
+                let schema_id = match &schema {
+                    Some(schema) => file
+                        .add_schema(&schema.name, &schema.encoding, &schema.data)
+                        .map_err(|e| super::cause(&e))?,
+                    None => 0,
+                };
+                file.add_channel(schema_id, topic, encoding, &metadata)
+                    .map_err(|e| super::cause(&e))?
+            }
             None => 0,
         };
-        let id = writer.add_channel(schema_id, topic, encoding, &metadata)?;
         Ok(Channel {
-            id,
+            file_id,
+            live,
             topic: topic.to_owned(),
             sequence: 0,
         })
@@ -131,8 +225,8 @@ impl WriterState {
             }
             if self.last_flush.elapsed() >= FLUSH_INTERVAL {
                 self.last_flush = Instant::now();
-                if let Some(writer) = self.writer.as_mut()
-                    && let Err(e) = writer.flush()
+                if let Some(file) = self.sinks.file.as_mut()
+                    && let Err(e) = file.flush()
                 {
                     self.fail(super::cause(&e));
                 }
@@ -143,17 +237,18 @@ impl WriterState {
         }
     }
 
+    /// Stops writing the file after its first error (the live view goes on).
     fn fail(&mut self, message: String) {
         if self.error.is_none() {
-            tracing::error!(path = %self.path.display(), "recording failed: {message}; the run goes on unrecorded");
+            let path = self.path.clone().unwrap_or_default();
+            tracing::error!(path = %path.display(), "recording failed: {message}; the run goes on unrecorded");
             self.error = Some(message);
+            // Dropping the writer tries to finish the file once more, ignoring the error.
+            self.sinks.file = None;
         }
     }
 
     fn write_item(&mut self, item: Item) -> mcap::McapResult<()> {
-        if self.error.is_some() {
-            return Ok(());
-        }
         match item {
             Item::Frame {
                 log_ns,
@@ -167,25 +262,56 @@ impl WriterState {
                 log_ns,
                 truth,
                 target_ned_m,
-            } => {
-                let pose =
-                    PoseInFrame::ned(log_ns, &truth.state.pos_ned_m, &truth.state.att_frd_to_ned);
-                self.write_static(Topic::Truth, log_ns, &pose)?;
-                self.write_static(Topic::TruthState, log_ns, &TruthState::of(&truth))?;
-                let target = PoseInFrame::ned(log_ns, &target_ned_m, &UnitQuaternion::identity());
-                self.write_static(Topic::Target, log_ns, &target)
-            }
+                hold,
+            } => self.write_truth(log_ns, &truth, &target_ned_m, hold.as_ref()),
             Item::Sensors { log_ns, frame } => self.write_sensors(log_ns, &frame),
-            Item::Motors { log_ns, record } => self.write_static(Topic::Motors, log_ns, &record),
+            Item::Motors { log_ns, record } => {
+                self.write_json(Topic::Motors, log_ns, &MotorJson::of(&record))
+            }
             Item::Event {
                 log_ns,
                 level,
                 text,
-            } => self.write_static(Topic::Events, log_ns, &LogJson::new(log_ns, level, &text)),
+            } => {
+                let topic = Topic::Events;
+                if !self.sinks.want(&self.statics[topic as usize]) {
+                    return Ok(());
+                }
+                self.write_protobuf(topic, log_ns, &log(log_ns, level, &text))
+            }
             Item::SimControl { log_ns, record } => {
-                self.write_static(Topic::SimControl, log_ns, &record)
+                self.write_json(Topic::SimControl, log_ns, &SimControlJson::of(&record))
             }
         }
+    }
+
+    /// `/truth`, `/truth/state`, `/target`, and every scene period `/tf` and `/scene`.
+    fn write_truth(
+        &mut self,
+        log_ns: u64,
+        truth: &Truth,
+        target_ned_m: &nalgebra::Vector3<f64>,
+        hold: Option<&Hold>,
+    ) -> mcap::McapResult<()> {
+        let state = &truth.state;
+        if self.sinks.want(&self.statics[Topic::Truth as usize]) {
+            let pose = pose_in_ned(log_ns, &state.pos_ned_m, &state.att_frd_to_ned);
+            self.write_protobuf(Topic::Truth, log_ns, &pose)?;
+        }
+        self.write_json(Topic::TruthState, log_ns, &TruthState::of(truth))?;
+        if self.sinks.want(&self.statics[Topic::Target as usize]) {
+            let target = pose_in_ned(log_ns, target_ned_m, &UnitQuaternion::identity());
+            self.write_protobuf(Topic::Target, log_ns, &target)?;
+        }
+        // The scene steps with every truth (its rotors turn), whoever looks.
+        if let Some(frame) = self.scene.step(log_ns, truth, target_ned_m, hold) {
+            if let Some(live) = &self.sinks.live {
+                live.broadcast_time(log_ns);
+            }
+            self.write_protobuf(Topic::Transforms, log_ns, &frame.transforms)?;
+            self.write_protobuf(Topic::Scene, log_ns, &frame.update)?;
+        }
+        Ok(())
     }
 
     fn write_frame(
@@ -200,11 +326,9 @@ impl WriterState {
         let Some(channel) = self.raw.get_mut(&(link, direction)) else {
             return Ok(());
         };
-        let message_header = next_header(channel, log_ns);
-        self.writer
-            .as_mut()
-            .expect("writer present until finish")
-            .write_to_known_channel(&message_header, raw)?;
+        if self.sinks.want(channel) {
+            self.sinks.emit(channel, log_ns, raw)?;
+        }
         let Some(message) = decoded else {
             return Ok(());
         };
@@ -212,80 +336,85 @@ impl WriterState {
         let key = (link, direction, name);
         if !self.decoded.contains_key(&key) {
             let topic = decoded_topic(&self.links[link], direction, name);
-            let channel = self.add_channel(&topic, "json", None, BTreeMap::new())?;
+            let channel = self
+                .add_channel(&topic, "json", None, BTreeMap::new())
+                .map_err(|e| mcap::McapError::Io(std::io::Error::other(e)))?;
             self.decoded.insert(key, channel);
         }
-        let record = DecodedJson::new(&header, message);
         let channel = self.decoded.get_mut(&key).expect("inserted above");
-        let message_header = next_header(channel, log_ns);
-        Self::write_json(
-            self.writer.as_mut().expect("writer present until finish"),
-            &mut self.json,
-            &message_header,
-            &record,
-        )
+        if !self.sinks.want(channel) {
+            return Ok(());
+        }
+        encode_json(&mut self.buffer, &DecodedJson::new(&header, message));
+        self.sinks.emit(channel, log_ns, &self.buffer)
     }
 
-    fn write_static(
+    /// Writes `record` as JSON to `topic`'s channel, if anyone wants it.
+    fn write_json(
         &mut self,
         topic: Topic,
         log_ns: u64,
         record: &impl Serialize,
     ) -> mcap::McapResult<()> {
-        let header = next_header(&mut self.statics[topic as usize], log_ns);
-        Self::write_json(
-            self.writer.as_mut().expect("writer present until finish"),
-            &mut self.json,
-            &header,
-            record,
-        )
+        let channel = &mut self.statics[topic as usize];
+        if !self.sinks.want(channel) {
+            return Ok(());
+        }
+        encode_json(&mut self.buffer, record);
+        self.sinks.emit(channel, log_ns, &self.buffer)
     }
 
-    /// Serialises `record` into the reused `json` buffer and writes it.
-    fn write_json(
-        writer: &mut Writer<BufWriter<File>>,
-        json: &mut Vec<u8>,
-        header: &MessageHeader,
-        record: &impl Serialize,
+    /// Writes a Foxglove message to `topic`'s channel, if anyone wants it.
+    fn write_protobuf(
+        &mut self,
+        topic: Topic,
+        log_ns: u64,
+        message: &impl Encode,
     ) -> mcap::McapResult<()> {
-        json.clear();
-        if let Err(error) = serde_json::to_writer(&mut *json, record) {
-            // A received message with text that is not UTF-8 (a stray sender's bytes) has no JSON form: its
-            // raw frame is recorded all the same, and here what kept it from JSON.
-            json.clear();
-            let note = serde_json::json!({ "unserialisable": error.to_string() });
-            serde_json::to_writer(&mut *json, &note).expect("a map of one string serialises");
+        let channel = &mut self.statics[topic as usize];
+        if !self.sinks.want(channel) {
+            return Ok(());
         }
-        writer.write_to_known_channel(header, json)
+        self.buffer.clear();
+        if let Err(e) = message.encode(&mut self.buffer) {
+            // A Vec grows as needed: prost cannot run out of room in it.
+            unreachable!("protobuf encoding into a Vec failed: {e}");
+        }
+        self.sinks.emit(channel, log_ns, &self.buffer)
     }
 
     fn write_sensors(&mut self, log_ns: u64, frame: &SensorFrame) -> mcap::McapResult<()> {
-        self.write_static(Topic::Imu, log_ns, &ImuJson::of(&frame.imu))?;
+        self.write_json(Topic::Imu, log_ns, &ImuJson::of(&frame.imu))?;
         if let Some(mag) = &frame.mag {
-            self.write_static(Topic::Mag, log_ns, &MagJson::of(mag))?;
+            self.write_json(Topic::Mag, log_ns, &MagJson::of(mag))?;
         }
         if let Some(baro) = &frame.baro {
-            self.write_static(Topic::Baro, log_ns, &BaroJson::of(baro))?;
+            self.write_json(Topic::Baro, log_ns, &BaroJson::of(baro))?;
         }
         if let Some(range) = &frame.range {
-            self.write_static(Topic::Range, log_ns, &RangeJson::of(range))?;
+            self.write_json(Topic::Range, log_ns, &RangeJson::of(range))?;
         }
         if let Some(camera) = &frame.camera {
-            self.write_static(Topic::Camera, log_ns, &CameraJson::of(camera))?;
+            self.write_json(Topic::Camera, log_ns, &CameraJson::of(camera))?;
         }
         if let Some(gps) = &frame.gps {
-            self.write_static(Topic::Gps, log_ns, &GpsJson::of(gps))?;
+            self.write_json(Topic::Gps, log_ns, &GpsJson::of(gps))?;
         }
         Ok(())
     }
 
-    /// Finishes the file (summary, footer) and counts what was written.
+    /// Finishes the file (summary, footer), stops the live server, and counts what was written.
     pub(super) fn finish(&mut self) -> RecordSummary {
-        if let Some(mut writer) = self.writer.take()
-            && let Err(e) = writer.finish()
+        if let Some(mut file) = self.sinks.file.take()
+            && let Err(e) = file.finish()
         {
             self.fail(super::cause(&e));
         }
+        let live = self.sinks.live.take().map(|live| {
+            let address = live.address();
+            live.stop();
+            address
+        });
         let mut channels = BTreeMap::new();
         for channel in self
             .statics
@@ -295,9 +424,11 @@ impl WriterState {
         {
             channels.insert(channel.topic.clone(), u64::from(channel.sequence));
         }
+        let path = self.path.clone().unwrap_or_default();
         RecordSummary {
-            bytes: std::fs::metadata(&self.path).map_or(0, |m| m.len()),
-            path: self.path.clone(),
+            bytes: std::fs::metadata(&path).map_or(0, |m| m.len()),
+            path,
+            live,
             messages: channels.values().sum(),
             channels,
             dropped: 0,
@@ -306,13 +437,15 @@ impl WriterState {
     }
 }
 
-fn next_header(channel: &mut Channel, log_ns: u64) -> MessageHeader {
-    channel.sequence += 1;
-    MessageHeader {
-        channel_id: channel.id,
-        sequence: channel.sequence,
-        log_time: log_ns,
-        publish_time: wall_ns(),
+/// Serialises `record` into `buffer` (emptied first).
+fn encode_json(buffer: &mut Vec<u8>, record: &impl Serialize) {
+    buffer.clear();
+    if let Err(error) = serde_json::to_writer(&mut *buffer, record) {
+        // A received message with text that is not UTF-8 (a stray sender's bytes) has no JSON form: its
+        // raw frame is recorded all the same, and here what kept it from JSON.
+        buffer.clear();
+        let note = serde_json::json!({ "unserialisable": error.to_string() });
+        serde_json::to_writer(&mut *buffer, &note).expect("a map of one string serialises");
     }
 }
 
@@ -327,11 +460,18 @@ mod tests {
     use mavlink::dialects::common::{HEARTBEAT_DATA, HIL_SENSOR_DATA};
     use nalgebra::Vector3;
     use protocol::frame::Frame;
-    use serde_json::Value;
     use vehicle_model::Truth;
 
+    use foxglove::Decode;
+    use foxglove::messages::{FrameTransforms, Log, PoseInFrame};
+
     use super::*;
-    use crate::record::{Level, MotorRecord, Recorder, SimControlRecord, WhenBehind};
+    use crate::record::{Level, MotorRecord, SimControlRecord, WhenBehind};
+
+    /// A Foxglove message read back from its protobuf bytes.
+    fn decoded<T: Decode>(data: &[u8]) -> T {
+        T::decode(data).unwrap_or_else(|e| panic!("not a {}: {e}", std::any::type_name::<T>()))
+    }
 
     /// A HEARTBEAT frame from the autopilot (system 1, component 1) numbered `sequence`.
     fn heartbeat(sequence: u8) -> Frame {
@@ -348,7 +488,7 @@ mod tests {
         let dir = tempfile::tempdir().expect("temp dir");
         let path = dir.path().join("run.mcap");
         let recorder =
-            Recorder::create(&path, &["firmware".into()], WhenBehind::Drop).expect("create");
+            crate::record::to_file(&path, &["firmware".into()], WhenBehind::Drop).expect("create");
         let header = MavHeader {
             system_id: 1,
             component_id: 51,
@@ -369,7 +509,7 @@ mod tests {
     fn motor_commands_are_recorded_at_the_precision_the_message_carries() {
         let dir = tempfile::tempdir().expect("temp dir");
         let path = dir.path().join("run.mcap");
-        let recorder = Recorder::create(&path, &[], WhenBehind::Drop).expect("create");
+        let recorder = crate::record::to_file(&path, &[], WhenBehind::Drop).expect("create");
         recorder.motors(
             1,
             &MotorRecord {
@@ -398,7 +538,7 @@ mod tests {
         let dir = tempfile::tempdir().expect("temp dir");
         let path = dir.path().join("run.mcap");
         let recorder =
-            Recorder::create(&path, &["firmware".into(), "gcs0".into()], WhenBehind::Drop)
+            crate::record::to_file(&path, &["firmware".into(), "gcs0".into()], WhenBehind::Drop)
                 .expect("create");
         let frame = heartbeat(0);
         recorder.frame(1, 0, Direction::Rx, &frame, true);
@@ -431,14 +571,14 @@ mod tests {
         for topic in Topic::ALL {
             assert!(topics.contains(&topic.name()), "{topic:?} missing");
         }
-        let events: Vec<Value> = mcap::MessageStream::new(&bytes)
+        let events: Vec<Log> = mcap::MessageStream::new(&bytes)
             .expect("stream")
             .map(|m| m.expect("message"))
             .filter(|m| m.channel.topic == "/events")
-            .map(|m| serde_json::from_slice(&m.data).expect("json"))
+            .map(|m| decoded(&m.data))
             .collect();
-        assert_eq!(events[0]["message"], "something happened");
-        assert_eq!(events[0]["level"], 3);
+        assert_eq!(events[0].message, "something happened");
+        assert_eq!(events[0].level, 3);
     }
 
     /// One record of every kind, written and read back: the channels (topic, encoding, schema, metadata) and
@@ -450,9 +590,18 @@ mod tests {
         };
         let dir = tempfile::tempdir().expect("temp dir");
         let path = dir.path().join("run.mcap");
-        let recorder =
-            Recorder::create(&path, &["firmware".into(), "gcs0".into()], WhenBehind::Wait)
-                .expect("create");
+        let mut config = crate::test_support::iris_config();
+        config.metadata = crate::config::RunMetadata::from([(
+            "run".to_owned(),
+            BTreeMap::from([("seed".to_owned(), "0".to_owned())]),
+        )]);
+        let outputs = crate::record::Outputs {
+            file: Some(path.clone()),
+            live: None,
+        };
+        let links = ["firmware".to_owned(), "gcs0".to_owned()];
+        let recorder = crate::record::Recorder::start(&config, &outputs, &links, WhenBehind::Wait)
+            .expect("create");
         recorder.frame(1_500_000_000, 0, Direction::Rx, &heartbeat(7), true);
         let v = |x: f64, y: f64, z: f64| Vector3::new(x, y, z);
         let truth = Truth {
@@ -469,7 +618,7 @@ mod tests {
             wind_ned_m_s: v(2.0, 0.0, 0.0),
             on_ground: false,
         };
-        recorder.truth(1_500_000_000, &truth, &v(3.0, 4.0, 0.0));
+        recorder.truth(1_500_000_000, &truth, &v(3.0, 4.0, 0.0), None);
         let frame = SensorFrame {
             imu: ImuSample {
                 time_s: 1.5,
@@ -536,7 +685,7 @@ mod tests {
                 from: (255, 190),
                 command: 31010,
                 params: [0.0, 10.0, 0.0, 2.0, 0.0, 0.0, 0.0],
-                result: "MAV_RESULT_ACCEPTED".into(),
+                result: mavlink::dialects::common::MavResult::MAV_RESULT_ACCEPTED,
                 detail: "holding".into(),
             },
         );
@@ -561,26 +710,33 @@ mod tests {
                 )
             })
             .collect();
+        // The scene's entities are the scene module's to test; here its channel's first message counts.
         let messages = mcap::MessageStream::new(&bytes)
             .expect("stream")
             .map(|m| m.expect("message"))
-            .filter(|m| m.channel.message_encoding == "json")
+            .filter(|m| m.channel.message_encoding != "mavlink")
             .map(|m| {
-                format!(
-                    "{} {} {} {}",
-                    m.channel.topic,
-                    m.sequence,
-                    m.log_time,
-                    String::from_utf8_lossy(&m.data)
-                )
+                let data = match m.channel.topic.as_str() {
+                    "/truth" | "/target" => format!("{:?}", decoded::<PoseInFrame>(&m.data)),
+                    "/tf" => format!("{:?}", decoded::<FrameTransforms>(&m.data)),
+                    "/events" => format!("{:?}", decoded::<Log>(&m.data)),
+                    "/scene" => format!("{} bytes", m.data.len()),
+                    _ => String::from_utf8_lossy(&m.data).into_owned(),
+                };
+                format!("{} {} {} {data}", m.channel.topic, m.sequence, m.log_time)
             })
+            .chain(file.metadata_indexes.iter().map(|index| {
+                let record = mcap::read::metadata(&bytes, index).expect("metadata");
+                format!("metadata {} {:?}", record.name, record.metadata)
+            }))
             .collect();
         (channels, messages)
     }
 
-    /// The channels (id, topic, encoding, schema name and encoding, metadata) and the JSON messages of
-    /// [`one_of_everything`], one a line, as `fixtures/golden/recording.txt` has them: the recording's format
-    /// as a reader sees it. A deliberate change of the format changes that file with it.
+    /// The channels (id, topic, encoding, schema name and encoding, metadata), the messages (JSON as
+    /// written, protobuf decoded) and the metadata records of [`one_of_everything`], one a line, as
+    /// `fixtures/golden/recording.txt` has them: the recording's format as a reader sees it. A deliberate
+    /// change of the format changes that file with it (`HIL_UPDATE_GOLDEN=1` rewrites it from what is seen).
     #[test]
     fn what_a_reader_sees_is_the_recordings_format() {
         let (channels, messages) = one_of_everything();
@@ -590,6 +746,14 @@ mod tests {
             .chain(&messages)
             .map(String::as_str)
             .collect();
+        if std::env::var_os("HIL_UPDATE_GOLDEN").is_some() {
+            let path = concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/../fixtures/golden/recording.txt"
+            );
+            std::fs::write(path, seen.join("\n") + "\n").expect("golden file written");
+            return;
+        }
         let expected: Vec<&str> = golden.lines().collect();
         for (line, (seen, expected)) in seen.iter().zip(&expected).enumerate() {
             assert_eq!(
