@@ -15,8 +15,8 @@
 
 The last line printed is `RESULT {json}`, which the Rust test parses: the channels advertised (topic,
 encoding, schema name and encoding), messages per topic, the frames seen in `/tf` with each child's
-parent, the scene's entity ids and deletions, the highest altitude of `base_link` in `world`, the rotor
-angles seen, time messages, and `error` when it gave up.
+parent, the scene's entity ids and deletions, the highest altitude of `base_link` in `world`, how many
+`/tf` messages turned each rotor frame, time messages, and `error` when it gave up.
 """
 
 import argparse
@@ -110,7 +110,8 @@ async def subscribe_all(ws, channels):
 
 async def watch(args):
     result = {"error": None, "counts": Counter(), "frames": {}, "entities": Counter(), "deletions": Counter(),
-              "max_altitude_m": None, "time_messages": 0, "rotor_angles_rad": {}, "channels": []}
+              "max_altitude_m": None, "time_messages": 0, "rotor_turns": Counter(), "channels": []}
+    last_angle = {}
     give_up_at = time.monotonic() + args.give_up_s
     try:
         ws = await connect(args.url, give_up_at)
@@ -160,9 +161,10 @@ async def watch(args):
                     for child, t in tree.items():
                         result["frames"][child] = t.parent_frame_id
                         if child.startswith("rotor_"):
-                            angles = result["rotor_angles_rad"].setdefault(child, [])
-                            if len(angles) < 50:
-                                angles.append(2 * math.atan2(t.rotation.z, t.rotation.w))
+                            angle = 2 * math.atan2(t.rotation.z, t.rotation.w)
+                            if last_angle.get(child, angle) != angle:
+                                result["rotor_turns"][child] += 1
+                            last_angle[child] = angle
                     if "ned" in tree and "base_link" in tree:
                         ned, body = tree["ned"], tree["base_link"]
                         r = ned.rotation

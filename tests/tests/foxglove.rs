@@ -155,13 +155,10 @@ fn independent_viewers_watch_the_flight_live_and_python_mcap_reads_its_scene_and
     }
     // Flying: base_link rose above 0.8 m in the z-up world; the rotors turned between frames.
     assert!(number(&seen, "/max_altitude_m") >= 0.8, "{seen:#}");
-    let angles = seen["rotor_angles_rad"]["rotor_0"]
-        .as_array()
-        .expect("rotor_0 angles");
-    assert!(
-        angles.windows(2).any(|w| w[0] != w[1]),
-        "rotor_0 never turned: {angles:?}"
-    );
+    for rotor in 0..4 {
+        let turns = number(&seen, &format!("/rotor_turns/rotor_{rotor}"));
+        assert!(turns >= 1.0, "rotor_{rotor} never turned: {}", seen["rotor_turns"]);
+    }
     // The scene: the airframe, its rotors and thrust, the ground target, the trail, and the hand's hold
     // that came and was deleted.
     for id in [
