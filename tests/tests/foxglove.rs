@@ -157,7 +157,11 @@ fn independent_viewers_watch_the_flight_live_and_python_mcap_reads_its_scene_and
     assert!(number(&seen, "/max_altitude_m") >= 0.8, "{seen:#}");
     for rotor in 0..4 {
         let turns = number(&seen, &format!("/rotor_turns/rotor_{rotor}"));
-        assert!(turns >= 1.0, "rotor_{rotor} never turned: {}", seen["rotor_turns"]);
+        assert!(
+            turns >= 1.0,
+            "rotor_{rotor} never turned: {}",
+            seen["rotor_turns"]
+        );
     }
     // The scene: the airframe, its rotors and thrust, the ground target, the trail, and the hand's hold
     // that came and was deleted.
