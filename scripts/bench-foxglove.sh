@@ -54,11 +54,12 @@ run() {
     firmware_pid=$!
     case "$name" in
         *viewer*) "$py" tests/python/foxglove_client.py watch --url "ws://127.0.0.1:$live_port" \
-                      --until-altitude-m 1e9 --give-up-s "$((window + 30))" >"$dir/viewer.stdout" 2>&1 & viewer_pid=$! ;;
+                      --until-altitude-m 1e9 --give-up-s "$((window - 1))" >"$dir/viewer.stdout" 2>&1 & viewer_pid=$! ;;
         *stalled*) "$py" tests/python/foxglove_client.py stall --url "ws://127.0.0.1:$live_port" \
                       --stall-s "$((window + 30))" >"$dir/viewer.stdout" 2>&1 & viewer_pid=$! ;;
     esac
     sleep "$window"
+    if [[ -n $viewer_pid && $name == *viewer* ]]; then wait "$viewer_pid" 2>/dev/null || true; viewer_pid=""; fi
     local cpu_ticks
     cpu_ticks="$(awk '{print $14 + $15}' "/proc/$server_pid/stat")"
     kill -INT "$server_pid"; wait "$server_pid" || true
@@ -79,7 +80,7 @@ print(json.dumps({
     "config": name, "cycles": s["cycles"], "wall_s": s["wall_time_s"], "sim_s": s["sim_time_s"],
     "cycles_per_s": s["cycles"] / s["wall_time_s"], "server_cpu_pct": 100.0 * ticks / hz / s["wall_time_s"],
     "mcap_bytes": record.get("bytes", 0), "dropped": record.get("dropped", 0),
-    "viewer_counts": viewer.get("counts"), "load": load,
+    "viewer_counts": viewer.get("counts"), "viewer_cpu_s": viewer.get("cpu_s"), "load": load,
 }))
 EOF
 }
@@ -97,7 +98,7 @@ import json, statistics, sys
 rows = [json.loads(l) for l in open(sys.argv[1])]
 configs = sys.argv[2:]
 base = statistics.median(r["cycles_per_s"] for r in rows if r["config"] == "none")
-print("| configuration | cycles/s, median (range, n) | vs none | server CPU % | MCAP MiB per 10 s wall | viewer messages/s | load (1, 5, 15 min) |")
+print("| configuration | cycles/s, median (range, n) | vs none | server CPU % | MCAP MiB per 10 s wall | viewer messages/s (its CPU %) | load (1, 5, 15 min), last run |")
 print("|---|---|---|---|---|---|---|")
 for c in configs:
     rs = [r for r in rows if r["config"] == c]
@@ -106,7 +107,8 @@ for c in configs:
     cpu = statistics.median(r["server_cpu_pct"] for r in rs)
     mib = statistics.median(r["mcap_bytes"] / r["wall_s"] * 10 / 2**20 for r in rs)
     msgs = [sum((r["viewer_counts"] or {}).values()) / r["wall_s"] for r in rs if r["viewer_counts"]]
-    viewer = f"{statistics.median(msgs):,.0f}" if msgs else ""
+    cpus = [100 * r["viewer_cpu_s"] / (r["wall_s"] - 1) for r in rs if r["viewer_counts"] and r["viewer_cpu_s"]]
+    viewer = f"{statistics.median(msgs):,.0f} ({statistics.median(cpus):.0f} %)" if msgs else ""
     spread = f"{min(rates):,.0f}–{max(rates):,.0f}, n={len(rs)}"
     print(f"| {c} | {med:,.0f} ({spread}) | {100 * (med / base - 1):+.1f} % | {cpu:.0f} | {mib:.1f} | {viewer} "
           f"| {rs[-1]['load']} |")

@@ -16,7 +16,8 @@
 The last line printed is `RESULT {json}`, which the Rust test parses: the channels advertised (topic,
 encoding, schema name and encoding), messages per topic, the frames seen in `/tf` with each child's
 parent, the scene's entity ids and deletions, the highest altitude of `base_link` in `world`, how many
-`/tf` messages turned each rotor frame, time messages, and `error` when it gave up.
+`/tf` messages turned each rotor frame, time messages, its own CPU time (`cpu_s`), and `error` when it
+gave up.
 """
 
 import argparse
@@ -237,6 +238,7 @@ def main():
     s.add_argument("--stall-s", type=float, default=30.0)
     args = parser.parse_args()
     result = asyncio.run(watch(args) if args.command == "watch" else stall(args))
+    result["cpu_s"] = time.process_time()
     print("RESULT " + json.dumps(result), flush=True)
     sys.exit(0)
 

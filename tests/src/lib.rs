@@ -36,8 +36,8 @@ pub const LOOPBACK_STOP_LIMIT: Duration = Duration::from_secs(20);
 pub struct Loopback {
     /// The server (its logs, its PID).
     pub server: Process,
-    /// Held so that the firmware is killed (by PID) when the test ends.
-    _firmware: Process,
+    /// The firmware (its logs); killed by PID when the test ends.
+    pub firmware: Process,
 }
 
 impl Loopback {
@@ -74,10 +74,7 @@ impl Loopback {
             ]),
             dir,
         );
-        Loopback {
-            server,
-            _firmware: firmware,
-        }
+        Loopback { server, firmware }
     }
 
     /// Stops the server with SIGINT and returns its exit summary.

@@ -187,6 +187,11 @@ fn independent_viewers_watch_the_flight_live_and_python_mcap_reads_its_scene_and
     // from the recording.
     assert_eq!(recorded.dropped, 0);
     assert_eq!(summary.faults.non_finite, 0);
+    // Logs that are files, not terminals, carry no ANSI colour codes.
+    for process in [&bench.server, &bench.firmware] {
+        assert!(!process.stderr().contains('\u{1b}'), "{}", process.logs());
+        assert!(process.stderr().contains(" INFO "), "{}", process.logs());
+    }
 
     // The same run's recording, read by Python `mcap`: schemas, metadata, a FrameTransform per body.
     let reader = run_python(
