@@ -46,8 +46,34 @@ pub struct Panel {
     pub reference: Vec<(f64, f64)>,
     /// Actual (truth) samples (t s, value).
     pub actual: Vec<(f64, f64)>,
-    /// The judged window, shaded.
-    pub judged_s: Option<[f64; 2]>,
+    /// The judged (scoring) windows, shaded.
+    pub judged_s: Vec<[f64; 2]>,
+    /// The bound the actual is judged against, drawn.
+    pub bound: Option<Bound>,
+    /// The legend's name of the actual series (`None`: `actual (truth)`).
+    pub actual_label: Option<String>,
+    /// Notes drawn at the top of the panel (a check's expected direction at each perturbation).
+    pub marks: Vec<Mark>,
+}
+
+/// A note drawn at the top of a panel from a time on.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mark {
+    /// Where it starts, simulated s.
+    pub t_s: f64,
+    /// What it says.
+    pub text: String,
+    /// Drawn green when true, red when false.
+    pub pass: bool,
+}
+
+/// A bound drawn on a panel, in the panel's unit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Bound {
+    /// The actual within this much of the reference, either way.
+    AroundReference(f64),
+    /// The actual at most this.
+    Below(f64),
 }
 
 /// A figure: several panels stacked, written as `<name>.png` and `<name>.svg`.
@@ -72,6 +98,79 @@ pub struct ExperimentOutcome {
     pub figure: Figure,
     /// Anything the reader should know (a fallback reference, a failed step).
     pub notes: Vec<String>,
+    /// Each step's response (the attitude experiment's steps).
+    pub step_responses: Vec<StepResponse>,
+}
+
+/// Band around the new reference a step must stay in to have settled, as a fraction of the step.
+pub const SETTLING_BAND: f64 = 0.05;
+
+/// How one axis answered a step of its reference: rise time (10 % to 90 % of the step), overshoot (past the
+/// new reference, % of the step) and settling time (from the step until it stays within [`SETTLING_BAND`] of
+/// the new reference). `None`: not reached within the step's segment.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StepResponse {
+    /// The stepped axis (`roll`, `pitch`, `yaw`).
+    pub axis: String,
+    /// Reference before the step, degrees.
+    pub from_deg: f64,
+    /// Reference after the step, degrees.
+    pub to_deg: f64,
+    /// Simulated time of the step, s.
+    pub at_s: f64,
+    /// 10 % to 90 % of the step, s.
+    pub rise_time_s: Option<f64>,
+    /// Largest excursion past the new reference, % of the step (0 when it never went past).
+    pub overshoot_pct: Option<f64>,
+    /// From the step until the error stays within [`SETTLING_BAND`] of the step, s.
+    pub settling_time_s: Option<f64>,
+}
+
+impl StepResponse {
+    /// The response of `actual` (t s, value) to a step from `from` to `to` at `at_s`; `None` for a step of
+    /// less than 0.1 (no step on this axis).
+    pub fn of(
+        axis: &str,
+        from: f64,
+        to: f64,
+        at_s: f64,
+        actual: &[(f64, f64)],
+    ) -> Option<StepResponse> {
+        let size = to - from;
+        if size.abs() < 0.1 {
+            return None;
+        }
+        // Progress towards the new reference: 0 at the old one, 1 at the new.
+        let progress: Vec<(f64, f64)> = actual
+            .iter()
+            .filter(|(t, _)| *t >= at_s)
+            .map(|(t, v)| (*t, (v - from) / size))
+            .collect();
+        let first = |level: f64| progress.iter().find(|(_, p)| *p >= level).map(|(t, _)| *t);
+        let rise_time_s = first(0.1).zip(first(0.9)).map(|(a, b)| b - a);
+        let overshoot_pct = progress
+            .iter()
+            .map(|(_, p)| p)
+            .copied()
+            .reduce(f64::max)
+            .map(|peak| (peak - 1.0).max(0.0) * 100.0);
+        let last_outside = progress
+            .iter()
+            .rposition(|(_, p)| (p - 1.0).abs() > SETTLING_BAND);
+        let settling_time_s = match last_outside {
+            None => progress.first().map(|_| 0.0),
+            Some(i) => progress.get(i + 1).map(|(t, _)| t - at_s),
+        };
+        Some(StepResponse {
+            axis: axis.to_string(),
+            from_deg: from,
+            to_deg: to,
+            at_s,
+            rise_time_s,
+            overshoot_pct,
+            settling_time_s,
+        })
+    }
 }
 
 impl ExperimentOutcome {
@@ -175,15 +274,19 @@ pub fn attitude(history: &History, segments: &[AttitudeSegment]) -> ExperimentOu
             ..Panel::default()
         })
         .collect();
+    let mut step_responses = Vec::new();
+    let mut previous: Option<[f64; 3]> = None;
     for segment in segments {
         let kind = usize::from(segment.step);
         let judged = [segment.judged_from_s, segment.to_s];
         windows[kind] =
             Some(windows[kind].map_or(judged, |w| [w[0].min(judged[0]), w[1].max(judged[1])]));
         let reference = segment.reference.degrees();
+        let plotted_from: Vec<usize> = panels.iter().map(|p| p.actual.len()).collect();
         for (i, panel) in panels.iter_mut().enumerate() {
             panel.reference.push((segment.from_s, reference[i]));
             panel.reference.push((segment.to_s, reference[i]));
+            panel.judged_s.push(judged);
         }
         for (t, actual) in history.truth_attitude.window(segment.from_s, segment.to_s) {
             let actual = actual.degrees();
@@ -196,10 +299,24 @@ pub fn attitude(history: &History, segments: &[AttitudeSegment]) -> ExperimentOu
                 }
             }
         }
+        if let Some(before) = previous.filter(|_| segment.step) {
+            for (i, (axis, _)) in axes.iter().enumerate() {
+                // The old reference unwrapped around the new one, as the actual is plotted.
+                let from = reference[i] + wrap_deg(before[i] - reference[i]);
+                let actual = &panels[i].actual[plotted_from[i]..];
+                step_responses.extend(StepResponse::of(
+                    axis,
+                    from,
+                    reference[i],
+                    segment.from_s,
+                    actual,
+                ));
+            }
+        }
+        previous = Some(reference);
     }
-    let hold_window = windows[0].unwrap_or([0.0, 0.0]);
-    for panel in &mut panels {
-        panel.judged_s = Some(hold_window);
+    for (panel, (_, bound)) in panels.iter_mut().zip(&axes) {
+        panel.bound = Some(Bound::AroundReference(*bound));
     }
     let mut metrics: Vec<Metric> = Vec::new();
     for (kind, window) in windows.iter().enumerate() {
@@ -224,6 +341,7 @@ pub fn attitude(history: &History, segments: &[AttitudeSegment]) -> ExperimentOu
             panels,
         },
         notes: Vec::new(),
+        step_responses,
     }
 }
 
@@ -268,7 +386,8 @@ pub fn altitude(
     let mut panel = Panel {
         title: "altitude".to_string(),
         unit: "m".to_string(),
-        judged_s: Some(window),
+        judged_s: vec![window],
+        bound: Some(Bound::AroundReference(ALTITUDE_BOUND_CM / 100.0)),
         ..Panel::default()
     };
     let mut errors = Vec::new();
@@ -303,6 +422,7 @@ pub fn altitude(
             panels: vec![panel],
         },
         notes,
+        step_responses: Vec::new(),
     }
 }
 
@@ -314,20 +434,22 @@ pub fn over_mark(
     window: [f64; 2],
     plot_from_s: f64,
 ) -> ExperimentOutcome {
+    // Each component within the bound is necessary for the distance to be.
     let mut north = Panel {
         title: "north".to_string(),
         unit: "m".to_string(),
-        judged_s: Some(window),
+        judged_s: vec![window],
+        bound: Some(Bound::AroundReference(POSITION_BOUND_CM / 100.0)),
         ..Panel::default()
     };
     let mut east = Panel {
         title: "east".to_string(),
-        unit: "m".to_string(),
         ..north.clone()
     };
     let mut distance = Panel {
         title: "distance from the mark".to_string(),
         unit: "cm".to_string(),
+        bound: Some(Bound::Below(POSITION_BOUND_CM)),
         ..north.clone()
     };
     let mut errors = Vec::new();
@@ -363,6 +485,44 @@ pub fn over_mark(
             panels: vec![north, east, distance],
         },
         notes: Vec::new(),
+        step_responses: Vec::new(),
+    }
+}
+
+/// What was flown from `from_s` to `to_s` by an experiment that stopped before it could be judged: the
+/// truth's altitude, its distance from the mark (against the position bound) and its roll and pitch, so a
+/// failed run still shows what the vehicle did.
+pub fn flown(history: &History, name: &str, [from_s, to_s]: [f64; 2]) -> Figure {
+    let panel = |title: &str, unit: &str| Panel {
+        title: title.to_string(),
+        unit: unit.to_string(),
+        ..Panel::default()
+    };
+    let mut altitude = panel("altitude", "m");
+    let mut distance = Panel {
+        bound: Some(Bound::Below(POSITION_BOUND_CM)),
+        ..panel("distance from the mark", "cm")
+    };
+    let mut roll = panel("roll", "deg");
+    let mut pitch = panel("pitch", "deg");
+    for (t, p) in history.truth_pos_ned_m.window(from_s, to_s) {
+        altitude.actual.push((*t, -p[2]));
+        if let Some(mark) = nearest(&history.target_pos_ned_m, *t) {
+            distance
+                .actual
+                .push((*t, (p[0] - mark[0]).hypot(p[1] - mark[1]) * 100.0));
+            distance.reference.push((*t, 0.0));
+        }
+    }
+    for (t, e) in history.truth_attitude.window(from_s, to_s) {
+        let [r, p, _] = e.degrees();
+        roll.actual.push((*t, r));
+        pitch.actual.push((*t, p));
+    }
+    Figure {
+        name: name.to_string(),
+        title: format!("{name}: not completed, what was flown until it stopped"),
+        panels: vec![altitude, distance, roll, pitch],
     }
 }
 
@@ -448,11 +608,94 @@ mod tests {
         let hold = AttitudeSegment { to_s: 5.0, ..seg };
         let out = attitude(&h, &[hold, step]);
         assert_eq!(out.metrics.len(), 12);
+        assert!(out.step_responses.is_empty(), "the same reference: no step");
+        assert_eq!(out.figure.panels[1].judged_s, vec![[0.5, 5.0], [6.0, 10.0]]);
+        assert_eq!(
+            out.figure.panels[2].bound,
+            Some(Bound::AroundReference(YAW_BOUND_DEG))
+        );
         assert!(
             out.metrics
                 .iter()
                 .any(|m| m.metric == "pitch_step_error_max")
         );
+    }
+
+    /// A second-order response to a 4° step at 1 s: x(t) = 4 (1 − e^(−ζωt) (cos ω_d t + ζω/ω_d sin ω_d t)).
+    fn second_order(zeta: f64, omega: f64) -> Vec<(f64, f64)> {
+        let omega_d = omega * (1.0 - zeta * zeta).sqrt();
+        (0..=4000)
+            .map(|i| {
+                let t = f64::from(i) * 0.001;
+                let x = 1.0
+                    - (-zeta * omega * t).exp()
+                        * ((omega_d * t).cos() + zeta * omega / omega_d * (omega_d * t).sin());
+                (1.0 + t, 4.0 * x)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn step_response_has_rise_time_overshoot_and_settling_time() {
+        let (zeta, omega) = (0.5, 10.0);
+        let r = StepResponse::of("roll", 0.0, 4.0, 1.0, &second_order(zeta, omega)).unwrap();
+        // Overshoot of a second-order system: e^(−πζ/√(1−ζ²)) = 16.3 %.
+        let expected = (-std::f64::consts::PI * zeta / (1.0 - zeta * zeta).sqrt()).exp() * 100.0;
+        assert!((r.overshoot_pct.unwrap() - expected).abs() < 0.1, "{r:?}");
+        // Rise time 10–90 % of ζ = 0.5, ω = 10: about 0.164 s; settling (5 %) about 0.53 s.
+        assert!((r.rise_time_s.unwrap() - 0.164).abs() < 0.01, "{r:?}");
+        assert!((r.settling_time_s.unwrap() - 0.53).abs() < 0.05, "{r:?}");
+        assert_eq!((r.from_deg, r.to_deg, r.at_s), (0.0, 4.0, 1.0));
+        // A step down is measured the same way.
+        let down: Vec<(f64, f64)> = second_order(zeta, omega)
+            .into_iter()
+            .map(|(t, v)| (t, 4.0 - v))
+            .collect();
+        let d = StepResponse::of("roll", 4.0, 0.0, 1.0, &down).unwrap();
+        assert!((d.overshoot_pct.unwrap() - expected).abs() < 0.1, "{d:?}");
+        // Never reaching 90 %: no rise time, no settling.
+        let slow: Vec<(f64, f64)> = (0..100).map(|i| (f64::from(i) * 0.01, 2.0)).collect();
+        let s = StepResponse::of("pitch", 0.0, 4.0, 0.0, &slow).unwrap();
+        assert_eq!((s.rise_time_s, s.settling_time_s), (None, None));
+        assert_eq!(s.overshoot_pct, Some(0.0));
+        assert!(StepResponse::of("yaw", 10.0, 10.05, 0.0, &slow).is_none());
+    }
+
+    #[test]
+    fn attitude_steps_have_their_responses() {
+        let mut h = History::default();
+        let response = second_order(0.5, 10.0);
+        for i in 0..1000 {
+            let t = f64::from(i) * 0.005;
+            let roll = if t < 1.0 {
+                0.0
+            } else {
+                response
+                    .iter()
+                    .find(|(at, _)| *at >= t)
+                    .map_or(4.0, |(_, v)| *v)
+            };
+            h.truth_attitude.push(t, euler_deg(roll, 0.0, 0.0));
+        }
+        let hold = AttitudeSegment {
+            step: false,
+            from_s: 0.0,
+            judged_from_s: 0.5,
+            to_s: 1.0,
+            reference: euler_deg(0.0, 0.0, 0.0),
+        };
+        let step = AttitudeSegment {
+            step: true,
+            from_s: 1.0,
+            judged_from_s: 2.0,
+            to_s: 5.0,
+            reference: euler_deg(4.0, 0.0, 0.0),
+        };
+        let out = attitude(&h, &[hold, step]);
+        assert_eq!(out.step_responses.len(), 1, "{:?}", out.step_responses);
+        let r = &out.step_responses[0];
+        assert_eq!(r.axis, "roll");
+        assert!((r.overshoot_pct.unwrap() - 16.3).abs() < 0.5, "{r:?}");
     }
 
     #[test]
@@ -497,6 +740,24 @@ mod tests {
             "{:?}",
             out.metrics
         );
+    }
+
+    #[test]
+    fn what_was_flown_is_plotted_for_a_stopped_experiment() {
+        let mut h = History::default();
+        for i in 0..100 {
+            let t = f64::from(i) * 0.1;
+            h.target_pos_ned_m.push(t, [0.0, 0.0, 0.0]);
+            h.truth_pos_ned_m.push(t, [0.03, 0.04, -1.5]);
+            h.truth_attitude.push(t, euler_deg(1.0, -2.0, 0.0));
+        }
+        let f = flown(&h, "hover", [2.0, 5.0]);
+        assert_eq!(f.name, "hover");
+        assert_eq!(f.panels.len(), 4);
+        assert!(f.panels.iter().all(|p| p.actual.len() == 30));
+        assert!((f.panels[1].actual[0].1 - 5.0).abs() < 1e-9);
+        assert_eq!(f.panels[1].bound, Some(Bound::Below(POSITION_BOUND_CM)));
+        assert!((f.panels[3].actual[0].1 + 2.0).abs() < 1e-9);
     }
 
     #[test]

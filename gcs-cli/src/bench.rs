@@ -424,8 +424,10 @@ pub async fn run(options: BenchOptions) -> anyhow::Result<Summary> {
         airframe: airframe.display().to_string(),
         firmware: under_test.describe(),
         seed: Some(options.seed),
+        gust_sigma_m_s: Some(options.gust_sigma_m_s),
+        gains: gains.as_ref().map(|g| g.display().to_string()),
         parameters: changes,
-        ..RunInfo::default()
+        ..RunInfo::of_this_process()
     };
     let flight = Flight::with_style(Arc::clone(&session), under_test.style());
     let mut summary = run::execute(&flight, &geometry, &options.plan, out, run, &liveness).await;

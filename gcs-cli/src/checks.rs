@@ -15,8 +15,9 @@
 use protocol::sim_control::SimCommand;
 use serde::Serialize;
 
+use crate::analysis::{Figure, Mark, Panel};
 use crate::flight::{Flight, FlightStyle};
-use crate::judge::{Axis, CheckRow, Geometry, Observation, Perturbation, judge};
+use crate::judge::{Axis, CheckRow, Direction, Geometry, Observation, Perturbation, judge};
 use crate::mode::Mode;
 use crate::progress::StepBar;
 use crate::report::CheckOutcome;
@@ -198,54 +199,142 @@ pub fn observe(history: &History, baseline: [f64; 2], response: [f64; 2]) -> Obs
     }
 }
 
-/// Runs one check and judges it. Errors (a refused command, a stalled simulator) become notes and failing
-/// rows; the check goes on with the next perturbation.
+/// One applied perturbation: its response window (simulated s) and its judged rows.
+pub type Applied = ([f64; 2], Vec<CheckRow>);
+
+/// Runs one check and judges it, with its figure ([`figure`]). Errors (a refused command, a stalled
+/// simulator) become notes and failing rows; the check goes on with the next perturbation.
 pub async fn run(
     flight: &Flight,
     geometry: &Geometry,
     kind: CheckKind,
     bar: &StepBar,
 ) -> CheckOutcome {
+    let session = flight.session();
+    let from = session.sim_time();
+    let mut applied = Vec::new();
     let mut rows = Vec::new();
     let mut notes = Vec::new();
     bar.message("taking off, then held over the mark");
-    let flies = match hold_in_hover(flight, kind.mode()).await {
+    match hold_in_hover(flight, kind.mode()).await {
         Ok((mut n, flies)) => {
             notes.append(&mut n);
-            flies
+            for perturbation in kind.perturbations() {
+                bar.message(&perturbation.describe());
+                // The motor checks let go between perturbations (a wound-up integrator saturates the
+                // motors and masks the next response); the position check reads the attitude setpoint,
+                // which the held vehicle's position integrator only strengthens, and stays held throughout.
+                let fly_between = (flies && kind != CheckKind::Position).then_some(kind.mode());
+                match perturb(flight, geometry, &perturbation, fly_between, &mut notes).await {
+                    Ok((window, judged)) => {
+                        rows.extend(judged.iter().cloned());
+                        applied.push((window, judged));
+                    }
+                    Err(e) => {
+                        notes.push(format!("{}: {e:#}", perturbation.describe()));
+                        rows.extend(not_measured(geometry, &perturbation));
+                    }
+                }
+            }
+            // Back to position mode over the mark before letting go, so a working firmware simply hovers
+            // on.
+            if kind.mode() != Mode::Position
+                && let Err(e) = flight.set_mode(Mode::Position).await
+            {
+                notes.push(format!("back to position mode: {e:#}"));
+            }
+            if let Err(e) = session.sim(SimCommand::Release).await {
+                notes.push(format!("releasing the vehicle: {e:#}"));
+            }
         }
         Err(e) => {
             notes.push(format!("could not hold the vehicle in hover: {e:#}"));
             for perturbation in kind.perturbations() {
                 rows.extend(not_measured(geometry, &perturbation));
             }
-            return CheckOutcome::new(kind.name(), rows, notes);
         }
+    }
+    let mut outcome = CheckOutcome::new(kind.name(), rows, notes);
+    if let (Some(from), Some(to)) = (from, session.sim_time()) {
+        outcome.figure = session.with(|t| {
+            let empty = History::default();
+            let history = t.history.as_ref().unwrap_or(&empty);
+            figure(history, geometry, kind, [from, to], &applied)
+        });
+    }
+    outcome
+}
+
+/// A check's figure, `check-<name>`: each signal it judges (each motor's command; the thrust setpoint of
+/// the altitude check, the roll and pitch setpoints of the position check) over the check, each
+/// perturbation's response window shaded and marked with the direction expected of that signal (green
+/// where it moved so, red where not).
+pub fn figure(
+    history: &History,
+    geometry: &Geometry,
+    kind: CheckKind,
+    span: [f64; 2],
+    applied: &[Applied],
+) -> Figure {
+    let motors = history.motors.window(span[0], span[1]);
+    let setpoints = history.attitude_target.window(span[0], span[1]);
+    let signal = |name: &str, unit: &str, actual: Vec<(f64, f64)>| Panel {
+        title: name.to_string(),
+        unit: unit.to_string(),
+        actual,
+        actual_label: Some(name.to_string()),
+        judged_s: applied.iter().map(|(window, _)| *window).collect(),
+        marks: applied
+            .iter()
+            .flat_map(|(window, rows)| {
+                rows.iter().filter(|r| r.signal == name).map(|r| Mark {
+                    t_s: window[0],
+                    text: format!("{} {}", direction_symbol(r.expected), r.expected.arrow()),
+                    pass: r.pass,
+                })
+            })
+            .collect(),
+        ..Panel::default()
     };
-    for perturbation in kind.perturbations() {
-        bar.message(&perturbation.describe());
-        // The motor checks let go between perturbations (a wound-up integrator saturates the motors and
-        // masks the next response); the position check reads the attitude setpoint, which the held
-        // vehicle's position integrator only strengthens, and stays held throughout.
-        let fly_between = (flies && kind != CheckKind::Position).then_some(kind.mode());
-        match perturb(flight, geometry, &perturbation, fly_between, &mut notes).await {
-            Ok(mut judged) => rows.append(&mut judged),
-            Err(e) => {
-                notes.push(format!("{}: {e:#}", perturbation.describe()));
-                rows.extend(not_measured(geometry, &perturbation));
+    let mut panels = Vec::new();
+    if kind != CheckKind::Position {
+        for i in 0..vehicle_model::ROTOR_COUNT {
+            let series = motors.iter().map(|(t, m)| (*t, m[i])).collect();
+            panels.push(signal(geometry.label(i), "command", series));
+        }
+    }
+    match kind {
+        CheckKind::Altitude => {
+            let series = setpoints.iter().map(|(t, a)| (*t, a.thrust)).collect();
+            panels.push(signal("thrust setpoint", "normalised", series));
+        }
+        CheckKind::Position => {
+            for (i, name) in ["roll setpoint", "pitch setpoint"].into_iter().enumerate() {
+                let series = setpoints
+                    .iter()
+                    .map(|(t, a)| (*t, a.attitude.degrees()[i]))
+                    .collect();
+                panels.push(signal(name, "deg", series));
             }
         }
+        CheckKind::Attitude => {}
     }
-    // Back to position mode over the mark before letting go, so a working firmware simply hovers on.
-    if kind.mode() != Mode::Position
-        && let Err(e) = flight.set_mode(Mode::Position).await
-    {
-        notes.push(format!("back to position mode: {e:#}"));
+    Figure {
+        name: format!("check-{}", kind.name()),
+        title: format!(
+            "Check {}: each perturbation's response window shaded, the expected change marked",
+            kind.name()
+        ),
+        panels,
     }
-    if let Err(e) = flight.session().sim(SimCommand::Release).await {
-        notes.push(format!("releasing the vehicle: {e:#}"));
+}
+
+fn direction_symbol(direction: Direction) -> &'static str {
+    match direction {
+        Direction::Up => "↑",
+        Direction::Down => "↓",
+        Direction::Steady => "=",
     }
-    CheckOutcome::new(kind.name(), rows, notes)
 }
 
 /// The rows of a perturbation that could not be applied, all failing.
@@ -353,9 +442,9 @@ async fn perturb(
     perturbation: &Perturbation,
     fly_between: Option<Mode>,
     notes: &mut Vec<String>,
-) -> anyhow::Result<Vec<CheckRow>> {
+) -> anyhow::Result<([f64; 2], Vec<CheckRow>)> {
     let session = flight.session();
-    let mut observation = hold_and_observe(flight, perturbation, notes).await?;
+    let (mut observation, mut window) = hold_and_observe(flight, perturbation, notes).await?;
     if !observation.is_complete() {
         notes.push(format!(
             "{}: no motor or setpoint telemetry in a window (datagrams lost on the ground-station link?): \
@@ -363,7 +452,7 @@ async fn perturb(
             perturbation.describe()
         ));
         session.sleep_sim(RECOVERY_S).await?;
-        observation = hold_and_observe(flight, perturbation, notes).await?;
+        (observation, window) = hold_and_observe(flight, perturbation, notes).await?;
     }
     session.sleep_sim(RECOVERY_S).await?;
     if let Some(mode) = fly_between {
@@ -373,15 +462,15 @@ async fn perturb(
         session.sim(SimCommand::Release).await?;
         hold_in_hover(flight, mode).await?;
     }
-    Ok(judge(geometry, perturbation, &observation))
+    Ok((window, judge(geometry, perturbation, &observation)))
 }
 
-/// Baseline, perturbed hold, the opposite command; the observed change.
+/// Baseline, perturbed hold, the opposite command; the observed change and its response window.
 async fn hold_and_observe(
     flight: &Flight,
     perturbation: &Perturbation,
     notes: &mut Vec<String>,
-) -> anyhow::Result<Observation> {
+) -> anyhow::Result<(Observation, [f64; 2])> {
     let session = flight.session();
     let before = session.sleep_sim(BASELINE_S).await?;
     session.sim(sim_command(perturbation, 1.0)).await?;
@@ -391,16 +480,13 @@ async fn hold_and_observe(
     if let Some(why) = flight.not_armed() {
         notes.push(format!("{}: {why}", perturbation.describe()));
     }
+    let response = [start + RESPONSE_DELAY_S, end];
     let observation = session.with(|t| {
-        t.history.as_ref().map(|h| {
-            observe(
-                h,
-                [before - BASELINE_S, before],
-                [start + RESPONSE_DELAY_S, end],
-            )
-        })
+        t.history
+            .as_ref()
+            .map(|h| observe(h, [before - BASELINE_S, before], response))
     });
-    Ok(observation.unwrap_or_default())
+    Ok((observation.unwrap_or_default(), response))
 }
 
 #[cfg(test)]
@@ -421,6 +507,53 @@ mod tests {
         let rows = not_measured(&g, &Perturbation::Altitude { up_m: -0.3 });
         assert_eq!(rows.len(), 5);
         assert!(rows.iter().all(|r| !r.pass));
+    }
+
+    #[test]
+    fn the_figure_has_a_panel_per_judged_signal_with_each_expected_change_marked() {
+        let g = Geometry::from_airframe(&crate::testing::iris_x()).unwrap();
+        let mut h = History::default();
+        for i in 0..100 {
+            let t = f64::from(i) * 0.1;
+            h.motors.push(t, [0.5; 4]);
+            h.attitude_target.push(
+                t,
+                AttitudeTarget {
+                    attitude: Euler::default(),
+                    thrust: 0.5,
+                },
+            );
+        }
+        let perturbation = Perturbation::Altitude { up_m: -0.3 };
+        let mut rows = not_measured(&g, &perturbation);
+        rows[4].pass = true;
+        let applied = vec![([2.0, 4.0], rows)];
+        let f = figure(&h, &g, CheckKind::Altitude, [1.0, 9.0], &applied);
+        assert_eq!(f.name, "check-altitude");
+        let titles: Vec<&str> = f.panels.iter().map(|p| p.title.as_str()).collect();
+        assert_eq!(
+            titles,
+            [
+                "M1 front-right CCW",
+                "M2 rear-left CCW",
+                "M3 front-left CW",
+                "M4 rear-right CW",
+                "thrust setpoint"
+            ]
+        );
+        for panel in &f.panels {
+            assert_eq!(panel.judged_s, vec![[2.0, 4.0]]);
+            assert_eq!(panel.marks.len(), 1, "{}", panel.title);
+            assert_eq!(panel.marks[0].t_s, 2.0);
+            assert!(!panel.actual.is_empty());
+        }
+        // Held low: every motor and the thrust setpoint must go up.
+        assert_eq!(f.panels[0].marks[0].text, "↑ up");
+        assert!(!f.panels[0].marks[0].pass);
+        assert!(f.panels[4].marks[0].pass);
+        let f = figure(&h, &g, CheckKind::Position, [1.0, 9.0], &[]);
+        let titles: Vec<&str> = f.panels.iter().map(|p| p.title.as_str()).collect();
+        assert_eq!(titles, ["roll setpoint", "pitch setpoint"]);
     }
 
     #[test]

@@ -135,21 +135,30 @@ impl ExperimentKind {
     }
 }
 
-fn history_of(flight: &Flight, f: impl FnOnce(&History) -> ExperimentOutcome) -> ExperimentOutcome {
+fn history_of<T>(flight: &Flight, f: impl FnOnce(&History) -> T) -> T {
     flight
         .session()
         .with(|t| f(t.history.as_ref().unwrap_or(&History::default())))
 }
 
-/// Flies one experiment and judges it; an error that stops the flight gives failing metrics with a note.
+/// Flies one experiment and judges it; an error that stops the flight gives failing metrics with a note,
+/// and a figure of what was flown until then ([`analysis::flown`]).
 pub async fn run(flight: &Flight, kind: ExperimentKind, bar: &StepBar) -> ExperimentOutcome {
+    let session = flight.session();
+    let from = session.sim_time();
     let result = match kind {
         ExperimentKind::Hover => hover(flight, bar).await,
         ExperimentKind::Track => track(flight, bar).await,
         ExperimentKind::Attitude => attitude(flight, bar).await,
         ExperimentKind::Altitude => altitude(flight, bar).await,
     };
-    result.unwrap_or_else(|e| kind.failed(&e))
+    result.unwrap_or_else(|e| {
+        let mut outcome = kind.failed(&e);
+        if let (Some(from), Some(to)) = (from, session.sim_time()) {
+            outcome.figure = history_of(flight, |h| analysis::flown(h, kind.name(), [from, to]));
+        }
+        outcome
+    })
 }
 
 async fn hover(flight: &Flight, bar: &StepBar) -> anyhow::Result<ExperimentOutcome> {

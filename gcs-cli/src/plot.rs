@@ -9,7 +9,7 @@ use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
 use thiserror::Error;
 
-use crate::analysis::{Figure, Panel};
+use crate::analysis::{Bound, Figure, Panel};
 
 /// DejaVu Sans (Bitstream Vera licence, see `fixtures/fonts/DejaVuSans-LICENSE.txt`).
 const FONT: &[u8] = include_bytes!("../../fixtures/fonts/DejaVuSans.ttf");
@@ -97,6 +97,11 @@ impl Drawing for Figure {
     }
 }
 
+/// Colour of a mark whose expectation held.
+const HELD: RGBColor = RGBColor(30, 130, 50);
+/// Colour of a mark whose expectation did not.
+const MISSED: RGBColor = RGBColor(200, 30, 30);
+
 /// Range of the values with a margin; never empty.
 pub(crate) fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     let (lo, hi) = values
@@ -111,13 +116,41 @@ pub(crate) fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// The bound's lines: each (t, value) series, and the legend's label.
+fn bound_lines(panel: &Panel, [t0, t1]: [f64; 2]) -> (Vec<Vec<(f64, f64)>>, String) {
+    match panel.bound {
+        None => (Vec::new(), String::new()),
+        Some(Bound::AroundReference(b)) => {
+            let shifted = |by: f64| panel.reference.iter().map(|(t, v)| (*t, v + by)).collect();
+            (
+                vec![shifted(b), shifted(-b)],
+                format!("bound ±{b} {}", panel.unit),
+            )
+        }
+        Some(Bound::Below(b)) => (
+            vec![vec![(t0, b), (t1, b)]],
+            format!("bound ≤ {b} {}", panel.unit),
+        ),
+    }
+}
+
+/// The legend's name of the shaded scoring windows.
+pub(crate) fn scoring_label(windows: &[[f64; 2]]) -> String {
+    match windows {
+        [] => String::new(),
+        [[a, b]] => format!("scoring window {a:.1}–{b:.1} s"),
+        more => format!("scoring windows ({})", more.len()),
+    }
+}
+
 fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     panel: &Panel,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let all = || panel.reference.iter().chain(&panel.actual);
     let (t0, t1) = padded_range(all().map(|(t, _)| *t));
-    let (y0, y1) = padded_range(all().map(|(_, v)| *v));
+    let (bounds, bound_label) = bound_lines(panel, [t0, t1]);
+    let (y0, y1) = padded_range(all().chain(bounds.iter().flatten()).map(|(_, v)| *v));
     let mut chart = ChartBuilder::on(area)
         .margin(8)
         .x_label_area_size(45)
@@ -131,32 +164,63 @@ fn draw_panel<DB: DrawingBackend>(
         .light_line_style(RGBColor(235, 235, 235))
         .axis_desc_style((FAMILY, 14))
         .draw()?;
-    if let Some([a, b]) = panel.judged_s {
-        chart.draw_series(std::iter::once(Rectangle::new(
-            [(a, y0), (b, y1)],
-            RGBColor(230, 240, 255).filled(),
-        )))?;
+    if !panel.judged_s.is_empty() {
+        let shade = RGBColor(230, 240, 255);
+        chart
+            .draw_series(
+                panel
+                    .judged_s
+                    .iter()
+                    .map(|[a, b]| Rectangle::new([(*a, y0), (*b, y1)], shade.filled())),
+            )?
+            .label(scoring_label(&panel.judged_s))
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], shade.filled()));
+    }
+    let bound = RGBColor(40, 140, 60);
+    for (i, line) in bounds.iter().enumerate() {
+        let series = chart.draw_series(DashedLineSeries::new(
+            line.iter().copied(),
+            3,
+            3,
+            bound.stroke_width(1),
+        ))?;
+        if i == 0 {
+            series.label(bound_label.clone()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], bound.stroke_width(1))
+            });
+        }
     }
     let reference = RGBColor(200, 60, 40);
-    chart
-        .draw_series(DashedLineSeries::new(
-            panel.reference.iter().copied(),
-            6,
-            4,
-            reference.stroke_width(2),
-        ))?
-        .label("reference")
-        .legend(move |(x, y)| {
-            PathElement::new(vec![(x, y), (x + 20, y)], reference.stroke_width(2))
-        });
+    if !panel.reference.is_empty() {
+        chart
+            .draw_series(DashedLineSeries::new(
+                panel.reference.iter().copied(),
+                6,
+                4,
+                reference.stroke_width(2),
+            ))?
+            .label("reference")
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], reference.stroke_width(2))
+            });
+    }
     let actual = RGBColor(30, 90, 200);
     chart
         .draw_series(LineSeries::new(
             panel.actual.iter().copied(),
             actual.stroke_width(2),
         ))?
-        .label("actual (truth)")
+        .label(panel.actual_label.as_deref().unwrap_or("actual (truth)"))
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], actual.stroke_width(2)));
+    let top = y1 - (y1 - y0) * 0.02;
+    chart.draw_series(panel.marks.iter().map(|mark| {
+        let colour: &'static RGBColor = if mark.pass { &HELD } else { &MISSED };
+        Text::new(
+            mark.text.clone(),
+            (mark.t_s, top),
+            TextStyle::from((FAMILY, 15).into_font()).color(colour),
+        )
+    }))?;
     chart
         .configure_series_labels()
         .label_font((FAMILY, 13))
@@ -170,6 +234,7 @@ fn draw_panel<DB: DrawingBackend>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::analysis::Mark;
 
     fn figure() -> Figure {
         let actual: Vec<(f64, f64)> = (0..200)
@@ -186,7 +251,9 @@ mod tests {
                 unit: "m".to_string(),
                 reference: vec![(0.0, 1.5), (19.9, 1.5)],
                 actual,
-                judged_s: Some([5.0, 19.9]),
+                judged_s: vec![[5.0, 19.9]],
+                bound: Some(Bound::AroundReference(0.05)),
+                ..Panel::default()
             }],
         }
     }
@@ -200,6 +267,11 @@ mod tests {
         let svg_text = std::fs::read_to_string(&svg).unwrap();
         assert!(svg_text.starts_with("<svg"), "{}", &svg_text[..40]);
         assert!(svg_text.contains("simulated time"));
+        assert!(
+            svg_text.contains("scoring window 5.0–19.9 s"),
+            "the window is named"
+        );
+        assert!(svg_text.contains("bound ±0.05 m"), "the bound is drawn");
         assert!(svg_text.contains("<polyline") || svg_text.contains("<path"));
     }
 
@@ -210,6 +282,47 @@ mod tests {
         f.panels[0].actual.clear();
         f.panels[0].reference.clear();
         write_figure(&f, dir.path()).unwrap();
+    }
+
+    #[test]
+    fn a_bound_below_is_drawn_across_the_panel() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut f = figure();
+        f.panels[0].bound = Some(Bound::Below(10.0));
+        f.panels[0].unit = "cm".to_string();
+        f.panels[0].judged_s = vec![[1.0, 2.0], [3.0, 4.0]];
+        let [_, svg] = write_figure(&f, dir.path()).unwrap();
+        let svg_text = std::fs::read_to_string(&svg).unwrap();
+        assert!(svg_text.contains("bound ≤ 10 cm"));
+        assert!(svg_text.contains("scoring windows (2)"));
+    }
+
+    #[test]
+    fn marks_and_the_actual_series_name_are_drawn() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut f = figure();
+        f.panels[0].reference.clear();
+        f.panels[0].actual_label = Some("M1 command".to_string());
+        f.panels[0].marks = vec![
+            Mark {
+                t_s: 2.0,
+                text: "↑ up".to_string(),
+                pass: true,
+            },
+            Mark {
+                t_s: 8.0,
+                text: "↓ down".to_string(),
+                pass: false,
+            },
+        ];
+        let [_, svg] = write_figure(&f, dir.path()).unwrap();
+        let svg_text = std::fs::read_to_string(&svg).unwrap();
+        assert!(svg_text.contains("M1 command"));
+        assert!(svg_text.contains("↑ up") && svg_text.contains("↓ down"));
+        assert!(
+            !svg_text.contains(">reference<"),
+            "no reference, none in the legend"
+        );
     }
 
     #[test]

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context as _;
 use serde::Serialize;
 
-use crate::analysis::{ExperimentOutcome, Metric};
+use crate::analysis::{ExperimentOutcome, Figure, Metric, SETTLING_BAND, StepResponse};
 use crate::judge::CheckRow;
 
 /// One check (`attitude`, `altitude`, `position`) with its table.
@@ -20,16 +20,23 @@ pub struct CheckOutcome {
     pub rows: Vec<CheckRow>,
     /// Anything the reader should know (a failed take-off before the check…).
     pub notes: Vec<String>,
+    /// Figure files relative to the report directory (PNG, SVG).
+    pub plots: Vec<String>,
+    /// The judged signals through the perturbations, written as `plots`.
+    #[serde(skip)]
+    pub figure: Figure,
 }
 
 impl CheckOutcome {
-    /// Builds the outcome, deriving `pass` from the rows.
+    /// Builds the outcome, deriving `pass` from the rows (no figure yet).
     pub fn new(name: &str, rows: Vec<CheckRow>, notes: Vec<String>) -> CheckOutcome {
         CheckOutcome {
             name: name.to_string(),
             pass: !rows.is_empty() && rows.iter().all(|r| r.pass),
             rows,
             notes,
+            plots: Vec::new(),
+            figure: Figure::default(),
         }
     }
 }
@@ -62,6 +69,16 @@ pub struct Recording {
 /// How the run was made.
 #[derive(Debug, Clone, PartialEq, Serialize, Default)]
 pub struct RunInfo {
+    /// Version of the ground station (`hil-gcs`) that made the report.
+    pub version: String,
+    /// The commit it was built from (`unknown` outside a git checkout).
+    pub commit: String,
+    /// Its command line, as a shell would take it back.
+    pub command_line: String,
+    /// Gust standard deviation per axis given to the simulator, m/s, when the bench started it.
+    pub gust_sigma_m_s: Option<f64>,
+    /// Gains file the firmware flew, when the bench knows it (the reference firmware's).
+    pub gains: Option<String>,
     /// Airframe file used to judge the checks.
     pub airframe: String,
     /// `reference firmware` or the external firmware's address.
@@ -78,6 +95,19 @@ pub struct RunInfo {
     pub flown_with: String,
     /// Every firmware parameter the bench set, with its value before.
     pub parameters: Vec<ParameterChange>,
+}
+
+impl RunInfo {
+    /// This process's version, commit and command line; the rest left for the caller.
+    pub fn of_this_process() -> RunInfo {
+        let args: Vec<String> = std::env::args().collect();
+        RunInfo {
+            version: env!("CARGO_PKG_VERSION").to_string(),
+            commit: hil_server::config::BUILD_COMMIT.to_string(),
+            command_line: hil_server::config::shell_words(&args),
+            ..RunInfo::default()
+        }
+    }
 }
 
 /// A firmware parameter the bench set (PARAM_SET), as the firmware echoed it.
@@ -104,6 +134,8 @@ pub struct Summary {
     pub checks: Vec<CheckOutcome>,
     /// The experiments' metrics.
     pub experiments: Vec<ExperimentEntry>,
+    /// How each attitude step was answered (rise time, overshoot, settling time).
+    pub step_responses: Vec<StepResponse>,
     /// The recording, when the bench made one.
     pub recording: Option<Recording>,
     /// Run-level notes (errors that stopped a step).
@@ -145,9 +177,51 @@ impl Summary {
             run,
             checks,
             experiments: entries,
+            step_responses: experiments
+                .iter()
+                .flat_map(|e| e.step_responses.iter().cloned())
+                .collect(),
             recording: None,
             notes,
         }
+    }
+
+    /// The first thing that failed, in the order the run went (the experiments fly first, then the
+    /// checks), else the first run-level note; `None` for a pass.
+    pub fn first_failure(&self) -> Option<String> {
+        if self.pass {
+            return None;
+        }
+        let experiment = self.experiments.iter().find(|e| !e.metric.pass).map(|e| {
+            let m = &e.metric;
+            if m.value.is_finite() {
+                format!(
+                    "experiment {}: {} {:.2} {} over the bound of {} {}",
+                    m.name, m.metric, m.value, m.unit, m.bound, m.unit
+                )
+            } else {
+                let why = e.notes.first().map_or(String::new(), |n| format!(" ({n})"));
+                format!("experiment {}: {} not measured{why}", m.name, m.metric)
+            }
+        });
+        let check = || {
+            self.checks.iter().find_map(|c| {
+                let row = c.rows.iter().find(|r| !r.pass)?;
+                Some(format!(
+                    "check {}: {} / {}: {} (expected {}, observed {})",
+                    c.name,
+                    row.perturbation,
+                    row.signal,
+                    row.reason.as_deref().unwrap_or("failed"),
+                    row.expected.arrow(),
+                    observed_text(row)
+                ))
+            })
+        };
+        experiment
+            .or_else(check)
+            .or_else(|| self.notes.first().cloned())
+            .or_else(|| Some("nothing was run".to_string()))
     }
 
     /// Writes `summary.json` and `summary.md` into `dir`; returns their paths.
@@ -167,12 +241,31 @@ impl Summary {
         let mut s = String::new();
         let _ = writeln!(s, "# HIL bench report\n");
         let _ = writeln!(s, "**Verdict: {}**\n", verdict(self.pass));
+        if let Some(first) = self.first_failure() {
+            let _ = writeln!(s, "**First failure:** {}\n", first.replace('|', "\\|"));
+        }
         let r = &self.run;
         let _ = writeln!(s, "| run | |\n|---|---|");
+        if !r.version.is_empty() {
+            let _ = writeln!(s, "| hil-gcs | {} (commit `{}`) |", r.version, r.commit);
+        }
+        if !r.command_line.is_empty() {
+            let _ = writeln!(
+                s,
+                "| command line | `{}` |",
+                r.command_line.replace('|', "\\|")
+            );
+        }
         let _ = writeln!(s, "| airframe | `{}` |", r.airframe);
         let _ = writeln!(s, "| firmware | {} |", r.firmware);
+        if let Some(gains) = &r.gains {
+            let _ = writeln!(s, "| gains | `{gains}` |");
+        }
         if let Some(seed) = r.seed {
             let _ = writeln!(s, "| seed | {seed} |");
+        }
+        if let Some(sigma) = r.gust_sigma_m_s {
+            let _ = writeln!(s, "| gusts | σ {sigma} m/s per axis |");
         }
         if !r.flown_with.is_empty() {
             let _ = writeln!(s, "| flown with | {} |", r.flown_with);
@@ -234,6 +327,7 @@ impl Summary {
                 let _ = writeln!(s, "> {note}\n");
             }
             s.push_str(&markdown_table(&CHECK_HEADERS, &check_cells(&check.rows)));
+            embed_figures(&mut s, &format!("check {}", check.name), &check.plots);
         }
         if !self.experiments.is_empty() {
             let _ = writeln!(s, "\n## Flight experiments\n");
@@ -255,12 +349,20 @@ impl Summary {
                 for note in &entry.notes {
                     let _ = writeln!(s, "> {note}\n");
                 }
-                if let Some(png) = entry.plots.iter().find(|p| p.ends_with(".png")) {
-                    let _ = writeln!(s, "![{}]({png})\n", entry.metric.name);
+                if entry.metric.name == "attitude" && !self.step_responses.is_empty() {
+                    let _ = writeln!(
+                        s,
+                        "Step responses (truth): rise time 10–90 % of the step, overshoot past the new \
+                         setpoint, settling time until it stays within {:.0} % of the step.\n",
+                        SETTLING_BAND * 100.0
+                    );
+                    s.push_str(&markdown_table(
+                        &STEP_HEADERS,
+                        &step_cells(&self.step_responses),
+                    ));
+                    s.push('\n');
                 }
-                if let Some(svg) = entry.plots.iter().find(|p| p.ends_with(".svg")) {
-                    let _ = writeln!(s, "[SVG]({svg})");
-                }
+                embed_figures(&mut s, &entry.metric.name, &entry.plots);
             }
         }
         s
@@ -283,8 +385,18 @@ impl Summary {
                 &metric_cells(&self.experiments),
             ));
         }
+        if !self.step_responses.is_empty() {
+            let _ = writeln!(s, "\nattitude step responses:");
+            s.push_str(&text_table(
+                &STEP_HEADERS,
+                &step_cells(&self.step_responses),
+            ));
+        }
         for note in &self.notes {
             let _ = writeln!(s, "note: {note}");
+        }
+        if let Some(first) = self.first_failure() {
+            let _ = writeln!(s, "\nfirst failure: {first}");
         }
         let _ = writeln!(s, "\nverdict: {}", verdict(self.pass));
         s
@@ -293,6 +405,35 @@ impl Summary {
 
 const CHECK_HEADERS: [&str; 5] = ["perturbation", "signal", "expected", "observed", "verdict"];
 const METRIC_HEADERS: [&str; 5] = ["experiment", "metric", "value", "bound", "verdict"];
+const STEP_HEADERS: [&str; 5] = ["step", "at", "rise time", "overshoot", "settling time"];
+
+fn step_cells(steps: &[StepResponse]) -> Vec<[String; 5]> {
+    let seconds =
+        |v: Option<f64>, none: &str| v.map_or_else(|| none.to_string(), |v| format!("{v:.2} s"));
+    steps
+        .iter()
+        .map(|r| {
+            [
+                format!("{} {:+.1}° → {:+.1}°", r.axis, r.from_deg, r.to_deg),
+                format!("{:.1} s", r.at_s),
+                seconds(r.rise_time_s, "not reached"),
+                r.overshoot_pct
+                    .map_or_else(|| "—".to_string(), |v| format!("{v:.1} %")),
+                seconds(r.settling_time_s, "not settled"),
+            ]
+        })
+        .collect()
+}
+
+/// The PNG embedded, the SVG linked.
+fn embed_figures(s: &mut String, name: &str, plots: &[String]) {
+    if let Some(png) = plots.iter().find(|p| p.ends_with(".png")) {
+        let _ = writeln!(s, "\n![{name}]({png})\n");
+    }
+    if let Some(svg) = plots.iter().find(|p| p.ends_with(".svg")) {
+        let _ = writeln!(s, "[SVG]({svg})");
+    }
+}
 
 fn verdict(pass: bool) -> &'static str {
     if pass { "PASS" } else { "FAIL" }
@@ -411,13 +552,24 @@ mod tests {
             metrics: error_metrics("hover", "hover", &[3.0, 4.0], 10.0, "cm", [10.0, 30.0]),
             figure: Figure::default(),
             notes: vec!["a note".to_string()],
+            step_responses: vec![StepResponse {
+                axis: "roll".to_string(),
+                from_deg: 0.0,
+                to_deg: 4.0,
+                at_s: 31.0,
+                rise_time_s: Some(0.16),
+                overshoot_pct: Some(16.3),
+                settling_time_s: None,
+            }],
         };
         Summary::new(
             RunInfo {
                 airframe: "fixtures/airframes/iris-x.toml".to_string(),
                 firmware: "reference firmware".to_string(),
                 seed: Some(7),
-                ..RunInfo::default()
+                gust_sigma_m_s: Some(0.2),
+                gains: Some("fixtures/gains/default.toml".to_string()),
+                ..RunInfo::of_this_process()
             },
             vec![CheckOutcome::new(
                 "attitude",
@@ -456,6 +608,75 @@ mod tests {
         assert!(!s.checks[0].pass);
         assert!(s.text().contains("FAIL: moved the wrong way"));
         assert!(s.text().ends_with("verdict: FAIL\n"));
+        let first = "check attitude: pitch +10° (nose up) / M1 front-right CCW: moved the wrong way \
+                     (expected down, observed +0.0300 (raw -0.0200))";
+        assert_eq!(s.first_failure().as_deref(), Some(first));
+        assert!(s.text().contains(&format!("first failure: {first}")));
+        let md = s.markdown();
+        let top = md.find("**First failure:**").expect("at the top");
+        assert!(top < md.find("## HIL checks").unwrap(), "{md}");
+        assert_eq!(summary(true).first_failure(), None);
+    }
+
+    #[test]
+    fn the_first_failure_is_the_first_in_run_order() {
+        let mut s = summary(false);
+        s.experiments[0].metric.pass = false;
+        s.experiments[0].metric.value = 12.5;
+        assert_eq!(
+            s.first_failure().as_deref(),
+            Some("experiment hover: hover_error_max 12.50 cm over the bound of 10 cm"),
+            "the experiments fly before the checks"
+        );
+        s.experiments[0].metric.value = f64::NAN;
+        assert_eq!(
+            s.first_failure().as_deref(),
+            Some("experiment hover: hover_error_max not measured (a note)")
+        );
+        let stopped = Summary::new(
+            RunInfo::default(),
+            vec![],
+            &[],
+            &[],
+            vec!["hil-firmware exited".to_string()],
+        );
+        assert_eq!(
+            stopped.first_failure().as_deref(),
+            Some("hil-firmware exited")
+        );
+    }
+
+    #[test]
+    fn the_header_says_how_the_run_was_made() {
+        let md = summary(true).markdown();
+        assert!(md.contains(&format!(
+            "| hil-gcs | {} (commit `{}`) |",
+            env!("CARGO_PKG_VERSION"),
+            hil_server::config::BUILD_COMMIT
+        )));
+        assert!(md.contains("| command line | `"), "{md}");
+        assert!(md.contains("| seed | 7 |"));
+        assert!(md.contains("| gusts | σ 0.2 m/s per axis |"));
+        assert!(md.contains("| gains | `fixtures/gains/default.toml` |"));
+        let v = serde_json::to_value(summary(true)).unwrap();
+        assert_eq!(v["run"]["version"], env!("CARGO_PKG_VERSION"));
+        assert_eq!(v["run"]["gust_sigma_m_s"], 0.2);
+    }
+
+    #[test]
+    fn step_responses_are_tabled_under_the_attitude_experiment() {
+        let mut s = summary(true);
+        s.experiments[0].metric.name = "attitude".to_string();
+        let md = s.markdown();
+        assert!(md.contains("| step | at | rise time | overshoot | settling time |"));
+        assert!(
+            md.contains("| roll +0.0° → +4.0° | 31.0 s | 0.16 s | 16.3 % | not settled |"),
+            "{md}"
+        );
+        assert!(s.text().contains("attitude step responses:"));
+        let v = serde_json::to_value(&s).unwrap();
+        assert_eq!(v["step_responses"][0]["rise_time_s"], 0.16);
+        assert!(v["step_responses"][0]["settling_time_s"].is_null());
     }
 
     #[test]
@@ -481,6 +702,17 @@ mod tests {
             "| pitch +10° (nose up) | M1 front-right CCW | down | -0.0300 (raw -0.0200) | PASS |"
         ));
         assert!(md.contains("![hover](hover.png)"));
+        let mut s = summary(true);
+        s.checks[0].plots = vec![
+            "check-attitude.png".to_string(),
+            "check-attitude.svg".to_string(),
+        ];
+        let md = s.markdown();
+        assert!(md.contains("![check attitude](check-attitude.png)"), "{md}");
+        assert!(md.contains("[SVG](check-attitude.svg)"));
+        let v = serde_json::to_value(&s).unwrap();
+        assert_eq!(v["checks"][0]["plots"][0], "check-attitude.png");
+        assert!(v["checks"][0].get("figure").is_none());
         assert!(md.contains("[SVG](hover.svg)"));
         assert!(md.contains("| hover | hover_error_max | 4.00 cm | ≤ 10 cm | PASS |"));
     }

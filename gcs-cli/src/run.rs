@@ -6,7 +6,6 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
-use indicatif::MultiProgress;
 use vehicle_model::Airframe;
 
 use crate::checks::{self, CheckKind};
@@ -14,7 +13,7 @@ use crate::experiments::{self, ExperimentKind};
 use crate::flight::{Flight, FlightStyle};
 use crate::judge::Geometry;
 use crate::plot;
-use crate::progress::StepBar;
+use crate::progress::{Progress, StepBar, StepName};
 use crate::report::{RunInfo, Summary};
 use crate::session::Session;
 
@@ -75,7 +74,7 @@ pub fn load_geometry(path: &Path) -> anyhow::Result<(PathBuf, Geometry)> {
 }
 
 /// Runs `plan` with `flight` and assembles the summary, writing the figures into `out`, with a progress
-/// bar per step on the terminal. `liveness` is asked after every step whether the run can go on
+/// bar per step on the terminal (a plain line per step on stdout when it is not one). `liveness` is asked after every step whether the run can go on
 /// (`Some(reason)` stops it: a child process died). Nothing here fails the whole run: errors become failing
 /// rows, metrics or notes.
 pub async fn execute(
@@ -86,18 +85,18 @@ pub async fn execute(
     run: RunInfo,
     liveness: &dyn Fn() -> Option<String>,
 ) -> Summary {
-    let multi = MultiProgress::new();
-    execute_with(flight, geometry, plan, Some(out), &multi, run, liveness).await
+    let progress = Progress::standard();
+    execute_with(flight, geometry, plan, Some(out), &progress, run, liveness).await
 }
 
-/// [`execute`] with the step bars in `multi` (hidden, for runs of a sweep) and the figures written into
-/// `figures_dir` only when given.
+/// [`execute`] with its progress shown by `progress` (hidden, for runs of a sweep) and the figures written
+/// into `figures_dir` only when given.
 pub async fn execute_with(
     flight: &Flight,
     geometry: &Geometry,
     plan: &Plan,
     figures_dir: Option<&Path>,
-    multi: &MultiProgress,
+    progress: &Progress,
     mut run: RunInfo,
     liveness: &dyn Fn() -> Option<String>,
 ) -> Summary {
@@ -117,11 +116,17 @@ pub async fn execute_with(
     };
     // The flights first, the held perturbations after them: a hand-held vehicle winds the firmware's
     // integrators up, which would spoil the first seconds of a flight that followed.
-    for &kind in &plan.experiments {
+    let steps = plan.experiments.len() + plan.checks.len();
+    let step = |index: usize, name: String| StepName {
+        index: index + 1,
+        of: steps,
+        name,
+    };
+    for (i, &kind) in plan.experiments.iter().enumerate() {
         let bar = StepBar::start(
-            multi,
+            progress,
             session,
-            &format!("experiment {}", kind.name()),
+            step(i, format!("experiment {}", kind.name())),
             kind.planned_s(),
         );
         let outcome = experiments::run(flight, kind, &bar).await;
@@ -132,11 +137,11 @@ pub async fn execute_with(
         }
     }
     if alive() {
-        for &kind in &plan.checks {
+        for (i, &kind) in plan.checks.iter().enumerate() {
             let bar = StepBar::start(
-                multi,
+                progress,
                 session,
-                &format!("check {}", kind.name()),
+                step(plan.experiments.len() + i, format!("check {}", kind.name())),
                 kind.planned_s(),
             );
             let outcome = checks::run(flight, geometry, kind, &bar).await;
@@ -147,18 +152,25 @@ pub async fn execute_with(
             }
         }
     }
-    let mut figures = Vec::new();
-    for outcome in &experiment_outcomes {
-        let Some(out) = figures_dir.filter(|_| !outcome.figure.panels.is_empty()) else {
-            continue;
+    let mut write = |figure: &crate::analysis::Figure| -> Vec<String> {
+        let Some(out) = figures_dir.filter(|_| !figure.panels.is_empty()) else {
+            return Vec::new();
         };
-        match plot::write_figure(&outcome.figure, out) {
-            Ok(paths) => figures.push((
-                outcome.name.clone(),
-                paths.iter().map(|p| file_name(p)).collect(),
-            )),
-            Err(e) => notes.push(format!("figure {}: {e}", outcome.figure.name)),
+        match plot::write_figure(figure, out) {
+            Ok(paths) => paths.iter().map(|p| file_name(p)).collect(),
+            Err(e) => {
+                notes.push(format!("figure {}: {e}", figure.name));
+                Vec::new()
+            }
         }
+    };
+    let figures: Vec<(String, Vec<String>)> = experiment_outcomes
+        .iter()
+        .map(|outcome| (outcome.name.clone(), write(&outcome.figure)))
+        .filter(|(_, files)| !files.is_empty())
+        .collect();
+    for outcome in &mut check_outcomes {
+        outcome.plots = write(&outcome.figure);
     }
     run.wall_time_s = wall_start.elapsed().as_secs_f64();
     run.sim_time_s = match (sim_start, session.sim_time()) {
@@ -204,7 +216,7 @@ pub async fn connect_and_run(
     let run = RunInfo {
         airframe: airframe.display().to_string(),
         firmware: format!("connected through {address}"),
-        ..RunInfo::default()
+        ..RunInfo::of_this_process()
     };
     let flight = Flight::with_style(session, style);
     let summary = execute(&flight, &geometry, plan, out, run, &|| None).await;

@@ -458,6 +458,21 @@ pub type RunMetadata = BTreeMap<String, BTreeMap<String, String>>;
 /// The commit the binary was built from (`git rev-parse HEAD` at build time; `unknown` outside a checkout).
 pub const BUILD_COMMIT: &str = env!("HIL_BUILD_COMMIT");
 
+/// `args` as a shell would take them back: words with anything but `[A-Za-z0-9_./:=,+-]` single-quoted.
+pub fn shell_words(args: &[String]) -> String {
+    let plain = |c: char| c.is_ascii_alphanumeric() || "_./:=,+-".contains(c);
+    args.iter()
+        .map(|arg| {
+            if !arg.is_empty() && arg.chars().all(plain) {
+                arg.clone()
+            } else {
+                format!("'{}'", arg.replace('\'', r"'\''"))
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 /// The ground target's path and the geometry that TARGET sim commands use when they switch paths.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TargetSetup {

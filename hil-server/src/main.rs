@@ -57,7 +57,10 @@ async fn serve(cli: Cli) -> Result<Summary> {
     let mut settings = Settings::load(cli)?;
     let command_line: Vec<String> = std::env::args().collect();
     if let Some(run) = settings.config.metadata.get_mut("run") {
-        run.insert("command_line".to_owned(), shell_words(&command_line));
+        run.insert(
+            "command_line".to_owned(),
+            hil_server::config::shell_words(&command_line),
+        );
     }
     tracing::info!("airframe {}", settings.airframe_path.display());
     if let Address::Serial { baud, .. } = &settings.firmware {
@@ -99,21 +102,6 @@ async fn serve(cli: Cli) -> Result<Summary> {
         tracing::info!("recording to {}", record.display());
     }
     Ok(hil_server::run(settings.config, firmware, gcs, shutdown_signal()).await?)
-}
-
-/// `args` as a shell would take them back: words with anything but `[A-Za-z0-9_./:=,+-]` single-quoted.
-fn shell_words(args: &[String]) -> String {
-    let plain = |c: char| c.is_ascii_alphanumeric() || "_./:=,+-".contains(c);
-    args.iter()
-        .map(|arg| {
-            if !arg.is_empty() && arg.chars().all(plain) {
-                arg.clone()
-            } else {
-                format!("'{}'", arg.replace('\'', r"'\''"))
-            }
-        })
-        .collect::<Vec<_>>()
-        .join(" ")
 }
 
 /// Completes on SIGINT (Ctrl-C) or SIGTERM.

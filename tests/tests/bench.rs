@@ -30,7 +30,35 @@ fn bench(out: &Path, args: &[&str]) -> (i32, Value) {
     let json = std::fs::read_to_string(out.join("summary.json"))
         .unwrap_or_else(|e| panic!("no summary.json ({e})\n{}", process.logs()));
     let summary: Value = serde_json::from_str(&json).expect("summary.json is JSON");
+    progress_is_plain_lines(&process.stdout());
     (status.code().unwrap_or(-1), summary)
+}
+
+/// Its stdout is not a terminal: the progress is one plain line per step, in the bench's order, before the
+/// tables, and nothing it printed has an ANSI escape.
+fn progress_is_plain_lines(stdout: &str) {
+    let steps = [
+        "experiment hover",
+        "experiment track",
+        "experiment attitude",
+        "experiment altitude",
+        "check attitude",
+        "check altitude",
+        "check position",
+    ];
+    let lines: Vec<&str> = stdout.lines().filter(|l| l.starts_with('[')).collect();
+    assert_eq!(lines.len(), steps.len(), "{stdout}");
+    for (i, (line, step)) in lines.iter().zip(steps).enumerate() {
+        let prefix = format!("[{}/{}] {step}: ", i + 1, steps.len());
+        assert!(
+            line.starts_with(&prefix),
+            "{line} is not {prefix}…\n{stdout}"
+        );
+    }
+    assert!(
+        !stdout.contains('\u{1b}'),
+        "ANSI codes on stdout:\n{stdout}"
+    );
 }
 
 /// A metric's value (NaN when the experiment could not measure it).
@@ -132,11 +160,22 @@ fn every_check_and_experiment_passes_for_twenty_seeds() {
     }
 }
 
+/// The report's figures: one per experiment, one per check.
+const FIGURES: [&str; 7] = [
+    "hover",
+    "track",
+    "attitude",
+    "altitude",
+    "check-attitude",
+    "check-altitude",
+    "check-position",
+];
+
 /// The report's files: the markdown embeds the plots, the PNGs and SVGs are real images, the recording was
 /// read back by the bench.
 fn report_opens(out: &Path, summary: &Value) {
     let markdown = std::fs::read_to_string(out.join("summary.md")).expect("summary.md");
-    for name in ["hover", "track", "attitude", "altitude"] {
+    for name in FIGURES {
         let png = std::fs::read(out.join(format!("{name}.png"))).expect("png written");
         assert!(png.starts_with(b"\x89PNG\r\n\x1a\n"), "{name}.png is a PNG");
         let svg = std::fs::read_to_string(out.join(format!("{name}.svg"))).expect("svg written");
@@ -197,6 +236,22 @@ fn bench_broken(name: &str, args: &[&str]) -> Value {
     assert_eq!(summary["pass"], false);
     let markdown = std::fs::read_to_string(out.join("summary.md")).expect("summary.md");
     assert!(markdown.contains("FAIL"), "the table shows the failures");
+    let first = markdown
+        .find("**First failure:**")
+        .expect("summary.md names the first failure");
+    assert!(
+        first < markdown.find("## ").unwrap_or(markdown.len()),
+        "the first failure is at the top"
+    );
+    // A failing run has its figures, as a passing one does.
+    for figure in FIGURES {
+        let png = out.join(format!("{figure}.png"));
+        assert!(png.is_file(), "{} written for a failing run", png.display());
+        assert!(
+            markdown.contains(&format!("({figure}.png)")),
+            "summary.md embeds {figure}.png"
+        );
+    }
     for check in summary["checks"].as_array().expect("checks") {
         let failed = check["rows"]
             .as_array()

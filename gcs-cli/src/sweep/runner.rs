@@ -15,7 +15,6 @@ use std::time::{Duration, Instant};
 use anyhow::Context as _;
 use firmware::{Firmware, FirmwareConfig};
 use hil_server::Speed;
-use indicatif::{MultiProgress, ProgressDrawTarget};
 use mavlink::dialects::common::MavCmd;
 use nalgebra::Vector3;
 use protocol::ids::{SIM_COMPONENT_ID, SIM_SYSTEM_ID};
@@ -29,6 +28,7 @@ use crate::bench;
 use crate::flight::{Flight, FlightStyle};
 use crate::inprocess::{self, Clock, Loop, UnderTest};
 use crate::judge::Geometry;
+use crate::progress::Progress;
 use crate::px4::{self, Px4Build};
 use crate::report::{RunInfo, Summary};
 use crate::run;
@@ -305,7 +305,7 @@ async fn flown_with_failures(
     info: RunInfo,
     liveness: &dyn Fn() -> Option<String>,
 ) -> (Summary, Vec<InjectionRecord>) {
-    let hidden = MultiProgress::with_draw_target(ProgressDrawTarget::hidden());
+    let hidden = Progress::hidden();
     let execute = run::execute_with(
         flight,
         geometry,
