@@ -9,7 +9,8 @@
 //! ## Layout
 //! The modules are private; what the binary, the tests and the benchmarks use is re-exported here.
 //! - `config`: flags and `--config FILE.toml` (same keys), validated into [`Config`] and [`Settings`];
-//!   [`ClockMode`] (lockstep or real time).
+//!   [`ClockMode`] (lockstep or real time); the run's metadata records (version, commit, seed, airframe
+//!   and gains files).
 //! - `clock`: [`Speed`], the pacer mapping simulated time to wall deadlines, the alarm, send-jitter stats
 //!   ([`JitterSnapshot`]).
 //! - `sim`: the simulation — vehicle, sensor suite and ground target on the simulated clock (IMU at
@@ -22,8 +23,13 @@
 //! - `link_fault`: latency and loss added on the firmware link (sim control LINK_FAULT), at the server's
 //!   send and receive edge, counted apart from the link's own losses.
 //! - `publish`: the simulator's own telemetry to ground stations (truth, motors received, statistics).
-//! - `record`: the MCAP recorder: its queue and thread, its channels ([`Topic`]) with schemas derived from
-//!   the record types, and the writing of each record.
+//! - `record`: the MCAP recorder and the live view's publisher: its queue and thread, its channels
+//!   ([`Topic`]) with Foxglove's well-known schemas or schemas derived from the record types, the run's
+//!   metadata, and the writing of each record, once, to the file and to the live viewers.
+//! - `scene`: the 3D scene of the run (frame tree and entities: the airframe from its file, rotors
+//!   turning, thrust, the ground target, the trail, the hand's hold), stepped by the recorder.
+//! - `live`: the Foxglove WebSocket server (`--foxglove`) on a runtime of its own; slow viewers lose
+//!   messages, never loop time.
 //! - `budget`: the serial link budget check ([`LinkBudget`]).
 //! - `stepper`: the lockstep and real-time rules as a pure state machine (freewheel start, one IMU period
 //!   per answer, timeouts and resends, duplicate and stale answers, reconnects, real-time pacing), events
@@ -91,9 +97,11 @@ mod config;
 mod control;
 mod failure;
 mod link_fault;
+mod live;
 mod publish;
 mod record;
 mod router;
+mod scene;
 mod server;
 mod sim;
 mod stepper;
@@ -101,7 +109,9 @@ mod summary;
 
 pub use budget::{BudgetItem, LinkBudget, OverBudget};
 pub use clock::{JitterSnapshot, MAX_SPEED, MIN_SPEED, Speed, SpeedError};
-pub use config::{Cli, ClockMode, Config, ConfigError, Settings, TargetKind, TargetSetup};
+pub use config::{
+    BUILD_COMMIT, Cli, ClockMode, Config, ConfigError, Settings, TargetKind, TargetSetup, shell_words,
+};
 pub use failure::Failures;
 pub use link_fault::LinkFaultCounts;
 pub use record::{

@@ -1,15 +1,15 @@
 //! `hil-server`: the HIL simulator binary. Logs go to stderr, the exit summary to stdout (and as JSON to
 //! `--summary-json FILE`).
 
+use std::io::IsTerminal;
 use std::path::Path;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use hil_server::FIRMWARE_PEERS;
-use hil_server::LinkBudget;
-use hil_server::{Cli, Settings};
-use hil_server::{ClockMode, ServerSummary};
+use hil_server::{
+    Cli, ClockMode, FIRMWARE_PEERS, LinkBudget, ServerSummary, Settings, shell_words,
+};
 use protocol::address::Address;
 use protocol::link::{Link, LinkOptions, PeerPolicy};
 use tracing_subscriber::EnvFilter;
@@ -18,6 +18,7 @@ use tracing_subscriber::EnvFilter;
 async fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
         .with_env_filter(
             EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
         )
@@ -52,7 +53,11 @@ fn write_json(path: &Path, summary: &ServerSummary) -> Result<()> {
 }
 
 async fn serve(cli: Cli) -> Result<ServerSummary> {
-    let settings = Settings::load(cli)?;
+    let mut settings = Settings::load(cli)?;
+    let command_line: Vec<String> = std::env::args().collect();
+    if let Some(run) = settings.config.metadata.get_mut("run") {
+        run.insert("command_line".to_owned(), shell_words(&command_line));
+    }
     tracing::info!("airframe {}", settings.airframe_path.display());
     if let Address::Serial { baud, .. } = &settings.firmware {
         if settings.config.mode == ClockMode::Lockstep {

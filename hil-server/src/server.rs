@@ -21,14 +21,15 @@ use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 use tokio::time::Instant;
 use vehicle_model::sensors::SensorFrame;
+use vehicle_model::vehicle::Hold;
 use vehicle_model::{MotorCommands, Truth};
 
 use crate::clock::{Alarm, JitterStats};
-use crate::config::{ClockMode, Config};
+use crate::config::Config;
 use crate::control::{self, Outcome};
 use crate::link_fault::LinkFault;
 use crate::publish;
-use crate::record::{Direction, Level, MotorRecord, Recorder, SimControlRecord, WhenBehind};
+use crate::record::{Direction, Level, MotorRecord, Recorder, SimControlRecord};
 use crate::router::{self, FromFirmware, FromGcs};
 use crate::sim::{Simulation, Step};
 use crate::stepper::{Action, Answer, HOUSEKEEPING, LINK_LOSS, Stepper};
@@ -77,16 +78,7 @@ pub async fn run(
 ) -> Result<ServerSummary, ServerError> {
     let links: Vec<Link> = std::iter::once(firmware).chain(gcs).collect();
     let names: Vec<String> = (0..links.len()).map(link_name).collect();
-    let recorder = match &config.record {
-        Some(path) => {
-            let when_behind = match config.mode {
-                ClockMode::Lockstep => WhenBehind::Wait,
-                ClockMode::Realtime => WhenBehind::Drop,
-            };
-            Some(Recorder::create(path, &names, when_behind)?)
-        }
-        None => None,
-    };
+    let recorder = Recorder::for_run(&config, &names)?;
     let (tx, mut rx) = mpsc::channel(1024);
     let mut ports = Vec::with_capacity(links.len());
     let mut readers: Vec<JoinHandle<()>> = Vec::with_capacity(links.len());
@@ -265,8 +257,8 @@ enum ToRecord<'a> {
         frame: &'a Frame,
         decoded_copy: bool,
     },
-    /// Ground truth and the mark's position after a step.
-    Truth(&'a Truth, &'a Vector3<f64>),
+    /// Ground truth, the mark's position and the hand's hold after a step.
+    Truth(&'a Truth, &'a Vector3<f64>, Option<&'a Hold>),
     /// The sensor samples of a step.
     Sensors(&'a SensorFrame),
     /// A HIL_ACTUATOR_CONTROLS with its verdict.
@@ -353,7 +345,9 @@ impl Server {
                 frame,
                 decoded_copy,
             } => recorder.frame(log_ns, link, direction, frame, decoded_copy),
-            ToRecord::Truth(truth, target_ned_m) => recorder.truth(log_ns, truth, target_ned_m),
+            ToRecord::Truth(truth, target_ned_m, hold) => {
+                recorder.truth(log_ns, truth, target_ned_m, hold)
+            }
             ToRecord::Sensors(sensors) => recorder.sensors(log_ns, sensors),
             ToRecord::Motors(record) => recorder.motors(log_ns, record),
             ToRecord::Event(level, text) => recorder.event(log_ns, level, text),
@@ -535,6 +529,7 @@ impl Server {
         self.record(ToRecord::Truth(
             &step.truth,
             &self.sim.target_position_ned_m(),
+            step.hold.as_ref(),
         ));
         self.record(ToRecord::Sensors(&step.sensors));
         step.time_usec
@@ -898,7 +893,7 @@ impl Server {
             params: [
                 c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
             ],
-            result: format!("{:?}", outcome.result),
+            result: outcome.result,
             detail: outcome.detail.clone(),
         }));
     }
