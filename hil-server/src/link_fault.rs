@@ -136,6 +136,7 @@ impl<O, I> LinkFault<O, I> {
     }
 
     /// The fault of one direction.
+    #[cfg(test)]
     pub fn fault(&self, direction: Direction) -> Fault {
         match direction {
             Direction::ToFirmware => self.to_firmware.fault,

@@ -92,6 +92,7 @@ impl LiveServer {
     }
 
     /// Viewers connected now.
+    #[cfg(test)]
     pub fn viewers(&self) -> usize {
         self.handle
             .as_ref()

@@ -74,7 +74,7 @@ use vehicle_model::{Hold, Truth};
 use crate::config::{ClockMode, Config};
 use crate::live::LiveError;
 
-pub use format::{Level, MotorRecord, SimControlRecord, VERDICTS};
+pub use format::{Level, MotorRecord, SimControlRecord};
 pub use topic::{Direction, Topic, link_topic};
 use writer::WriterState;
 
