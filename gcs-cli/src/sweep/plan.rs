@@ -315,6 +315,19 @@ pub struct FailurePlan {
     pub duration_s: Option<f64>,
 }
 
+/// MAV_CMD_INJECT_FAILURE's parameters: FAILURE_UNIT, FAILURE_TYPE, instance.
+pub fn inject_failure_params(unit_id: u8, type_id: u8, instance: u8) -> [f32; 7] {
+    [
+        f32::from(unit_id),
+        f32::from(type_id),
+        f32::from(instance),
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+    ]
+}
+
 /// FAILURE_UNIT names a plan may give, with their numbers.
 pub const FAILURE_UNITS: [(&str, u8); 6] = [
     ("mag", 2),
@@ -804,15 +817,7 @@ fn failure_plan(key: &str, raw: RawFailure) -> anyhow::Result<(FailurePlan, Para
         protocol::ids::SIM_SYSTEM_ID,
         protocol::ids::SIM_COMPONENT_ID,
         mavlink::dialects::common::MavCmd::MAV_CMD_INJECT_FAILURE,
-        [
-            f32::from(unit_id),
-            f32::from(type_id),
-            f32::from(raw.instance),
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-        ],
+        inject_failure_params(unit_id, type_id, raw.instance),
     );
     if let mavlink::dialects::common::MavMessage::COMMAND_LONG(data) = &command
         && let Err(why) =

@@ -22,7 +22,9 @@ use protocol::link::{Link, LinkOptions};
 use vehicle_model::Airframe;
 use vehicle_model::control::Gains;
 
-use super::plan::{FailurePlan, FirmwareChoice, Plan, RunSpec, variation_kind};
+use super::plan::{
+    FailurePlan, FirmwareChoice, Plan, RunSpec, inject_failure_params, variation_kind,
+};
 use super::record::{CheckRecord, InjectionRecord, MetricRecord, RunRecord};
 use crate::bench;
 use crate::flight::{Flight, FlightStyle};
@@ -186,12 +188,7 @@ async fn fly_reference(
     ));
     let flown = async {
         session.wait_for_vehicle(STARTUP_TIMEOUT).await?;
-        let info = RunInfo {
-            airframe: plan.airframe.display().to_string(),
-            firmware: "reference firmware, in process".to_string(),
-            seed: Some(spec.seed),
-            ..RunInfo::default()
-        };
+        let info = run_info(plan, spec, "reference firmware, in process".to_string());
         let flight = Flight::with_style(Arc::clone(&session), FlightStyle::Reference);
         Ok::<_, anyhow::Error>(
             flown_with_failures(
@@ -265,11 +262,8 @@ async fn fly_px4(
             .map(|(name, value, _)| (name.to_string(), value))
             .collect();
         let info = RunInfo {
-            airframe: plan.airframe.display().to_string(),
-            firmware: format!("PX4 SITL instance {}", ports.instance),
-            seed: Some(spec.seed),
             parameters: bench::set_parameters(&session, &parameters).await?,
-            ..RunInfo::default()
+            ..run_info(plan, spec, format!("PX4 SITL instance {}", ports.instance))
         };
         let flight = Flight::with_style(Arc::clone(&session), FlightStyle::Px4);
         Ok::<_, anyhow::Error>(
@@ -293,6 +287,16 @@ async fn fly_px4(
     let stopped = flying.stop().await?;
     let (summary, injections) = flown?;
     Ok((summary, injections, stopped.server.sim_time_s))
+}
+
+/// How run `spec` of `plan` is made, for its report: the plan's airframe, `firmware`, the seed.
+fn run_info(plan: &Plan, spec: &RunSpec, firmware: String) -> RunInfo {
+    RunInfo {
+        airframe: plan.airframe.display().to_string(),
+        firmware,
+        seed: Some(spec.seed),
+        ..RunInfo::default()
+    }
 }
 
 /// The plan's checks and experiments, with its failures injected meanwhile.
@@ -352,15 +356,7 @@ async fn inject_failures(
         if session.until_sim(at).await.is_err() {
             break;
         }
-        let params = [
-            f32::from(failure.unit_id),
-            f32::from(type_id),
-            f32::from(failure.instance),
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-        ];
+        let params = inject_failure_params(failure.unit_id, type_id, failure.instance);
         let result = session
             .command(
                 SIM_SYSTEM_ID,
