@@ -5,7 +5,9 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
-use end_to_end::{Process, binary, fixture, one_flight_at_a_time};
+use end_to_end::{
+    Process, binary, fixture, number, on_path, one_flight_at_a_time, run_python, script_result, strings,
+};
 use serde_json::Value;
 
 /// Seeds flown by the sweep (issue: the paper's bounds for 20 different seeds).
@@ -252,6 +254,7 @@ fn bench_broken(name: &str, args: &[&str]) -> Value {
             "summary.md embeds {figure}.png"
         );
     }
+    report_shows_its_plots_in_a_browser(&out);
     for check in summary["checks"].as_array().expect("checks") {
         let failed = check["rows"]
             .as_array()
@@ -262,6 +265,40 @@ fn bench_broken(name: &str, args: &[&str]) -> Value {
         println!("{name}: check {} {failed} rows FAIL", check["name"]);
     }
     summary
+}
+
+/// The browser the report's test renders it with (scripts/test.sh installs it).
+const BROWSER: &str = "chromium-headless-shell";
+/// Colour pixels each embedded figure must add on screen (a figure is drawn 1024 px wide; its lines,
+/// legend and shaded windows come to tens of thousands).
+const COLOUR_PIXELS_PER_FIGURE: f64 = 5_000.0;
+
+/// The report as a browser shows it: summary.md rendered to HTML and screenshotted by a headless Chromium
+/// (tests/python/report_screenshot.py). Every image it embeds is in the report, and the page with them has
+/// at least [`COLOUR_PIXELS_PER_FIGURE`] more colour pixels per image on screen than the same page without.
+fn report_shows_its_plots_in_a_browser(out: &Path) {
+    assert!(
+        on_path(BROWSER),
+        "{BROWSER} is missing: scripts/test.sh installs it (apt-get install {BROWSER})"
+    );
+    let report = out.to_str().expect("utf-8 path");
+    let script = run_python(
+        "report_screenshot.py",
+        &strings(&["--report", report, "--browser", BROWSER]),
+        out,
+        Duration::from_secs(180),
+    );
+    let result = script_result(&script);
+    println!("report in a browser: {result}");
+    let embedded = result["embedded"].as_array().expect("embedded").len();
+    assert!(embedded >= FIGURES.len(), "{result:#}");
+    assert_eq!(result["embedded_present"], embedded, "{result:#}");
+    let with_images = number(&result, "/with_images_colour_pixels");
+    let without_images = number(&result, "/without_images_colour_pixels");
+    assert!(
+        with_images - without_images >= COLOUR_PIXELS_PER_FIGURE * embedded as f64,
+        "the screenshot shows no plots: {result:#}"
+    );
 }
 
 fn assert_moved_the_wrong_way(rows: &[&Value]) {
