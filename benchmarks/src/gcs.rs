@@ -12,9 +12,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use gcs_cli::flight::Flight;
-use gcs_cli::session::Session;
-use gcs_cli::telemetry::Telemetry;
+use gcs_cli::{Flight, Session, Telemetry};
 use hil_server::HIL_STATE_QUATERNION_ID;
 use mavlink::dialects::common::{MavCmd, MavResult};
 use protocol::ids::{SIM_COMPONENT_ID, SIM_SYSTEM_ID};

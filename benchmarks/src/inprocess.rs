@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use firmware::{Firmware, FirmwareConfig};
-use gcs_cli::inprocess::{Loop, Stopped, UnderTest};
+use gcs_cli::{Loop, Stopped, UnderTest};
 use hil_server::Faults;
 use hil_server::{Config, Speed};
 use serde::Serialize;
@@ -45,7 +45,7 @@ pub struct FlightOptions {
     pub tap: bool,
 }
 
-pub use gcs_cli::inprocess::Tapped;
+pub use gcs_cli::Tapped;
 
 /// What a flight measured.
 #[derive(Debug, Clone, Serialize)]

@@ -13,7 +13,7 @@ use benchmarks::spawn::{self, Cores};
 use benchmarks::stats::Spread;
 use benchmarks::{frames, procfs};
 use clap::{Parser, Subcommand, ValueEnum};
-use gcs_cli::process::{ChildProcess, sibling_binary};
+use gcs_cli::{ChildProcess, sibling_binary};
 use hil_server::LinkBudget;
 use hil_server::{Config, ServerSummary};
 use serde::Serialize;
@@ -518,7 +518,7 @@ impl Ctx {
     ) -> Result<Processes> {
         let (port, listen, connect) = match socket {
             SocketKind::Udp => {
-                let p = gcs_cli::ports::free_udp_port()?;
+                let p = gcs_cli::free_udp_port()?;
                 (
                     p,
                     format!("udpin:127.0.0.1:{p}"),
@@ -526,7 +526,7 @@ impl Ctx {
                 )
             }
             SocketKind::Tcp => {
-                let p = gcs_cli::ports::free_tcp_port()?;
+                let p = gcs_cli::free_tcp_port()?;
                 (
                     p,
                     format!("tcpin:127.0.0.1:{p}"),
@@ -704,7 +704,7 @@ impl Ctx {
         // Someone must listen on the server's ground-station port; nothing flies here, so nobody reads.
         let gcs = std::net::UdpSocket::bind("127.0.0.1:0")?;
         let gcs_port = gcs.local_addr()?.port();
-        let port = gcs_cli::ports::free_udp_port()?;
+        let port = gcs_cli::free_udp_port()?;
         let (server_cores, firmware_cores) = placement.cores();
         let args = vec![
             "--airframe".into(),
@@ -899,7 +899,7 @@ impl Ctx {
         let tag = format!("shutdown-freewheel-{index}");
         // Someone must listen on the server's ground-station port; nobody reads.
         let gcs = std::net::UdpSocket::bind("127.0.0.1:0")?;
-        let port = gcs_cli::ports::free_udp_port()?;
+        let port = gcs_cli::free_udp_port()?;
         let mut server = spawn::spawn(
             &Self::bin("hil-server")?,
             &[
@@ -944,7 +944,7 @@ impl Ctx {
         let tag = format!("slow-gcs-{stuck}-{index}");
         let gcs = Gcs::udp().await?;
         let gcs_port = gcs.port().context("the ground station has no port")?;
-        let tcp_port = gcs_cli::ports::free_tcp_port()?;
+        let tcp_port = gcs_cli::free_tcp_port()?;
         let extra = [
             "--speed".to_string(),
             "5".into(),
@@ -1010,7 +1010,7 @@ const MAX_SPEED: f64 = hil_server::MAX_SPEED;
 /// Sends SIGINT to `server` and waits for it to exit; the wall time between, ms.
 fn interrupt_and_time(server: &mut ChildProcess) -> Result<f64> {
     let t0 = Instant::now();
-    server.signal(gcs_cli::process::Signal::INT)?;
+    server.signal(gcs_cli::Signal::INT)?;
     if server.wait_timeout(Duration::from_secs(30))?.is_none() {
         bail!("the server was still running 30 s after SIGINT");
     }
@@ -1292,7 +1292,7 @@ fn recording(
 /// PX4 SITL against hil-server and against jMAVSim at each factor (and hil-server at `max` beside it),
 /// alternating the simulators, one run each.
 fn px4_vs_jmavsim(ctx: &Ctx, factors: &[f64], seconds: f64, jmavsim: &Path) -> Result<Value> {
-    let build = gcs_cli::px4::Px4Build::from_env()
+    let build = gcs_cli::Px4Build::from_env()
         .context("PX4_SITL_BIN is not set: it names the PX4 SITL build's bin/px4")??;
     let hil_server = Ctx::bin("hil-server")?;
     let bench = benchmarks::px4::Px4Bench {

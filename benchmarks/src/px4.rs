@@ -11,8 +11,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use gcs_cli::process::ChildProcess;
-use gcs_cli::px4::{self, Px4Build};
+use gcs_cli::{ChildProcess, Px4Build, free_px4_instance};
 use mavlink::dialects::common::MavMessage;
 use protocol::frame::FrameParser;
 use protocol::stats::LinkStats;
@@ -78,7 +77,7 @@ impl Px4Bench<'_> {
         simulator_max: bool,
         window_s: f64,
     ) -> Result<Px4Run> {
-        let ports = px4::free_instance(1)?;
+        let ports = free_px4_instance(1)?;
         let tag = format!("{simulator:?}-{speed_factor}-{}", ports.instance);
         let log = |what: &str| self.out.join(format!("px4-{tag}-{what}.log"));
         let simulator_speed = if simulator_max {
@@ -89,7 +88,7 @@ impl Px4Bench<'_> {
         let mut command = match simulator {
             Simulator::HilServer => {
                 // Its ground-station output to a port nobody reads, as jMAVSim's goes nowhere.
-                let gcs = gcs_cli::ports::free_udp_port()?;
+                let gcs = gcs_cli::free_udp_port()?;
                 let mut c = Command::new(self.hil_server);
                 c.args([
                     "--firmware",

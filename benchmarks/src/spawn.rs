@@ -1,11 +1,11 @@
-//! Child processes pinned to cores with `taskset`, owned as [`gcs_cli::process::ChildProcess`]es.
+//! Child processes pinned to cores with `taskset`, owned as [`gcs_cli::ChildProcess`]es.
 
 use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use gcs_cli::process::ChildProcess;
+use gcs_cli::ChildProcess;
 
 /// Which cores a process may run on (`taskset -c LIST`), or anywhere.
 #[derive(Debug, Clone, PartialEq, Eq)]

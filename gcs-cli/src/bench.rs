@@ -198,7 +198,7 @@ impl UnderTest {
             (Some(build), None) => {
                 let ports = match options.px4_instance {
                     Some(instance) => px4::Ports { instance },
-                    None => px4::free_instance(0)?,
+                    None => px4::free_px4_instance(0)?,
                 };
                 UnderTest::Px4(build.clone(), ports)
             }
@@ -283,7 +283,7 @@ fn px4_speed_factor(speed: &str) -> anyhow::Result<f64> {
 }
 
 /// Runs the bench; returns the summary (already written and printed).
-pub async fn run(options: BenchOptions) -> anyhow::Result<Summary> {
+pub async fn run_bench(options: BenchOptions) -> anyhow::Result<Summary> {
     let (airframe, geometry) = run::load_geometry(&options.airframe)?;
     let airframe = std::path::absolute(&airframe).unwrap_or(airframe);
     let out = &options.out;

@@ -8,12 +8,10 @@ use anyhow::Context as _;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use gcs_cli::bench::{self, BenchOptions};
-use gcs_cli::checks::CheckKind;
-use gcs_cli::experiments::ExperimentKind;
-use gcs_cli::px4::{PX4_SITL_BIN_ENV, Px4Build};
-use gcs_cli::run::{self, DEFAULT_AIRFRAME, Plan};
-use gcs_cli::sweep::{self, Shard, SweepOptions};
+use gcs_cli::{
+    BenchOptions, CheckKind, DEFAULT_AIRFRAME, ExperimentKind, PX4_SITL_BIN_ENV, Plan, Px4Build, Shard,
+    SweepOptions,
+};
 use protocol::address::Address;
 
 /// Set on Ctrl-C or SIGTERM: a sweep stops starting runs.
@@ -246,7 +244,7 @@ impl ExperimentChoice {
 async fn dispatch(command: Command) -> anyhow::Result<bool> {
     match command {
         Command::Monitor { link, autopilot } => {
-            gcs_cli::monitor::run(link, autopilot).await.map(|()| true)
+            gcs_cli::run_monitor(link, autopilot).await.map(|()| true)
         }
         Command::Check {
             which,
@@ -254,14 +252,14 @@ async fn dispatch(command: Command) -> anyhow::Result<bool> {
             autopilot,
             airframe,
             out,
-        } => run::connect_and_run(&link, autopilot.as_ref(), &airframe, &which.plan(), &out).await,
+        } => gcs_cli::connect_and_run(&link, autopilot.as_ref(), &airframe, &which.plan(), &out).await,
         Command::Experiment {
             which,
             link,
             autopilot,
             airframe,
             out,
-        } => run::connect_and_run(&link, autopilot.as_ref(), &airframe, &which.plan(), &out).await,
+        } => gcs_cli::connect_and_run(&link, autopilot.as_ref(), &airframe, &which.plan(), &out).await,
         Command::Bench {
             firmware,
             px4,
@@ -302,7 +300,7 @@ async fn dispatch(command: Command) -> anyhow::Result<bool> {
                 foxglove,
                 plan: Plan::everything(),
             };
-            bench::run(options).await.map(|summary| summary.pass)
+            gcs_cli::run_bench(options).await.map(|summary| summary.pass)
         }
         Command::Sweep(args) => tokio::task::spawn_blocking(move || run_sweep(args))
             .await
@@ -313,11 +311,11 @@ async fn dispatch(command: Command) -> anyhow::Result<bool> {
 /// `hil-gcs sweep` and `hil-gcs sweep merge`, on the calling (blocking) thread; prints the verdict.
 fn run_sweep(args: SweepArgs) -> anyhow::Result<bool> {
     let report = match (args.command, args.plan) {
-        (Some(SweepCommand::Merge { dirs, out }), _) => sweep::merge(&dirs, &out)?,
+        (Some(SweepCommand::Merge { dirs, out }), _) => gcs_cli::merge_shards(&dirs, &out)?,
         (None, Some(plan)) => match args.run {
             Some(index) => {
-                let record = sweep::replay(&plan, index, &args.out)?;
-                println!("{}", sweep::record::describe(&record));
+                let record = gcs_cli::replay_run(&plan, index, &args.out)?;
+                println!("{}", gcs_cli::describe_run(&record));
                 return Ok(record.pass);
             }
             None => {
@@ -329,7 +327,7 @@ fn run_sweep(args: SweepArgs) -> anyhow::Result<bool> {
                     jobs: args.jobs,
                     shard,
                 };
-                sweep::sweep(&options, &CANCELLED)?
+                gcs_cli::sweep(&options, &CANCELLED)?
             }
         },
         (None, None) => anyhow::bail!("hil-gcs sweep: give PLAN.toml, or `merge DIR...`"),

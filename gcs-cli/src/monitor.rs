@@ -369,7 +369,7 @@ fn wrap(text: &str, width: usize) -> Vec<String> {
 
 /// Listens on `address` (and on PX4 SITL's own MAVLink `autopilot`, when given) and redraws the view until
 /// Ctrl-C.
-pub async fn run(address: Address, autopilot: Option<Address>) -> anyhow::Result<()> {
+pub async fn run_monitor(address: Address, autopilot: Option<Address>) -> anyhow::Result<()> {
     let session = match &autopilot {
         Some(autopilot) => Session::open_with_autopilot(&address, autopilot, false).await?,
         None => Session::open(&address, false).await?,

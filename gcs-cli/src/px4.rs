@@ -8,7 +8,7 @@
 //!
 //! Instance `i` of PX4 v1.14 ([`Ports`]): it connects to the simulator on TCP 4560 + i, answers ground
 //! stations on UDP 14540 + i (its API / offboard link; 14550 is QGroundControl's), and keeps a control
-//! socket `/tmp/px4-sock-i`. [`free_instance`] picks an instance none of whose ports or socket is taken.
+//! socket `/tmp/px4-sock-i`. [`free_px4_instance`] picks an instance none of whose ports or socket is taken.
 
 use std::ffi::OsStr;
 use std::net::{Ipv4Addr, TcpListener, UdpSocket};
@@ -94,7 +94,7 @@ fn udp_taken(ports: impl IntoIterator<Item = u16>) -> Option<String> {
 }
 
 /// The lowest PX4 instance from `from` up whose ports and control socket are all free.
-pub fn free_instance(from: u16) -> anyhow::Result<Ports> {
+pub fn free_px4_instance(from: u16) -> anyhow::Result<Ports> {
     let mut taken = Vec::new();
     for instance in from..=MAX_INSTANCE {
         let ports = Ports { instance };
@@ -312,14 +312,14 @@ mod tests {
 
     #[test]
     fn a_taken_port_is_named_and_skipped() {
-        let first = free_instance(0).unwrap();
+        let first = free_px4_instance(0).unwrap();
         let _held = UdpSocket::bind((Ipv4Addr::LOCALHOST, first.api())).unwrap();
         assert_eq!(
             first.taken(),
             Some(format!("UDP {}", first.api())),
             "the held API port"
         );
-        let next = free_instance(first.instance).unwrap();
+        let next = free_px4_instance(first.instance).unwrap();
         assert!(next.instance > first.instance);
     }
 

@@ -13,9 +13,7 @@ use std::net::SocketAddr;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-use gcs_cli::flight::Flight;
-use gcs_cli::session::Session;
-use gcs_cli::telemetry::Telemetry;
+use gcs_cli::{Flight, Session, Telemetry};
 use mavlink::dialects::common::MavMessage;
 use protocol::Address;
 use protocol::frame::Frame;

@@ -24,8 +24,8 @@ use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 pub use firmware::RunSummary as FirmwareSummary;
-pub use gcs_cli::process::Signal;
-use gcs_cli::process::{ChildProcess, sibling_binary};
+pub use gcs_cli::Signal;
+use gcs_cli::{ChildProcess, sibling_binary};
 use hil_server::LinkSummary;
 pub use hil_server::ServerSummary;
 use serde::de::DeserializeOwned;
@@ -182,12 +182,12 @@ pub fn pty_pair(a: &Path, b: &Path, log_dir: &Path) -> Process {
 
 /// A UDP port on 127.0.0.1 for a child process to bind ([`gcs_cli::ports`]).
 pub fn free_udp_port() -> u16 {
-    gcs_cli::ports::free_udp_port().expect("a free UDP port on loopback")
+    gcs_cli::free_udp_port().expect("a free UDP port on loopback")
 }
 
 /// A TCP port on 127.0.0.1 for a child process to bind ([`gcs_cli::ports`]).
 pub fn free_tcp_port() -> u16 {
-    gcs_cli::ports::free_tcp_port().expect("a free TCP port on loopback")
+    gcs_cli::free_tcp_port().expect("a free TCP port on loopback")
 }
 
 /// Owned copies of `args`, for [`Process::start`].

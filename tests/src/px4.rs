@@ -1,5 +1,5 @@
 //! Real PX4 for the end-to-end tests: the SITL build named by `PX4_SITL_BIN`, else the one beside this
-//! workspace (`../shared/px4-sitl/bin/px4`), started on a free instance with `gcs_cli::px4`.
+//! workspace (`../shared/px4-sitl/bin/px4`), started on a free instance with gcs-cli's PX4 helpers.
 //!
 //! Without either build a PX4 test says so on stderr and passes without flying; `.ci/run` exports
 //! `PX4_SITL_BIN` where the shared build exists, and a set variable that names no runnable build fails the
@@ -7,7 +7,7 @@
 
 use std::path::Path;
 
-use gcs_cli::px4::{self, PX4_SITL_BIN_ENV, Ports, Px4Build, Px4Instance};
+use gcs_cli::{PX4_SITL_BIN_ENV, Ports, Px4Build, Px4Instance, free_px4_instance};
 
 use crate::workspace_root;
 
@@ -29,7 +29,7 @@ pub fn build(test: &str) -> Option<Px4Build> {
 
 /// A free PX4 instance (its simulator, API and own ports all unbound).
 pub fn free_instance() -> Ports {
-    px4::free_instance(0).unwrap_or_else(|e| panic!("{e:#}"))
+    free_px4_instance(0).unwrap_or_else(|e| panic!("{e:#}"))
 }
 
 /// Starts PX4 instance `ports` from `build` in `dir/px4-N` at `speed_factor`.

@@ -29,7 +29,7 @@ use end_to_end::{
     FirmwareSummary, Process, ServerSummary, Signal, fixture, free_tcp_port, free_udp_port,
     pty_pair, stop_with_summary, strings, summary_link,
 };
-use gcs_cli::flight::TAKEOFF_HEIGHT_M;
+use gcs_cli::TAKEOFF_HEIGHT_M;
 use mavlink::dialects::common::{
     HIL_ACTUATOR_CONTROLS_DATA, HilActuatorControlsFlags, MavMessage, MavModeFlag,
 };
@@ -737,7 +737,7 @@ const GARBAGE: Faults = Faults {
 /// after its garbage (all three kinds, every round), paced by `interval`. Returns what was injected.
 fn spray_gcs_link(target: std::net::SocketAddr, rounds: u32, interval: Duration) -> DirectionStats {
     let socket = UdpSocket::bind("127.0.0.1:0").expect("bind");
-    let mut encoder = FrameEncoder::new(gcs_cli::session::GCS_SYSTEM_ID, 191);
+    let mut encoder = FrameEncoder::new(gcs_cli::GCS_SYSTEM_ID, 191);
     let faults = Faults {
         garbage: 1.0,
         truncate: 1.0,
@@ -1551,7 +1551,7 @@ async fn strangers_at_a_udpout_port_get_nothing_and_command_nothing() {
             down_m_s: 0.0,
             gust_sigma_m_s: 0.0,
         };
-        let mut encoder = FrameEncoder::new(gcs_cli::session::GCS_SYSTEM_ID, 190);
+        let mut encoder = FrameEncoder::new(gcs_cli::GCS_SYSTEM_ID, 190);
         let mut kept = Vec::new();
         for i in 0..20_000 {
             let socket = UdpSocket::bind("127.0.0.1:0").expect("bind");

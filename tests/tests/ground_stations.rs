@@ -19,7 +19,7 @@ use end_to_end::{
     Process, ServerSummary, fixture, free_udp_port, number, one_flight_at_a_time, run_python,
     script_result, stop_with_summary, strings,
 };
-use gcs_cli::px4::Px4Build;
+use gcs_cli::Px4Build;
 use serde_json::Value;
 
 /// Simulated seconds per wall second (MAVSDK's timeouts are on the wall clock).
@@ -381,7 +381,7 @@ fn the_same_mavsdk_check_against_px4_sitl_as_the_reference() {
     let _flight = one_flight_at_a_time();
     let build = Px4Build::at(&sitl.join("bin/px4")).expect("the PX4 SITL build");
     // Instance 0 is left to whoever runs PX4 by hand.
-    let ports = gcs_cli::px4::free_instance(1).expect("a free PX4 instance");
+    let ports = gcs_cli::free_px4_instance(1).expect("a free PX4 instance");
     let dir = tempfile::tempdir().expect("temp dir");
     let airframe = airframe_with_gps(dir.path()).display().to_string();
     let mut server = Process::start_with_summary(

@@ -11,7 +11,7 @@ use end_to_end::gcs::Gcs;
 use end_to_end::terminal::Terminal;
 use end_to_end::{Process, binary, number, one_flight_at_a_time, px4, run_python, script_result};
 use end_to_end::{free_udp_port, stop_with_summary, strings};
-use gcs_cli::px4::{Px4Build, Px4Instance};
+use gcs_cli::{Px4Build, Px4Instance};
 use hil_server::ServerSummary;
 use serde_json::Value;
 

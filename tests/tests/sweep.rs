@@ -476,7 +476,7 @@ fn px4_sitl_flies_a_sweep_one_instance_per_job() {
     let done = hil_gcs(
         dir.path(),
         &["sweep", &plan, "--out", "px4", "--jobs", "2"],
-        &[(gcs_cli::px4::PX4_SITL_BIN_ENV, &px4)],
+        &[(gcs_cli::PX4_SITL_BIN_ENV, &px4)],
     );
     let out = dir.path().join("px4");
     let runs = runs(&out);

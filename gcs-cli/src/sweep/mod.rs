@@ -21,6 +21,8 @@ pub mod record;
 pub mod report;
 pub mod runner;
 
+pub use record::describe_run;
+
 use std::fmt;
 use std::io::IsTerminal as _;
 use std::path::{Path, PathBuf};
@@ -219,7 +221,7 @@ pub fn sweep(options: &SweepOptions, cancel: &AtomicBool) -> anyhow::Result<Repo
 
 /// Flies run `index` of the plan alone (the replay command), the experiments' figures and the bench's
 /// `summary.md` / `summary.json` into `out` beside `runs.jsonl` (its one record); returns the record.
-pub fn replay(plan_path: &Path, index: usize, out: &Path) -> anyhow::Result<RunRecord> {
+pub fn replay_run(plan_path: &Path, index: usize, out: &Path) -> anyhow::Result<RunRecord> {
     let plan = Plan::load(plan_path)?;
     let total = plan.run_count();
     if index >= total {
@@ -247,7 +249,7 @@ fn px4_slots(plan: &Plan, jobs: usize, out: &Path) -> anyhow::Result<Vec<Option<
     let mut slots = Vec::new();
     let mut from = 0;
     for _ in 0..jobs {
-        let ports = px4::free_instance(from)
+        let ports = px4::free_px4_instance(from)
             .with_context(|| format!("a PX4 instance for each of {jobs} jobs"))?;
         from = ports.instance + 1;
         slots.push(Some(Px4Slot {
@@ -365,7 +367,7 @@ fn peak_rss_mib() -> Option<f64> {
 
 /// Reads the shards in `dirs` (each a sweep's output directory), checks they are every shard of one plan
 /// once, each complete, and writes the report of the whole plan into `out`; returns it.
-pub fn merge(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Report> {
+pub fn merge_shards(dirs: &[PathBuf], out: &Path) -> anyhow::Result<Report> {
     let Some(first) = dirs.first() else {
         bail!("sweep merge: no shard directories given");
     };

@@ -111,7 +111,7 @@ impl RunRecord {
 }
 
 /// A run in words, for the terminal: its verdict, values, every metric and the check rows that failed.
-pub fn describe(run: &RunRecord) -> String {
+pub fn describe_run(run: &RunRecord) -> String {
     use std::fmt::Write as _;
     let mut s = format!(
         "run {} (seed {}): {} — {:.0} simulated s in {:.1} s\n",
