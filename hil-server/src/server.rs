@@ -966,6 +966,7 @@ impl Server {
             wall_time_s: self.started.elapsed().as_secs_f64(),
             cycles: self.cycles,
             lockstep_answers: self.stepper.lockstep_answers(),
+            freewheel_answers: self.stepper.freewheel_answers(),
             faults,
             jitter: self
                 .jitter

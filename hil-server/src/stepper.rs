@@ -9,8 +9,10 @@
 //! Lockstep (docs/px4-contract.md, "Lockstep (SITL)"):
 //! - **Freewheel** until the firmware answers the last HIL_SENSOR sent on the current clock: one HIL_SENSOR
 //!   per IMU period, paced by the speed factor (real time under `--speed max`: nobody is answering yet),
-//!   zero motor commands, a HEARTBEAT before every HIL_SENSOR. Any other answer (to an older sensor, or to
-//!   one of a clock before a restart) is counted stale or unexpected and freewheel goes on.
+//!   zero motor commands, a HEARTBEAT before every HIL_SENSOR. Any other answer is ignored and freewheel
+//!   goes on: one to an older HIL_SENSOR is counted apart, not as a fault (a firmware that answers each
+//!   sensor in turn, as PX4 does at start-up, answers the ones freewheel sent ahead of its first answer);
+//!   one to a HIL_SENSOR never sent on this clock is an unexpected answer, a fault.
 //! - Then **one IMU period per answer**: the first answer whose `time_usec` is the last HIL_SENSOR's
 //!   applies its motor commands and steps once. PX4 answers only once its lockstep components have finished
 //!   the step, stamped with the time of the HIL_SENSOR it took, and sends HIL_ACTUATOR_CONTROLS again
@@ -263,6 +265,7 @@ pub struct Stepper {
     timers: TimerTable,
     faults: Faults,
     lockstep_answers: u64,
+    freewheel_answers: u64,
     actions: VecDeque<Action>,
 }
 
@@ -287,6 +290,7 @@ impl Stepper {
             timers: TimerTable::default(),
             faults: Faults::default(),
             lockstep_answers: 0,
+            freewheel_answers: 0,
             actions: VecDeque::new(),
         };
         stepper.timers.set(Timer::Housekeeping, Some(now));
@@ -336,6 +340,11 @@ impl Stepper {
     /// Lockstep answers applied.
     pub fn lockstep_answers(&self) -> u64 {
         self.lockstep_answers
+    }
+
+    /// Answers to an older HIL_SENSOR in freewheel, ignored (not faults).
+    pub fn freewheel_answers(&self) -> u64 {
+        self.freewheel_answers
     }
 
     /// Does whatever is due at `now`: steps (at most [`MAX_BURST_STEPS`] while behind), a resend, the
@@ -406,7 +415,7 @@ impl Stepper {
                     answer.time_usec
                 );
                 if last.is_some_and(|t| answer.time_usec < t) {
-                    self.faults.stale_answers += 1;
+                    self.freewheel_answers += 1;
                     Verdict::Stale
                 } else {
                     self.faults.unexpected_answers += 1;

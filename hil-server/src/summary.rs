@@ -92,6 +92,10 @@ pub struct ServerSummary {
     pub cycles: u64,
     /// Lockstep answers applied.
     pub lockstep_answers: u64,
+    /// Answers to an older HIL_SENSOR before lockstep started, ignored: freewheel sends ahead of the
+    /// firmware's first answer, and a firmware answering in turn answers those too. Not faults.
+    #[serde(default)]
+    pub freewheel_answers: u64,
     /// Faults.
     pub faults: Faults,
     /// Lateness of paced HIL_SENSOR sends.
@@ -109,7 +113,8 @@ impl fmt::Display for ServerSummary {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
             f,
-            "simulated {:.3} s in {:.3} s wall ({:.2}× real time), {} cycles, {} lockstep answers",
+            "simulated {:.3} s in {:.3} s wall ({:.2}× real time), {} cycles, {} lockstep answers \
+             ({} freewheel answers ignored)",
             self.sim_time_s,
             self.wall_time_s,
             if self.wall_time_s > 0.0 {
@@ -118,7 +123,8 @@ impl fmt::Display for ServerSummary {
                 0.0
             },
             self.cycles,
-            self.lockstep_answers
+            self.lockstep_answers,
+            self.freewheel_answers
         )?;
         for link in &self.links {
             writeln!(
@@ -211,6 +217,7 @@ mod tests {
             wall_time_s: 2.434,
             cycles: 2405,
             lockstep_answers: 1408,
+            freewheel_answers: 2,
             faults: Faults {
                 answer_timeouts: 1,
                 crc_errors: 2,

@@ -477,7 +477,11 @@ fn assert_one_step_per_answer(record: &Path, summary: &ServerSummary) -> u64 {
     }
     let count = |verdict: &str| verdicts.iter().filter(|(_, _, v)| v == verdict).count() as u64;
     assert_eq!(count("duplicate"), summary.faults.duplicate_answers);
-    assert_eq!(count("stale"), summary.faults.stale_answers);
+    // Recorded "stale": older answers in lockstep (faults) and before it (freewheel, not faults).
+    assert_eq!(
+        count("stale"),
+        summary.faults.stale_answers + summary.freewheel_answers
+    );
     let freewheel = recording
         .truth
         .iter()
@@ -1140,7 +1144,17 @@ async fn lockstep_goes_on_when_an_answer_precedes_the_first_sensor() {
          lockstep answers {}",
         summary.faults.unexpected_answers, summary.lockstep_answers
     );
-    assert_eq!(summary.lockstep_answers, sent);
+    // Every answer is accounted for: stepped on, or counted as what it was. The forced first answer is
+    // one of the latter; so may be an answer that races the server's first HIL_SENSORs (which of the
+    // freewheel sensors the firmware reads first is the scheduler's choice).
+    let faults = &summary.faults;
+    let ignored = faults.unexpected_answers + faults.stale_answers + faults.duplicate_answers;
+    assert!(ignored >= 1, "the answer nobody asked for is counted: {faults:?}");
+    assert_eq!(
+        summary.lockstep_answers + ignored,
+        summary_link(&summary, "firmware").frames_in,
+        "{summary:?}"
+    );
 }
 
 // ---- 5. SIGINT and SIGKILL while recording ----------------------------------------------------------

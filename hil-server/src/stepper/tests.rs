@@ -151,8 +151,10 @@ fn freewheel_steps_on_the_clock_with_zero_commands_and_a_heartbeat_each_until_th
     assert_eq!(stepper.deadline(Timer::Step), Some(at));
     stepper.handle_timeout(at);
     assert_eq!(steps(&drain(&mut stepper)), [([0.3; 4], false)]);
+    // The older one is how a firmware answering in turn starts, not a fault; the never-sent one is.
     let faults = stepper.faults();
-    assert_eq!((faults.stale_answers, faults.unexpected_answers), (1, 1));
+    assert_eq!((faults.stale_answers, faults.unexpected_answers), (0, 1));
+    assert_eq!(stepper.freewheel_answers(), 1);
     assert_eq!(stepper.lockstep_answers(), 1);
 }
 
