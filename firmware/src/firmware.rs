@@ -27,7 +27,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use protocol::command::RawCommand;
 use protocol::ids::{AUTOPILOT_COMPONENT_ID, SIM_COMPONENT_ID, SIM_SYSTEM_ID};
 use protocol::mapping;
-use vehicle_model::battery::BatteryReading;
+use vehicle_model::battery::{BatteryConfig, BatteryReading};
 use vehicle_model::control::{
     AttitudeSetpoint, Cascade, Gains, NavState, PositionSetpoint, TorqueThrust,
 };
@@ -221,8 +221,8 @@ pub struct Firmware {
     mark_view_tan: f64,
     /// The battery monitor's latest BATTERY_STATUS ([`crate::battery`]); `None` before one is heard.
     battery: Option<BatteryReading>,
-    /// The full pack's open-circuit voltage as the airframe file has it, V (the supply fraction's base).
-    battery_full_v: f64,
+    /// The pack as the airframe file has it (its nominal voltage is the supply fraction's base).
+    battery_config: BatteryConfig,
     /// The motor commands of the latest cycle.
     motors: MotorCommands,
     statustext_chunk_id: u16,
@@ -285,7 +285,7 @@ impl Firmware {
                 .to_radians()
                 .tan(),
             battery: None,
-            battery_full_v: airframe.battery.full_v(),
+            battery_config: airframe.battery.clone(),
             motors: [0.0; ROTOR_COUNT],
             statustext_chunk_id: 0,
             out: Vec::new(),
@@ -623,7 +623,7 @@ impl Firmware {
     fn on_battery_status(&mut self, data: &BATTERY_STATUS_DATA) {
         let reading = mapping::read_battery_status(data);
         self.cascade
-            .set_supply_fraction(reading.voltage_v / self.battery_full_v);
+            .set_supply_fraction(self.battery_config.supply_fraction(reading.voltage_v));
         self.battery = Some(reading);
     }
 

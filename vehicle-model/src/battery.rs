@@ -9,9 +9,11 @@
 //! counted down by the current; the state of charge stops at 0 (the model does not simulate
 //! over-discharge: an empty pack keeps its empty voltage).
 //!
-//! Voltage drives the motors: the speed a command aims at scales with V / V_full (V_full the open-circuit
-//! voltage of a full pack, where the airframe's motor gain K holds; [`crate::rotor::speed_target_rad_s`]),
-//! so a sagging or draining pack needs more command for the same thrust and lowers the top speed.
+//! Voltage drives the motors: the speed a command aims at scales with V / V_nominal (V_nominal = 3.7 V per
+//! cell, the voltage motor data are quoted at and where the airframe's motor gain K holds;
+//! [`crate::rotor::speed_target_rad_s`], which also keeps it within the motor's speed limit), so a sagging
+//! or draining pack needs more command for the same thrust and lowers the top speed, and a fresh pack
+//! reaches the limit before command 1.
 //!
 //! ```toml
 //! [battery]               # optional; every key optional, defaults: a 4S 10 Ah LiPo (BatteryConfig::default)
@@ -26,6 +28,10 @@
 use serde::Deserialize;
 
 use crate::limits::{Range, number};
+
+/// A LiPo cell's nominal voltage, V: motor and propeller data (and so the airframe's motor gain) are quoted
+/// at it.
+pub const NOMINAL_CELL_V: f64 = 3.7;
 
 /// The pack and what draws from it, as the airframe file gives them.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -117,11 +123,12 @@ const CELL_V: Range = Range {
 };
 
 impl BatteryConfig {
-    /// A supply that never sags or drains: no resistance, a flat curve (tests of the ideal plant).
+    /// A supply that never sags or drains: no resistance, a flat curve at the nominal voltage, so the
+    /// motors get exactly the gain K (tests of the ideal plant).
     pub fn ideal() -> Self {
         Self {
             internal_resistance_ohm: 0.0,
-            open_circuit_cell_v: vec![[0.0, 4.2], [1.0, 4.2]],
+            open_circuit_cell_v: vec![[0.0, NOMINAL_CELL_V], [1.0, NOMINAL_CELL_V]],
             ..Self::default()
         }
     }
@@ -217,9 +224,19 @@ impl BatteryConfig {
         f64::from(self.cells) * cell_v
     }
 
-    /// V_full: the open-circuit voltage of a full pack, at which the motor gain K holds, V.
+    /// V_full: the open-circuit voltage of a full pack, V.
     pub fn full_v(&self) -> f64 {
         self.open_circuit_v(1.0)
+    }
+
+    /// V_nominal: [`NOMINAL_CELL_V`] per cell, the voltage at which the motor gain K holds, V.
+    pub fn nominal_v(&self) -> f64 {
+        f64::from(self.cells) * NOMINAL_CELL_V
+    }
+
+    /// A terminal voltage (V) over V_nominal: the fraction of the motor gain K a command gets.
+    pub fn supply_fraction(&self, voltage_v: f64) -> f64 {
+        voltage_v / self.nominal_v()
     }
 }
 
@@ -285,9 +302,9 @@ impl Battery {
         }
     }
 
-    /// Terminal voltage over V_full: the fraction of its speed at full voltage a motor reaches.
+    /// The present terminal voltage over V_nominal ([`BatteryConfig::supply_fraction`]).
     pub fn supply_fraction(&self, config: &BatteryConfig) -> f64 {
-        self.voltage_v / config.full_v()
+        config.supply_fraction(self.voltage_v)
     }
 
     /// What a battery monitor reads now.

@@ -1,8 +1,9 @@
 //! The rotors: first-order actuator dynamic, thrust and reaction torque per rotor, and the rotors' angular
 //! momentum (for the gyroscopic moment).
 //!
-//! Actuator: ω̇ = (ω_target − ω)/T with ω_target = clamp(K·u·V/V_full, ω_min, ω_max) for u > 0 and 0 for
-//! u = 0 (motor off; V/V_full the battery's terminal over its full voltage, [`crate::battery`]), T = T_up while speeding up and T_down while slowing down. With the command held over a step the
+//! Actuator: ω̇ = (ω_target − ω)/T with ω_target = clamp(K·u·V/V_nominal, ω_min, ω_max) for u > 0 and 0
+//! for u = 0 (motor off; V/V_nominal the battery's terminal over its nominal voltage, [`crate::battery`]),
+//! T = T_up while speeding up and T_down while slowing down. With the command held over a step the
 //! target is constant and ω approaches it monotonically, so the step has the exact solution
 //! ω(t) = ω_target + (ω₀ − ω_target)·e^(−t/T) ([`speed_after`]): exact for any step length, unconditionally
 //! stable, and the RK4 stages of the rigid body read it at their own times.
@@ -25,8 +26,8 @@ pub fn sanitize_command(u: f64) -> f64 {
 }
 
 /// Steady-state speed a command aims at, rad/s: 0 for u ≤ 0, else K·u·s clamped to the motor's speed
-/// limits, s = V / V_full the supply's terminal voltage over the voltage K was measured at (1 for a full
-/// pack at rest): the ESC switches the pack's voltage, so the speed follows it.
+/// limits, s = V / V_nominal the supply's terminal voltage over the voltage K was measured at (the pack's
+/// nominal voltage): the ESC switches the pack's voltage, so the speed follows it.
 pub fn speed_target_rad_s(motor: &MotorParams, u: f64, supply_fraction: f64) -> f64 {
     let u = sanitize_command(u);
     if u <= 0.0 {

@@ -763,9 +763,10 @@ mod tests {
         assert!((pitch + 0.2).abs() < 0.03, "flown trim pitch {pitch} rad");
     }
 
-    /// The battery in the loop: once the pack sags under the hover current, the hover command of a full
-    /// pack at rest reaches only V/V_full of the hover speed and the vehicle sinks; full command reaches
-    /// K·V/V_full, the top speed at that voltage.
+    /// The battery in the loop: the rotors reach V/V_nominal of the speed K gives. A fresh pack sagging
+    /// under the hover current is still above its nominal voltage: the hover command (K's) spins the rotors
+    /// faster than hover and the vehicle climbs; full command reaches the motor's speed limit or K·V/V_nominal,
+    /// whichever is lower.
     #[test]
     fn the_rotor_speed_follows_the_sagging_pack() {
         let airframe = fixtures::iris_x();
@@ -774,20 +775,20 @@ mod tests {
         let hover = airframe.hover_speed_rad_s(g);
         let mut vehicle = airborne(&airframe, &env, hover);
         vehicle.advance(2.0, &[airframe.hover_command(g); ROTOR_COUNT], DT);
-        let fraction = vehicle.battery().voltage_v / airframe.battery.full_v();
-        assert!((0.9..0.95).contains(&fraction), "{:?}", vehicle.battery());
+        let fraction = airframe.battery.supply_fraction(vehicle.battery().voltage_v);
+        assert!((1.0..1.1).contains(&fraction), "{:?}", vehicle.battery());
         for w in vehicle.truth().state.rotor_speed_rad_s {
             assert!(
                 (w - hover * fraction).abs() < 0.5,
                 "{w} rad/s at {fraction}"
             );
         }
-        assert!(vehicle.truth().state.vel_ned_m_s.z > 0.5, "it sinks");
+        assert!(vehicle.truth().state.vel_ned_m_s.z < -0.5, "it climbs");
         vehicle.advance(0.5, &[1.0; ROTOR_COUNT], DT);
-        let fraction = vehicle.battery().voltage_v / airframe.battery.full_v();
-        assert!(fraction < 0.9, "more sag at full power: {fraction}");
+        let sagged = airframe.battery.supply_fraction(vehicle.battery().voltage_v);
+        assert!(sagged < fraction, "more sag at full power: {sagged}");
         for w in vehicle.truth().state.rotor_speed_rad_s {
-            let top = airframe.motor.gain_rad_s * fraction;
+            let top = (airframe.motor.gain_rad_s * sagged).min(airframe.motor.max_speed_rad_s);
             assert!((w - top).abs() < 1.0, "{w} rad/s against {top}");
         }
         // A reset recharges the pack; a teleport does not.

@@ -8,8 +8,8 @@ use crate::airframe::MotorParams;
 use crate::{Airframe, MotorCommands, ROTOR_COUNT, rotor};
 
 /// ω² = A⁻¹·[U₁, τ_x, τ_y, τ_z], saturated, ω_d = √ω², u = (T·ω̇_d + ω_d)/(K·s) clamped to `[0, 1]`, s the
-/// supply's voltage over the full pack's ([`ActuatorController::set_supply_fraction`], 1 until told: the
-/// compensation of a sagging and draining battery PX4 makes with `MC_BAT_SCALE_EN`).
+/// supply's voltage over the pack's nominal voltage ([`ActuatorController::set_supply_fraction`], 1 until
+/// told: the compensation of a sagging and draining battery PX4 makes with `MC_BAT_SCALE_EN`).
 ///
 /// Saturation keeps every ω² within [Ω_min², Ω_top²] (Ω_top = min(Ω_max, K·s): the speed command 1 holds) in
 /// priority order: roll and pitch torque first (scaled down only if no collective thrust fits them), then the
@@ -30,7 +30,7 @@ pub struct ActuatorController {
     filtered_speed_rad_s: [f64; ROTOR_COUNT],
     /// The motor model run on the commands sent.
     speed_estimate_rad_s: [f64; ROTOR_COUNT],
-    /// s: the supply's voltage over the full pack's.
+    /// s: the supply's voltage over the pack's nominal voltage.
     supply_fraction: f64,
 }
 
@@ -60,8 +60,8 @@ impl ActuatorController {
         }
     }
 
-    /// The supply's terminal voltage over the full pack's open-circuit voltage (where the motor gain K
-    /// holds), from a battery monitor: commands are scaled up by its inverse and the top speed down by it.
+    /// The supply's terminal voltage over the pack's nominal voltage (where the motor gain K holds), from
+    /// a battery monitor: commands are scaled up by its inverse and the top speed down by it.
     /// A value that is not finite or outside 0.1..=1.5 is ignored (no monitor, or a broken one).
     pub fn set_supply_fraction(&mut self, supply_fraction: f64) {
         if !(supply_fraction.is_finite() && (0.1..=1.5).contains(&supply_fraction)) {

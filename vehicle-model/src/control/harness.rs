@@ -8,6 +8,7 @@ use std::fmt;
 use nalgebra::Vector3;
 
 use super::{AttitudeSetpoint, Cascade, Gains, NavState, PositionSetpoint};
+use crate::battery::BatteryConfig;
 use crate::environment::WindConfig;
 use crate::estimate::{Estimator, EstimatorConfig};
 use crate::sensors::SensorSuite;
@@ -123,9 +124,9 @@ pub(crate) struct Flight {
     pub sensing: Option<Sensing>,
     /// Fly on the estimate (true) or on the truth (false).
     pub on_estimate: bool,
-    /// The full pack's voltage as the controller's airframe has it, V: the plant's battery reading over it
+    /// The pack as the controller's airframe has it: the plant's battery voltage over its nominal voltage
     /// is the supply fraction the actuator layer compensates.
-    pub controller_full_v: f64,
+    pub controller_battery: BatteryConfig,
 }
 
 impl Flight {
@@ -143,7 +144,7 @@ impl Flight {
             target: GroundTarget::new(TargetPath::default()),
             sensing: None,
             on_estimate: false,
-            controller_full_v: controller_airframe.battery.full_v(),
+            controller_battery: controller_airframe.battery.clone(),
         }
     }
 
@@ -222,7 +223,10 @@ impl Flight {
         let attitude = self.cascade.position(&nav, setpoint, DT_S);
         let torque_thrust = self.cascade.attitude(&nav, &attitude, DT_S);
         self.cascade
-            .set_supply_fraction(self.vehicle.battery().voltage_v / self.controller_full_v);
+            .set_supply_fraction(
+                self.controller_battery
+                    .supply_fraction(self.vehicle.battery().voltage_v),
+            );
         let commands = self.cascade.actuator(&torque_thrust, DT_S);
         self.vehicle.advance(DT_S, &commands, PHYSICS_STEP_S);
         attitude

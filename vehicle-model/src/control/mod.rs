@@ -147,7 +147,7 @@ impl Cascade {
         self.actuator.update(torque_thrust, dt_s)
     }
 
-    /// Tells the actuator layer the supply's voltage over the full pack's (see
+    /// Tells the actuator layer the supply's voltage over the pack's nominal voltage (see
     /// [`ActuatorController::set_supply_fraction`]).
     pub fn set_supply_fraction(&mut self, supply_fraction: f64) {
         self.actuator.set_supply_fraction(supply_fraction);
