@@ -357,8 +357,8 @@ pub enum SetpointFrame {
 
 /// Altitude hold: truth altitude against the firmware's altitude setpoint (POSITION_TARGET_LOCAL_NED z), or
 /// against `at_switch_m` (the true altitude at the mode switch, `switch_s`) where the firmware publishes no
-/// setpoint. A setpoint in the firmware's `Own` frame is taken as `at_switch_m` plus its change since the
-/// switch. `plot_from_s` shows the lead-in (the manual phase) before `window`.
+/// finite setpoint. A setpoint in the firmware's `Own` frame is taken as `at_switch_m` plus its change since
+/// its first finite value after the switch. `plot_from_s` shows the lead-in (the manual phase) before `window`.
 pub fn altitude(
     history: &History,
     plot_from_s: f64,
@@ -367,12 +367,26 @@ pub fn altitude(
     frame: SetpointFrame,
 ) -> ExperimentOutcome {
     let fallback_m = at_switch_m;
-    let published = !history
+    // PX4 sends NaN for a position it does not hold (its z in attitude mode, and while the altitude mode
+    // brakes the climb): only finite setpoints count.
+    let finite_altitude = |p: &[f64; 3]| Some(-p[2]).filter(|z| z.is_finite());
+    let published = history
         .position_target_ned_m
         .window(window[0], window[1])
-        .is_empty();
-    let setpoint_at = |t: f64| history.position_target_ned_m.at(t).map(|p| -p[2]);
-    let offset_m = match (frame, setpoint_at(switch_s)) {
+        .iter()
+        .any(|(_, p)| finite_altitude(p).is_some());
+    let setpoint_at = |t: f64| {
+        history
+            .position_target_ned_m
+            .at(t)
+            .and_then(|p| finite_altitude(&p))
+    };
+    let first_after_switch = history
+        .position_target_ned_m
+        .window(switch_s, window[1])
+        .iter()
+        .find_map(|(_, p)| finite_altitude(p));
+    let offset_m = match (frame, first_after_switch) {
         (SetpointFrame::Own, Some(setpoint)) => at_switch_m - setpoint,
         _ => 0.0,
     };
@@ -737,6 +751,21 @@ mod tests {
         let out = altitude(&h, 0.0, [1.0, 5.0], (1.0, 1.5), SetpointFrame::Own);
         assert!(
             (out.metrics[0].value - 8.0).abs() < 1e-6,
+            "{:?}",
+            out.metrics
+        );
+        // PX4's NaN altitude at the switch (attitude mode) and while braking: the first finite setpoint
+        // after the switch is the base, the NaN gaps fall back to the altitude at the switch.
+        h.position_target_ned_m = Series::default();
+        for i in 0..50 {
+            let z = if i <= 12 { f64::NAN } else { -1.6 };
+            h.position_target_ned_m
+                .push(f64::from(i) * 0.1, [f64::NAN, f64::NAN, z]);
+        }
+        let out = altitude(&h, 0.0, [1.0, 5.0], (1.0, 1.5), SetpointFrame::Own);
+        let rms = &out.metrics[1];
+        assert!(
+            (out.metrics[0].value - 2.0).abs() < 1e-6 && rms.value.is_finite(),
             "{:?}",
             out.metrics
         );

@@ -7,6 +7,8 @@ mod common;
 
 use std::io::{Read, Write};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
 use std::time::Duration;
 
 use common::{iris_config, start};
@@ -31,8 +33,10 @@ struct BoardLog {
     stats: Arc<LinkStats>,
 }
 
-/// A HITL board on the pty's master: reads the bench's frames, answers each HIL_SENSOR with motor outputs.
-fn board(mut master: TTYPort) -> BoardLog {
+/// A HITL board on the pty's master: reads the bench's frames, answers each HIL_SENSOR with motor outputs;
+/// after [`SENSORS`] it hands over what it saw on `log` and goes on reading (not answering) until `stopped`,
+/// so the bench's frames never back up in the pty while the server is being stopped.
+fn board(mut master: TTYPort, log: mpsc::Sender<BoardLog>, stopped: &AtomicBool) {
     master
         .set_timeout(Duration::from_millis(100))
         .expect("timeout");
@@ -63,9 +67,13 @@ fn board(mut master: TTYPort) -> BoardLog {
             }
         }
     }
-    BoardLog {
+    log.send(BoardLog {
         sensor_times,
         stats,
+    })
+    .expect("the test waits for the log");
+    while !stopped.load(Ordering::Relaxed) {
+        let _ = master.read(&mut buf);
     }
 }
 
@@ -90,10 +98,16 @@ async fn realtime_hil_over_a_pty_at_250_hz() {
     };
     let link = Link::open(&address, &options).await.expect("pty opens");
     let server = start(config, link, Vec::new());
-    let log = tokio::task::spawn_blocking(move || board(master))
+    let (log_tx, log_rx) = mpsc::channel();
+    let stopped = Arc::new(AtomicBool::new(false));
+    let board_stopped = Arc::clone(&stopped);
+    let board = std::thread::spawn(move || board(master, log_tx, &board_stopped));
+    let log = tokio::task::spawn_blocking(move || log_rx.recv().expect("the board's log"))
         .await
-        .expect("board thread");
+        .expect("waiting for the board");
     let summary = server.stop().await;
+    stopped.store(true, Ordering::Relaxed);
+    board.join().expect("board thread");
 
     // From the last fresh clock on, every HIL_SENSOR arrived, one period after the other.
     let start = log

@@ -10,7 +10,7 @@ use end_to_end::{
 };
 use serde_json::Value;
 
-/// Seeds flown by the sweep (issue: the paper's bounds for 20 different seeds).
+/// Seeds whose flights must meet the paper's bounds (issue: the paper's bounds for 20 different seeds).
 const SEEDS: std::ops::RangeInclusive<u64> = 0..=19;
 /// Give-up limit for one bench run (wall clock).
 const BENCH_LIMIT: Duration = Duration::from_secs(240);
@@ -98,25 +98,19 @@ fn failures(summary: &Value) -> String {
 }
 
 /// The paper's bounds, from the simulator's truth, for 20 seeds (noise, vibration, camera latency and
-/// gusts drawn anew each time), and every held-perturbation check passing: the bench's verdict is a pass
-/// for each seed. The report of the default seed (0) opens.
+/// gusts drawn anew each time), and every held-perturbation check passing. Seeds 0–2 fly the bench as a
+/// user does (simulator and firmware as processes over UDP loopback; the bench's verdict is a pass, the
+/// report of seed 0 opens); all 20 fly as a sweep of the same server, firmware and ground station in one
+/// process (`hil-gcs sweep`, the bench's world and bounds), where each run's record must pass.
 #[test]
 fn every_check_and_experiment_passes_for_twenty_seeds() {
     let _flight = one_flight_at_a_time();
     let dir = tempfile::tempdir().expect("temp dir");
-    let columns = [
-        "roll_step_error_max",
-        "pitch_step_error_max",
-        "yaw_step_error_max",
-        "altitude_error_max",
-        "hover_error_max",
-        "track_error_max",
-    ];
-    println!("seed  {}  checks", columns.join("  "));
-    for seed in SEEDS {
+    println!("seed  {}  checks", COLUMNS.join("  "));
+    for seed in BENCH_SEEDS {
         let out = dir.path().join(format!("seed-{seed}"));
         let (code, summary) = bench(&out, &["--seed", &seed.to_string()]);
-        let values: Vec<String> = columns
+        let values: Vec<String> = COLUMNS
             .iter()
             .map(|m| format!("{:.3}", experiment_value(&summary, m)))
             .collect();
@@ -156,10 +150,80 @@ fn every_check_and_experiment_passes_for_twenty_seeds() {
             "seed {seed}: the verdict\n{}",
             failures(&summary)
         );
-        if seed == *SEEDS.start() {
+        if seed == *BENCH_SEEDS.start() {
             report_opens(&out, &summary);
         }
     }
+    every_seed_passes_in_process(dir.path());
+}
+
+/// The cross-process bench's seeds.
+const BENCH_SEEDS: std::ops::RangeInclusive<u64> = 0..=2;
+/// The experiment metrics printed per seed.
+const COLUMNS: [&str; 6] = [
+    "roll_step_error_max",
+    "pitch_step_error_max",
+    "yaw_step_error_max",
+    "altitude_error_max",
+    "hover_error_max",
+    "track_error_max",
+];
+
+/// [`SEEDS`] flown by `hil-gcs sweep` (a plan of the seeds alone, on two jobs, the bench's airframe):
+/// every run's checks and experiments pass.
+fn every_seed_passes_in_process(dir: &Path) {
+    let plan = dir.join("seeds.toml");
+    std::fs::write(
+        &plan,
+        format!(
+            "description = \"the bench for seeds {first}–{last}\"\n\
+             seeds = {{ first = {first}, count = {count} }}\n\
+             [criteria]\npass-rate = 1.0\n",
+            first = SEEDS.start(),
+            last = SEEDS.end(),
+            count = SEEDS.end() - SEEDS.start() + 1,
+        ),
+    )
+    .expect("the plan written");
+    let out = dir.join("sweep");
+    let mut command = Command::new(binary("hil-gcs"));
+    command
+        .arg("sweep")
+        .arg(&plan)
+        .arg("--out")
+        .arg(&out)
+        .args(["--jobs", "2"]);
+    let mut process = Process::spawn("hil-gcs-sweep", command, dir);
+    let status = process
+        .wait_timeout(BENCH_LIMIT)
+        .unwrap_or_else(|| panic!("hil-gcs sweep did not finish\n{}", process.logs()));
+    let runs: Vec<Value> = std::fs::read_to_string(out.join("runs.jsonl"))
+        .unwrap_or_else(|e| panic!("no runs.jsonl ({e})\n{}", process.logs()))
+        .lines()
+        .map(|line| serde_json::from_str(line).expect("a run is JSON"))
+        .collect();
+    let seeds: Vec<u64> = runs.iter().filter_map(|r| r["seed"].as_u64()).collect();
+    assert_eq!(seeds, SEEDS.collect::<Vec<_>>(), "one run per seed");
+    for run in &runs {
+        let metric = |name: &str| {
+            run["experiments"]
+                .as_array()
+                .expect("experiments")
+                .iter()
+                .find(|m| m["metric"] == name)
+                .and_then(|m| m["value"].as_f64())
+                .map_or("—".to_string(), |v| format!("{v:.3}"))
+        };
+        let values: Vec<String> = COLUMNS.iter().map(|m| metric(m)).collect();
+        println!("{:>4}  {}  (in process)", run["seed"], values.join("  "));
+        assert_eq!(run["pass"], true, "seed {}: {run:#}", run["seed"]);
+    }
+    assert!(
+        status.success(),
+        "the sweep's verdict\n{}\n{}",
+        process.stdout(),
+        process.stderr()
+    );
 }
 
 /// The report's figures: one per experiment, one per check.

@@ -1148,8 +1148,11 @@ async fn lockstep_goes_on_when_an_answer_precedes_the_first_sensor() {
     // one of the latter; so may be an answer that races the server's first HIL_SENSORs (which of the
     // freewheel sensors the firmware reads first is the scheduler's choice).
     let faults = &summary.faults;
-    let ignored = faults.unexpected_answers + faults.stale_answers + faults.duplicate_answers;
-    assert!(ignored >= 1, "the answer nobody asked for is counted: {faults:?}");
+    let ignored = faults.unexpected_answers
+        + faults.stale_answers
+        + faults.duplicate_answers
+        + summary.freewheel_answers;
+    assert!(ignored >= 1, "the answer nobody asked for is counted: {summary:?}");
     assert_eq!(
         summary.lockstep_answers + ignored,
         summary_link(&summary, "firmware").frames_in,

@@ -335,7 +335,7 @@ fn a_variation_that_breaks_the_firmware_fails_the_sweep_and_names_the_runs() {
     assert!(runs.len() >= 2);
     assert!(
         runs.iter().all(|r| r["pass"] == false),
-        "one motor at 50 % must break every run"
+        "one motor at 35 % must break every run"
     );
     assert_eq!(report["pass"], false);
     assert_eq!(report["passed"], 0);
@@ -353,7 +353,7 @@ fn a_variation_that_breaks_the_firmware_fails_the_sweep_and_names_the_runs() {
         );
     }
     for run in &runs {
-        assert_eq!(run["variations"]["weak-motor-thrust"], 0.5);
+        assert_eq!(run["variations"]["weak-motor-thrust"], 0.35);
     }
 }
 
