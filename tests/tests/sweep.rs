@@ -2,7 +2,8 @@
 //! against runs.jsonl), a run replayed alone and the plan flown as two shards (one from `--shard`, one as a
 //! Kubernetes Indexed Job pod) giving the same runs bit for bit, merging (out of order, a shard missing, a
 //! shard twice), a variation that breaks the firmware, bad plans, and a real single-node Slurm flying the
-//! sweep as an array job whose merged report is the local run's.
+//! sweep as an array job whose merged report is the local run's. The sweeps fly one at a time: each takes
+//! both cores, and the PX4 sweep flown beside the others once missed its hover over the mark (N −0.37 m).
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -12,7 +13,7 @@ use std::sync::OnceLock;
 use std::time::Duration;
 
 use end_to_end::slurm::SlurmCluster;
-use end_to_end::{Process, binary, fixture, workspace_root};
+use end_to_end::{Process, binary, fixture, one_flight_at_a_time, workspace_root};
 use parquet::file::reader::{FileReader as _, SerializedFileReader};
 use parquet::record::Field;
 use serde_json::Value;
@@ -117,6 +118,7 @@ fn close(a: f64, b: f64) -> bool {
 
 #[test]
 fn a_small_sweep_on_two_jobs_reports_what_its_runs_say() {
+    let _flight = one_flight_at_a_time();
     let out = local_smoke();
     let runs = runs(out);
     let report = report(out);
@@ -235,6 +237,7 @@ fn a_small_sweep_on_two_jobs_reports_what_its_runs_say() {
 
 #[test]
 fn a_replayed_run_and_the_shards_of_the_plan_fly_the_same_runs_bit_for_bit() {
+    let _flight = one_flight_at_a_time();
     let local = local_smoke();
     let flown = runs_flown(local);
     let dir = tempfile::tempdir().unwrap();
@@ -316,6 +319,7 @@ fn a_replayed_run_and_the_shards_of_the_plan_fly_the_same_runs_bit_for_bit() {
 
 #[test]
 fn a_variation_that_breaks_the_firmware_fails_the_sweep_and_names_the_runs() {
+    let _flight = one_flight_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let plan = fixture("sweeps/weak-motor.toml").display().to_string();
     let done = hil_gcs(dir.path(), &["sweep", &plan, "--out", "weak"], &[]);
@@ -406,6 +410,7 @@ fn bad_plans_are_refused_with_the_key_named() {
 
 #[test]
 fn a_single_node_slurm_flies_the_sweep_as_an_array_job_and_its_merge_is_the_local_run() {
+    let _flight = one_flight_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let cluster_dir = dir.path().join("slurm");
     std::fs::create_dir_all(&cluster_dir).unwrap();
@@ -466,6 +471,7 @@ fn a_single_node_slurm_flies_the_sweep_as_an_array_job_and_its_merge_is_the_loca
 
 #[test]
 fn px4_sitl_flies_a_sweep_one_instance_per_job() {
+    let _flight = one_flight_at_a_time();
     let test = "px4_sitl_flies_a_sweep_one_instance_per_job";
     let Some(build) = end_to_end::px4::build(test) else {
         return;
