@@ -9,8 +9,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use gcs_cli::{
-    BenchOptions, CheckKind, DEFAULT_AIRFRAME, ExperimentKind, PX4_SITL_BIN_ENV, Plan, Px4Build, Shard,
-    SweepOptions,
+    BenchOptions, CheckKind, DEFAULT_AIRFRAME, ExperimentKind, PX4_SITL_BIN_ENV, Plan, Px4Build,
+    Shard, SweepOptions,
 };
 use protocol::address::Address;
 
@@ -252,14 +252,20 @@ async fn dispatch(command: Command) -> anyhow::Result<bool> {
             autopilot,
             airframe,
             out,
-        } => gcs_cli::connect_and_run(&link, autopilot.as_ref(), &airframe, &which.plan(), &out).await,
+        } => {
+            gcs_cli::connect_and_run(&link, autopilot.as_ref(), &airframe, &which.plan(), &out)
+                .await
+        }
         Command::Experiment {
             which,
             link,
             autopilot,
             airframe,
             out,
-        } => gcs_cli::connect_and_run(&link, autopilot.as_ref(), &airframe, &which.plan(), &out).await,
+        } => {
+            gcs_cli::connect_and_run(&link, autopilot.as_ref(), &airframe, &which.plan(), &out)
+                .await
+        }
         Command::Bench {
             firmware,
             px4,
@@ -300,7 +306,9 @@ async fn dispatch(command: Command) -> anyhow::Result<bool> {
                 foxglove,
                 plan: Plan::everything(),
             };
-            gcs_cli::run_bench(options).await.map(|summary| summary.pass)
+            gcs_cli::run_bench(options)
+                .await
+                .map(|summary| summary.pass)
         }
         Command::Sweep(args) => tokio::task::spawn_blocking(move || run_sweep(args))
             .await

@@ -380,17 +380,11 @@ mod tests {
             down_m_s: 0.0,
             gust_sigma_m_s: 0.5,
         });
-        assert!(
-            execute_without_link_faults(&mut sim, ClockMode::Lockstep, &wind)
-            .is_accepted()
-        );
+        assert!(execute_without_link_faults(&mut sim, ClockMode::Lockstep, &wind).is_accepted());
         assert_eq!(sim.wind().mean_ned_m_s.x, 2.0);
         assert_eq!(sim.wind().gust_sigma_m_s, 0.5);
         let pause = long(SimCommand::Pause { paused: true });
-        assert!(
-            execute_without_link_faults(&mut sim, ClockMode::Lockstep, &pause)
-            .is_accepted()
-        );
+        assert!(execute_without_link_faults(&mut sim, ClockMode::Lockstep, &pause).is_accepted());
         assert!(sim.is_paused());
     }
 
@@ -415,8 +409,7 @@ mod tests {
             hold_s: 0.0,
         });
         assert_eq!(
-            execute_without_link_faults(&mut sim, ClockMode::Lockstep, &below)
-            .result,
+            execute_without_link_faults(&mut sim, ClockMode::Lockstep, &below).result,
             MavResult::MAV_RESULT_DENIED
         );
 
@@ -430,8 +423,7 @@ mod tests {
             ..long(SimCommand::Release)
         };
         assert_eq!(
-            execute_without_link_faults(&mut sim, ClockMode::Lockstep, &unknown)
-            .result,
+            execute_without_link_faults(&mut sim, ClockMode::Lockstep, &unknown).result,
             MavResult::MAV_RESULT_UNSUPPORTED
         );
         assert_eq!(

@@ -110,7 +110,8 @@ mod summary;
 pub use budget::{BudgetItem, LinkBudget, OverBudget};
 pub use clock::{JitterSnapshot, MAX_SPEED, MIN_SPEED, Speed, SpeedError};
 pub use config::{
-    BUILD_COMMIT, Cli, ClockMode, Config, ConfigError, Settings, TargetKind, TargetSetup, shell_words,
+    BUILD_COMMIT, Cli, ClockMode, Config, ConfigError, Settings, TargetKind, TargetSetup,
+    shell_words,
 };
 pub use failure::Failures;
 pub use link_fault::LinkFaultCounts;

@@ -8,8 +8,8 @@ use std::sync::Arc;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use mavlink::dialects::common::{
-    COMMAND_LONG_DATA, HIL_ACTUATOR_CONTROLS_DATA, MavBatteryChargeState, MavCmd, MavMessage, MavResult,
-    MavSeverity,
+    COMMAND_LONG_DATA, HIL_ACTUATOR_CONTROLS_DATA, MavBatteryChargeState, MavCmd, MavMessage,
+    MavResult, MavSeverity,
 };
 use nalgebra::Vector3;
 use protocol::frame::{Frame, FrameEncoder};

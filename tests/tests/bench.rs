@@ -6,7 +6,8 @@ use std::process::Command;
 use std::time::Duration;
 
 use end_to_end::{
-    Process, binary, fixture, number, on_path, one_flight_at_a_time, run_python, script_result, strings,
+    Process, binary, fixture, number, on_path, one_flight_at_a_time, run_python, script_result,
+    strings,
 };
 use serde_json::Value;
 

@@ -1152,7 +1152,10 @@ async fn lockstep_goes_on_when_an_answer_precedes_the_first_sensor() {
         + faults.stale_answers
         + faults.duplicate_answers
         + summary.freewheel_answers;
-    assert!(ignored >= 1, "the answer nobody asked for is counted: {summary:?}");
+    assert!(
+        ignored >= 1,
+        "the answer nobody asked for is counted: {summary:?}"
+    );
     assert_eq!(
         summary.lockstep_answers + ignored,
         summary_link(&summary, "firmware").frames_in,

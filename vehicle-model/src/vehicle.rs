@@ -775,7 +775,9 @@ mod tests {
         let hover = airframe.hover_speed_rad_s(g);
         let mut vehicle = airborne(&airframe, &env, hover);
         vehicle.advance(2.0, &[airframe.hover_command(g); ROTOR_COUNT], DT);
-        let fraction = airframe.battery.supply_fraction(vehicle.battery().voltage_v);
+        let fraction = airframe
+            .battery
+            .supply_fraction(vehicle.battery().voltage_v);
         assert!((1.0..1.1).contains(&fraction), "{:?}", vehicle.battery());
         for w in vehicle.truth().state.rotor_speed_rad_s {
             assert!(
@@ -785,7 +787,9 @@ mod tests {
         }
         assert!(vehicle.truth().state.vel_ned_m_s.z < -0.5, "it climbs");
         vehicle.advance(0.5, &[1.0; ROTOR_COUNT], DT);
-        let sagged = airframe.battery.supply_fraction(vehicle.battery().voltage_v);
+        let sagged = airframe
+            .battery
+            .supply_fraction(vehicle.battery().voltage_v);
         assert!(sagged < fraction, "more sag at full power: {sagged}");
         for w in vehicle.truth().state.rotor_speed_rad_s {
             let top = (airframe.motor.gain_rad_s * sagged).min(airframe.motor.max_speed_rad_s);

@@ -222,11 +222,10 @@ impl Flight {
         };
         let attitude = self.cascade.position(&nav, setpoint, DT_S);
         let torque_thrust = self.cascade.attitude(&nav, &attitude, DT_S);
-        self.cascade
-            .set_supply_fraction(
-                self.controller_battery
-                    .supply_fraction(self.vehicle.battery().voltage_v),
-            );
+        self.cascade.set_supply_fraction(
+            self.controller_battery
+                .supply_fraction(self.vehicle.battery().voltage_v),
+        );
         let commands = self.cascade.actuator(&torque_thrust, DT_S);
         self.vehicle.advance(DT_S, &commands, PHYSICS_STEP_S);
         attitude
