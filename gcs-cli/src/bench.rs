@@ -38,6 +38,12 @@ const PX4_SIMULATOR_PORT: u16 = 4560;
 /// it keeps up with about this much on two cores (BENCHMARKS.md).
 pub(crate) const PX4_MAX_SPEED_FACTOR: f64 = 20.0;
 
+/// Simulated time the bench waits after setting parameters, before it arms: PX4 takes some of them only
+/// while disarmed — an output function (`PWM_MAIN_FUNCn`) set just before the arming waits for the next
+/// disarm (pwm_out_sim applies function changes only disarmed). With 1 s the swapped-outputs test planted
+/// its defect in 2 runs of 3, with 3 s in 6 of 6.
+const PARAMETERS_APPLIED_S: f64 = 3.0;
+
 /// The PX4 parameters the bench sets before flying PX4: name, value and why.
 pub fn px4_parameters() -> [(&'static str, String, &'static str); 2] {
     [
@@ -482,6 +488,9 @@ pub(crate) async fn set_parameters(
             new: new.to_string(),
             why: why.to_string(),
         });
+    }
+    if !changes.is_empty() {
+        session.sleep_sim(PARAMETERS_APPLIED_S).await?;
     }
     Ok(changes)
 }

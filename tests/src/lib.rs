@@ -31,6 +31,27 @@ pub use hil_server::ServerSummary;
 use serde::de::DeserializeOwned;
 use serde_json::Value;
 
+/// `hil-firmware` with `airframe`, flying a server's `udpin` firmware port on loopback and sending its
+/// ground-station traffic through the server (`--gcs none`). Its wall-clock HIL_SENSOR failsafe (default
+/// 0.5 s) also fires when the firmware itself was descheduled on a loaded machine (see the report of
+/// issue 7); lockstep needs no such guard, so it is 3 s here.
+pub fn start_reference_firmware(airframe: &str, server_port: u16, dir: &Path) -> Process {
+    Process::start(
+        "hil-firmware",
+        &strings(&[
+            "--airframe",
+            airframe,
+            "--sim",
+            &format!("udpout:127.0.0.1:{server_port}"),
+            "--gcs",
+            "none",
+            "--sensor-timeout-s",
+            "3",
+        ]),
+        dir,
+    )
+}
+
 /// Wall-clock limit for a [`Loopback`] server to finish after SIGINT.
 pub const LOOPBACK_STOP_LIMIT: Duration = Duration::from_secs(20);
 
@@ -60,22 +81,7 @@ impl Loopback {
         ]);
         server_args.extend_from_slice(extra);
         let server = Process::start_with_summary("hil-server", &server_args, dir);
-        // The firmware's wall-clock HIL_SENSOR failsafe (default 0.5 s) also fires when the firmware itself
-        // was descheduled on a loaded machine (see the report of issue 7); lockstep needs no such guard here.
-        let firmware = Process::start(
-            "hil-firmware",
-            &strings(&[
-                "--airframe",
-                &airframe,
-                "--sim",
-                &format!("udpout:127.0.0.1:{firmware_port}"),
-                "--gcs",
-                "none",
-                "--sensor-timeout-s",
-                "3",
-            ]),
-            dir,
-        );
+        let firmware = start_reference_firmware(&airframe, firmware_port, dir);
         Loopback { server, firmware }
     }
 

@@ -17,7 +17,7 @@ use std::time::Duration;
 use end_to_end::gcs::Gcs;
 use end_to_end::{
     Process, ServerSummary, fixture, free_udp_port, number, one_flight_at_a_time, run_python,
-    script_result, stop_with_summary, strings,
+    script_result, start_reference_firmware, stop_with_summary, strings,
 };
 use gcs_cli::Px4Build;
 use serde_json::Value;
@@ -62,20 +62,7 @@ impl Bench {
             server_args.extend(strings(&["--gcs", &format!("udpout:127.0.0.1:{port}")]));
         }
         let server = Process::start_with_summary("hil-server", &server_args, dir);
-        let firmware = Process::start(
-            "hil-firmware",
-            &strings(&[
-                "--airframe",
-                &airframe,
-                "--sim",
-                &format!("udpout:127.0.0.1:{firmware_port}"),
-                "--gcs",
-                "none",
-                "--sensor-timeout-s",
-                "3",
-            ]),
-            dir,
-        );
+        let firmware = start_reference_firmware(&airframe, firmware_port, dir);
         Bench {
             server,
             _firmware: firmware,

@@ -311,9 +311,6 @@ fn the_bench_flies_px4_and_every_check_passes() {
 }
 
 #[test]
-#[ignore = "PX4 v1.14 SITL here flies on unswapped outputs after PWM_MAIN_FUNC1/2 are swapped by PARAM_SET \
-            (the parameters read back swapped; the vehicle flies the whole bench): the defect is not planted, \
-            cause not found yet"]
 fn a_px4_with_two_motor_outputs_swapped_fails_the_attitude_check() {
     let Some(build) = px4::build("a_px4_with_two_motor_outputs_swapped_fails_the_attitude_check")
     else {
