@@ -37,6 +37,10 @@ const PX4_SIMULATOR_PORT: u16 = 4560;
 /// PX4's speed factor when the bench runs it at `--speed max`: its wall-clock timeouts are scaled by it, and
 /// it keeps up with about this much on two cores (BENCHMARKS.md).
 pub(crate) const PX4_MAX_SPEED_FACTOR: f64 = 20.0;
+/// The PX4 parameter whose value tells the speed factor PX4 was started with (data-link loss timeout).
+const PX4_LOSS_TIMEOUT_PARAM: &str = "COM_DL_LOSS_T";
+/// [`PX4_LOSS_TIMEOUT_PARAM`] at speed factor 1 (PX4's default), s.
+const PX4_LOSS_TIMEOUT_S: f64 = 10.0;
 
 /// Simulated time the bench waits after setting parameters, before it arms: PX4 takes some of them only
 /// while disarmed — an output function (`PWM_MAIN_FUNCn`) set just before the arming waits for the next
@@ -417,6 +421,12 @@ pub async fn run_bench(options: BenchOptions) -> anyhow::Result<Summary> {
         };
         return Err(e.context(hint));
     }
+    // A PX4 SITL started beside the bench (over TCP; HITL over serial keeps its own clock).
+    if let UnderTest::External(address @ (Address::TcpIn { .. } | Address::TcpOut { .. })) =
+        &under_test
+    {
+        check_px4_speed_factor(&session, address, &options.speed).await?;
+    }
     let parameters = match under_test.style() {
         FlightStyle::Reference => options.parameters.clone(),
         FlightStyle::Px4 => px4_parameters()
@@ -457,6 +467,33 @@ pub async fn run_bench(options: BenchOptions) -> anyhow::Result<Summary> {
     print!("{}", summary.text());
     println!("report: {}", out.join("summary.md").display());
     Ok(summary)
+}
+
+/// Refuses a PX4 SITL started beside the bench with another `PX4_SIM_SPEED_FACTOR` than the bench's
+/// `--speed` (20 at `max`, as `--px4` starts it). PX4's rcS sets `COM_DL_LOSS_T` to 10 s × the factor when
+/// the variable is set (10 s, the default, without it), and PX4 keeps its timeouts in simulated time: a
+/// bench faster than the factor makes the ground station's 1 Hz heartbeats look lost to PX4 (a
+/// data-link-loss failsafe mid-check), a slower one stretches every timeout the checks may meet.
+async fn check_px4_speed_factor(
+    session: &Session,
+    address: &Address,
+    speed: &str,
+) -> anyhow::Result<()> {
+    let bench = px4_speed_factor(speed)?;
+    let loss_s = match session.read_param(PX4_LOSS_TIMEOUT_PARAM).await? {
+        ParamValue::Real(value) => f64::from(value),
+        ParamValue::Int(value) => f64::from(value),
+    };
+    let factor = loss_s / PX4_LOSS_TIMEOUT_S;
+    if (factor - bench).abs() > 1e-3 * bench {
+        bail!(
+            "PX4 on {address} runs at PX4_SIM_SPEED_FACTOR={factor} (its {PX4_LOSS_TIMEOUT_PARAM} is {loss_s} \
+             s, {PX4_LOSS_TIMEOUT_S} s × the factor as its rcS sets it; PX4 keeps parameters in its working \
+             directory), the bench at --speed {speed}: restart PX4 with PX4_SIM_SPEED_FACTOR={bench}, or run \
+             the bench with --speed {factor}"
+        );
+    }
+    Ok(())
 }
 
 /// Sets each `NAME=VALUE` on the autopilot (typed as the autopilot reports the parameter) and returns what

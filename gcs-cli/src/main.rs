@@ -52,35 +52,15 @@ enum Command {
     Check {
         /// Which check.
         which: CheckChoice,
-        /// Link to listen on.
-        #[arg(long, value_name = "ADDR", default_value = DEFAULT_LINK)]
-        link: Address,
-        /// PX4 SITL's own MAVLink link (its API link, udpin:127.0.0.1:14540 for instance 0): fly PX4 its way.
-        #[arg(long, value_name = "ADDR")]
-        autopilot: Option<Address>,
-        /// Airframe whose geometry the responses are judged against.
-        #[arg(long, value_name = "FILE", default_value = DEFAULT_AIRFRAME)]
-        airframe: PathBuf,
-        /// Report directory.
-        #[arg(long, value_name = "DIR", default_value = "report")]
-        out: PathBuf,
+        #[command(flatten)]
+        flight: FlightArgs,
     },
     /// The paper's flight experiments, judged on the simulator's truth against the paper's bounds, with plots.
     Experiment {
         /// Which experiment.
         which: ExperimentChoice,
-        /// Link to listen on.
-        #[arg(long, value_name = "ADDR", default_value = DEFAULT_LINK)]
-        link: Address,
-        /// PX4 SITL's own MAVLink link (its API link, udpin:127.0.0.1:14540 for instance 0): fly PX4 its way.
-        #[arg(long, value_name = "ADDR")]
-        autopilot: Option<Address>,
-        /// Airframe file (for the report).
-        #[arg(long, value_name = "FILE", default_value = DEFAULT_AIRFRAME)]
-        airframe: PathBuf,
-        /// Report directory.
-        #[arg(long, value_name = "DIR", default_value = "report")]
-        out: PathBuf,
+        #[command(flatten)]
+        flight: FlightArgs,
     },
     /// Start hil-server and hil-firmware on free loopback ports, run every check and experiment, write the
     /// report (summary.md, summary.json, figures, run.mcap). Exit status 0 only if everything passes.
@@ -137,6 +117,36 @@ enum Command {
     /// DIR/runs.jsonl, runs.parquet, sweep.md, sweep.json and plots/. Exit status 0 only if the plan's
     /// criteria hold. `hil-gcs sweep merge` joins shards.
     Sweep(SweepArgs),
+}
+
+/// Where `check` and `experiment` fly: the links, the airframe, the report.
+#[derive(Debug, Args)]
+struct FlightArgs {
+    /// Link to listen on.
+    #[arg(long, value_name = "ADDR", default_value = DEFAULT_LINK)]
+    link: Address,
+    /// PX4 SITL's own MAVLink link (its API link, udpin:127.0.0.1:14540 for instance 0): fly PX4 its way.
+    #[arg(long, value_name = "ADDR")]
+    autopilot: Option<Address>,
+    /// Airframe whose geometry the responses are judged against (and named in the report).
+    #[arg(long, value_name = "FILE", default_value = DEFAULT_AIRFRAME)]
+    airframe: PathBuf,
+    /// Report directory.
+    #[arg(long, value_name = "DIR", default_value = "report")]
+    out: PathBuf,
+}
+
+impl FlightArgs {
+    /// Connects and flies `plan`; whether every row passed.
+    async fn run(&self, plan: &Plan) -> anyhow::Result<bool> {
+        let FlightArgs {
+            link,
+            autopilot,
+            airframe,
+            out,
+        } = self;
+        gcs_cli::connect_and_run(link, autopilot.as_ref(), airframe, plan, out).await
+    }
 }
 
 /// `hil-gcs sweep`.
@@ -246,26 +256,8 @@ async fn dispatch(command: Command) -> anyhow::Result<bool> {
         Command::Monitor { link, autopilot } => {
             gcs_cli::run_monitor(link, autopilot).await.map(|()| true)
         }
-        Command::Check {
-            which,
-            link,
-            autopilot,
-            airframe,
-            out,
-        } => {
-            gcs_cli::connect_and_run(&link, autopilot.as_ref(), &airframe, &which.plan(), &out)
-                .await
-        }
-        Command::Experiment {
-            which,
-            link,
-            autopilot,
-            airframe,
-            out,
-        } => {
-            gcs_cli::connect_and_run(&link, autopilot.as_ref(), &airframe, &which.plan(), &out)
-                .await
-        }
+        Command::Check { which, flight } => flight.run(&which.plan()).await,
+        Command::Experiment { which, flight } => flight.run(&which.plan()).await,
         Command::Bench {
             firmware,
             px4,

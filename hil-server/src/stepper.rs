@@ -18,8 +18,8 @@
 //!   the step, stamped with the time of the HIL_SENSOR it took, and sends HIL_ACTUATOR_CONTROLS again
 //!   whenever its outputs are published within the same step: such a repeat (and a second answer to a
 //!   resent HIL_SENSOR) is counted as a duplicate, which is not a fault; stale (older) and unexpected
-//!   answers are faults; all three are ignored. `--speed X` caps the pace at X × real time; `max` steps as
-//!   soon as the answer is in.
+//!   answers are faults; all three are ignored. `--speed X` caps the pace at X × real time (on average:
+//!   a step may lead its instant by [`LOCKSTEP_LEAD`]); `max` steps as soon as the answer is in.
 //! - No answer within the answer timeout: a warning naming the HIL_SENSOR and a resend of it (a lost UDP
 //!   datagram must not deadlock), never a step.
 //! - The firmware (re)connecting — a sender that speaks like a firmware taking the link over, reported by
@@ -56,6 +56,13 @@ const MAX_LAG: Duration = Duration::from_secs(1);
 /// looks at its links and the shutdown signal before it steps on (a speed the machine cannot keep up with
 /// must not lock it up).
 const MAX_BURST_STEPS: u32 = 64;
+/// How far ahead of its paced instant a lockstep step may be taken (wall time). An answer that comes in
+/// less than this before the next step is due steps at once; one that comes earlier waits for the step's
+/// instant. So the simulation leads its pace by at most this much, the pace holds on average, and the loop
+/// sleeps once per lead instead of once per step (each sleep is an alarm ring and a task wake-up: at speed
+/// factor 10 and 250 Hz, a dozen steps ride on one). The firmware goes by the messages' time and sees none
+/// of it.
+const LOCKSTEP_LEAD: Duration = Duration::from_millis(5);
 
 /// What the server is to do, in the order the stepper asks for it.
 #[derive(Debug, Clone, PartialEq)]
@@ -498,7 +505,17 @@ impl Stepper {
             Phase::Lockstep => match session.awaiting {
                 Some(Awaiting {
                     answered: Some(_), ..
-                }) => (Some(session.pacer.deadline(next_usec).unwrap_or(now)), None),
+                }) => {
+                    let due = session.pacer.deadline(next_usec).unwrap_or(now);
+                    (
+                        Some(if due <= later(now, LOCKSTEP_LEAD) {
+                            now
+                        } else {
+                            due
+                        }),
+                        None,
+                    )
+                }
                 Some(awaiting) => (None, Some(later(awaiting.since, self.rules.answer_timeout))),
                 None => (None, None),
             },
@@ -538,6 +555,8 @@ impl Stepper {
                         return;
                     };
                     let late = match deadline {
+                        // Taken ahead of its instant, within the lead: nobody held it back.
+                        Some(deadline) if now < deadline => None,
                         // The clock, not the firmware, held this step back.
                         Some(deadline) if answered_at <= deadline => {
                             Some(now.duration_since(deadline))

@@ -370,6 +370,32 @@ pub fn script_result(process: &Process) -> Value {
     serde_json::from_str(line).unwrap_or_else(|e| panic!("RESULT is not JSON ({e}): {line}"))
 }
 
+/// Asserts that a tests/python script ran to its end: its `RESULT` has no `error` (the script gave up).
+pub fn assert_script_finished(result: &Value, process: &Process) {
+    assert!(
+        result["error"].is_null(),
+        "the script gave up: {}\n{result:#}\n{}",
+        result["error"],
+        process.logs()
+    );
+}
+
+/// Runs `hil-gcs bench --out OUT ARGS…` to its end (panicking with its logs after `limit`): its exit code,
+/// the finished process (its output and logs) and the report's summary.json.
+pub fn run_bench(out: &Path, args: &[&str], limit: Duration) -> (i32, Process, Value) {
+    let mut command = Command::new(binary("hil-gcs"));
+    command.arg("bench").arg("--out").arg(out).args(args);
+    let mut process = Process::spawn("hil-gcs", command, out.parent().expect("out has a parent"));
+    let status = process
+        .wait_timeout(limit)
+        .unwrap_or_else(|| panic!("hil-gcs bench did not finish\n{}", process.logs()));
+    let summary = std::fs::read_to_string(out.join("summary.json"))
+        .map_err(|e| e.to_string())
+        .and_then(|json| serde_json::from_str(&json).map_err(|e| e.to_string()))
+        .unwrap_or(Value::Null);
+    (status.code().unwrap_or(-1), process, summary)
+}
+
 /// The number of `value` at `pointer` (e.g. `/hold/samples`), panicking with the whole value otherwise.
 pub fn number(value: &Value, pointer: &str) -> f64 {
     value

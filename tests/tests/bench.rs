@@ -6,8 +6,8 @@ use std::process::Command;
 use std::time::Duration;
 
 use end_to_end::{
-    Process, binary, fixture, number, on_path, one_flight_at_a_time, run_python, script_result,
-    strings,
+    Process, binary, fixture, number, on_path, one_flight_at_a_time, run_bench, run_python,
+    script_result, strings,
 };
 use serde_json::Value;
 
@@ -16,25 +16,14 @@ const SEEDS: std::ops::RangeInclusive<u64> = 0..=19;
 /// Give-up limit for one bench run (wall clock).
 const BENCH_LIMIT: Duration = Duration::from_secs(240);
 
-/// Runs `hil-gcs bench` with `args` into `out`; its exit code and its summary.json.
+/// Runs `hil-gcs bench` on iris-x with `args` into `out`; its exit code and its summary.json.
 fn bench(out: &Path, args: &[&str]) -> (i32, Value) {
-    let mut command = Command::new(binary("hil-gcs"));
-    command
-        .arg("bench")
-        .arg("--out")
-        .arg(out)
-        .arg("--airframe")
-        .arg(fixture("airframes/iris-x.toml"))
-        .args(args);
-    let mut process = Process::spawn("hil-gcs", command, out.parent().expect("out has a parent"));
-    let status = process
-        .wait_timeout(BENCH_LIMIT)
-        .unwrap_or_else(|| panic!("hil-gcs bench did not finish\n{}", process.logs()));
-    let json = std::fs::read_to_string(out.join("summary.json"))
-        .unwrap_or_else(|e| panic!("no summary.json ({e})\n{}", process.logs()));
-    let summary: Value = serde_json::from_str(&json).expect("summary.json is JSON");
+    let airframe = fixture("airframes/iris-x.toml").display().to_string();
+    let args = [&["--airframe", airframe.as_str()], args].concat();
+    let (code, process, summary) = run_bench(out, &args, BENCH_LIMIT);
+    assert!(!summary.is_null(), "no summary.json\n{}", process.logs());
     progress_is_plain_lines(&process.stdout());
-    (status.code().unwrap_or(-1), summary)
+    (code, summary)
 }
 
 /// Its stdout is not a terminal: the progress is one plain line per step, in the bench's order, before the

@@ -111,6 +111,27 @@ impl Bench {
         bench
     }
 
+    /// [`Bench::over_udp_at`] a free port.
+    async fn over_udp(extra: &[&str]) -> Bench {
+        Bench::over_udp_at(free_udp_port(), extra).await
+    }
+
+    /// [`Bench::with_firmware`] over UDP on `port`: the server listens, the firmware sends to it.
+    async fn over_udp_at(port: u16, extra: &[&str]) -> Bench {
+        let (server, firmware) = (
+            format!("udpin:127.0.0.1:{port}"),
+            format!("udpout:127.0.0.1:{port}"),
+        );
+        Bench::with_firmware(&server, &firmware, extra).await
+    }
+
+    /// How many truth samples and texts the ground station has received so far (where a test's own
+    /// window starts).
+    fn received_so_far(&self) -> (usize, usize) {
+        let received = self.gcs.received();
+        (received.truth.len(), received.texts.len())
+    }
+
     /// Starts the reference firmware on simulator link `sim`, its ground-station traffic through the server.
     fn start_firmware(&mut self, sim: &str) {
         let airframe = fixture("airframes/iris-x.toml").display().to_string();
@@ -626,13 +647,7 @@ async fn link_fault(bench: &mut Bench, latency_ms: f32, loss: f32) {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn twenty_percent_link_fault_loss_is_covered_by_the_resends_and_the_firmware_flies() {
     let _flight = end_to_end::one_flight_at_a_time();
-    let port = free_udp_port();
-    let mut bench = Bench::with_firmware(
-        &format!("udpin:127.0.0.1:{port}"),
-        &format!("udpout:127.0.0.1:{port}"),
-        &["--speed", "max", "--answer-timeout-ms", "20"],
-    )
-    .await;
+    let mut bench = Bench::over_udp(&["--speed", "max", "--answer-timeout-ms", "20"]).await;
     bench.arm().await;
     link_fault(&mut bench, 0.0, 0.2).await;
     bench.climb().await;
@@ -686,13 +701,7 @@ async fn twenty_percent_link_fault_loss_is_covered_by_the_resends_and_the_firmwa
 async fn link_fault_latency_delays_each_answer_in_wall_time_and_lockstep_stays_one_step_per_answer()
 {
     let _flight = end_to_end::one_flight_at_a_time();
-    let port = free_udp_port();
-    let mut bench = Bench::with_firmware(
-        &format!("udpin:127.0.0.1:{port}"),
-        &format!("udpout:127.0.0.1:{port}"),
-        &["--speed", "max"],
-    )
-    .await;
+    let mut bench = Bench::over_udp(&["--speed", "max"]).await;
     bench.fly().await;
     link_fault(&mut bench, 10.0, 0.0).await;
     let (wall_from, sim_from) = (std::time::Instant::now(), bench.sim_s());
@@ -1167,13 +1176,7 @@ async fn lockstep_goes_on_when_an_answer_precedes_the_first_sensor() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigint_while_recording_leaves_a_complete_mcap() {
-    let port = free_udp_port();
-    let mut bench = Bench::with_firmware(
-        &format!("udpin:127.0.0.1:{port}"),
-        &format!("udpout:127.0.0.1:{port}"),
-        &["--speed", "max"],
-    )
-    .await;
+    let mut bench = Bench::over_udp(&["--speed", "max"]).await;
     bench.fly().await;
     let summary = bench.stop();
     let record = summary.record.as_ref().expect("recording summary");
@@ -1207,13 +1210,7 @@ async fn sigint_while_recording_leaves_a_complete_mcap() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigkill_while_recording_loses_at_most_the_last_second() {
-    let port = free_udp_port();
-    let mut bench = Bench::with_firmware(
-        &format!("udpin:127.0.0.1:{port}"),
-        &format!("udpout:127.0.0.1:{port}"),
-        &["--speed", "1"],
-    )
-    .await;
+    let mut bench = Bench::over_udp(&["--speed", "1"]).await;
     // A few flushes' worth of recording.
     tokio::time::sleep(Duration::from_secs(4)).await;
     let last_truth = bench.gcs.received().truth.last().copied().expect("truth");
@@ -1301,9 +1298,8 @@ async fn random_datagrams_and_frames_at_every_port_never_reset_the_flight() {
     let gcs_udp_link = format!("udpin:127.0.0.1:{gcs_udp}");
     let gcs_tcp_link = format!("tcpin:127.0.0.1:{gcs_tcp}");
     println!("random bytes and frames at the firmware port and at every ground-station port");
-    let mut bench = Bench::with_firmware(
-        &format!("udpin:127.0.0.1:{port}"),
-        &format!("udpout:127.0.0.1:{port}"),
+    let mut bench = Bench::over_udp_at(
+        port,
         &[
             "--speed",
             "max",
@@ -1322,10 +1318,7 @@ async fn random_datagrams_and_frames_at_every_port_never_reset_the_flight() {
         .first()
         .expect("the server's GCS socket");
     let rss_before = rss_kib(bench.server.pid());
-    let (truth_from, texts_from) = (
-        bench.gcs.received().truth.len(),
-        bench.gcs.received().texts.len(),
-    );
+    let (truth_from, texts_from) = bench.received_so_far();
 
     // One after the other (four at once would be four threads taking the two cores from the flight): the
     // firmware port (frames may name any vehicle), the server's udpout socket, its udpin and its tcpin
@@ -1410,10 +1403,7 @@ async fn two_hundred_extra_connections_to_the_firmware_port_never_reset_the_flig
     )
     .await;
     bench.fly().await;
-    let (truth_from, texts_from) = (
-        bench.gcs.received().truth.len(),
-        bench.gcs.received().texts.len(),
-    );
+    let (truth_from, texts_from) = bench.received_so_far();
     // A third silent, a third writing garbage, a third valid frames (HEARTBEATs among them).
     let connections = tokio::task::spawn_blocking(move || {
         use rand::SeedableRng;
@@ -1476,20 +1466,12 @@ async fn two_hundred_extra_connections_to_the_firmware_port_never_reset_the_flig
 )]
 async fn tcp_ground_stations_that_stop_reading_are_dropped_and_never_stall_the_firmware() {
     let _flight = end_to_end::one_flight_at_a_time();
-    let (port, gcs_tcp) = (free_udp_port(), free_tcp_port());
+    let gcs_tcp = free_tcp_port();
     let gcs_tcp_link = format!("tcpin:127.0.0.1:{gcs_tcp}");
     println!("five TCP ground stations that never read, at --speed 5");
-    let mut bench = Bench::with_firmware(
-        &format!("udpin:127.0.0.1:{port}"),
-        &format!("udpout:127.0.0.1:{port}"),
-        &["--speed", "5", "--gcs", &gcs_tcp_link],
-    )
-    .await;
+    let mut bench = Bench::over_udp(&["--speed", "5", "--gcs", &gcs_tcp_link]).await;
     bench.fly().await;
-    let (truth_from, texts_from) = (
-        bench.gcs.received().truth.len(),
-        bench.gcs.received().texts.len(),
-    );
+    let (truth_from, texts_from) = bench.received_so_far();
     let stuck: Vec<socket2::Socket> = (0..5)
         .map(|_| {
             let socket = socket2::Socket::new(socket2::Domain::IPV4, socket2::Type::STREAM, None)
@@ -1543,13 +1525,7 @@ async fn tcp_ground_stations_that_stop_reading_are_dropped_and_never_stall_the_f
 )]
 async fn strangers_at_a_udpout_port_get_nothing_and_command_nothing() {
     let _flight = end_to_end::one_flight_at_a_time();
-    let port = free_udp_port();
-    let mut bench = Bench::with_firmware(
-        &format!("udpin:127.0.0.1:{port}"),
-        &format!("udpout:127.0.0.1:{port}"),
-        &["--speed", "max"],
-    )
-    .await;
+    let mut bench = Bench::over_udp(&["--speed", "max"]).await;
     bench.fly().await;
     let target = *bench
         .gcs
@@ -1559,10 +1535,7 @@ async fn strangers_at_a_udpout_port_get_nothing_and_command_nothing() {
         .expect("the server's GCS socket");
     println!("20,000 strangers at the server's udpout socket {target}");
     let rss_before = rss_kib(bench.server.pid());
-    let (truth_from, texts_from) = (
-        bench.gcs.received().truth.len(),
-        bench.gcs.received().texts.len(),
-    );
+    let (truth_from, texts_from) = bench.received_so_far();
     // Each a ground station of its own: its HEARTBEAT and a WIND command the simulator would accept.
     let kept = tokio::task::spawn_blocking(move || {
         let wind = protocol::SimCommand::Wind {
@@ -1631,18 +1604,9 @@ async fn extreme_sim_control_values_are_refused_with_the_parameter_and_its_range
     use mavlink::dialects::common::{MavCmd, MavResult};
     use protocol::sim_control::{CMD_DISPLACE, CMD_TARGET, CMD_WIND};
     let _flight = end_to_end::one_flight_at_a_time();
-    let port = free_udp_port();
-    let mut bench = Bench::with_firmware(
-        &format!("udpin:127.0.0.1:{port}"),
-        &format!("udpout:127.0.0.1:{port}"),
-        &["--speed", "max"],
-    )
-    .await;
+    let mut bench = Bench::over_udp(&["--speed", "max"]).await;
     bench.fly().await;
-    let (truth_from, texts_from) = (
-        bench.gcs.received().truth.len(),
-        bench.gcs.received().texts.len(),
-    );
+    let (truth_from, texts_from) = bench.received_so_far();
     let cases = [
         (
             CMD_DISPLACE,

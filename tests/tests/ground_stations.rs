@@ -14,10 +14,11 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use end_to_end::gcs::Gcs;
+use end_to_end::gcs::{Gcs, TruthSample};
 use end_to_end::{
-    Process, ServerSummary, fixture, free_udp_port, number, one_flight_at_a_time, run_python,
-    script_result, start_reference_firmware, stop_with_summary, strings,
+    Process, ServerSummary, assert_script_finished, fixture, free_udp_port, number,
+    one_flight_at_a_time, run_python, script_result, start_reference_firmware, stop_with_summary,
+    strings,
 };
 use gcs_cli::Px4Build;
 use serde_json::Value;
@@ -74,18 +75,9 @@ impl Bench {
     }
 }
 
-fn assert_no_error(r: &Value, script: &Process) {
-    assert!(
-        r["error"].is_null(),
-        "the script gave up: {}\n{r:#}\n{}",
-        r["error"],
-        script.logs()
-    );
-}
-
-#[test]
-fn mavsdk_reads_telemetry_sets_a_parameter_and_flies_a_mission_to_its_end() {
-    let _flight = one_flight_at_a_time();
+/// Flies the MAVSDK script `script` against the bench to its end (its own ground-station link, a truth
+/// watcher on another): the script's result, checked for an error, and the truth the watcher heard.
+fn fly_mavsdk_script(script: &str) -> (Value, Vec<TruthSample>) {
     let dir = tempfile::tempdir().expect("temp dir");
     let mavsdk_port = free_udp_port();
     // The truth watcher's session runs on this runtime's threads while the script runs.
@@ -97,15 +89,22 @@ fn mavsdk_reads_telemetry_sets_a_parameter_and_flies_a_mission_to_its_end() {
     let watcher = runtime.block_on(Gcs::listen());
     let mut bench = Bench::start(dir.path(), &[mavsdk_port, watcher.port()]);
     let mavsdk = run_python(
-        "mavsdk_check.py",
+        script,
         &strings(&["--port", &mavsdk_port.to_string(), "--give-up-s", "150"]),
         dir.path(),
         Duration::from_secs(200),
     );
     bench.stop();
     let r = script_result(&mavsdk);
-    println!("MAVSDK: {r}");
-    assert_no_error(&r, &mavsdk);
+    println!("{script}: {r}");
+    assert_script_finished(&r, &mavsdk);
+    (r, watcher.received().truth)
+}
+
+#[test]
+fn mavsdk_reads_telemetry_sets_a_parameter_and_flies_a_mission_to_its_end() {
+    let _flight = one_flight_at_a_time();
+    let (r, truth) = fly_mavsdk_script("mavsdk_check.py");
 
     // Identity and telemetry, as MAVSDK decodes them.
     assert_eq!(
@@ -165,7 +164,6 @@ fn mavsdk_reads_telemetry_sets_a_parameter_and_flies_a_mission_to_its_end() {
     );
 
     // In truth: climbed to the mission's heights, flew the legs, landed back at home.
-    let truth = watcher.received().truth;
     let highest = truth
         .iter()
         .map(|s| s.altitude_m())
@@ -223,7 +221,7 @@ fn a_qgroundcontrol_style_connection_completes_and_every_command_is_answered() {
         "QGroundControl-style connection: {}",
         qgc.stdout().trim_end()
     );
-    assert_no_error(&r, &qgc);
+    assert_script_finished(&r, &qgc);
     println!(
         "connection (heartbeat → AUTOPILOT_VERSION → {} parameters → mission, fence, rally → home): {:.3} s wall",
         r["params"]["declared"],
@@ -276,7 +274,7 @@ fn a_qgroundcontrol_style_connection_completes_and_every_command_is_answered() {
 }
 
 /// The fastest descent in `truth` over any 0.2 s of simulated time, m/s.
-fn fastest_descent_m_s(truth: &[end_to_end::gcs::TruthSample]) -> f64 {
+fn fastest_descent_m_s(truth: &[TruthSample]) -> f64 {
     let mut fastest = 0.0f64;
     for (i, later) in truth.iter().enumerate() {
         let earlier = truth[..i]
@@ -294,25 +292,7 @@ fn fastest_descent_m_s(truth: &[end_to_end::gcs::TruthSample]) -> f64 {
 #[test]
 fn mavsdk_failure_injection_gps_off_in_a_mission_and_a_motor_off_in_a_hover() {
     let _flight = one_flight_at_a_time();
-    let dir = tempfile::tempdir().expect("temp dir");
-    let mavsdk_port = free_udp_port();
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .expect("a tokio runtime");
-    let watcher = runtime.block_on(Gcs::listen());
-    let mut bench = Bench::start(dir.path(), &[mavsdk_port, watcher.port()]);
-    let mavsdk = run_python(
-        "mavsdk_failure.py",
-        &strings(&["--port", &mavsdk_port.to_string(), "--give-up-s", "150"]),
-        dir.path(),
-        Duration::from_secs(200),
-    );
-    bench.stop();
-    let r = script_result(&mavsdk);
-    println!("MAVSDK Failure plugin: {r}");
-    assert_no_error(&r, &mavsdk);
+    let (r, truth) = fly_mavsdk_script("mavsdk_failure.py");
 
     // GPS off at the waypoint: the fix lost (MAVSDK's FixType NO_FIX = 1), the failsafe said and flown (a
     // landing, then disarmed), the fix back after OK.
@@ -336,7 +316,6 @@ fn mavsdk_failure_injection_gps_off_in_a_mission_and_a_motor_off_in_a_hover() {
     );
 
     // Motor 1 off in the hover: the vehicle falls, far faster than any controlled descent (0.5 m/s).
-    let truth = watcher.received().truth;
     let fastest = fastest_descent_m_s(&truth);
     let last = truth.last().expect("truth from the simulator");
     println!(
@@ -427,7 +406,7 @@ fn the_same_mavsdk_check_against_px4_sitl_as_the_reference() {
                 "cruise_before": r["params"]["cruise_before"], "cruise_after": r["params"]["cruise_after"]},
             "error": r["error"], "wall_s": r["wall_s"]})
     );
-    assert_no_error(&r, &mavsdk);
+    assert_script_finished(&r, &mavsdk);
     let q = script_result(&qgc);
     println!(
         "PX4 SITL, QGroundControl-style connection: {:.3} s wall for {} parameters; acks {}",
@@ -435,7 +414,7 @@ fn the_same_mavsdk_check_against_px4_sitl_as_the_reference() {
         q["params"]["declared"],
         q["acks"]
     );
-    assert_no_error(&q, &qgc);
+    assert_script_finished(&q, &qgc);
     // PX4 also sends _HASH_CHECK (index 65535) besides its declared count.
     assert!(number(&q, "/params/received") >= number(&q, "/params/declared"));
     assert_eq!(r["gps"]["fix_type"], "3");

@@ -11,8 +11,8 @@ use std::process::Command;
 use std::time::Duration;
 
 use end_to_end::{
-    Loopback, Process, free_udp_port, number, one_flight_at_a_time, run_python, script_result,
-    strings, summary_link, venv_program,
+    Loopback, Process, assert_script_finished, free_udp_port, number, one_flight_at_a_time,
+    run_python, script_result, strings, summary_link, venv_program,
 };
 use hil_server::{FrameDirection, Topic, link_topic};
 use mavlink::MessageData;
@@ -38,12 +38,7 @@ fn count(value: &Value, key: &str) -> u64 {
 
 /// The script's own verdict: it ran to its end without giving up and saw no broken frame.
 fn assert_clean(value: &Value, process: &Process) {
-    assert!(
-        value["error"].is_null(),
-        "the script gave up: {}\n{}",
-        value["error"],
-        process.logs()
-    );
+    assert_script_finished(value, process);
     assert!(number(value, "/frames") > 0.0, "no frames: {value:#}");
     assert_eq!(
         number(value, "/receive_errors"),

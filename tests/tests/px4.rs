@@ -4,14 +4,15 @@
 //! one these tests say so and skip.
 
 use std::path::Path;
-use std::process::Command;
 use std::time::Duration;
 
 use end_to_end::gcs::Gcs;
 use end_to_end::terminal::Terminal;
-use end_to_end::{Process, binary, number, one_flight_at_a_time, px4, run_python, script_result};
+use end_to_end::{
+    Process, binary, number, one_flight_at_a_time, px4, run_bench, run_python, script_result,
+};
 use end_to_end::{free_udp_port, stop_with_summary, strings};
-use gcs_cli::{Px4Build, Px4Instance};
+use gcs_cli::{Ports, Px4Build, Px4Instance};
 use hil_server::ServerSummary;
 use serde_json::Value;
 
@@ -231,25 +232,35 @@ async fn fly_px4_on_the_simulators_defaults(build: Px4Build) {
     px4.stop().unwrap_or_else(|e| panic!("stopping PX4: {e:#}"));
 }
 
-/// Runs `hil-gcs bench --px4 BIN --speed max` with `args` into `out`; its exit code and summary.json.
+/// Runs `hil-gcs bench` with `args` into `out`, printing its output; its exit code, the finished process
+/// (its logs) and its summary.json (null when it wrote none).
+fn bench(out: &Path, args: &[&str]) -> (i32, Process, Value) {
+    let ran = run_bench(out, args, LIMIT);
+    println!("{}", ran.1.stdout());
+    ran
+}
+
+/// Runs `hil-gcs bench` with `args` into `out`; its exit code and summary.json.
+fn bench_summary(out: &Path, args: &[&str]) -> (i32, Value) {
+    let (code, process, summary) = bench(out, args);
+    assert!(!summary.is_null(), "no summary.json\n{}", process.logs());
+    (code, summary)
+}
+
+/// Runs `hil-gcs bench --px4 BIN --speed max` (the bench starts PX4) with `args` into `out`.
 fn bench_px4(bin: &Path, out: &Path, args: &[&str]) -> (i32, Value) {
-    let mut command = Command::new(binary("hil-gcs"));
-    command
-        .arg("bench")
-        .arg("--px4")
-        .arg(bin)
-        .args(["--speed", "max", "--out"])
-        .arg(out)
-        .args(args);
-    let mut process = Process::spawn("hil-gcs", command, out.parent().expect("out has a parent"));
-    let status = process
-        .wait_timeout(LIMIT)
-        .unwrap_or_else(|| panic!("hil-gcs bench did not finish\n{}", process.logs()));
-    let json = std::fs::read_to_string(out.join("summary.json"))
-        .unwrap_or_else(|e| panic!("no summary.json ({e})\n{}", process.logs()));
-    let summary: Value = serde_json::from_str(&json).expect("summary.json is JSON");
-    println!("{}", process.stdout());
-    (status.code().unwrap_or(-1), summary)
+    let bin = bin.to_str().expect("a UTF-8 path");
+    bench_summary(out, &[&["--px4", bin, "--speed", "max"], args].concat())
+}
+
+/// The bench's `--firmware` and `--speed` for a PX4 SITL started beside it, as the README says.
+fn beside(ports: Ports, speed: f64) -> [String; 4] {
+    [
+        "--firmware".to_string(),
+        format!("tcpin:127.0.0.1:{}", ports.simulator()),
+        "--speed".to_string(),
+        speed.to_string(),
+    ]
 }
 
 /// The check `name` of a summary.
@@ -261,14 +272,20 @@ fn check<'a>(summary: &'a Value, name: &str) -> &'a Value {
 }
 
 #[test]
-fn the_bench_flies_px4_and_every_check_passes() {
-    let Some(build) = px4::build("the_bench_flies_px4_and_every_check_passes") else {
+fn the_bench_flies_a_px4_started_beside_it_and_every_check_passes() {
+    let Some(build) = px4::build("the_bench_flies_a_px4_started_beside_it_and_every_check_passes")
+    else {
         return;
     };
     let _flight = one_flight_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("report");
-    let (_, summary) = bench_px4(build.binary(), &out, &[]);
+    // The README's way: PX4 started beside the bench at the bench's speed, the bench reaching its API link.
+    let ports = px4::free_instance();
+    let px4 = px4::start(&build, ports, dir.path(), SPEED_FACTOR);
+    let args = beside(ports, SPEED_FACTOR);
+    let (_, summary) = bench_summary(&out, &args.each_ref().map(String::as_str));
+    drop(px4);
     for name in ["attitude", "altitude", "position"] {
         let check = check(&summary, name);
         assert_eq!(check["pass"], Value::Bool(true), "check {name}: {check:#}");
@@ -307,6 +324,31 @@ fn the_bench_flies_px4_and_every_check_passes() {
             .iter()
             .any(|p| p["name"] == "MIS_TAKEOFF_ALT" && p["old"] == "2.5" && p["new"] == "1.5"),
         "{parameters:#?}"
+    );
+}
+
+#[test]
+fn a_px4_started_at_another_speed_factor_than_the_bench_is_refused_naming_both() {
+    let Some(build) = px4::build("a_px4_started_at_another_speed_factor_than_the_bench_is_refused")
+    else {
+        return;
+    };
+    let _flight = one_flight_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let ports = px4::free_instance();
+    let px4 = px4::start(&build, ports, dir.path(), SPEED_FACTOR);
+    let args = beside(ports, 5.0);
+    let (code, process, _) = bench(
+        &dir.path().join("report"),
+        &args.each_ref().map(String::as_str),
+    );
+    drop(px4);
+    assert_ne!(code, 0, "{}", process.logs());
+    let stderr = process.stderr();
+    assert!(
+        stderr.contains("PX4_SIM_SPEED_FACTOR=20") && stderr.contains("--speed 5"),
+        "the refusal names both speeds:\n{}",
+        process.logs()
     );
 }
 

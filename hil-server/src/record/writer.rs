@@ -356,12 +356,7 @@ impl WriterState {
         log_ns: u64,
         record: &impl Serialize,
     ) -> mcap::McapResult<()> {
-        let channel = &mut self.statics[topic as usize];
-        if !self.sinks.want(channel) {
-            return Ok(());
-        }
-        encode_json(&mut self.buffer, record);
-        self.sinks.emit(channel, log_ns, &self.buffer)
+        self.write_encoded(topic, log_ns, |buffer| encode_json(buffer, record))
     }
 
     /// Writes a Foxglove message to `topic`'s channel, if anyone wants it.
@@ -371,15 +366,27 @@ impl WriterState {
         log_ns: u64,
         message: &impl Encode,
     ) -> mcap::McapResult<()> {
+        self.write_encoded(topic, log_ns, |buffer| {
+            buffer.clear();
+            if let Err(e) = message.encode(buffer) {
+                // A Vec grows as needed: prost cannot run out of room in it.
+                unreachable!("protobuf encoding into a Vec failed: {e}");
+            }
+        })
+    }
+
+    /// Writes what `encode` puts into the buffer to `topic`'s channel; encodes nothing when nobody wants it.
+    fn write_encoded(
+        &mut self,
+        topic: Topic,
+        log_ns: u64,
+        encode: impl FnOnce(&mut Vec<u8>),
+    ) -> mcap::McapResult<()> {
         let channel = &mut self.statics[topic as usize];
         if !self.sinks.want(channel) {
             return Ok(());
         }
-        self.buffer.clear();
-        if let Err(e) = message.encode(&mut self.buffer) {
-            // A Vec grows as needed: prost cannot run out of room in it.
-            unreachable!("protobuf encoding into a Vec failed: {e}");
-        }
+        encode(&mut self.buffer);
         self.sinks.emit(channel, log_ns, &self.buffer)
     }
 

@@ -191,16 +191,40 @@ fn lockstep_steps_once_per_answer_and_a_repeated_answer_is_a_duplicate_not_a_fau
     assert_eq!(stepper.lockstep_answers(), 101);
 }
 
+/// Answers every step at `at` and takes it while the next one is due at once (within the lead): how many.
+fn steps_taken_at_once(stepper: &mut Stepper, at: Instant) -> usize {
+    let mut taken = 0;
+    while stepper.deadline(Timer::Step) == Some(at) {
+        stepper.handle_timeout(at);
+        let actions = drain(stepper);
+        assert!(
+            matches!(actions[..], [Action::Step { late: None, .. }]),
+            "{actions:?}"
+        );
+        let t = stepper.time_usec();
+        assert_eq!(
+            stepper.on_answer(at, &answer(t, [0.2; 4])),
+            Verdict::Applied
+        );
+        taken += 1;
+    }
+    taken
+}
+
 #[test]
-fn a_speed_factor_caps_the_lockstep_pace_and_a_slow_firmware_is_never_caught_up_with() {
+fn a_speed_factor_caps_the_lockstep_pace_within_its_lead_and_a_slow_firmware_is_never_caught_up_with()
+ {
     let (mut stepper, start, period_us) = connected(ClockMode::Lockstep, Speed::Factor(2.0));
     let half_period = Duration::from_micros(period_us / 2);
     // Freewheel is paced at the factor too.
     assert_eq!(stepper.deadline(Timer::Step), Some(start + half_period));
     let entered = start + half_period;
     into_lockstep(&mut stepper, entered);
-    // Answered at once: the step waits for its deadline, half a period after the answered one's.
-    let due = entered + half_period;
+    // Answered at once: the steps due within the lead are taken at once, the next waits for its instant.
+    let within_lead = (LOCKSTEP_LEAD.as_micros() / half_period.as_micros()) as usize;
+    assert!(within_lead >= 1, "the test wants a lead of a step or more");
+    assert_eq!(steps_taken_at_once(&mut stepper, entered), within_lead);
+    let due = entered + half_period * (within_lead as u32 + 1);
     assert_eq!(stepper.deadline(Timer::Step), Some(due));
     stepper.handle_timeout(due - MS / 10);
     assert!(steps(&drain(&mut stepper)).is_empty());
@@ -210,7 +234,8 @@ fn a_speed_factor_caps_the_lockstep_pace_and_a_slow_firmware_is_never_caught_up_
         matches!(actions[..], [Action::Step { late: Some(late), .. }] if late == MS / 10),
         "{actions:?}"
     );
-    // Answered after its deadline: stepped at once, nobody's lateness, paced from there.
+    // Answered after its instant: stepped at once, nobody's lateness, paced from there (the steps
+    // behind are not caught up with: again only those within the lead are taken at once).
     let t = stepper.time_usec();
     let slow = due + half_period * 3;
     stepper.on_answer(slow, &answer(t, [0.2; 4]));
@@ -222,7 +247,11 @@ fn a_speed_factor_caps_the_lockstep_pace_and_a_slow_firmware_is_never_caught_up_
     );
     let t = stepper.time_usec();
     stepper.on_answer(slow, &answer(t, [0.2; 4]));
-    assert_eq!(stepper.deadline(Timer::Step), Some(slow + half_period));
+    assert_eq!(steps_taken_at_once(&mut stepper, slow), within_lead);
+    assert_eq!(
+        stepper.deadline(Timer::Step),
+        Some(slow + half_period * (within_lead as u32 + 1))
+    );
 }
 
 #[test]
