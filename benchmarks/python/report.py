@@ -49,6 +49,13 @@ def verdict(ok: bool) -> str:
     return "**met**" if ok else "**missed**"
 
 
+def divan_row(label: str, b: dict, per_s: bool = False, target: str = "") -> str:
+    """A table row of one divan benchmark: its median (and rate), fastest and slowest run."""
+    rate = f" = {1 / b['median']:,.0f} /s" if per_s else ""
+    return (f"| {label} | {b['median'] * 1e9:.0f} ns{rate} | fastest {b['fastest'] * 1e9:.0f} ns, "
+            f"slowest {b['slowest'] * 1e9:.0f} ns | {target} |")
+
+
 def step_loads(notes: list) -> dict:
     """Per step: its load averages and the share of CPU time the host stole from this VM until the next
     step (the `steal` column of /proc/stat; a VM whose host is busy runs slower at the same load)."""
@@ -76,6 +83,17 @@ def build(run: Path) -> str:
     loads = step_loads(by.get("load", []))
     out = []
     w = out.append
+
+    def heading(title: str) -> None:
+        """A figure's `###` heading and the blank line after it."""
+        w(f"### {title}")
+        w("")
+
+    def table_head(*columns: str) -> None:
+        """A Markdown table's header row and the separator under it."""
+        w("| " + " | ".join(columns) + " |")
+        w("|" + "---|" * len(columns))
+
     w(f"Run `{run.name}` — {machine.get('nproc', '?')} cores, {machine.get('cpu', '?')}, kernel "
       f"{machine.get('kernel', '?')}, {machine.get('rustc', '?')}, commit {machine.get('git', '?')}"
       f"{' (uncommitted changes)' if machine.get('dirty') else ''}; total "
@@ -95,22 +113,17 @@ def build(run: Path) -> str:
         w("")
 
     # 1. physics
-    w("### 1. Physics: one RK4 step of the full model vs RotorPy `Multirotor.step()`")
-    w("")
-    w("| what | median | spread | target |")
-    w("|---|---|---|---|")
+    heading("1. Physics: one RK4 step of the full model vs RotorPy `Multirotor.step()`")
+    table_head("what", "median", "spread", "target")
     step = bench.get("rk4_step_flying")
     rotorpy = by.get("rotorpy_step", [None])[0]
     if step:
-        w(f"| hil-bench `Vehicle::step` 1 ms, flying (divan) | {step['median'] * 1e9:.0f} ns | "
-          f"fastest {step['fastest'] * 1e9:.0f} ns, slowest {step['slowest'] * 1e9:.0f} ns | ≤ 1 µs: "
-          f"{verdict(step['median'] <= 1e-6)} |")
+        w(divan_row("hil-bench `Vehicle::step` 1 ms, flying (divan)", step,
+                    target=f"≤ 1 µs: {verdict(step['median'] <= 1e-6)}"))
     for name, label in [("rk4_step_on_ground", "`Vehicle::step` 1 ms, on the ground"),
                         ("imu_period_250hz_flying", "one 250 Hz IMU period in the server's substeps (1 × 4 ms RK4)")]:
         if name in bench:
-            b = bench[name]
-            w(f"| {label} | {b['median'] * 1e9:.0f} ns | fastest {b['fastest'] * 1e9:.0f} ns, slowest "
-              f"{b['slowest'] * 1e9:.0f} ns | |")
+            w(divan_row(label, bench[name]))
     if rotorpy:
         s = rotorpy["step_us"]
         w(f"| RotorPy {rotorpy['rotorpy']} `Multirotor.step()` 1 ms (solve_ivp RK45), same airframe | "
@@ -123,19 +136,15 @@ def build(run: Path) -> str:
     w("")
 
     # 2. codec
-    w("### 2. Codec: HIL_SENSOR encode + decode per second vs pymavlink")
-    w("")
-    w("| what | median | spread | target |")
-    w("|---|---|---|---|")
+    heading("2. Codec: HIL_SENSOR encode + decode per second vs pymavlink")
+    table_head("what", "median", "spread", "target")
     rt = bench.get("hil_sensor_round_trip")
     pym = by.get("pymavlink_codec", [None])[0]
     for name, label in [("hil_sensor_encode", "encode (samples → message → frame)"),
                         ("hil_sensor_decode", "decode (bytes → frame → message → samples)"),
                         ("hil_sensor_round_trip", "encode + decode")]:
         if name in bench:
-            b = bench[name]
-            w(f"| hil-bench {label} | {b['median'] * 1e9:.0f} ns = {1 / b['median']:,.0f} /s | "
-              f"fastest {b['fastest'] * 1e9:.0f} ns, slowest {b['slowest'] * 1e9:.0f} ns | |")
+            w(divan_row(f"hil-bench {label}", bench[name], per_s=True))
     if pym:
         s = pym["round_trips_per_s"]
         w(f"| pymavlink {pym['pymavlink']} `hil_sensor_encode().pack()` + `parse_char()` | "
@@ -148,15 +157,13 @@ def build(run: Path) -> str:
     w("")
 
     # 3. lockstep
-    w("### 3. Lockstep loop vs the raw ping-pong floor (`--speed max`, 250 Hz IMU)")
-    w("")
+    heading("3. Lockstep loop vs the raw ping-pong floor (`--speed max`, 250 Hz IMU)")
     w("Core placement (`taskset -c`): *same* = simulator end and firmware end both on core 0; *cross* = "
       "simulator end on core 0, firmware end on core 1. The floor's two ends are placed the same way. The "
       "ground station (the measuring end) is not pinned.")
     w("")
-    w("| socket | placement | floor round trips/s (RTT p50) | echo cycles/s (% of floor) | reference cycles/s "
-      "(% of floor) | RTF at 250 Hz, reference | load |")
-    w("|---|---|---|---|---|---|---|")
+    table_head("socket", "placement", "floor round trips/s (RTT p50)", "echo cycles/s (% of floor)",
+               "reference cycles/s (% of floor)", "RTF at 250 Hz, reference", "load")
     floors = {(r["socket"], r["placement"]): r for r in by.get("floor", [])}
     loops = {(r["run"]["socket"], r["run"]["firmware"], r["run"]["placement"]): r
              for r in by.get("lockstep", [])}
@@ -193,18 +200,15 @@ def build(run: Path) -> str:
         w("")
         w("CPU of each end during the measured window (% of one core):")
         w("")
-        w("| socket | firmware | placement | server CPU % | firmware CPU % |")
-        w("|---|---|---|---|---|")
+        table_head("socket", "firmware", "placement", "server CPU %", "firmware CPU %")
         out.extend(cpu_rows)
     w("")
 
     # 4. in-process
-    w("### 4. In-process link (`Link::pair()`, server + reference firmware + ground station in one process)")
-    w("")
+    heading("4. In-process link (`Link::pair()`, server + reference firmware + ground station in one process)")
     ip = by.get("inprocess", [None])[0]
     if ip:
-        w("| what | median (spread over seeds) | target |")
-        w("|---|---|---|")
+        table_head("what", "median (spread over seeds)", "target")
         w(f"| RTF of a flight (arm, take off, hover; {ip['sim_seconds']:.0f} s simulated, whole run) | "
           f"{spread(ip['rtf'])}× | ≥ 1000×: {verdict(ip['rtf']['median'] >= 1000)} |")
         w(f"| RTF while hovering | {spread(ip['hover_rtf'])}× | |")
@@ -216,11 +220,10 @@ def build(run: Path) -> str:
     w("")
 
     # 5. real time
-    w("### 5. Real time (`--mode realtime`, UDP loopback, cross-core)")
-    w("")
-    w("| IMU | window | arrival-interval jitter p50 / p99 / max (µs) | missed periods | server send lateness "
-      "p50 / p99 / max (µs) | server sends > ½ period late | clock slips | server CPU % | load |")
-    w("|---|---|---|---|---|---|---|---|---|")
+    heading("5. Real time (`--mode realtime`, UDP loopback, cross-core)")
+    table_head("IMU", "window", "arrival-interval jitter p50 / p99 / max (µs)", "missed periods",
+               "server send lateness p50 / p99 / max (µs)", "server sends > ½ period late", "clock slips",
+               "server CPU %", "load")
     rt_ok = []
     for r in by.get("realtime", []):
         j = r["probe"]["interval_jitter"]
@@ -241,12 +244,11 @@ def build(run: Path) -> str:
     w("")
 
     # 6. budget
-    w("### 6. Serial budget against a 921600-baud line (8N1: 92160 B/s per direction)")
-    w("")
+    heading("6. Serial budget against a 921600-baud line (8N1: 92160 B/s per direction)")
     b = by.get("budget", [None])[0]
     if b:
-        w("| IMU | bench → firmware B/s (% of line) | firmware → bench B/s (% of line) | fits the 80 % limit |")
-        w("|---|---|---|---|")
+        table_head("IMU", "bench → firmware B/s (% of line)", "firmware → bench B/s (% of line)",
+                   "fits the 80 % limit")
         for s in b["sets"]:
             w(f"| {s['imu_hz']} Hz | {s['outbound_bytes_per_s']:,.0f} ({s['outbound_percent']:.1f} %) | "
               f"{s['inbound_bytes_per_s']:,.0f} ({s['inbound_percent']:.1f} %) | "
@@ -257,8 +259,7 @@ def build(run: Path) -> str:
           f"{m['sim_seconds']:.0f} s in-process flight actually put on the firmware link (truncated MAVLink 2 "
           f"frames, per simulated second):")
         w("")
-        w("| direction | message | rate Hz | worst-case frame B | budget B/s | measured B/s |")
-        w("|---|---|---|---|---|---|")
+        table_head("direction", "message", "rate Hz", "worst-case frame B", "budget B/s", "measured B/s")
         s250 = next(s for s in b["sets"] if s["imu_hz"] == 250)
         for direction, items, measured in [("bench → firmware", s250["outbound"], m["to_firmware_bytes_per_s"]),
                                            ("firmware → bench", s250["inbound"], m["from_firmware_bytes_per_s"])]:
@@ -274,12 +275,10 @@ def build(run: Path) -> str:
     w("")
 
     # 7. recording
-    w("### 7. Recording: loop throughput with and without MCAP (alternating runs)")
-    w("")
+    heading("7. Recording: loop throughput with and without MCAP (alternating runs)")
     rec = by.get("recording", [None])[0]
     if rec:
-        w("| loop | without, cycles/s | with MCAP, cycles/s | cost | target |")
-        w("|---|---|---|---|---|")
+        table_head("loop", "without, cycles/s", "with MCAP, cycles/s", "cost", "target")
         for key, label in [("udp_reference", f"UDP, reference firmware, {rec['placement']}-core"),
                            ("inprocess", "in-process flight")]:
             c = rec[key]
@@ -303,12 +302,10 @@ def build(run: Path) -> str:
     w("")
 
     # 8. memory
-    w("### 8. Memory: peak RSS (VmHWM) during a bench-like flight")
-    w("")
+    heading("8. Memory: peak RSS (VmHWM) during a bench-like flight")
     mem = by.get("memory", [None])[0]
     if mem:
-        w("| process | peak RSS |")
-        w("|---|---|")
+        table_head("process", "peak RSS")
         w(f"| hil-server (recording) | {mem['server_peak_rss_mib']:.1f} MiB |")
         w(f"| hil-firmware | {mem['firmware_peak_rss_mib']:.1f} MiB |")
         w(f"\nFlight: UDP loopback, `--speed max`, `--record`, armed, taken off and hovering until "

@@ -593,6 +593,24 @@ impl Ctx {
         Ok(Processes { server, firmware })
     }
 
+    /// [`Ctx::start`] for a bench-like flight: UDP, the reference firmware, server and firmware on
+    /// separate cores.
+    fn start_reference(
+        &self,
+        tag: &str,
+        server_extra: &[String],
+        gcs_port: u16,
+    ) -> Result<Processes> {
+        self.start(
+            tag,
+            SocketKind::Udp,
+            FirmwareKind::Reference,
+            Placement::Cross,
+            server_extra,
+            gcs_port,
+        )
+    }
+
     /// One lockstep run: start, fly (reference) or warm up (echo), measure, stop.
     fn lockstep_once(&self, run: &LoopRun, index: usize) -> Result<LoopSample> {
         runtime()?.block_on(self.lockstep_run(run, index))
@@ -803,14 +821,7 @@ impl Ctx {
             record.display().to_string(),
         ];
         let gcs_port = gcs.port().context("the ground station has no port")?;
-        let processes = self.start(
-            tag,
-            SocketKind::Udp,
-            FirmwareKind::Reference,
-            Placement::Cross,
-            &extra,
-            gcs_port,
-        )?;
+        let processes = self.start_reference(tag, &extra, gcs_port)?;
         let measured = async {
             gcs.arm_and_take_off(Duration::from_secs(60)).await?;
             let t0 = Instant::now();
@@ -875,14 +886,7 @@ impl Ctx {
         let gcs = Gcs::udp().await?;
         let gcs_port = gcs.port().context("the ground station has no port")?;
         let extra = ["--speed".to_string(), "max".into()];
-        let mut processes = self.start(
-            &tag,
-            SocketKind::Udp,
-            FirmwareKind::Reference,
-            Placement::Cross,
-            &extra,
-            gcs_port,
-        )?;
+        let mut processes = self.start_reference(&tag, &extra, gcs_port)?;
         let flown = gcs.arm_and_take_off(Duration::from_secs(60)).await;
         let ms = match flown {
             Ok(()) => {
@@ -951,14 +955,7 @@ impl Ctx {
             "--gcs".into(),
             format!("tcpin:127.0.0.1:{tcp_port}"),
         ];
-        let processes = self.start(
-            &tag,
-            SocketKind::Udp,
-            FirmwareKind::Reference,
-            Placement::Cross,
-            &extra,
-            gcs_port,
-        )?;
+        let processes = self.start_reference(&tag, &extra, gcs_port)?;
         let measured = async {
             gcs.arm_and_take_off(Duration::from_secs(60)).await?;
             // Settle, then the window: the clients connect at its start.

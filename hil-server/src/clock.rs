@@ -77,6 +77,13 @@ pub fn later(at: Instant, by: Duration) -> Instant {
     at.checked_add(by.min(FAR_FUTURE)).unwrap_or(at)
 }
 
+/// Wall-clock time since the Unix epoch, ns (0 before it; saturating far after).
+pub(crate) fn unix_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+}
+
 /// Maps simulated time onto wall-clock deadlines at a speed factor.
 ///
 /// The mapping is anchored at one (wall, simulated) pair; re-anchor it after a stall (waiting for the

@@ -131,6 +131,23 @@ mod test_support {
 
     use crate::config::{Config, DEFAULT_AIRFRAME};
 
+    /// The data of every message on `topic` in the MCAP recording at `path`, in order.
+    fn recorded(path: &Path, topic: &str) -> Vec<Vec<u8>> {
+        let bytes = std::fs::read(path).expect("read the recording back");
+        mcap::MessageStream::new(&bytes)
+            .expect("an MCAP stream")
+            .map(|m| m.expect("a message"))
+            .filter(|m| m.channel.topic == topic)
+            .map(|m| m.data.to_vec())
+            .collect()
+    }
+
+    /// The first message on `topic` in the MCAP recording at `path`, as text.
+    pub fn first_recorded_text(path: &Path, topic: &str) -> String {
+        let first = recorded(path, topic).into_iter().next();
+        String::from_utf8(first.unwrap_or_else(|| panic!("no {topic} message"))).expect("utf-8")
+    }
+
     /// The shipped Iris-like airframe with the default settings.
     pub fn iris_config() -> Config {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -482,6 +482,7 @@ pub(crate) fn to_file(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_support::first_recorded_text;
 
     #[test]
     fn a_received_text_that_is_not_utf8_is_recorded_without_failing_the_recording() {
@@ -497,13 +498,7 @@ mod tests {
         let summary = recorder.finish();
         assert_eq!(summary.error, None);
         assert_eq!(summary.channels["/mavlink/gcs0/rx/STATUSTEXT"], 1);
-        let bytes = std::fs::read(&path).expect("read back");
-        let decoded = mcap::MessageStream::new(&bytes)
-            .expect("stream")
-            .map(|m| m.expect("message"))
-            .find(|m| m.channel.topic == "/mavlink/gcs0/rx/STATUSTEXT")
-            .expect("the decoded copy");
-        let text = String::from_utf8(decoded.data.to_vec()).expect("utf-8");
+        let text = first_recorded_text(&path, "/mavlink/gcs0/rx/STATUSTEXT");
         assert!(text.contains("unserialisable"), "{text}");
     }
 

@@ -5,7 +5,7 @@
 
 use std::future::Future;
 use std::sync::Arc;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
 use mavlink::dialects::common::{
     COMMAND_LONG_DATA, HIL_ACTUATOR_CONTROLS_DATA, MavBatteryChargeState, MavCmd, MavMessage,
@@ -24,7 +24,7 @@ use vehicle_model::sensors::SensorFrame;
 use vehicle_model::vehicle::Hold;
 use vehicle_model::{MotorCommands, Truth};
 
-use crate::clock::{Alarm, JitterStats};
+use crate::clock::{Alarm, JitterStats, unix_ns};
 use crate::config::Config;
 use crate::control::{self, Outcome};
 use crate::link_fault::LinkFault;
@@ -927,7 +927,10 @@ impl Server {
         for (name, value) in values {
             self.send_gcs(&publish::named_value(boot_ms, name, value), Origin::Own);
         }
-        self.send_gcs(&publish::system_time(unix_usec(), boot_ms), Origin::Own);
+        self.send_gcs(
+            &publish::system_time(unix_ns() / 1000, boot_ms),
+            Origin::Own,
+        );
     }
 
     async fn finish(mut self) -> ServerSummary {
@@ -995,12 +998,6 @@ fn sender(frame: &Frame) -> (u8, u8) {
         u8::try_from(frame.header.system_id).unwrap_or(u8::MAX),
         frame.header.component_id,
     )
-}
-
-fn unix_usec() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| u64::try_from(d.as_micros()).unwrap_or(u64::MAX))
 }
 
 #[cfg(test)]

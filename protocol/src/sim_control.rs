@@ -29,18 +29,10 @@ pub enum LinkDirection {
 }
 
 /// Latency a LINK_FAULT may add: up to 10 s (beyond any answer timeout worth testing).
-pub const LINK_LATENCY_MS: Range = Range {
-    min: 0.0,
-    max: 10_000.0,
-    unit: "ms",
-};
+pub const LINK_LATENCY_MS: Range = Range::new(0.0, 10_000.0, "ms");
 
 /// Fraction of the frames a LINK_FAULT may lose (1: the link is cut).
-pub const LINK_LOSS: Range = Range {
-    min: 0.0,
-    max: 1.0,
-    unit: "",
-};
+pub const LINK_LOSS: Range = Range::new(0.0, 1.0, "");
 
 /// The moving target's path shapes a TARGET command can select.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -136,11 +128,11 @@ pub struct SimCommandError {
 }
 
 /// An offset up or down that stays within [`limits::HEIGHT_ABOVE_HOME_M`] from anywhere inside it.
-const UP_OFFSET_M: Range = Range {
-    min: -limits::HEIGHT_ABOVE_HOME_M.max,
-    max: limits::HEIGHT_ABOVE_HOME_M.max,
-    unit: "m",
-};
+const UP_OFFSET_M: Range = Range::new(
+    -limits::HEIGHT_ABOVE_HOME_M.max,
+    limits::HEIGHT_ABOVE_HOME_M.max,
+    "m",
+);
 
 /// A north or east offset that stays within [`limits::HORIZONTAL_OFFSET_M`] from its centre.
 const HORIZONTAL_STEP_M: Range = limits::HORIZONTAL_OFFSET_M;
@@ -196,6 +188,20 @@ impl Params<'_> {
         }
     }
 
+    /// Params 1, 2 and 3, named `names`, each a number within `range`.
+    fn three_within(
+        &self,
+        names: [&'static str; 3],
+        range: &Range,
+    ) -> Result<[f64; 3], SimCommandError> {
+        let [a, b, c] = names;
+        Ok([
+            self.within(1, a, range)?,
+            self.within(2, b, range)?,
+            self.within(3, c, range)?,
+        ])
+    }
+
     fn flag(&self, param: u8, name: &'static str) -> Result<bool, SimCommandError> {
         match self.raw(param) {
             0.0 => Ok(false),
@@ -215,11 +221,13 @@ impl SimCommand {
         let command = match data.command {
             CMD_HOLD_ATTITUDE => {
                 let p = params("HOLD_ATTITUDE");
-                let angle = &limits::ATTITUDE_OFFSET_DEG;
+                let names = ["roll offset deg", "pitch offset deg", "yaw offset deg"];
+                let [roll_offset_deg, pitch_offset_deg, yaw_offset_deg] =
+                    p.three_within(names, &limits::ATTITUDE_OFFSET_DEG)?;
                 SimCommand::HoldAttitude {
-                    roll_offset_deg: p.within(1, "roll offset deg", angle)?,
-                    pitch_offset_deg: p.within(2, "pitch offset deg", angle)?,
-                    yaw_offset_deg: p.within(3, "yaw offset deg", angle)?,
+                    roll_offset_deg,
+                    pitch_offset_deg,
+                    yaw_offset_deg,
                     duration_s: p.within(4, "duration s", &limits::HOLD_S)?,
                 }
             }
@@ -239,11 +247,12 @@ impl SimCommand {
             },
             CMD_WIND => {
                 let p = params("WIND");
-                let wind = &limits::WIND_M_S;
+                let [north_m_s, east_m_s, down_m_s] =
+                    p.three_within(["north m/s", "east m/s", "down m/s"], &limits::WIND_M_S)?;
                 SimCommand::Wind {
-                    north_m_s: p.within(1, "north m/s", wind)?,
-                    east_m_s: p.within(2, "east m/s", wind)?,
-                    down_m_s: p.within(3, "down m/s", wind)?,
+                    north_m_s,
+                    east_m_s,
+                    down_m_s,
                     gust_sigma_m_s: p.within(4, "gust sigma m/s", &limits::GUST_SIGMA_M_S)?,
                 }
             }

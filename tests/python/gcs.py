@@ -22,6 +22,7 @@ The last line printed is `RESULT {json}`, which the Rust test parses.
 """
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -42,6 +43,16 @@ WIND = 31000
 
 class GiveUp(Exception):
     """The wall-clock limit ran out before the awaited thing happened."""
+
+
+@contextlib.contextmanager
+def recording_give_up(out):
+    """Runs the `with` body; `out["error"]` is then None, or why it gave up (a GiveUp is caught)."""
+    try:
+        yield
+        out["error"] = None
+    except GiveUp as e:
+        out["error"] = str(e)
 
 
 class Station:
@@ -243,7 +254,7 @@ def arm_and_take_off(s, out):
 def flight(args):
     s = Station(args.port, args.give_up_s)
     out = {}
-    try:
+    with recording_give_up(out):
         takeoff_s = arm_and_take_off(s, out)
         s.wait_sim(2.0, "the hover to settle")
         out["hover_before_hold"] = {"pos_ned_m": s.truth_pos, "euler_deg": s.euler_deg}
@@ -283,9 +294,6 @@ def flight(args):
         s.pump(lambda: s.sim_time_s >= takeoff_s + args.flight_s, f"{args.flight_s} s of flight")
         out["last_2s"] = tail
         out["flight_sim_s"] = s.sim_time_s - takeoff_s
-        out["error"] = None
-    except GiveUp as e:
-        out["error"] = str(e)
     out.update(s.result())
     report(out)
 
@@ -335,7 +343,7 @@ def hover(args):
                 errors[key] = max(errors[key], abs(error))
 
     s.watchers.append(measure)
-    try:
+    with recording_give_up(out):
         arm_and_take_off(s, out)
         s.wait_sim(args.settle_s, "the hover to settle")
         measuring = True
@@ -348,9 +356,6 @@ def hover(args):
             "yaw_deg": math.degrees(s.position_target.yaw),
             "mark_ned_m": s.target_pos,
         }
-        out["error"] = None
-    except GiveUp as e:
-        out["error"] = str(e)
     out["hover"] = errors
     out.update(s.result())
     report(out)
@@ -359,7 +364,7 @@ def hover(args):
 def listen(args):
     s = Station(args.port, args.give_up_s)
     out = {}
-    try:
+    with recording_give_up(out):
         # The simulator freewheels until a firmware answers: count simulated time from the autopilot's
         # first HEARTBEAT, so the firmware's traffic is part of what is listened to.
         s.pump(
@@ -373,9 +378,6 @@ def listen(args):
             lambda: s.sim_time_s - start_s >= args.sim_s,
             f"{args.sim_s} s of simulated time",
         )
-        out["error"] = None
-    except GiveUp as e:
-        out["error"] = str(e)
     out.update(s.result())
     report(out)
 

@@ -11,9 +11,7 @@ could not make is in `error` (the Rust test asserts on the values).
 
 import argparse
 import asyncio
-import json
 import math
-import sys
 import time
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
@@ -21,6 +19,8 @@ from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import FixType, TelemetryAsync
+
+from result import run_and_report
 
 EARTH_RADIUS_M = 6_371_000.0
 
@@ -172,14 +172,10 @@ def main():
     parser.add_argument("--give-up-s", type=float, default=180.0)
     parser.add_argument("--connect-s", type=float, default=30.0, help="wait this long for the autopilot")
     args = parser.parse_args()
-    out = {"error": None}
-    try:
-        check_all = check(args.port, args.give_up_s, args.connect_s, out)
-        asyncio.run(asyncio.wait_for(check_all, args.give_up_s + args.connect_s))
-    except Exception as error:  # Reported, for the Rust test to show with everything else.
-        out["error"] = f"{type(error).__name__}: {error}"
-    print("RESULT " + json.dumps(out), flush=True)
-    sys.exit(0)
+    out = {}
+    limit_s = args.give_up_s + args.connect_s
+    check_all = check(args.port, args.give_up_s, args.connect_s, out)
+    run_and_report(lambda: asyncio.run(asyncio.wait_for(check_all, limit_s)), out)
 
 
 if __name__ == "__main__":

@@ -15,9 +15,7 @@ Prints progress and one `RESULT {json}` line; `error` names the step that did no
 
 import argparse
 import asyncio
-import json
 import math
-import sys
 import time
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
@@ -26,6 +24,8 @@ from mavsdk.asyncio.plugins.failure import FailureAsync, FailureType, FailureUni
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import FixType, TelemetryAsync
+
+from result import run_and_report
 
 EARTH_RADIUS_M = 6_371_000.0
 
@@ -167,13 +167,8 @@ def main():
     parser.add_argument("--port", type=int, required=True)
     parser.add_argument("--give-up-s", type=float, default=180.0)
     args = parser.parse_args()
-    out = {"error": None}
-    try:
-        asyncio.run(asyncio.wait_for(check(args.port, out), args.give_up_s))
-    except Exception as error:  # Reported, for the Rust test to show with everything else.
-        out["error"] = f"{type(error).__name__}: {error}"
-    print("RESULT " + json.dumps(out), flush=True)
-    sys.exit(0)
+    out = {}
+    run_and_report(lambda: asyncio.run(asyncio.wait_for(check(args.port, out), args.give_up_s)), out)
 
 
 if __name__ == "__main__":

@@ -12,11 +12,11 @@ and one `RESULT {json}` line; `error` names the step that did not complete.
 """
 
 import argparse
-import json
-import sys
 import time
 
 from pymavlink import mavutil
+
+from result import run_and_report
 
 AUTOPILOT = 1
 SIMULATOR = 51
@@ -185,17 +185,14 @@ def main():
     parser.add_argument("--port", type=int, required=True)
     parser.add_argument("--give-up-s", type=float, default=60.0)
     args = parser.parse_args()
-    out = {"error": None}
-    steps = []
+    out = {"steps": []}
     vehicle = Vehicle(args.port, args.give_up_s)
-    try:
-        connect(vehicle, out, steps)
+
+    def run():
+        connect(vehicle, out, out["steps"])
         commands(vehicle, out)
-    except Exception as error:  # Reported, for the Rust test to show with everything else.
-        out["error"] = f"{type(error).__name__}: {error}"
-    out["steps"] = steps
-    print("RESULT " + json.dumps(out), flush=True)
-    sys.exit(0)
+
+    run_and_report(run, out)
 
 
 if __name__ == "__main__":

@@ -370,6 +370,26 @@ pub fn script_result(process: &Process) -> Value {
     serde_json::from_str(line).unwrap_or_else(|e| panic!("RESULT is not JSON ({e}): {line}"))
 }
 
+/// Runs tests/python/gcs.py's `command` (`flight`, `hover`, `listen`) against a server's ground-station
+/// link on UDP `port`, with `args`, to its end (panicking with its logs after `limit`).
+pub fn run_gcs_script(
+    command: &str,
+    port: u16,
+    args: &[&str],
+    dir: &Path,
+    limit: Duration,
+) -> Process {
+    let port = port.to_string();
+    let args = [&[command, "--port", port.as_str()], args].concat();
+    run_python("gcs.py", &strings(&args), dir, limit)
+}
+
+/// Reads the MCAP recording `record` with Python's `mcap` (tests/python/mcap_check.py): its `RESULT`.
+pub fn mcap_check(record: &Path, dir: &Path, limit: Duration) -> Value {
+    let reader = run_python("mcap_check.py", &[record.display().to_string()], dir, limit);
+    script_result(&reader)
+}
+
 /// Asserts that a tests/python script ran to its end: its `RESULT` has no `error` (the script gave up).
 pub fn assert_script_finished(result: &Value, process: &Process) {
     assert!(

@@ -131,6 +131,22 @@ pub struct Sprayed {
     pub bytes: u64,
 }
 
+impl Sprayed {
+    /// The next piece of a spray, counted: a random frame when `frame` (towards the vehicle when
+    /// `to_vehicle`), random garbage otherwise.
+    fn next(&mut self, rng: &mut impl Rng, frame: bool, to_vehicle: bool) -> Vec<u8> {
+        let bytes = if frame {
+            self.frames += 1;
+            valid_frame(rng, to_vehicle)
+        } else {
+            self.garbage += 1;
+            garbage(rng)
+        };
+        self.bytes += bytes.len() as u64;
+        bytes
+    }
+}
+
 impl std::fmt::Display for Sprayed {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
@@ -161,14 +177,7 @@ pub fn spray_udp(
     let total = garbage_datagrams + frames;
     for i in 0..total {
         let frame = i % 2 == 1 && sprayed.frames < frames || sprayed.garbage == garbage_datagrams;
-        let bytes = if frame {
-            sprayed.frames += 1;
-            valid_frame(&mut rng, to_vehicle)
-        } else {
-            sprayed.garbage += 1;
-            garbage(&mut rng)
-        };
-        sprayed.bytes += bytes.len() as u64;
+        let bytes = sprayed.next(&mut rng, frame, to_vehicle);
         let _ = sockets[i as usize % sources].send_to(&bytes, target);
     }
     sprayed
@@ -190,14 +199,7 @@ pub fn spray_tcp(
     while sprayed.garbage < garbage_writes || sprayed.frames < frames {
         let frame =
             sprayed.frames < frames && (sprayed.garbage == garbage_writes || rng.random_bool(0.5));
-        let bytes = if frame {
-            sprayed.frames += 1;
-            valid_frame(&mut rng, to_vehicle)
-        } else {
-            sprayed.garbage += 1;
-            garbage(&mut rng)
-        };
-        sprayed.bytes += bytes.len() as u64;
+        let bytes = sprayed.next(&mut rng, frame, to_vehicle);
         pending.extend(bytes);
         if pending.len() >= 16 << 10 {
             stream

@@ -18,6 +18,12 @@
 //! Every check is a count or a bound; wall-clock limits only decide when to give up. Each test prints its
 //! counts (frames checked, faults injected, frames lost). Run `cargo build --workspace --bins` first.
 
+#![allow(
+    clippy::await_holding_lock,
+    reason = "the flight lock keeps the other test threads' flights off; each test takes it once, at its \
+              start, on a runtime of its own, so nothing awaited here waits on it"
+)]
+
 use std::collections::BTreeMap;
 use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
@@ -63,6 +69,23 @@ struct Window {
     outside: usize,
     /// The first of those.
     first_outside: Option<TruthSample>,
+}
+
+impl Window {
+    /// The window of `samples`, which wanted `wanted` of them.
+    fn of(samples: &[TruthSample], wanted: usize) -> Window {
+        let (low, high) = HOVER_BAND_M;
+        let mut outside = samples
+            .iter()
+            .filter(|s| !(low..=high).contains(&s.altitude_m()));
+        let first_outside = outside.next().copied();
+        Window {
+            wanted,
+            samples: samples.len(),
+            outside: usize::from(first_outside.is_some()) + outside.count(),
+            first_outside,
+        }
+    }
 }
 
 /// A server, its ground station and the temporary directory with logs and recording.
@@ -123,6 +146,20 @@ impl Bench {
             format!("udpout:127.0.0.1:{port}"),
         );
         Bench::with_firmware(&server, &firmware, extra).await
+    }
+
+    /// Sends the simulator sim-control `command` with `params` (COMMAND_LONG to its component): the result
+    /// it answered.
+    async fn sim_command(
+        &self,
+        command: mavlink::dialects::common::MavCmd,
+        params: [f32; 7],
+    ) -> mavlink::dialects::common::MavResult {
+        self.gcs
+            .session()
+            .command(1, protocol::ids::SIM_COMPONENT_ID, command, params)
+            .await
+            .unwrap_or_else(|e| panic!("{e:#}\n{}", self.logs()))
     }
 
     /// How many truth samples and texts the ground station has received so far (where a test's own
@@ -213,18 +250,7 @@ impl Bench {
             .gcs
             .collect_truth(from, seconds * TRUTH_HZ, FLIGHT_LIMIT)
             .await;
-        let (low, high) = HOVER_BAND_M;
-        let outside: Vec<TruthSample> = samples
-            .iter()
-            .filter(|s| !(low..=high).contains(&s.altitude_m()))
-            .copied()
-            .collect();
-        Window {
-            wanted: seconds * TRUTH_HZ,
-            samples: samples.len(),
-            outside: outside.len(),
-            first_outside: outside.first().copied(),
-        }
+        Window::of(&samples, seconds * TRUTH_HZ)
     }
 
     /// Checks the hover of `window` stayed in its band for the whole window.
@@ -622,12 +648,7 @@ async fn lockstep_survives_loss_duplication_and_reordering() {
 async fn link_fault(bench: &mut Bench, latency_ms: f32, loss: f32) {
     use protocol::sim_control::CMD_LINK_FAULT;
     let params = [latency_ms, loss, 0.0, 0.0, 0.0, 0.0, 0.0];
-    let result = bench
-        .gcs
-        .session()
-        .command(1, protocol::ids::SIM_COMPONENT_ID, CMD_LINK_FAULT, params)
-        .await
-        .unwrap_or_else(|e| panic!("{e:#}\n{}", bench.logs()));
+    let result = bench.sim_command(CMD_LINK_FAULT, params).await;
     assert_eq!(
         result,
         mavlink::dialects::common::MavResult::MAV_RESULT_ACCEPTED,
@@ -639,11 +660,6 @@ async fn link_fault(bench: &mut Bench, latency_ms: f32, loss: f32) {
 /// Sim control's LINK_FAULT losing 20 % of the frames both ways on the UDP firmware link: the lockstep
 /// resends cover the lost HIL_SENSORs and answers, the reference firmware takes off and hovers, and the
 /// frames the fault dropped are counted apart from the link's own losses; no step is counted twice.
-#[expect(
-    clippy::await_holding_lock,
-    reason = "the guard keeps the other test threads' flights off; each test has a runtime of its own, \
-              so nothing awaited here waits on it"
-)]
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn twenty_percent_link_fault_loss_is_covered_by_the_resends_and_the_firmware_flies() {
     let _flight = end_to_end::one_flight_at_a_time();
@@ -692,11 +708,6 @@ async fn twenty_percent_link_fault_loss_is_covered_by_the_resends_and_the_firmwa
 /// Sim control's LINK_FAULT adding 10 ms both ways: each lockstep answer comes at least 20 ms of wall
 /// time after its HIL_SENSOR left, so the simulation slows to at most one IMU period per 20 ms, and
 /// lockstep still takes one step per answer (no timeout, no step counted twice); the hover holds.
-#[expect(
-    clippy::await_holding_lock,
-    reason = "the guard keeps the other test threads' flights off; each test has a runtime of its own, \
-              so nothing awaited here waits on it"
-)]
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn link_fault_latency_delays_each_answer_in_wall_time_and_lockstep_stays_one_step_per_answer()
 {
@@ -1244,19 +1255,7 @@ const SPRAYED: u64 = 100_000;
 impl Bench {
     /// The truth samples from index `from` on, as a window that wanted at least `wanted` of them.
     fn window_since(&self, from: usize, wanted: usize) -> Window {
-        let samples: Vec<TruthSample> = self.gcs.received().truth[from..].to_vec();
-        let (low, high) = HOVER_BAND_M;
-        let outside: Vec<TruthSample> = samples
-            .iter()
-            .filter(|s| !(low..=high).contains(&s.altitude_m()))
-            .copied()
-            .collect();
-        Window {
-            wanted,
-            samples: samples.len(),
-            outside: outside.len(),
-            first_outside: outside.first().copied(),
-        }
+        Window::of(&self.gcs.received().truth[from..], wanted)
     }
 
     /// Checks that, since text `from`, the firmware was neither reset (no new connection taken) nor sent
@@ -1288,10 +1287,6 @@ fn rss_kib(pid: u32) -> Option<u64> {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[allow(
-    clippy::await_holding_lock,
-    reason = "the flight lock is taken once, at the start of a test on a runtime of its own"
-)]
 async fn random_datagrams_and_frames_at_every_port_never_reset_the_flight() {
     let _flight = end_to_end::one_flight_at_a_time();
     let (port, gcs_udp, gcs_tcp) = (free_udp_port(), free_udp_port(), free_tcp_port());
@@ -1388,10 +1383,6 @@ async fn random_datagrams_and_frames_at_every_port_never_reset_the_flight() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[allow(
-    clippy::await_holding_lock,
-    reason = "the flight lock is taken once, at the start of a test on a runtime of its own"
-)]
 async fn two_hundred_extra_connections_to_the_firmware_port_never_reset_the_flight() {
     let _flight = end_to_end::one_flight_at_a_time();
     let port = free_tcp_port();
@@ -1460,10 +1451,6 @@ async fn two_hundred_extra_connections_to_the_firmware_port_never_reset_the_flig
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[allow(
-    clippy::await_holding_lock,
-    reason = "the flight lock is taken once, at the start of a test on a runtime of its own"
-)]
 async fn tcp_ground_stations_that_stop_reading_are_dropped_and_never_stall_the_firmware() {
     let _flight = end_to_end::one_flight_at_a_time();
     let gcs_tcp = free_tcp_port();
@@ -1519,10 +1506,6 @@ async fn tcp_ground_stations_that_stop_reading_are_dropped_and_never_stall_the_f
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[allow(
-    clippy::await_holding_lock,
-    reason = "the flight lock is taken once, at the start of a test on a runtime of its own"
-)]
 async fn strangers_at_a_udpout_port_get_nothing_and_command_nothing() {
     let _flight = end_to_end::one_flight_at_a_time();
     let mut bench = Bench::over_udp(&["--speed", "max"]).await;
@@ -1596,10 +1579,6 @@ async fn strangers_at_a_udpout_port_get_nothing_and_command_nothing() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[allow(
-    clippy::await_holding_lock,
-    reason = "the flight lock is taken once, at the start of a test on a runtime of its own"
-)]
 async fn extreme_sim_control_values_are_refused_with_the_parameter_and_its_range() {
     use mavlink::dialects::common::{MavCmd, MavResult};
     use protocol::sim_control::{CMD_DISPLACE, CMD_TARGET, CMD_WIND};
@@ -1636,12 +1615,7 @@ async fn extreme_sim_control_values_are_refused_with_the_parameter_and_its_range
     ];
     for (command, [p1, p2, p3, p4, p5], needle) in cases {
         let params = [p1, p2, p3, p4, p5, 0.0, 0.0];
-        let result = bench
-            .gcs
-            .session()
-            .command(1, protocol::ids::SIM_COMPONENT_ID, command, params)
-            .await
-            .unwrap_or_else(|e| panic!("{e:#}\n{}", bench.logs()));
+        let result = bench.sim_command(command, params).await;
         assert_eq!(result, MavResult::MAV_RESULT_DENIED, "{command:?}");
         let text = bench.gcs.wait_text(needle, texts_from, STARTUP_LIMIT).await;
         assert!(text.is_some(), "no STATUSTEXT '{needle}'\n{}", bench.logs());
@@ -1673,10 +1647,6 @@ async fn extreme_sim_control_values_are_refused_with_the_parameter_and_its_range
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[allow(
-    clippy::await_holding_lock,
-    reason = "the flight lock is taken once, at the start of a test on a runtime of its own"
-)]
 async fn sigint_ends_the_server_at_the_largest_speed_and_a_wild_speed_is_refused() {
     let _flight = end_to_end::one_flight_at_a_time();
     // No firmware answers: the server freewheels at 1000× real time, more than this machine can step.

@@ -8,8 +8,8 @@ use std::process::Command;
 use std::time::Duration;
 
 use end_to_end::{
-    Loopback, Process, free_tcp_port, free_udp_port, number, one_flight_at_a_time, python_script,
-    run_python, script_result, strings, venv_python,
+    Loopback, Process, free_tcp_port, free_udp_port, mcap_check, number, one_flight_at_a_time,
+    python_script, run_gcs_script, script_result, strings, venv_python,
 };
 use serde_json::Value;
 
@@ -67,17 +67,10 @@ fn independent_viewers_watch_the_flight_live_and_python_mcap_reads_its_scene_and
     );
     let mut stalled = viewer(&["stall", "--url", &url, "--stall-s", "600"], dir.path());
     // Arms, takes off, has the hand hold the vehicle rolled 10° for 1 s and watches 12 simulated seconds.
-    let gcs = run_python(
-        "gcs.py",
-        &strings(&[
-            "flight",
-            "--port",
-            &gcs_port.to_string(),
-            "--flight-s",
-            "12",
-            "--give-up-s",
-            "120",
-        ]),
+    let gcs = run_gcs_script(
+        "flight",
+        gcs_port,
+        &["--flight-s", "12", "--give-up-s", "120"],
         dir.path(),
         VIEWER_LIMIT,
     );
@@ -194,13 +187,7 @@ fn independent_viewers_watch_the_flight_live_and_python_mcap_reads_its_scene_and
     }
 
     // The same run's recording, read by Python `mcap`: schemas, metadata, a FrameTransform per body.
-    let reader = run_python(
-        "mcap_check.py",
-        &[record.display().to_string()],
-        dir.path(),
-        Duration::from_secs(120),
-    );
-    let r = script_result(&reader);
+    let r = mcap_check(&record, dir.path(), Duration::from_secs(120));
     assert_eq!(r["problems"], serde_json::json!({}), "{:#}", r["examples"]);
     let schema_of = |topic: &str| {
         r["channels"]

@@ -11,8 +11,8 @@ use std::process::Command;
 use std::time::Duration;
 
 use end_to_end::{
-    Loopback, Process, assert_script_finished, free_udp_port, number, one_flight_at_a_time,
-    run_python, script_result, strings, summary_link, venv_program,
+    Loopback, Process, assert_script_finished, free_udp_port, mcap_check, number,
+    one_flight_at_a_time, run_gcs_script, script_result, strings, summary_link, venv_program,
 };
 use hil_server::{FrameDirection, Topic, link_topic};
 use mavlink::MessageData;
@@ -55,17 +55,8 @@ fn assert_clean(value: &Value, process: &Process) {
 /// Runs tests/python/gcs.py `listen` on UDP `port` for 5 simulated seconds, sending one sim-control WIND
 /// command (answered through whatever relays the port).
 fn listen_with_wind(port: u16, dir: &Path) -> Process {
-    let args = [
-        "listen",
-        "--port",
-        &port.to_string(),
-        "--sim-s",
-        "5",
-        "--wind",
-        "--give-up-s",
-        "60",
-    ];
-    run_python("gcs.py", &strings(&args), dir, Duration::from_secs(90))
+    let args = ["--sim-s", "5", "--wind", "--give-up-s", "60"];
+    run_gcs_script("listen", port, &args, dir, Duration::from_secs(90))
 }
 
 fn print_counts(tool: &str, value: &Value) {
@@ -88,12 +79,10 @@ fn pymavlink_watches_and_commands_a_loopback_flight() {
     let dir = tempfile::tempdir().expect("temp dir");
     let gcs_port = free_udp_port();
     let mut bench = Loopback::start(dir.path(), gcs_port, &SPEED.to_string(), &[]);
-    let gcs = run_python(
-        "gcs.py",
-        &strings(&[
-            "flight",
-            "--port",
-            &gcs_port.to_string(),
+    let gcs = run_gcs_script(
+        "flight",
+        gcs_port,
+        &[
             "--flight-s",
             &FLIGHT_S.to_string(),
             "--hold-roll-deg",
@@ -102,7 +91,7 @@ fn pymavlink_watches_and_commands_a_loopback_flight() {
             "1",
             "--give-up-s",
             "150",
-        ]),
+        ],
         dir.path(),
         Duration::from_secs(180),
     );
@@ -277,13 +266,7 @@ fn python_mcap_reads_the_recording_with_the_servers_counts() {
     let (messages, channels) = (recorded.messages, recorded.channels.len() as u64);
     assert_eq!(number(&script_result(&gcs), "/wind_result"), 0.0);
 
-    let reader = run_python(
-        "mcap_check.py",
-        &[record.display().to_string()],
-        dir.path(),
-        Duration::from_secs(60),
-    );
-    let r = script_result(&reader);
+    let r = mcap_check(&record, dir.path(), Duration::from_secs(60));
     let counts = r["counts"].as_object().expect("counts");
     let topics: Vec<&str> = r["channels"]
         .as_array()

@@ -4,6 +4,7 @@
 //! one these tests say so and skip.
 
 use std::path::Path;
+use std::sync::MutexGuard;
 use std::time::Duration;
 
 use end_to_end::gcs::Gcs;
@@ -15,6 +16,7 @@ use end_to_end::{free_udp_port, stop_with_summary, strings};
 use gcs_cli::{Ports, Px4Build, Px4Instance};
 use hil_server::ServerSummary;
 use serde_json::Value;
+use tempfile::TempDir;
 
 /// PX4's speed factor in these tests, with the simulator at `--speed max` (PX4 keeps up with about 20 on
 /// two cores; its wall-clock timeouts are scaled by the factor).
@@ -263,6 +265,14 @@ fn beside(ports: Ports, speed: f64) -> [String; 4] {
     ]
 }
 
+/// What the PX4 test running on this thread (libtest names it after the test) starts from: the PX4 build
+/// (none: the test is skipped, and says so), the flight lock, a scratch directory.
+fn px4_test() -> Option<(Px4Build, MutexGuard<'static, ()>, TempDir)> {
+    let build = px4::build(std::thread::current().name().unwrap_or("a PX4 test"))?;
+    let dir = tempfile::tempdir().expect("a scratch directory");
+    Some((build, one_flight_at_a_time(), dir))
+}
+
 /// The check `name` of a summary.
 fn check<'a>(summary: &'a Value, name: &str) -> &'a Value {
     summary["checks"]
@@ -273,12 +283,9 @@ fn check<'a>(summary: &'a Value, name: &str) -> &'a Value {
 
 #[test]
 fn the_bench_flies_a_px4_started_beside_it_and_every_check_passes() {
-    let Some(build) = px4::build("the_bench_flies_a_px4_started_beside_it_and_every_check_passes")
-    else {
+    let Some((build, _flight, dir)) = px4_test() else {
         return;
     };
-    let _flight = one_flight_at_a_time();
-    let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("report");
     // The README's way: PX4 started beside the bench at the bench's speed, the bench reaching its API link.
     let ports = px4::free_instance();
@@ -329,12 +336,9 @@ fn the_bench_flies_a_px4_started_beside_it_and_every_check_passes() {
 
 #[test]
 fn a_px4_started_at_another_speed_factor_than_the_bench_is_refused_naming_both() {
-    let Some(build) = px4::build("a_px4_started_at_another_speed_factor_than_the_bench_is_refused")
-    else {
+    let Some((build, _flight, dir)) = px4_test() else {
         return;
     };
-    let _flight = one_flight_at_a_time();
-    let dir = tempfile::tempdir().unwrap();
     let ports = px4::free_instance();
     let px4 = px4::start(&build, ports, dir.path(), SPEED_FACTOR);
     let args = beside(ports, 5.0);
@@ -354,12 +358,9 @@ fn a_px4_started_at_another_speed_factor_than_the_bench_is_refused_naming_both()
 
 #[test]
 fn a_px4_with_two_motor_outputs_swapped_fails_the_attitude_check() {
-    let Some(build) = px4::build("a_px4_with_two_motor_outputs_swapped_fails_the_attitude_check")
-    else {
+    let Some((build, _flight, dir)) = px4_test() else {
         return;
     };
-    let _flight = one_flight_at_a_time();
-    let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("report");
     // Motor 1 (front right) drives output 2 (rear left) and the other way round: a wiring mistake made
     // only through PX4's parameters.
@@ -401,11 +402,9 @@ fn a_px4_with_two_motor_outputs_swapped_fails_the_attitude_check() {
 
 #[test]
 fn the_monitor_shows_px4s_mode_arming_and_position() {
-    let Some(build) = px4::build("the_monitor_shows_px4s_mode_arming_and_position") else {
+    let Some((build, _flight, dir)) = px4_test() else {
         return;
     };
-    let _flight = one_flight_at_a_time();
-    let dir = tempfile::tempdir().unwrap();
     let ports = px4::free_instance();
     let gcs_port = free_udp_port();
     let _server = Process::start(

@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use end_to_end::{
     Process, ServerSummary, fixture, free_udp_port, number, one_flight_at_a_time, pty_pair,
-    run_python, script_result, stop_with_summary, strings, summary_link,
+    run_gcs_script, script_result, stop_with_summary, strings, summary_link,
 };
 
 const BAUD: u32 = 921_600;
@@ -65,19 +65,17 @@ fn realtime_hil_over_a_pty_pair_hovers_within_the_papers_bounds() {
         dir.path(),
     );
 
-    let gcs = run_python(
-        "gcs.py",
-        &strings(&[
-            "hover",
-            "--port",
-            &gcs_port.to_string(),
+    let gcs = run_gcs_script(
+        "hover",
+        gcs_port,
+        &[
             "--settle-s",
             "3",
             "--hover-s",
             &HOVER_S.to_string(),
             "--give-up-s",
             "120",
-        ]),
+        ],
         dir.path(),
         Duration::from_secs(150),
     );

@@ -479,56 +479,16 @@ impl RawAirframe {
 
 /// The model's bounds on airframe parameters: generous for any multicopter, and within them every term
 /// stays finite at the physics step.
-const MASS_KG: Range = Range {
-    min: 0.0,
-    max: 1000.0,
-    unit: "kg",
-};
-const INERTIA_KG_M2: Range = Range {
-    min: 0.0,
-    max: 1000.0,
-    unit: "kg m²",
-};
-const ROTOR_COEFF: Range = Range {
-    min: 0.0,
-    max: 1.0,
-    unit: "per (rad/s)²",
-};
-const TIME_CONSTANT_S: Range = Range {
-    min: 1e-4,
-    max: 10.0,
-    unit: "s",
-};
-const ROTOR_SPEED_RAD_S: Range = Range {
-    min: 0.0,
-    max: 100_000.0,
-    unit: "rad/s",
-};
-const FLAPPING_COEFF: Range = Range {
-    min: 0.0,
-    max: 1.0,
-    unit: "rad per m/s",
-};
-const FLAPPING_STIFFNESS: Range = Range {
-    min: 0.0,
-    max: 1000.0,
-    unit: "N m/rad",
-};
-const ROTOR_HEIGHT_M: Range = Range {
-    min: -1.0,
-    max: 1.0,
-    unit: "m",
-};
-const DRAG_AREA_M2: Range = Range {
-    min: 0.0,
-    max: 100.0,
-    unit: "m²",
-};
-const ROTOR_POSITION_M: Range = Range {
-    min: -10.0,
-    max: 10.0,
-    unit: "m",
-};
+const MASS_KG: Range = Range::new(0.0, 1000.0, "kg");
+const INERTIA_KG_M2: Range = Range::new(0.0, 1000.0, "kg m²");
+const ROTOR_COEFF: Range = Range::new(0.0, 1.0, "per (rad/s)²");
+const TIME_CONSTANT_S: Range = Range::new(1e-4, 10.0, "s");
+const ROTOR_SPEED_RAD_S: Range = Range::new(0.0, 100_000.0, "rad/s");
+const FLAPPING_COEFF: Range = Range::new(0.0, 1.0, "rad per m/s");
+const FLAPPING_STIFFNESS: Range = Range::new(0.0, 1000.0, "N m/rad");
+const ROTOR_HEIGHT_M: Range = Range::new(-1.0, 1.0, "m");
+const DRAG_AREA_M2: Range = Range::new(0.0, 100.0, "m²");
+const ROTOR_POSITION_M: Range = Range::new(-10.0, 10.0, "m");
 /// Shortest horizontal distance of a rotor from the centre of gravity, m.
 const MIN_ARM_M: f64 = 0.01;
 
@@ -792,61 +752,76 @@ mod tests {
             m,
             "bad/iris.toml: field `mass_kg`: must be positive, got -1.5"
         );
-        let m = refused("mass_kg = 1.5", "mass_kg = nan");
-        assert_names(&m, "mass_kg");
-        assert!(m.contains("finite"), "{m}");
-        let m = refused("rotor_height_m = 0.023", "rotor_height_m = inf");
-        assert_names(&m, "aero.rotor_height_m");
         // Beyond what the model supports: the range is named.
         assert_eq!(
             refused("gain_rad_s = 1100.0", "gain_rad_s = 1e300"),
             "bad/iris.toml: field `motor.gain_rad_s`: must be within 0..=100000 rad/s, got 1e300"
         );
-        let m = refused(
-            "position_frd_m = [0.13, 0.22, -0.023]",
-            "position_frd_m = [0.0, 0.0, -0.023]",
-        );
-        assert_names(&m, "rotor[0].position_frd_m");
-        assert!(m.contains("centre of gravity"), "{m}");
-        // Missing fields, top level and in a table.
-        let m = refused("mass_kg = 1.5\n", "");
-        assert_names(&m, "mass_kg");
-        assert!(m.contains("missing field"), "{m}");
-        let m = refused("gain_rad_s = 1100.0\n", "");
-        assert_names(&m, "motor.gain_rad_s");
-        // Wrong types, with the line.
-        let m = refused("mass_kg = 1.5", "mass_kg = \"heavy\"");
-        assert_names(&m, "mass_kg");
-        assert!(m.contains("invalid type") && m.contains("(line "), "{m}");
-        let m = refused(
-            "drag_area_frd_m2 = [0.02, 0.02, 0.05]",
-            "drag_area_frd_m2 = [0.02, 0.05]",
-        );
-        assert_names(&m, "aero.drag_area_frd_m2");
-        let m = refused("spin = \"cw\"", "spin = \"sideways\"");
-        assert_names(&m, "rotor[2].spin");
-        let m = refused("output = 3", "output = \"three\"");
-        assert_names(&m, "rotor[3].output");
-        // Unknown keys, top level and in a table.
-        let m = refused("mass_kg = 1.5", "mass_kg = 1.5\nmass_lb = 3.3");
-        assert_names(&m, "mass_lb");
-        assert!(m.contains("unknown field"), "{m}");
-        let m = refused(
-            "rotor_height_m = 0.023",
-            "rotor_height_m = 0.023\nrotor_heigth_m = 0.02",
-        );
-        assert_names(&m, "aero.rotor_heigth_m");
-        // Output map: out of range, twice.
-        let m = refused("output = 3", "output = 4");
-        assert_names(&m, "rotor[3].output");
-        let m = refused("output = 3", "output = 0");
-        assert_names(&m, "rotor[3].output");
-        assert!(m.contains("twice"), "{m}");
-        // Limits and physical consistency.
-        let m = refused("min_speed_rad_s = 100.0", "min_speed_rad_s = 1200.0");
-        assert_names(&m, "motor.min_speed_rad_s");
-        let m = refused("0.055225]", "0.09]");
-        assert_names(&m, "inertia_diag_kg_m2");
+        // Each case: the fixture's text, what replaces it, the field named and words the message holds.
+        let cases: &[(&str, &str, &str, &[&str])] = &[
+            ("mass_kg = 1.5", "mass_kg = nan", "mass_kg", &["finite"]),
+            (
+                "rotor_height_m = 0.023",
+                "rotor_height_m = inf",
+                "aero.rotor_height_m",
+                &[],
+            ),
+            (
+                "position_frd_m = [0.13, 0.22, -0.023]",
+                "position_frd_m = [0.0, 0.0, -0.023]",
+                "rotor[0].position_frd_m",
+                &["centre of gravity"],
+            ),
+            // Missing fields, top level and in a table.
+            ("mass_kg = 1.5\n", "", "mass_kg", &["missing field"]),
+            ("gain_rad_s = 1100.0\n", "", "motor.gain_rad_s", &[]),
+            // Wrong types, with the line.
+            (
+                "mass_kg = 1.5",
+                "mass_kg = \"heavy\"",
+                "mass_kg",
+                &["invalid type", "(line "],
+            ),
+            (
+                "drag_area_frd_m2 = [0.02, 0.02, 0.05]",
+                "drag_area_frd_m2 = [0.02, 0.05]",
+                "aero.drag_area_frd_m2",
+                &[],
+            ),
+            ("spin = \"cw\"", "spin = \"sideways\"", "rotor[2].spin", &[]),
+            ("output = 3", "output = \"three\"", "rotor[3].output", &[]),
+            // Unknown keys, top level and in a table.
+            (
+                "mass_kg = 1.5",
+                "mass_kg = 1.5\nmass_lb = 3.3",
+                "mass_lb",
+                &["unknown field"],
+            ),
+            (
+                "rotor_height_m = 0.023",
+                "rotor_height_m = 0.023\nrotor_heigth_m = 0.02",
+                "aero.rotor_heigth_m",
+                &[],
+            ),
+            // Output map: out of range, twice.
+            ("output = 3", "output = 4", "rotor[3].output", &[]),
+            ("output = 3", "output = 0", "rotor[3].output", &["twice"]),
+            // Limits and physical consistency.
+            (
+                "min_speed_rad_s = 100.0",
+                "min_speed_rad_s = 1200.0",
+                "motor.min_speed_rad_s",
+                &[],
+            ),
+            ("0.055225]", "0.09]", "inertia_diag_kg_m2", &[]),
+        ];
+        for &(from, to, field, words) in cases {
+            let m = refused(from, to);
+            assert_names(&m, field);
+            for word in words {
+                assert!(m.contains(word), "{m}");
+            }
+        }
         // All four spinning the same way: yaw cannot be commanded apart from thrust.
         let text = iris_text().replace("spin = \"cw\"", "spin = \"ccw\"");
         let m = Airframe::from_toml_str(&text, "bad/iris.toml")

@@ -91,36 +91,12 @@ pub struct BatteryConfigError {
 }
 
 /// Cells in series: MAVLink's BATTERY_STATUS carries at most 10 cell voltages in `voltages`.
-pub const CELLS: Range = Range {
-    min: 1.0,
-    max: 10.0,
-    unit: "cells",
-};
-const CAPACITY_MAH: Range = Range {
-    min: 1.0,
-    max: 1e6,
-    unit: "mAh",
-};
-const RESISTANCE_OHM: Range = Range {
-    min: 0.0,
-    max: 10.0,
-    unit: "Ohm",
-};
-const EFFICIENCY: Range = Range {
-    min: 0.01,
-    max: 1.0,
-    unit: "",
-};
-const AVIONICS_CURRENT_A: Range = Range {
-    min: 0.0,
-    max: 100.0,
-    unit: "A",
-};
-const CELL_V: Range = Range {
-    min: 0.5,
-    max: 5.0,
-    unit: "V",
-};
+pub const CELLS: Range = Range::new(1.0, 10.0, "cells");
+const CAPACITY_MAH: Range = Range::new(1.0, 1e6, "mAh");
+const RESISTANCE_OHM: Range = Range::new(0.0, 10.0, "Ohm");
+const EFFICIENCY: Range = Range::new(0.01, 1.0, "");
+const AVIONICS_CURRENT_A: Range = Range::new(0.0, 100.0, "A");
+const CELL_V: Range = Range::new(0.5, 5.0, "V");
 
 impl BatteryConfig {
     /// A supply that never sags or drains: no resistance, a flat curve at the nominal voltage, so the

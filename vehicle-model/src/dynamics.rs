@@ -143,25 +143,16 @@ pub fn derivative(
     state: &RigidBodyState,
     wind_ned_m_s: &Vector3<f64>,
 ) -> Derivative {
-    let rho = environment.air_density_kg_m3(-state.pos_ned_m.z);
-    derivative_at_density(airframe, environment, state, wind_ned_m_s, rho)
+    let fm = forces_and_moments(airframe, environment, state, wind_ned_m_s);
+    derivative_from(airframe, state, &fm)
 }
 
-/// [`derivative`] with the air density given, kg/m³.
-fn derivative_at_density(
+/// The free-flight derivative at `state` given the forces and moments `fm` acting there.
+fn derivative_from(
     airframe: &Airframe,
-    environment: &Environment,
     state: &RigidBodyState,
-    wind_ned_m_s: &Vector3<f64>,
-    air_density_kg_m3: f64,
+    fm: &ForcesAndMoments,
 ) -> Derivative {
-    let fm = forces_and_moments_at_density(
-        airframe,
-        environment,
-        state,
-        wind_ned_m_s,
-        air_density_kg_m3,
-    );
     let w = state.rate_frd_rad_s;
     let inertia = airframe.inertia_diag_kg_m2;
     let torque = fm.total_moment_frd_nm() - w.cross(&inertia.component_mul(&w));
@@ -246,15 +237,8 @@ pub fn rk4_step(
     rotor_targets_rad_s: &[f64; ROTOR_COUNT],
     h_s: f64,
 ) -> RigidBodyState {
-    let rho = step_air_density_kg_m3(environment, state, h_s);
-    let k1 = derivative_at_density(airframe, environment, state, wind_ned_m_s, rho);
-    let step = Rk4Step {
-        airframe,
-        environment,
-        wind_ned_m_s,
-        air_density_kg_m3: rho,
-    };
-    step.from(state, &k1, rotor_targets_rad_s, h_s)
+    let step = Rk4Step::new(airframe, environment, wind_ned_m_s, state, h_s);
+    step.from(state, &step.derivative(state), rotor_targets_rad_s, h_s)
 }
 
 /// The air density an RK4 step of `h_s` from `state` holds, kg/m³: the ISA density at the height the
@@ -271,16 +255,34 @@ struct Rk4Step<'a> {
     air_density_kg_m3: f64,
 }
 
-impl Rk4Step<'_> {
+impl<'a> Rk4Step<'a> {
+    /// What a step of `h_s` from `state` holds constant, its air density from
+    /// [`step_air_density_kg_m3`].
+    fn new(
+        airframe: &'a Airframe,
+        environment: &'a Environment,
+        wind_ned_m_s: &'a Vector3<f64>,
+        state: &RigidBodyState,
+        h_s: f64,
+    ) -> Self {
+        Self {
+            airframe,
+            environment,
+            wind_ned_m_s,
+            air_density_kg_m3: step_air_density_kg_m3(environment, state, h_s),
+        }
+    }
+
     /// The free derivative at `state`.
     fn derivative(&self, state: &RigidBodyState) -> Derivative {
-        derivative_at_density(
+        let fm = forces_and_moments_at_density(
             self.airframe,
             self.environment,
             state,
             self.wind_ned_m_s,
             self.air_density_kg_m3,
-        )
+        );
+        derivative_from(self.airframe, state, &fm)
     }
 
     /// One RK4 step from `state`, whose derivative `k1` is already known.
@@ -333,12 +335,7 @@ pub fn step_with_contact(
     rotor_targets_rad_s: &[f64; ROTOR_COUNT],
     h_s: f64,
 ) -> RigidBodyState {
-    let step = Rk4Step {
-        airframe,
-        environment,
-        wind_ned_m_s,
-        air_density_kg_m3: step_air_density_kg_m3(environment, state, h_s),
-    };
+    let step = Rk4Step::new(airframe, environment, wind_ned_m_s, state, h_s);
     // The contact check's derivative is the first RK4 stage's.
     let k1 = step.derivative(state);
     if rests_given(state, &k1) {

@@ -15,6 +15,11 @@ pub struct Range {
 }
 
 impl Range {
+    /// The range `min..=max` in `unit`.
+    pub const fn new(min: f64, max: f64, unit: &'static str) -> Self {
+        Self { min, max, unit }
+    }
+
     /// Whether `value` is a finite number inside the range.
     pub fn contains(&self, value: f64) -> bool {
         value.is_finite() && value >= self.min && value <= self.max
@@ -45,76 +50,36 @@ pub fn number<T: Copy + Into<f64> + fmt::Display + fmt::LowerExp>(value: T) -> S
 
 /// Height of the vehicle above home: the ISA layers ([`crate::environment::isa_pressure_pa`]) and the
 /// flat-earth GPS conversion hold far beyond it, and no multicopter flies higher.
-pub const HEIGHT_ABOVE_HOME_M: Range = Range {
-    min: 0.0,
-    max: 10_000.0,
-    unit: "m",
-};
+pub const HEIGHT_ABOVE_HOME_M: Range = Range::new(0.0, 10_000.0, "m");
 
 /// North or east offset from home, of the vehicle or the ground target: the flat-earth GPS conversion
 /// stays within centimetres of the ellipsoid over it.
-pub const HORIZONTAL_OFFSET_M: Range = Range {
-    min: -10_000.0,
-    max: 10_000.0,
-    unit: "m",
-};
+pub const HORIZONTAL_OFFSET_M: Range = Range::new(-10_000.0, 10_000.0, "m");
 
 /// Mean wind along each NED axis: air friction and blade flapping are modelled for flight speeds, and
 /// beyond storm force no multicopter flies.
-pub const WIND_M_S: Range = Range {
-    min: -50.0,
-    max: 50.0,
-    unit: "m/s",
-};
+pub const WIND_M_S: Range = Range::new(-50.0, 50.0, "m/s");
 
 /// Gust standard deviation per axis.
-pub const GUST_SIGMA_M_S: Range = Range {
-    min: 0.0,
-    max: 20.0,
-    unit: "m/s",
-};
+pub const GUST_SIGMA_M_S: Range = Range::new(0.0, 20.0, "m/s");
 
 /// Gust correlation time.
-pub const GUST_TIME_CONSTANT_S: Range = Range {
-    min: 0.01,
-    max: 3600.0,
-    unit: "s",
-};
+pub const GUST_TIME_CONSTANT_S: Range = Range::new(0.01, 3600.0, "s");
 
 /// Speed of the ground target (the paper's UGV).
-pub const TARGET_SPEED_M_S: Range = Range {
-    min: 0.0,
-    max: 20.0,
-    unit: "m/s",
-};
+pub const TARGET_SPEED_M_S: Range = Range::new(0.0, 20.0, "m/s");
 
 /// Radius of the ground target's circle.
-pub const TARGET_RADIUS_M: Range = Range {
-    min: 0.01,
-    max: 10_000.0,
-    unit: "m",
-};
+pub const TARGET_RADIUS_M: Range = Range::new(0.01, 10_000.0, "m");
 
 /// Direction of the ground target's line, from north towards east.
-pub const HEADING_DEG: Range = Range {
-    min: -360.0,
-    max: 360.0,
-    unit: "deg",
-};
+pub const HEADING_DEG: Range = Range::new(-360.0, 360.0, "deg");
 
 /// Attitude offset a hand holds the vehicle at, per axis.
-pub const ATTITUDE_OFFSET_DEG: Range = Range {
-    min: -180.0,
-    max: 180.0,
-    unit: "deg",
-};
+pub const ATTITUDE_OFFSET_DEG: Range = Range::new(-180.0, 180.0, "deg");
 
 /// How long a hand holds the vehicle (0 = until released).
-pub const HOLD_S: Range = Range {
-    min: 0.0,
-    max: 3600.0,
-    unit: "s",
-};
+pub const HOLD_S: Range = Range::new(0.0, 3600.0, "s");
 
 #[cfg(test)]
 mod tests {

@@ -33,33 +33,21 @@ pub(super) struct Command {
 
 impl Command {
     pub(super) fn from_long(data: &COMMAND_LONG_DATA) -> Command {
-        Command {
-            command: data.command,
-            params: [
-                data.param1,
-                data.param2,
-                data.param3,
-                data.param4,
-                data.param5,
-                data.param6,
-                data.param7,
-            ],
-        }
+        let first = [data.param1, data.param2, data.param3, data.param4];
+        Command::new(data.command, first, [data.param5, data.param6, data.param7])
     }
 
     pub(super) fn from_int(data: &COMMAND_INT_DATA) -> Command {
-        Command {
-            command: data.command,
-            params: [
-                data.param1,
-                data.param2,
-                data.param3,
-                data.param4,
-                data.x as f32,
-                data.y as f32,
-                data.z,
-            ],
-        }
+        let first = [data.param1, data.param2, data.param3, data.param4];
+        Command::new(data.command, first, [data.x as f32, data.y as f32, data.z])
+    }
+
+    /// A command with params 1 to 4 from `first` and params 5 to 7 from `last`.
+    fn new(command: MavCmd, first: [f32; 4], last: [f32; 3]) -> Command {
+        let mut params = [0.0; 7];
+        params[..4].copy_from_slice(&first);
+        params[4..].copy_from_slice(&last);
+        Command { command, params }
     }
 }
 

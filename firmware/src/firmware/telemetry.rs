@@ -24,6 +24,7 @@ use mavlink::dialects::common::{
     POSITION_TARGET_LOCAL_NED_DATA, PositionTargetTypemask, SYS_STATUS_DATA, VFR_HUD_DATA,
 };
 
+use nalgebra::{UnitQuaternion, Vector3};
 use protocol::mapping;
 
 use super::{Firmware, Route};
@@ -308,14 +309,16 @@ impl Firmware {
     /// LOCAL_POSITION_NED: the estimate, horizontally relative to the mark, z above the floor.
     fn local_position(&self) -> MavMessage {
         let nav = self.estimator.nav_state();
+        let [x, y, z] = f32_components(&nav.pos_ned_m);
+        let [vx, vy, vz] = f32_components(&nav.vel_ned_m_s);
         MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
             time_boot_ms: self.time_boot_ms(),
-            x: nav.pos_ned_m.x as f32,
-            y: nav.pos_ned_m.y as f32,
-            z: nav.pos_ned_m.z as f32,
-            vx: nav.vel_ned_m_s.x as f32,
-            vy: nav.vel_ned_m_s.y as f32,
-            vz: nav.vel_ned_m_s.z as f32,
+            x,
+            y,
+            z,
+            vx,
+            vy,
+            vz,
         })
     }
 
@@ -334,18 +337,21 @@ impl Firmware {
                 | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AX_IGNORE
                 | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AY_IGNORE;
         }
+        let [x, y, z] = f32_components(&sp.pos_ned_m);
+        let [vx, vy, vz] = f32_components(&sp.vel_ned_m_s);
+        let [afx, afy, afz] = f32_components(&sp.acc_ned_m_s2);
         Some(MavMessage::POSITION_TARGET_LOCAL_NED(
             POSITION_TARGET_LOCAL_NED_DATA {
                 time_boot_ms: self.time_boot_ms(),
-                x: sp.pos_ned_m.x as f32,
-                y: sp.pos_ned_m.y as f32,
-                z: sp.pos_ned_m.z as f32,
-                vx: sp.vel_ned_m_s.x as f32,
-                vy: sp.vel_ned_m_s.y as f32,
-                vz: sp.vel_ned_m_s.z as f32,
-                afx: sp.acc_ned_m_s2.x as f32,
-                afy: sp.acc_ned_m_s2.y as f32,
-                afz: sp.acc_ned_m_s2.z as f32,
+                x,
+                y,
+                z,
+                vx,
+                vy,
+                vz,
+                afx,
+                afy,
+                afz,
                 yaw: sp.yaw_rad as f32,
                 yaw_rate: 0.0,
                 type_mask,
@@ -359,12 +365,7 @@ impl Firmware {
     fn global_position(&self) -> Option<MavMessage> {
         let fix = self.fresh_gps()?;
         let nav = self.estimator.nav_state();
-        let yaw_deg = nav
-            .att_frd_to_ned
-            .euler_angles()
-            .2
-            .to_degrees()
-            .rem_euclid(360.0);
+        let yaw_deg = heading_deg(&nav.att_frd_to_ned);
         let cm_s = |v: f64| (v * 100.0).clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16;
         Some(MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
             time_boot_ms: self.time_boot_ms(),
@@ -424,12 +425,7 @@ impl Firmware {
     /// command, altitude AMSL (home plus the height estimate), climb rate.
     fn vfr_hud(&self) -> MavMessage {
         let nav = self.estimator.nav_state();
-        let yaw_deg = nav
-            .att_frd_to_ned
-            .euler_angles()
-            .2
-            .to_degrees()
-            .rem_euclid(360.0);
+        let yaw_deg = heading_deg(&nav.att_frd_to_ned);
         let throttle = self.motors.iter().sum::<f64>() / self.motors.len() as f64;
         let height = self.home.pos_ned_m.z - nav.pos_ned_m.z;
         MavMessage::VFR_HUD(VFR_HUD_DATA {
@@ -469,4 +465,18 @@ impl Firmware {
             time_usec: self.clock.time_usec.unwrap_or(0),
         }))
     }
+}
+
+/// The x, y and z components of `v` as the `f32`s MAVLink carries.
+fn f32_components(v: &Vector3<f64>) -> [f32; 3] {
+    [v.x as f32, v.y as f32, v.z as f32]
+}
+
+/// The heading of an FRD-to-NED attitude, degrees clockwise from north in [0, 360).
+fn heading_deg(att_frd_to_ned: &UnitQuaternion<f64>) -> f64 {
+    att_frd_to_ned
+        .euler_angles()
+        .2
+        .to_degrees()
+        .rem_euclid(360.0)
 }

@@ -6,7 +6,7 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::PathBuf;
 use std::sync::{Arc, mpsc};
-use std::time::{Instant, SystemTime, UNIX_EPOCH};
+use std::time::Instant;
 
 use foxglove::{Encode, PartialMetadata, RawChannel, Schema};
 use mavlink::dialects::common::MavMessage;
@@ -27,6 +27,7 @@ use super::{
     DRAIN_PERIOD, FLUSH_INTERVAL, Item, Outputs, QUEUE_ITEMS, RecordError, RecordSummary,
     ZSTD_LEVEL,
 };
+use crate::clock::unix_ns;
 use crate::config::Config;
 use crate::live::LiveServer;
 use crate::scene::Scene;
@@ -63,7 +64,7 @@ impl Sinks {
                     channel_id: channel.file_id,
                     sequence: channel.sequence,
                     log_time: log_ns,
-                    publish_time: wall_ns(),
+                    publish_time: unix_ns(),
                 };
                 file.write_to_known_channel(&header, data)
             }
@@ -456,12 +457,6 @@ fn encode_json(buffer: &mut Vec<u8>, record: &impl Serialize) {
     }
 }
 
-fn wall_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
-}
-
 #[cfg(test)]
 mod tests {
     use mavlink::dialects::common::{HEARTBEAT_DATA, HIL_SENSOR_DATA};
@@ -474,6 +469,7 @@ mod tests {
 
     use super::*;
     use crate::record::{Level, MotorRecord, SimControlRecord, WhenBehind};
+    use crate::test_support::first_recorded_text;
 
     /// A Foxglove message read back from its protobuf bytes.
     fn decoded<T: Decode>(data: &[u8]) -> T {
@@ -529,14 +525,8 @@ mod tests {
             },
         );
         recorder.finish();
-        let bytes = std::fs::read(&path).expect("read back");
-        let motors = mcap::MessageStream::new(&bytes)
-            .expect("stream")
-            .map(|m| m.expect("message"))
-            .find(|m| m.channel.topic == "/motors")
-            .expect("a /motors record");
         // As f64, the f32 0.3 would read 0.30000001192092896.
-        let text = String::from_utf8(motors.data.to_vec()).expect("utf-8");
+        let text = first_recorded_text(&path, "/motors");
         assert!(text.contains(r#""motors":[0.3,0.55,0.7,1.0]"#), "{text}");
     }
 

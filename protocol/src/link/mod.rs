@@ -427,6 +427,13 @@ pub(crate) struct Plumbing {
 }
 
 impl Plumbing {
+    /// A new link's plumbing (fresh counters) and the receiving end of its event queue, for the [`Link`].
+    pub(crate) fn new() -> (Plumbing, mpsc::Receiver<LinkEvent>) {
+        let (events, receiver) = mpsc::channel(EVENT_QUEUE_LEN);
+        let stats = Arc::new(LinkStats::new());
+        (Plumbing { events, stats }, receiver)
+    }
+
     /// Reports `events` in order (draining them); false once the link has been dropped.
     pub(crate) async fn report(&self, events: &mut Vec<LinkEvent>) -> bool {
         for event in events.drain(..) {

@@ -251,10 +251,49 @@ impl<K: Copy + Eq + fmt::Display, S> Peers<K, S> {
         make_state: impl FnOnce() -> S,
         out: &mut Vec<LinkEvent>,
     ) -> bool {
-        match self.find(key) {
-            Some(i) => self.known(i, frame, now, out),
-            None => self.stranger(key, frame, now, make_state, out),
+        if let Some(i) = self.find(key) {
+            return self.known(i, frame, now, out);
         }
+        // A sender not in the table (UDP).
+        let firmware_like = speaks_like_a_firmware(frame);
+        let role = match self.policy {
+            PeerPolicy::Many if frame.message.is_some() => Role::Served,
+            PeerPolicy::Firmware { .. } if firmware_like => Role::Held,
+            _ => {
+                self.stats.add_frame_refused();
+                return false;
+            }
+        };
+        let limit = match role {
+            Role::Served => MAX_PEERS,
+            Role::Held => MAX_HELD,
+        };
+        if self.count(role) >= limit {
+            self.stats.add_frame_refused();
+            self.refuse(key, Refusal::Full { limit }, now, out);
+            return false;
+        }
+        self.entries.push(Entry {
+            key,
+            state: make_state(),
+            role,
+            heard: now,
+            spoke: firmware_like.then_some(now),
+        });
+        let i = self.entries.len() - 1;
+        if role == Role::Served {
+            out.push(connected(key));
+            return true;
+        }
+        if self.firmware_replaceable() {
+            self.take_over(i, now, out);
+            return true;
+        }
+        self.stats.add_frame_refused();
+        if let Some(refusal) = self.firmware_alive(now) {
+            self.refuse(key, refusal, now, out);
+        }
+        false
     }
 
     /// A frame on an admitted connection (TCP): whether to deliver it. The frames of a connection removed
@@ -297,56 +336,6 @@ impl<K: Copy + Eq + fmt::Display, S> Peers<K, S> {
                 false
             }
         }
-    }
-
-    /// A frame from a sender not in the table (UDP).
-    fn stranger(
-        &mut self,
-        key: K,
-        frame: &Frame,
-        now: Instant,
-        make_state: impl FnOnce() -> S,
-        out: &mut Vec<LinkEvent>,
-    ) -> bool {
-        let firmware_like = speaks_like_a_firmware(frame);
-        let role = match self.policy {
-            PeerPolicy::Many if frame.message.is_some() => Role::Served,
-            PeerPolicy::Firmware { .. } if firmware_like => Role::Held,
-            _ => {
-                self.stats.add_frame_refused();
-                return false;
-            }
-        };
-        let limit = match role {
-            Role::Served => MAX_PEERS,
-            Role::Held => MAX_HELD,
-        };
-        if self.count(role) >= limit {
-            self.stats.add_frame_refused();
-            self.refuse(key, Refusal::Full { limit }, now, out);
-            return false;
-        }
-        self.entries.push(Entry {
-            key,
-            state: make_state(),
-            role,
-            heard: now,
-            spoke: firmware_like.then_some(now),
-        });
-        let i = self.entries.len() - 1;
-        if role == Role::Served {
-            out.push(connected(key));
-            return true;
-        }
-        if self.firmware_replaceable() {
-            self.take_over(i, now, out);
-            return true;
-        }
-        self.stats.add_frame_refused();
-        if let Some(refusal) = self.firmware_alive(now) {
-            self.refuse(key, refusal, now, out);
-        }
-        false
     }
 
     /// The refusal of a second firmware while the one served is alive (`None` when there is none).

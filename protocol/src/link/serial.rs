@@ -17,12 +17,9 @@ use std::time::{Duration, Instant};
 use serialport::{ErrorKind, SerialPort};
 use tokio::sync::mpsc;
 
-use super::{
-    EVENT_QUEUE_LEN, Link, LinkError, LinkEvent, LinkOptions, Outgoing, Plumbing, SEND_QUEUE_FRAMES,
-};
+use super::{Link, LinkError, LinkEvent, LinkOptions, Outgoing, Plumbing, SEND_QUEUE_FRAMES};
 use crate::address::Address;
 use crate::frame::{FrameParser, MAX_FRAME_LEN};
-use crate::stats::LinkStats;
 
 /// How long a blocking read waits before the reader checks whether the link is still wanted.
 const READ_TIMEOUT: Duration = Duration::from_millis(20);
@@ -77,13 +74,9 @@ pub(super) fn open(
         cause,
     })?;
     let shared: SharedPort = Arc::new(Mutex::new(Some(writer_port)));
-    let stats = Arc::new(LinkStats::new());
-    let (events_tx, events) = mpsc::channel(EVENT_QUEUE_LEN);
+    let (plumbing, events) = Plumbing::new();
+    let stats = plumbing.stats.clone();
     let (queue_tx, queue) = mpsc::channel(SEND_QUEUE_FRAMES);
-    let plumbing = Plumbing {
-        events: events_tx,
-        stats: stats.clone(),
-    };
     let bucket = options
         .bandwidth_model
         .then(|| TokenBucket::new(f64::from(baud) / 10.0));

@@ -94,14 +94,10 @@ impl Drop for Served {
 
 /// Opens `tcpin` or `tcpout`.
 pub(super) async fn open(address: &Address, options: &LinkOptions) -> Result<Link, LinkError> {
-    let stats = Arc::new(LinkStats::new());
-    let (events_tx, events) = mpsc::channel(EVENT_QUEUE_LEN);
+    let (plumbing, events) = Plumbing::new();
+    let stats = plumbing.stats.clone();
     let (queue_tx, queue) = mpsc::channel(SEND_QUEUE_FRAMES);
     let (opened_tx, opened) = mpsc::channel(16);
-    let plumbing = Plumbing {
-        events: events_tx,
-        stats: stats.clone(),
-    };
     let local_addr = match address {
         Address::TcpIn { .. } => {
             let bind_addr = super::bind_target(address, options).await?;

@@ -14,12 +14,11 @@ use tokio::time::Instant;
 
 use super::peers::{Peers, Transport};
 use super::{
-    Batch, EVENT_QUEUE_LEN, Link, LinkError, LinkEvent, LinkOptions, Outgoing, PeerPolicy,
-    Plumbing, SEND_QUEUE_FRAMES,
+    Batch, Link, LinkError, LinkEvent, LinkOptions, Outgoing, PeerPolicy, Plumbing,
+    SEND_QUEUE_FRAMES,
 };
 use crate::address::Address;
 use crate::frame::FrameParser;
-use crate::stats::LinkStats;
 
 /// Largest datagram read at once (well above any MAVLink frame batch a sender would put in one datagram).
 const MAX_DATAGRAM: usize = 65_536;
@@ -74,13 +73,9 @@ pub(super) async fn open(address: &Address, options: &LinkOptions) -> Result<Lin
     };
     let local_addr = socket.local_addr().ok();
     let socket = Arc::new(socket);
-    let stats = Arc::new(LinkStats::new());
-    let (events_tx, events) = mpsc::channel(EVENT_QUEUE_LEN);
+    let (plumbing, events) = Plumbing::new();
+    let stats = plumbing.stats.clone();
     let (queue_tx, queue) = mpsc::channel(SEND_QUEUE_FRAMES);
-    let plumbing = Plumbing {
-        events: events_tx,
-        stats: stats.clone(),
-    };
     tokio::spawn(read(
         socket.clone(),
         targets.clone(),
