@@ -87,7 +87,10 @@ async def advertised(ws, give_up_at):
     """The server's info and its channels (every advertise until the static topics are in)."""
     info, channels = None, {}
     while time.monotonic() < give_up_at:
-        message = json.loads(await asyncio.wait_for(ws.recv(), timeout=max(0.1, give_up_at - time.monotonic())))
+        data = await asyncio.wait_for(ws.recv(), timeout=max(0.1, give_up_at - time.monotonic()))
+        if not isinstance(data, str):
+            continue  # a binary message (the server's time broadcast) before every channel is advertised
+        message = json.loads(data)
         if message["op"] == "serverInfo":
             info = message
         elif message["op"] == "advertise":
