@@ -59,9 +59,9 @@ const MAX_BURST_STEPS: u32 = 64;
 /// How far ahead of its paced instant a lockstep step may be taken (wall time). An answer that comes in
 /// less than this before the next step is due steps at once; one that comes earlier waits for the step's
 /// instant. So the simulation leads its pace by at most this much, the pace holds on average, and the loop
-/// sleeps once per lead instead of once per step (each sleep is an alarm ring and a task wake-up: at speed
-/// factor 10 and 250 Hz, a dozen steps ride on one). The firmware goes by the messages' time and sees none
-/// of it.
+/// sleeps once per lead instead of once per step (each sleep is an alarm ring and a task wake-up; at speed
+/// factor 10 and 250 Hz a step is due every 0.4 ms, so up to 12 steps share one sleep). The firmware goes by
+/// the messages' time and sees none of it.
 const LOCKSTEP_LEAD: Duration = Duration::from_millis(5);
 
 /// What the server is to do, in the order the stepper asks for it.

@@ -400,20 +400,45 @@ pub fn assert_script_finished(result: &Value, process: &Process) {
     );
 }
 
-/// Runs `hil-gcs bench --out OUT ARGS…` to its end (panicking with its logs after `limit`): its exit code,
-/// the finished process (its output and logs) and the report's summary.json.
-pub fn run_bench(out: &Path, args: &[&str], limit: Duration) -> (i32, Process, Value) {
+/// A finished `hil-gcs bench` run: its exit code, the process (its output and logs) and its report's
+/// summary.json, or why that could not be read.
+pub struct BenchRun {
+    /// The bench's exit code (−1 when a signal ended it).
+    pub code: i32,
+    /// The finished process.
+    pub process: Process,
+    /// summary.json, parsed; or the read or parse error, naming the file.
+    pub summary: Result<Value, String>,
+}
+
+impl BenchRun {
+    /// summary.json, panicking with why it is missing or unreadable and the bench's logs.
+    pub fn summary(&self) -> &Value {
+        self.summary
+            .as_ref()
+            .unwrap_or_else(|e| panic!("{e}\n{}", self.process.logs()))
+    }
+}
+
+/// Runs `hil-gcs bench --out OUT ARGS…` to its end (panicking with its logs after `limit`).
+pub fn run_bench(out: &Path, args: &[&str], limit: Duration) -> BenchRun {
     let mut command = Command::new(binary("hil-gcs"));
     command.arg("bench").arg("--out").arg(out).args(args);
     let mut process = Process::spawn("hil-gcs", command, out.parent().expect("out has a parent"));
     let status = process
         .wait_timeout(limit)
         .unwrap_or_else(|| panic!("hil-gcs bench did not finish\n{}", process.logs()));
-    let summary = std::fs::read_to_string(out.join("summary.json"))
-        .map_err(|e| e.to_string())
-        .and_then(|json| serde_json::from_str(&json).map_err(|e| e.to_string()))
-        .unwrap_or(Value::Null);
-    (status.code().unwrap_or(-1), process, summary)
+    let path = out.join("summary.json");
+    let summary = std::fs::read_to_string(&path)
+        .map_err(|e| format!("{}: {e}", path.display()))
+        .and_then(|json| {
+            serde_json::from_str(&json).map_err(|e| format!("{}: {e}", path.display()))
+        });
+    BenchRun {
+        code: status.code().unwrap_or(-1),
+        process,
+        summary,
+    }
 }
 
 /// The number of `value` at `pointer` (e.g. `/hold/samples`), panicking with the whole value otherwise.

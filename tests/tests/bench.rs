@@ -20,10 +20,9 @@ const BENCH_LIMIT: Duration = Duration::from_secs(240);
 fn bench(out: &Path, args: &[&str]) -> (i32, Value) {
     let airframe = fixture("airframes/iris-x.toml").display().to_string();
     let args = [&["--airframe", airframe.as_str()], args].concat();
-    let (code, process, summary) = run_bench(out, &args, BENCH_LIMIT);
-    assert!(!summary.is_null(), "no summary.json\n{}", process.logs());
-    progress_is_plain_lines(&process.stdout());
-    (code, summary)
+    let run = run_bench(out, &args, BENCH_LIMIT);
+    progress_is_plain_lines(&run.process.stdout());
+    (run.code, run.summary().clone())
 }
 
 /// Its stdout is not a terminal: the progress is one plain line per step, in the bench's order, before the

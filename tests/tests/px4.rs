@@ -10,7 +10,8 @@ use std::time::Duration;
 use end_to_end::gcs::Gcs;
 use end_to_end::terminal::Terminal;
 use end_to_end::{
-    Process, binary, number, one_flight_at_a_time, px4, run_bench, run_python, script_result,
+    BenchRun, Process, binary, number, one_flight_at_a_time, px4, run_bench, run_python,
+    script_result,
 };
 use end_to_end::{free_udp_port, stop_with_summary, strings};
 use gcs_cli::{Ports, Px4Build, Px4Instance};
@@ -249,19 +250,17 @@ async fn fly_px4_on_the_simulators_defaults(build: Px4Build) {
     px4.stop().unwrap_or_else(|e| panic!("stopping PX4: {e:#}"));
 }
 
-/// Runs `hil-gcs bench` with `args` into `out`, printing its output; its exit code, the finished process
-/// (its logs) and its summary.json (null when it wrote none).
-fn bench(out: &Path, args: &[&str]) -> (i32, Process, Value) {
-    let ran = run_bench(out, args, LIMIT);
-    println!("{}", ran.1.stdout());
-    ran
+/// Runs `hil-gcs bench` with `args` into `out`, printing its output.
+fn bench(out: &Path, args: &[&str]) -> BenchRun {
+    let run = run_bench(out, args, LIMIT);
+    println!("{}", run.process.stdout());
+    run
 }
 
 /// Runs `hil-gcs bench` with `args` into `out`; its exit code and summary.json.
 fn bench_summary(out: &Path, args: &[&str]) -> (i32, Value) {
-    let (code, process, summary) = bench(out, args);
-    assert!(!summary.is_null(), "no summary.json\n{}", process.logs());
-    (code, summary)
+    let run = bench(out, args);
+    (run.code, run.summary().clone())
 }
 
 /// Runs `hil-gcs bench --px4 BIN --speed max` (the bench starts PX4) with `args` into `out`.
@@ -357,7 +356,7 @@ fn a_px4_started_at_another_speed_factor_than_the_bench_is_refused_naming_both()
     let ports = px4::free_instance();
     let px4 = px4::start(&build, ports, dir.path(), SPEED_FACTOR);
     let args = beside(ports, 5.0);
-    let (code, process, _) = bench(
+    let BenchRun { code, process, .. } = bench(
         &dir.path().join("report"),
         &args.each_ref().map(String::as_str),
     );
