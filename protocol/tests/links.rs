@@ -569,6 +569,68 @@ async fn udpout_hears_only_the_host_it_sends_to() {
     );
 }
 
+/// Frames that the socket takes at once and frames queued behind a full one arrive as one ordered stream.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_tcp_client_that_reads_late_gets_every_frame_in_order() {
+    let mut server = open("tcpin:127.0.0.1:0").await;
+    let port = server.local_addr().unwrap().port();
+    let late = socket2::Socket::new(socket2::Domain::IPV4, socket2::Type::STREAM, None).unwrap();
+    late.set_recv_buffer_size(4096).unwrap();
+    late.connect(&std::net::SocketAddr::from(([127, 0, 0, 1], port)).into())
+        .unwrap();
+    expect_connected(&mut server).await;
+    // More than the socket buffers hold (64 KiB to send and 4 KiB to receive, doubled by the kernel), less
+    // than they and the writer's queue (64 batches of 4 KiB) hold: the first batches go straight to the
+    // socket, one in part, the rest wait in the queue, and none is dropped.
+    const COUNT: u32 = 15000;
+    let mut encoder = FrameEncoder::new(1, 1);
+    let sent: Vec<Frame> = (0..COUNT)
+        .map(|i| {
+            let mut message = mapping::heartbeat(HeartbeatKind::GroundStation);
+            if let MavMessage::HEARTBEAT(data) = &mut message {
+                data.custom_mode = i;
+            }
+            encoder.encode(&message)
+        })
+        .collect();
+    // In chunks the link's own queue holds, each taken by the table before the next.
+    for chunk in sent.chunks(500) {
+        for frame in chunk {
+            server
+                .sender()
+                .send(frame)
+                .expect("the link's queue takes it");
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let mut stream: std::net::TcpStream = late.into();
+    stream.set_read_timeout(Some(HANG_GUARD)).unwrap();
+    let received = tokio::task::spawn_blocking(move || {
+        let mut parser = FrameParser::new(Arc::new(LinkStats::new()));
+        let mut frames = Vec::new();
+        let mut buffer = [0; 4096];
+        while frames.len() < COUNT as usize {
+            let len = stream
+                .read(&mut buffer)
+                .expect("every frame within the hang guard");
+            assert_ne!(len, 0, "the server closed after {} frames", frames.len());
+            parser.push(&buffer[..len], &mut frames);
+        }
+        frames
+    })
+    .await
+    .unwrap();
+    let modes: Vec<u32> = received
+        .iter()
+        .map(|frame| match &frame.message {
+            Some(MavMessage::HEARTBEAT(data)) => data.custom_mode,
+            other => panic!("not a heartbeat: {other:?}"),
+        })
+        .collect();
+    assert_eq!(modes, (0..COUNT).collect::<Vec<_>>());
+    assert_eq!(server.stats().snapshot().frames_unsent, 0);
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_tcp_ground_station_that_stops_reading_is_dropped_and_the_others_go_on() {
     let mut server = open("tcpin:127.0.0.1:0").await;

@@ -6,17 +6,21 @@
 //!
 //! One task per link keeps the peer table: it takes new connections, the frames each connection's reader
 //! parsed, and the batches queued for sending. Each admitted connection has a reader (its own frame parser)
-//! and a writer with a queue of its own of at most [`PEER_QUEUE_BATCHES`] batches; a batch goes to every
-//! served connection's queue without waiting, and a connection whose queue is full, or whose write stalls
-//! for [`WRITE_TIMEOUT`], is dropped (reported as refused, then `Disconnected`). So a ground station that
-//! stops reading never holds up the others or the loop that sends.
+//! and a writer with a queue of its own of at most [`PEER_QUEUE_BATCHES`] batches. The table writes a batch
+//! to a served connection itself when nothing is queued for it and the socket takes it whole (the lockstep
+//! case: one small write per step, with no task hop, copy or timer); what the socket does not take goes to
+//! the queue, without waiting. A connection whose queue is full, or whose queued write stalls for
+//! [`WRITE_TIMEOUT`], is dropped (reported as refused, then `Disconnected`). So a ground station that stops
+//! reading never holds up the others or the loop that sends.
 
 use std::fmt;
+use std::io;
 use std::net::SocketAddr;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::io::AsyncReadExt;
 use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{mpsc, oneshot};
@@ -79,10 +83,55 @@ enum FromConnection {
 
 /// An admitted connection's tasks and queue; dropping it stops both tasks, which closes the connection.
 struct Served {
+    /// The socket's write half, shared by the table (direct writes) and the writer task (queued ones).
+    socket: Arc<OwnedWriteHalf>,
     queue: mpsc::Sender<Arc<[u8]>>,
+    /// Batches handed to the writer task and not yet written: while any are, the table queues behind them.
+    queued: Arc<AtomicUsize>,
     reader: JoinHandle<()>,
     writer: JoinHandle<()>,
     _closed: Option<oneshot::Sender<()>>,
+}
+
+/// What became of a batch sent to one connection.
+enum Sent {
+    /// Written, or queued for the writer task.
+    Taken,
+    /// The writer's queue is full: the peer stopped reading.
+    QueueFull,
+    /// The writer has ended: its `Closed` or `Stalled` is on the way.
+    Gone,
+    /// The socket failed the write.
+    Failed,
+}
+
+impl Served {
+    /// Writes `bytes` at once if nothing is queued and the socket takes them; queues what it does not.
+    fn send(&self, bytes: &[u8], connection: Connection) -> Sent {
+        let mut rest = bytes;
+        if self.queued.load(Ordering::Acquire) == 0 {
+            match self.socket.try_write(rest) {
+                Ok(written) if written == rest.len() => return Sent::Taken,
+                Ok(written) => rest = &rest[written..],
+                Err(error) if error.kind() == io::ErrorKind::WouldBlock => {}
+                Err(error) => {
+                    tracing::debug!(%error, %connection, "tcp write error");
+                    return Sent::Failed;
+                }
+            }
+        }
+        self.queued.fetch_add(1, Ordering::AcqRel);
+        match self.queue.try_send(Arc::from(rest)) {
+            Ok(()) => Sent::Taken,
+            Err(error) => {
+                self.queued.fetch_sub(1, Ordering::AcqRel);
+                match error {
+                    mpsc::error::TrySendError::Full(_) => Sent::QueueFull,
+                    mpsc::error::TrySendError::Closed(_) => Sent::Gone,
+                }
+            }
+        }
+    }
 }
 
 impl Drop for Served {
@@ -223,21 +272,23 @@ async fn keep_table(
                 if !filled {
                     return;
                 }
-                let bytes: Arc<[u8]> = Arc::from(batch.bytes());
                 let mut sent = false;
-                let mut stalled = Vec::new();
+                let (mut stalled, mut failed) = (Vec::new(), Vec::new());
                 for (connection, served) in peers.served() {
-                    match served.queue.try_send(bytes.clone()) {
-                        Ok(()) => sent = true,
-                        Err(mpsc::error::TrySendError::Full(_)) => stalled.push(connection),
-                        // The writer ended: its `Closed` or `Stalled` is on the way.
-                        Err(mpsc::error::TrySendError::Closed(_)) => {}
+                    match served.send(batch.bytes(), connection) {
+                        Sent::Taken => sent = true,
+                        Sent::QueueFull => stalled.push(connection),
+                        Sent::Gone => {}
+                        Sent::Failed => failed.push(connection),
                     }
                 }
                 let now = Instant::now();
                 for connection in stalled {
                     tracing::warn!(%connection, "tcp peer's send queue is full; dropping it");
                     peers.drop_stalled(connection, now, &mut out);
+                }
+                for connection in failed {
+                    peers.remove(connection, now, &mut out);
                 }
                 batch.count(&plumbing.stats, sent);
             }
@@ -270,16 +321,25 @@ fn start(
         tracing::debug!(%error, %connection, "tcp send buffer left at the system default");
     }
     let (reader, writer) = stream.into_split();
-    let (queue, queued) = mpsc::channel(PEER_QUEUE_BATCHES);
+    let socket = Arc::new(writer);
+    let (queue, batches) = mpsc::channel(PEER_QUEUE_BATCHES);
+    let queued = Arc::new(AtomicUsize::new(0));
+    let writer = Writer {
+        connection,
+        socket: socket.clone(),
+        queued: queued.clone(),
+    };
     Served {
+        socket,
         queue,
+        queued,
         reader: tokio::spawn(read(
             connection,
             reader,
             FrameParser::new(stats.clone()),
             to_table.clone(),
         )),
-        writer: tokio::spawn(write(connection, writer, queued, to_table.clone())),
+        writer: tokio::spawn(writer.write(batches, to_table.clone())),
         _closed: opened.closed,
     }
 }
@@ -316,23 +376,47 @@ async fn read(
     let _ = to_table.send(FromConnection::Closed(connection)).await;
 }
 
-/// Writes one connection's queued batches; tells the table when a write fails or stalls.
-async fn write(
+/// One connection's writer task: what the socket did not take at once.
+struct Writer {
     connection: Connection,
-    mut writer: OwnedWriteHalf,
-    mut queued: mpsc::Receiver<Arc<[u8]>>,
-    to_table: mpsc::Sender<FromConnection>,
-) {
-    while let Some(bytes) = queued.recv().await {
-        let told = match tokio::time::timeout(WRITE_TIMEOUT, writer.write_all(&bytes)).await {
-            Ok(Ok(())) => continue,
-            Ok(Err(error)) => {
-                tracing::debug!(%error, %connection, "tcp write error");
-                FromConnection::Closed(connection)
+    socket: Arc<OwnedWriteHalf>,
+    queued: Arc<AtomicUsize>,
+}
+
+impl Writer {
+    /// Writes the queued batches in order; tells the table when a write fails or stalls.
+    async fn write(
+        self,
+        mut batches: mpsc::Receiver<Arc<[u8]>>,
+        to_table: mpsc::Sender<FromConnection>,
+    ) {
+        let connection = self.connection;
+        while let Some(bytes) = batches.recv().await {
+            let told = match tokio::time::timeout(WRITE_TIMEOUT, self.write_all(&bytes)).await {
+                Ok(Ok(())) => {
+                    self.queued.fetch_sub(1, Ordering::AcqRel);
+                    continue;
+                }
+                Ok(Err(error)) => {
+                    tracing::debug!(%error, %connection, "tcp write error");
+                    FromConnection::Closed(connection)
+                }
+                Err(_) => FromConnection::Stalled(connection),
+            };
+            let _ = to_table.send(told).await;
+            return;
+        }
+    }
+
+    async fn write_all(&self, mut bytes: &[u8]) -> io::Result<()> {
+        while !bytes.is_empty() {
+            self.socket.writable().await?;
+            match self.socket.try_write(bytes) {
+                Ok(written) => bytes = &bytes[written..],
+                Err(error) if error.kind() == io::ErrorKind::WouldBlock => {}
+                Err(error) => return Err(error),
             }
-            Err(_) => FromConnection::Stalled(connection),
-        };
-        let _ = to_table.send(told).await;
-        return;
+        }
+        Ok(())
     }
 }
