@@ -17,8 +17,6 @@ use protocol::ids::{SIM_COMPONENT_ID, SIM_SYSTEM_ID};
 use protocol::link::{Link, LinkEvent, LinkSender, PeerPolicy};
 use protocol::mapping::{self, HeartbeatKind};
 use protocol::stats::LinkStats;
-use tokio::sync::mpsc;
-use tokio::task::JoinHandle;
 use tokio::time::Instant;
 use vehicle_model::sensors::SensorFrame;
 use vehicle_model::vehicle::Hold;
@@ -79,10 +77,8 @@ pub async fn run(
     let links: Vec<Link> = std::iter::once(firmware).chain(gcs).collect();
     let names: Vec<String> = (0..links.len()).map(link_name).collect();
     let recorder = Recorder::for_run(&config, &names)?;
-    let (tx, mut rx) = mpsc::channel(1024);
     let mut ports = Vec::with_capacity(links.len());
-    let mut readers: Vec<JoinHandle<()>> = Vec::with_capacity(links.len());
-    for (index, mut link) in links.into_iter().enumerate() {
+    for (index, link) in links.iter().enumerate() {
         ports.push(Port {
             name: names[index].clone(),
             address: link.address().to_string(),
@@ -92,22 +88,8 @@ pub async fn run(
             frames_out: 0,
             open: true,
         });
-        let tx = tx.clone();
-        readers.push(tokio::spawn(async move {
-            while let Some(event) = link.recv().await {
-                if tx
-                    .send(Inbound::Event(index, Box::new(event)))
-                    .await
-                    .is_err()
-                {
-                    return;
-                }
-            }
-            let _ = tx.send(Inbound::Closed(index)).await;
-        }));
     }
-    drop(tx);
-
+    let mut inbox = Inbox::new(links);
     let mut server = Server::new(config, ports, recorder);
     tracing::info!(
         firmware = %server.ports[FIRMWARE].address,
@@ -126,7 +108,7 @@ pub async fn run(
         tokio::select! {
             biased;
             _ = &mut shutdown => break,
-            inbound = rx.recv() => match inbound {
+            inbound = std::future::poll_fn(|cx| inbox.poll_next(cx)) => match inbound {
                 Some(inbound) => server.on_inbound(inbound),
                 None => break,
             },
@@ -141,9 +123,8 @@ pub async fn run(
             yielded = Instant::now();
         }
     }
-    for reader in &readers {
-        reader.abort();
-    }
+    // The links close as the run ends (`finish` only reads their counters).
+    drop(inbox);
     Ok(server.finish().await)
 }
 
@@ -166,9 +147,55 @@ struct Port {
     open: bool,
 }
 
+/// What came in on link `usize`: an event, or its end.
 enum Inbound {
-    Event(usize, Box<LinkEvent>),
+    Event(usize, LinkEvent),
     Closed(usize),
+}
+
+/// The links' events, polled in the server's own loop (no task or channel between a link and the loop):
+/// in turn, starting after the link last heard from, so a busy one cannot starve the others.
+struct Inbox {
+    /// The links by index; `None` once one has closed.
+    links: Vec<Option<Link>>,
+    /// The link polled first next time.
+    next: usize,
+}
+
+impl Inbox {
+    fn new(links: Vec<Link>) -> Inbox {
+        Inbox {
+            links: links.into_iter().map(Some).collect(),
+            next: 0,
+        }
+    }
+
+    /// The next event of any link; `Ready(None)` once every link has closed.
+    fn poll_next(&mut self, cx: &mut std::task::Context<'_>) -> std::task::Poll<Option<Inbound>> {
+        use std::task::Poll;
+        let count = self.links.len();
+        for turn in 0..count {
+            let index = (self.next + turn) % count;
+            let Some(link) = &mut self.links[index] else {
+                continue;
+            };
+            let inbound = match link.poll_recv(cx) {
+                Poll::Ready(Some(event)) => Inbound::Event(index, event),
+                Poll::Ready(None) => {
+                    self.links[index] = None;
+                    Inbound::Closed(index)
+                }
+                Poll::Pending => continue,
+            };
+            self.next = (index + 1) % count;
+            return Poll::Ready(Some(inbound));
+        }
+        if self.links.iter().all(Option::is_none) {
+            Poll::Ready(None)
+        } else {
+            Poll::Pending
+        }
+    }
 }
 
 /// A stream on the simulated clock: its interval (`None`: off) and when it is next due.
@@ -650,7 +677,7 @@ impl Server {
     fn on_inbound(&mut self, inbound: Inbound) {
         let now = Instant::now();
         let (index, event) = match inbound {
-            Inbound::Event(index, event) => (index, *event),
+            Inbound::Event(index, event) => (index, event),
             Inbound::Closed(index) => {
                 self.ports[index].open = false;
                 if index == FIRMWARE {

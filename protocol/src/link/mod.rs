@@ -521,6 +521,15 @@ impl Link {
         self.events.recv().await
     }
 
+    /// Polls for the next event, for a caller that waits on several links in one future; `Ready(None)` once
+    /// the link is closed for good.
+    pub fn poll_recv(
+        &mut self,
+        cx: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<Option<LinkEvent>> {
+        self.events.poll_recv(cx)
+    }
+
     /// Waits for the next event, then appends it and up to `limit` − 1 more already queued to `events`;
     /// returns how many (0 once the link is closed for good).
     pub async fn recv_many(&mut self, events: &mut Vec<LinkEvent>, limit: usize) -> usize {
