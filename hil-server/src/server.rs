@@ -1,7 +1,7 @@
-//! The server loop: one task owns the simulation; link readers feed it events; the [`Stepper`] says when the
-//! world steps and with which motor commands (the lockstep and real-time rules, docs/px4-contract.md); the
-//! loop carries that out, routes traffic, answers sim control, publishes and records. Everything the
-//! recording gets passes through [`Server::record`].
+//! The server loop: one task owns the simulation and polls its links' events itself; the [`Stepper`] says
+//! when the world steps and with which motor commands (the lockstep and real-time rules,
+//! docs/px4-contract.md); the loop carries that out, routes traffic, answers sim control, publishes and
+//! records. Everything the recording gets passes through [`Server::record`].
 
 use std::future::Future;
 use std::sync::Arc;
