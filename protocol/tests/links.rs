@@ -5,7 +5,7 @@ use std::io::{Read, Write};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use protocol::common::MavMessage;
+use protocol::common::{ENCAPSULATED_DATA_DATA, MavMessage};
 use protocol::link::PeerPolicy;
 use protocol::link::serial::BUCKET_BYTES;
 use protocol::mapping::{self, HeartbeatKind};
@@ -579,37 +579,31 @@ async fn a_tcp_client_that_reads_late_gets_every_frame_in_order() {
     late.connect(&std::net::SocketAddr::from(([127, 0, 0, 1], port)).into())
         .unwrap();
     expect_connected(&mut server).await;
-    // More than the socket buffers hold (64 KiB to send and 4 KiB to receive, doubled by the kernel), less
-    // than they and the writer's queue (64 batches of 4 KiB) hold: the first batches go straight to the
-    // socket, one in part, the rest wait in the queue, and none is dropped.
-    const COUNT: u32 = 15000;
+    // 1000 frames of 267 bytes, queued at once (the link's queue holds 1024): more than the socket buffers
+    // hold (64 KiB to send and 4 KiB to receive, doubled by the kernel), less than they and the writer's
+    // queue (64 batches of 4 KiB) hold. While the client does not read, the first batches go straight to
+    // the socket, one in part, and the rest wait in the queue; the client reads a tenth of a second later,
+    // well within the writer's stall timeout, so none is dropped.
+    const COUNT: u16 = 1000;
     let mut encoder = FrameEncoder::new(1, 1);
-    let sent: Vec<Frame> = (0..COUNT)
-        .map(|i| {
-            let mut message = mapping::heartbeat(HeartbeatKind::GroundStation);
-            if let MavMessage::HEARTBEAT(data) = &mut message {
-                data.custom_mode = i;
-            }
-            encoder.encode(&message)
-        })
-        .collect();
-    // In chunks the link's own queue holds, each taken by the table before the next.
-    for chunk in sent.chunks(500) {
-        for frame in chunk {
-            server
-                .sender()
-                .send(frame)
-                .expect("the link's queue takes it");
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
+    for seqnr in 0..COUNT {
+        let message = MavMessage::ENCAPSULATED_DATA(ENCAPSULATED_DATA_DATA {
+            seqnr,
+            data: [0xA5; 253],
+        });
+        server
+            .sender()
+            .send(&encoder.encode(&message))
+            .expect("the link's queue takes it");
     }
+    tokio::time::sleep(Duration::from_millis(100)).await;
     let mut stream: std::net::TcpStream = late.into();
     stream.set_read_timeout(Some(HANG_GUARD)).unwrap();
     let received = tokio::task::spawn_blocking(move || {
         let mut parser = FrameParser::new(Arc::new(LinkStats::new()));
         let mut frames = Vec::new();
         let mut buffer = [0; 4096];
-        while frames.len() < COUNT as usize {
+        while frames.len() < usize::from(COUNT) {
             let len = stream
                 .read(&mut buffer)
                 .expect("every frame within the hang guard");
@@ -620,14 +614,14 @@ async fn a_tcp_client_that_reads_late_gets_every_frame_in_order() {
     })
     .await
     .unwrap();
-    let modes: Vec<u32> = received
+    let order: Vec<u16> = received
         .iter()
         .map(|frame| match &frame.message {
-            Some(MavMessage::HEARTBEAT(data)) => data.custom_mode,
-            other => panic!("not a heartbeat: {other:?}"),
+            Some(MavMessage::ENCAPSULATED_DATA(data)) => data.seqnr,
+            other => panic!("not the frames sent: {other:?}"),
         })
         .collect();
-    assert_eq!(modes, (0..COUNT).collect::<Vec<_>>());
+    assert_eq!(order, (0..COUNT).collect::<Vec<_>>());
     assert_eq!(server.stats().snapshot().frames_unsent, 0);
 }
 
