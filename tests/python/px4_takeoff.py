@@ -58,6 +58,7 @@ class Px4:
         self.altitudes = []
         self.local_ned_m = None
         self.acks_lost = []
+        self.heard = set()
         self.ack = None
 
     def pump(self):
@@ -68,6 +69,7 @@ class Px4:
         if msg is None or msg.get_srcComponent() != 1:
             return
         kind = msg.get_type()
+        self.heard.add((kind, msg.get_msgId()))
         if hasattr(msg, "time_boot_ms"):
             self.boot_ms = msg.time_boot_ms
         if kind == "HEARTBEAT":
@@ -86,17 +88,14 @@ class Px4:
 
     def stream_only(self, kept, listen_s=1.0):
         """Asks PX4 to stop streaming every message this script does not read (SET_MESSAGE_INTERVAL −1 for
-        each kind heard within `listen_s` of wall time but `kept`), as a ground station that streams only what
-        it shows does. At a speed factor of 20 PX4's API link sends more than pymavlink parses on a shared
+        each kind `pump` heard within `listen_s` of wall time but `kept`), as a ground station that streams
+        only what it shows does. At a speed factor of 20 PX4's API link sends more than pymavlink parses on a shared
         core, and the socket then drops what overflows: ACKs and HEARTBEATs among it, so that an arming was
         missed until PX4's preflight auto-disarm (10 s of its time, half a second of wall time) undid it."""
-        heard = set()
         until = time.monotonic() + listen_s
         while time.monotonic() < until:
-            msg = self.m.recv_match(blocking=True, timeout=0.1)
-            if msg is not None and msg.get_srcComponent() == 1:
-                heard.add((msg.get_type(), msg.get_msgId()))
-        silenced = sorted(kind for kind in heard if kind[0] not in kept)
+            self.pump()
+        silenced = sorted(kind for kind in self.heard if kind[0] not in kept)
         for _, msg_id in silenced:
             self.m.mav.command_long_send(
                 self.m.target_system, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, -1, 0, 0, 0, 0, 0
