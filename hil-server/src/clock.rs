@@ -8,6 +8,7 @@
 
 use std::fmt;
 use std::path::Path;
+use std::pin::Pin;
 use std::str::FromStr;
 use std::sync::{Arc, Condvar, Mutex, PoisonError};
 use std::thread::JoinHandle;
@@ -15,7 +16,7 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 use tokio::sync::Notify;
-use tokio::time::Instant;
+use tokio::time::{Instant, Sleep};
 
 /// How fast simulated time runs against the wall clock.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -149,6 +150,11 @@ pub const SPIN_BEFORE: Duration = Duration::from_micros(100);
 pub struct Alarm {
     shared: Arc<AlarmShared>,
     thread: Option<JoinHandle<()>>,
+    /// The latest instant set, for tokio's timer.
+    wake: Option<Instant>,
+    /// Tokio's timer, made at the first wait and moved from then on: a timer moved later costs an atomic
+    /// store, where a new one per wait was registered and deregistered every step.
+    timer: Option<Pin<Box<Sleep>>>,
 }
 
 struct AlarmShared {
@@ -163,8 +169,6 @@ struct AlarmState {
     at: Option<std::time::Instant>,
     /// How long before `at` the thread stops sleeping and spins.
     spin_before: Duration,
-    /// The latest instant set, for tokio's timer.
-    wake: Option<Instant>,
     stop: bool,
 }
 
@@ -190,6 +194,8 @@ impl Alarm {
         Alarm {
             shared,
             thread: Some(thread),
+            wake: None,
+            timer: None,
         }
     }
 
@@ -200,7 +206,7 @@ impl Alarm {
     /// The alarm thread is woken only when `at` is earlier than the pending instant (or none is pending):
     /// it re-reads the instant whenever it wakes, so a later one needs no wake-up. In lockstep the answer
     /// timeout moves later every cycle, and waking the thread for each move cost a context switch per cycle.
-    pub fn set(&self, at: Instant, spin_before: Duration) {
+    pub fn set(&mut self, at: Instant, spin_before: Duration) {
         let mut state = self
             .shared
             .state
@@ -208,29 +214,32 @@ impl Alarm {
             .unwrap_or_else(PoisonError::into_inner);
         let sooner = state.at.is_none_or(|pending| at.into_std() < pending);
         state.at = Some(at.into_std());
-        state.wake = Some(at);
         state.spin_before = spin_before;
         if sooner {
             self.shared.changed.notify_one();
         }
+        self.wake = Some(at);
     }
 
     /// Completes when the alarm rings (at once if it rang since the last wait), or tokio's clock reaches
     /// the instant set.
-    pub async fn rung(&self) {
-        let wake = self
-            .shared
-            .state
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .wake;
-        match wake {
-            Some(wake) => tokio::select! {
-                biased;
-                () = self.shared.ring.notified() => {}
-                () = tokio::time::sleep_until(wake) => {}
-            },
-            None => self.shared.ring.notified().await,
+    pub async fn rung(&mut self) {
+        let Some(wake) = self.wake else {
+            return self.shared.ring.notified().await;
+        };
+        let timer = match &mut self.timer {
+            Some(timer) => {
+                if timer.deadline() != wake {
+                    timer.as_mut().reset(wake);
+                }
+                timer
+            }
+            None => self.timer.insert(Box::pin(tokio::time::sleep_until(wake))),
+        };
+        tokio::select! {
+            biased;
+            () = self.shared.ring.notified() => {}
+            () = timer.as_mut() => {}
         }
     }
 }
@@ -465,7 +474,7 @@ mod tests {
 
     /// Sets an alarm `first` and then `second` after now and waits for it to ring: never before `second`.
     async fn the_latest_setting_wins(first: Duration, second: Duration) {
-        let alarm = Alarm::new();
+        let mut alarm = Alarm::new();
         let start = Instant::now();
         alarm.set(start + first, SPIN_BEFORE);
         alarm.set(start + second, SPIN_BEFORE);
@@ -503,7 +512,7 @@ mod tests {
 
     #[tokio::test]
     async fn an_earlier_setting_wakes_the_alarm_thread() {
-        let alarm = Alarm::new();
+        let mut alarm = Alarm::new();
         let start = Instant::now();
         alarm.set(start + Duration::from_secs(3600), SPIN_BEFORE);
         // Give the thread time to go to sleep on the far instant, then move it close.

@@ -97,7 +97,14 @@ async fn serve(cli: Cli) -> Result<ServerSummary> {
     if let Some(record) = &settings.config.record {
         tracing::info!("recording to {}", record.display());
     }
-    Ok(hil_server::run(settings.config, firmware, gcs, shutdown_signal()).await?)
+    // The signals are waited for in a task of their own: `run` polls its `shutdown` on every turn of its
+    // loop, and a oneshot costs a fraction of what polling two signal streams each step did.
+    let (stop, stopped) = tokio::sync::oneshot::channel();
+    tokio::spawn(async move {
+        shutdown_signal().await;
+        let _ = stop.send(());
+    });
+    Ok(hil_server::run(settings.config, firmware, gcs, stopped).await?)
 }
 
 /// Completes on SIGINT (Ctrl-C) or SIGTERM.

@@ -64,7 +64,8 @@ pub enum ServerError {
     Record(#[from] crate::record::RecordError),
 }
 
-/// Runs the simulator until `shutdown` completes (or the firmware link closes for good).
+/// Runs the simulator until `shutdown` completes (or the firmware link closes for good). `shutdown` is
+/// polled on every turn of the loop, so it should be cheap to poll (a channel's receiver, not a signal).
 ///
 /// `firmware` is the link to the flight firmware, `gcs` the ground-station links; open them on port 0 or
 /// with `Link::pair()` in tests. Returns the run's [`ServerSummary`] after finishing the recording.
@@ -99,7 +100,7 @@ pub async fn run(
         "simulating {}",
         server.config.airframe.name
     );
-    let alarm = Alarm::new();
+    let mut alarm = Alarm::new();
     tokio::pin!(shutdown);
     let mut yielded = Instant::now();
     while !server.stopped {

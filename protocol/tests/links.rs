@@ -579,11 +579,11 @@ async fn a_tcp_client_that_reads_late_gets_every_frame_in_order() {
     late.connect(&std::net::SocketAddr::from(([127, 0, 0, 1], port)).into())
         .unwrap();
     expect_connected(&mut server).await;
-    // 1000 frames of 267 bytes, queued at once (the link's queue holds 1024): more than the socket buffers
-    // hold (64 KiB to send and 4 KiB to receive, doubled by the kernel), less than they and the writer's
-    // queue (64 batches of 4 KiB) hold. While the client does not read, the first batches go straight to
-    // the socket, one in part, and the rest wait in the queue; the client reads a tenth of a second later,
-    // well within the writer's stall timeout, so none is dropped.
+    // 1000 frames of 267 bytes, sent at once: more than the socket buffers hold (64 KiB to send and 4 KiB
+    // to receive, doubled by the kernel), less than they and the writer's queue (256 KiB) hold. While the
+    // client does not read, the first frames go straight to the socket, one in part, and the rest wait in
+    // the queue; the client reads a tenth of a second later, well within the writer's stall timeout, so
+    // none is dropped.
     const COUNT: u16 = 1000;
     let mut encoder = FrameEncoder::new(1, 1);
     for seqnr in 0..COUNT {
@@ -594,7 +594,7 @@ async fn a_tcp_client_that_reads_late_gets_every_frame_in_order() {
         server
             .sender()
             .send(&encoder.encode(&message))
-            .expect("the link's queue takes it");
+            .expect("the link takes it");
     }
     tokio::time::sleep(Duration::from_millis(100)).await;
     let mut stream: std::net::TcpStream = late.into();

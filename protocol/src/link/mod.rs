@@ -2,8 +2,8 @@
 //!
 //! [`Link::open`] starts the link's tasks on the current tokio runtime and returns at once (a `tcpout` link
 //! keeps trying to connect in the background, like PX4). Received frames and peer events come out of
-//! [`Link::recv`]; frames go in through a [`LinkSender`], which only queues and never blocks. Dropping the
-//! [`Link`] stops its tasks and closes its sockets.
+//! [`Link::recv`]; frames go in through a [`LinkSender`], which never blocks: it queues, or on TCP writes
+//! what the socket takes at once. Dropping the [`Link`] stops its tasks and closes its sockets.
 //!
 //! - [`peers`]: who a socket link serves — [`PeerPolicy::Many`] (ground stations: every peer, bounded,
 //!   UDP ones expiring) or [`PeerPolicy::Firmware`] (one firmware, taken over only by a sender that speaks
@@ -13,8 +13,9 @@
 //!   connected to it (only that host is heard). Frames queued together leave in one datagram of at most
 //!   [`udp::MAX_DATAGRAM_BYTES`], as PX4 sends its streams.
 //! - [`tcp`]: `tcpin` accepts clients its policy admits; `tcpout` retries until connected. Frames queued
-//!   together leave in one write; each connection has its own bounded queue and writer, so one that stops
-//!   reading is dropped without holding up the others.
+//!   together leave in one write, which the sender makes itself; what a connection's socket does not take
+//!   waits in that connection's own bounded queue and writer, so one that stops reading is dropped without
+//!   holding up the others.
 //! - On both, a frame queued with [`LinkSender::send_with_next`] waits for the next frame queued with
 //!   [`LinkSender::send`] and leaves with it.
 //! - [`serial`]: a serial device through `serialport`, with an optional line-rate model (baud/10 bytes/s);
@@ -190,16 +191,18 @@ pub struct LinkSender {
 }
 
 #[derive(Debug, Clone)]
-enum SendPath {
-    /// Raw frame bytes for the link's writer task or thread.
+pub(crate) enum SendPath {
+    /// Raw frame bytes for the link's writer task or thread (UDP, serial).
     Queue(mpsc::Sender<Outgoing>),
+    /// Written by the sender itself, to every connection the table serves (TCP).
+    Tcp(Arc<tcp::Outbox>),
     /// The other end of an in-process pair.
     Pair(Arc<PairEnd>),
 }
 
 /// Where an in-process link's frames arrive: the receiving link's counters and event queue.
 #[derive(Debug)]
-struct PairEnd {
+pub(crate) struct PairEnd {
     stats: Arc<LinkStats>,
     events: mpsc::Sender<LinkEvent>,
 }
@@ -260,6 +263,7 @@ impl LinkSender {
         let free = match &self.path {
             SendPath::Queue(queue) => queue.capacity() * 2 >= queue.max_capacity(),
             SendPath::Pair(end) => end.events.capacity() * 2 >= end.events.max_capacity(),
+            SendPath::Tcp(outbox) => outbox.spare(),
         };
         if !free {
             self.stats.add_frame_unsent();
@@ -288,6 +292,18 @@ impl LinkSender {
                     Err(self.closed())
                 }
             },
+            SendPath::Tcp(outbox) => {
+                let next = Outgoing {
+                    raw: frame.raw.clone(),
+                    may_wait,
+                };
+                if outbox.send(next) {
+                    Ok(())
+                } else {
+                    self.stats.add_frame_unsent();
+                    Err(self.closed())
+                }
+            }
             SendPath::Pair(end) => {
                 if end.events.is_closed() {
                     self.stats.add_frame_unsent();
@@ -386,6 +402,24 @@ impl Batch {
                     Some(next) => self.take(next),
                     None => return self.frames > 0,
                 },
+            }
+        }
+    }
+
+    /// Adds `next` and hands each batch it completes to `write` (true: some peer took it), for a link
+    /// whose senders write themselves (TCP): what [`fill`](Self::fill) gathers from a queue, without one.
+    pub(crate) fn push(
+        &mut self,
+        next: Outgoing,
+        stats: &LinkStats,
+        mut write: impl FnMut(&[u8]) -> bool,
+    ) {
+        self.take(next);
+        while self.ready {
+            let sent = write(&self.bytes);
+            self.count(stats, sent);
+            if let Some(held) = self.held.take() {
+                self.take(held);
             }
         }
     }
@@ -500,7 +534,7 @@ impl Link {
     pub(crate) fn assemble(
         address: &Address,
         events: mpsc::Receiver<LinkEvent>,
-        queue: mpsc::Sender<Outgoing>,
+        path: SendPath,
         stats: Arc<LinkStats>,
         local_addr: Option<SocketAddr>,
     ) -> Link {
@@ -510,7 +544,7 @@ impl Link {
             sender: LinkSender {
                 address: address.to_string().into(),
                 stats,
-                path: SendPath::Queue(queue),
+                path,
             },
             local_addr,
         }

@@ -199,6 +199,11 @@ impl<K: Copy + Eq + fmt::Display, S> Peers<K, S> {
             .map(|e| (e.key, &mut e.state))
     }
 
+    /// Every peer in the table (served and held), with its state.
+    pub(crate) fn all(&mut self) -> impl Iterator<Item = (K, &mut S)> {
+        self.entries.iter_mut().map(|e| (e.key, &mut e.state))
+    }
+
     /// The state of a peer in the table (served or held).
     pub(crate) fn state_mut(&mut self, key: K) -> Option<&mut S> {
         let i = self.find(key)?;

@@ -17,7 +17,9 @@ use std::time::{Duration, Instant};
 use serialport::{ErrorKind, SerialPort};
 use tokio::sync::mpsc;
 
-use super::{Link, LinkError, LinkEvent, LinkOptions, Outgoing, Plumbing, SEND_QUEUE_FRAMES};
+use super::{
+    Link, LinkError, LinkEvent, LinkOptions, Outgoing, Plumbing, SEND_QUEUE_FRAMES, SendPath,
+};
 use crate::address::Address;
 use crate::frame::{FrameParser, MAX_FRAME_LEN};
 
@@ -98,7 +100,13 @@ pub(super) fn open(
             address: address.to_string(),
             cause,
         })?;
-    Ok(Link::assemble(address, events, queue_tx, stats, None))
+    Ok(Link::assemble(
+        address,
+        events,
+        SendPath::Queue(queue_tx),
+        stats,
+        None,
+    ))
 }
 
 /// Reads the device, delivering frames; reopens it after a failure.

@@ -1,37 +1,35 @@
-//! TCP links. `tcpin` listens and admits the connections its [`PeerPolicy`] allows ([`super::peers`]:
+//! TCP links. `tcpin` listens and admits the connections its [`PeerPolicy`](super::PeerPolicy) allows ([`super::peers`]:
 //! ground stations as they connect, up to a bound; on the firmware link, one connection that speaks like a
 //! firmware, others held), accepting new ones whenever they come (PX4 SITL reconnects after a restart);
 //! `tcpout` connects, retrying every [`RECONNECT_INTERVAL`] until the server answers, and again after it
 //! drops. Nagle is off: lockstep traffic is one small frame each way per step.
 //!
-//! One task per link keeps the peer table: it takes new connections, the frames each connection's reader
-//! parsed, and the batches queued for sending. Each admitted connection has a reader (its own frame parser)
-//! and a writer with a queue of its own of at most [`PEER_QUEUE_BATCHES`] batches. The table writes a batch
-//! to a served connection itself when nothing is queued for it and the socket takes it whole (the lockstep
-//! case: one small write per step, with no task hop, copy or timer); what the socket does not take goes to
-//! the queue, without waiting. A connection whose queue is full, or whose queued write stalls for
-//! [`WRITE_TIMEOUT`], is dropped (reported as refused, then `Disconnected`). So a ground station that stops
-//! reading never holds up the others or the loop that sends.
+//! One task per link keeps the peer table: it takes new connections, reads every admitted connection
+//! itself (each with its own frame parser) and reports what it reads. The link's senders write themselves:
+//! `Outbox` gathers a sender's frames into batches, as the table lists whom to serve, and writes each batch
+//! to every served connection in the sender's own task when nothing is queued for it (the lockstep case: one
+//! small write per step, with no task hop, copy or timer). What a socket does not take goes to that
+//! connection's writer task, which holds at most [`PEER_QUEUE_BYTES`] and writes them in order, at most
+//! [`MAX_WRITE_BYTES`] at a time. A connection whose queue is full, or whose queued write stalls for
+//! [`WRITE_TIMEOUT`], is dropped (reported as refused, then `Disconnected`). So a ground station that stops reading never holds up the others or the loop that sends.
 
 use std::fmt;
 use std::io;
 use std::net::SocketAddr;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::pin::Pin;
+use std::sync::{Arc, Mutex, PoisonError};
+use std::task::Poll;
 use std::time::Duration;
 
-use tokio::io::AsyncReadExt;
+use tokio::io::{AsyncRead, ReadBuf};
 use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
 use tokio::net::{TcpListener, TcpStream};
-use tokio::sync::{mpsc, oneshot};
+use tokio::sync::{Notify, mpsc, oneshot};
 use tokio::task::JoinHandle;
 use tokio::time::Instant;
 
 use super::peers::{Peers, Transport};
-use super::{
-    Batch, EVENT_QUEUE_LEN, Link, LinkError, LinkEvent, LinkOptions, Outgoing, PeerPolicy,
-    Plumbing, SEND_QUEUE_FRAMES,
-};
+use super::{Batch, Link, LinkError, LinkEvent, LinkOptions, Outgoing, Plumbing, SendPath};
 use crate::address::Address;
 use crate::frame::{Frame, FrameParser};
 use crate::stats::LinkStats;
@@ -45,9 +43,9 @@ pub const MAX_WRITE_BYTES: usize = 4096;
 /// How long a write to one connection may take before that connection is dropped.
 pub const WRITE_TIMEOUT: Duration = Duration::from_secs(1);
 
-/// Batches (each at most [`MAX_WRITE_BYTES`]) a connection's writer queues before the connection counts
-/// as not reading and is dropped.
-pub const PEER_QUEUE_BATCHES: usize = 64;
+/// Bytes a connection's writer holds (what its socket did not take) before the connection counts as not
+/// reading and is dropped: 64 batches of [`MAX_WRITE_BYTES`].
+pub const PEER_QUEUE_BYTES: usize = 64 * MAX_WRITE_BYTES;
 
 /// Kernel send buffer of each connection, bytes. Loopback needs little; the autotuned default (up to
 /// 4 MiB) would let a ground station that stopped reading fall minutes behind before it is noticed.
@@ -74,23 +72,78 @@ struct Opened {
     closed: Option<oneshot::Sender<()>>,
 }
 
-/// What a connection's reader and writer tell the table.
+/// What a connection's writer (or a sender writing to it) tells the table.
 enum FromConnection {
-    Frames(Connection, Vec<Frame>),
     Closed(Connection),
-    Stalled(Connection),
+    Stalled(Connection, Stall),
 }
 
-/// An admitted connection's tasks and queue; dropping it stops both tasks, which closes the connection.
+/// Why a connection counts as no longer reading.
+#[derive(Debug, Clone, Copy)]
+enum Stall {
+    /// Its queue of batches is full.
+    QueueFull,
+    /// A queued write did not finish within [`WRITE_TIMEOUT`].
+    WriteTimeout,
+}
+
+impl fmt::Display for Stall {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Stall::QueueFull => write!(f, "its send queue ({PEER_QUEUE_BYTES} bytes) is full"),
+            Stall::WriteTimeout => write!(f, "a write stalled for {WRITE_TIMEOUT:?}"),
+        }
+    }
+}
+
+/// An admitted connection, as the table keeps it: its read half (the table reads it), its write end
+/// (shared with the link's senders) and its writer task. Dropping it stops the writer and, once the
+/// [`Outbox`] lets go of its write end too, closes the connection.
 struct Served {
-    /// The socket's write half, shared by the table (direct writes) and the writer task (queued ones).
-    socket: Arc<OwnedWriteHalf>,
-    queue: mpsc::Sender<Arc<[u8]>>,
-    /// Batches handed to the writer task and not yet written: while any are, the table queues behind them.
-    queued: Arc<AtomicUsize>,
-    reader: JoinHandle<()>,
+    reader: OwnedReadHalf,
+    parser: FrameParser,
+    end: WriteEnd,
     writer: JoinHandle<()>,
     _closed: Option<oneshot::Sender<()>>,
+}
+
+impl Drop for Served {
+    fn drop(&mut self) {
+        self.writer.abort();
+    }
+}
+
+/// A connection's write side: the socket's write half, shared by the senders (direct writes) and the
+/// writer task (what the socket did not take), and what waits for the writer.
+#[derive(Clone)]
+struct WriteEnd {
+    socket: Arc<OwnedWriteHalf>,
+    queue: Arc<WriteQueue>,
+}
+
+/// The bytes a connection's socket has not taken yet, in order, for its writer task.
+#[derive(Default)]
+struct WriteQueue {
+    unwritten: Mutex<Unwritten>,
+    /// Told when bytes arrive in an empty queue.
+    arrived: Notify,
+}
+
+#[derive(Default)]
+struct Unwritten {
+    bytes: Vec<u8>,
+    /// The writer is writing bytes it took: new ones queue behind them.
+    writing: bool,
+    /// The writer has ended: its `Closed` or `Stalled` is on the way.
+    ended: bool,
+}
+
+impl WriteQueue {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Unwritten> {
+        self.unwritten
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+    }
 }
 
 /// What became of a batch sent to one connection.
@@ -105,11 +158,16 @@ enum Sent {
     Failed,
 }
 
-impl Served {
-    /// Writes `bytes` at once if nothing is queued and the socket takes them; queues what it does not.
+impl WriteEnd {
+    /// Writes `bytes` at once if nothing waits for the writer and the socket takes them; queues what it does
+    /// not (the queue's lock keeps the writer from taking bytes meanwhile, so the order holds).
     fn send(&self, bytes: &[u8], connection: Connection) -> Sent {
+        let mut unwritten = self.queue.lock();
+        if unwritten.ended {
+            return Sent::Gone;
+        }
         let mut rest = bytes;
-        if self.queued.load(Ordering::Acquire) == 0 {
+        if unwritten.bytes.is_empty() && !unwritten.writing {
             match self.socket.try_write(rest) {
                 Ok(written) if written == rest.len() => return Sent::Taken,
                 Ok(written) => rest = &rest[written..],
@@ -120,24 +178,116 @@ impl Served {
                 }
             }
         }
-        self.queued.fetch_add(1, Ordering::AcqRel);
-        match self.queue.try_send(Arc::from(rest)) {
-            Ok(()) => Sent::Taken,
-            Err(error) => {
-                self.queued.fetch_sub(1, Ordering::AcqRel);
-                match error {
-                    mpsc::error::TrySendError::Full(_) => Sent::QueueFull,
-                    mpsc::error::TrySendError::Closed(_) => Sent::Gone,
-                }
-            }
+        if unwritten.bytes.len() + rest.len() > PEER_QUEUE_BYTES {
+            return Sent::QueueFull;
         }
+        if unwritten.bytes.is_empty() {
+            self.queue.arrived.notify_one();
+        }
+        unwritten.bytes.extend_from_slice(rest);
+        Sent::Taken
     }
 }
 
-impl Drop for Served {
+/// The send side of a TCP link, shared by its [`LinkSender`](super::LinkSender)s and the table: each sender
+/// gathers its frames into the batch and writes a full one to every served connection itself, in the
+/// sender's own task (the lockstep step's answer leaves with no task hop). The table keeps the list of
+/// served connections current and learns from it which ones stopped reading.
+pub(crate) struct Outbox {
+    inner: Mutex<OutboxInner>,
+}
+
+struct OutboxInner {
+    batch: Batch,
+    /// The connections served, as the table last set them.
+    served: Vec<(Connection, WriteEnd)>,
+    stats: Arc<LinkStats>,
+    to_table: mpsc::UnboundedSender<FromConnection>,
+    /// False once the table has ended: the link is closed.
+    open: bool,
+}
+
+impl fmt::Debug for Outbox {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Outbox").finish_non_exhaustive()
+    }
+}
+
+impl Outbox {
+    fn lock(&self) -> std::sync::MutexGuard<'_, OutboxInner> {
+        self.inner.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    /// Adds a frame to the batch and writes every batch that is complete; false once the link is closed.
+    pub(crate) fn send(&self, next: Outgoing) -> bool {
+        let mut inner = self.lock();
+        let OutboxInner {
+            batch,
+            served,
+            stats,
+            to_table,
+            open,
+        } = &mut *inner;
+        if !*open {
+            return false;
+        }
+        batch.push(next, stats, |bytes| {
+            let mut sent = false;
+            served.retain(|(connection, end)| {
+                let told = match end.send(bytes, *connection) {
+                    Sent::Taken => {
+                        sent = true;
+                        return true;
+                    }
+                    Sent::Gone => return true,
+                    Sent::QueueFull => FromConnection::Stalled(*connection, Stall::QueueFull),
+                    Sent::Failed => FromConnection::Closed(*connection),
+                };
+                // Not written to again; the table drops it.
+                let _ = to_table.send(told);
+                false
+            });
+            sent
+        });
+        true
+    }
+
+    /// Whether every served connection's queue is at most half full (frames passed on from other links
+    /// are sent only then).
+    pub(crate) fn spare(&self) -> bool {
+        self.lock()
+            .served
+            .iter()
+            .all(|(_, end)| end.queue.lock().bytes.len() * 2 <= PEER_QUEUE_BYTES)
+    }
+
+    /// Sets the served connections to the table's, when they differ.
+    fn serve(&self, peers: &mut Peers<Connection, Served>) {
+        let mut inner = self.lock();
+        if !inner
+            .served
+            .iter()
+            .map(|(c, _)| *c)
+            .eq(peers.served().map(|(c, _)| c))
+        {
+            inner.served = peers.served().map(|(c, s)| (c, s.end.clone())).collect();
+        }
+    }
+
+    /// The table has ended: no more writes, and the write ends are let go (their connections close).
+    fn close(&self) {
+        let mut inner = self.lock();
+        inner.open = false;
+        inner.served.clear();
+    }
+}
+
+/// Closes the [`Outbox`] when the table's task ends, however it ends (the runtime drops it on shutdown).
+struct CloseOnDrop(Arc<Outbox>);
+
+impl Drop for CloseOnDrop {
     fn drop(&mut self) {
-        self.reader.abort();
-        self.writer.abort();
+        self.0.close();
     }
 }
 
@@ -145,7 +295,16 @@ impl Drop for Served {
 pub(super) async fn open(address: &Address, options: &LinkOptions) -> Result<Link, LinkError> {
     let (plumbing, events) = Plumbing::new();
     let stats = plumbing.stats.clone();
-    let (queue_tx, queue) = mpsc::channel(SEND_QUEUE_FRAMES);
+    let (to_table, from_connections) = mpsc::unbounded_channel();
+    let outbox = Arc::new(Outbox {
+        inner: Mutex::new(OutboxInner {
+            batch: Batch::new(MAX_WRITE_BYTES),
+            served: Vec::new(),
+            stats: stats.clone(),
+            to_table: to_table.clone(),
+            open: true,
+        }),
+    });
     let (opened_tx, opened) = mpsc::channel(16);
     let local_addr = match address {
         Address::TcpIn { .. } => {
@@ -163,8 +322,20 @@ pub(super) async fn open(address: &Address, options: &LinkOptions) -> Result<Lin
             None
         }
     };
-    tokio::spawn(keep_table(options.peers, opened, queue, plumbing));
-    Ok(Link::assemble(address, events, queue_tx, stats, local_addr))
+    let table = Table {
+        peers: Peers::new(options.peers, Transport::Stream, stats.clone()),
+        outbox: CloseOnDrop(outbox.clone()),
+        to_table,
+        plumbing,
+    };
+    tokio::spawn(table.keep(opened, from_connections));
+    Ok(Link::assemble(
+        address,
+        events,
+        SendPath::Tcp(outbox),
+        stats,
+        local_addr,
+    ))
 }
 
 /// Accepts connections for as long as the link lives.
@@ -223,94 +394,157 @@ async fn connect(target: SocketAddr, opened: mpsc::Sender<Opened>) {
     }
 }
 
-/// Keeps the peer table: admits connections, delivers the frames of served ones, sends each batch to
-/// every served connection's queue, drops the ones that stopped reading, and does the table's expiries.
-async fn keep_table(
-    policy: PeerPolicy,
-    mut opened: mpsc::Receiver<Opened>,
-    mut queue: mpsc::Receiver<Outgoing>,
+/// Reads a connection takes per turn of the table before the others get theirs.
+const READS_PER_TURN: usize = 8;
+
+/// The peer table's task: its connections, the senders' [`Outbox`], and the link's events.
+struct Table {
+    peers: Peers<Connection, Served>,
+    outbox: CloseOnDrop,
+    to_table: mpsc::UnboundedSender<FromConnection>,
     plumbing: Plumbing,
-) {
-    let mut peers: Peers<Connection, Served> =
-        Peers::new(policy, Transport::Stream, plumbing.stats.clone());
-    let (from_tx, mut from_connections) = mpsc::channel(EVENT_QUEUE_LEN);
-    let mut batch = Batch::new(MAX_WRITE_BYTES);
-    let mut next_id = 0;
-    let mut out = Vec::new();
-    loop {
-        let tick = peers.next_tick();
-        tokio::select! {
-            _ = plumbing.events.closed() => return,
-            opened_one = opened.recv() => {
-                let Some(opened_one) = opened_one else {
-                    return;
-                };
-                next_id += 1;
-                let connection = Connection { id: next_id, peer: opened_one.peer };
-                let served = start(connection, opened_one, &from_tx, &plumbing.stats);
-                peers.admit(connection, served, Instant::now(), &mut out);
-            }
-            from = from_connections.recv() => {
-                let now = Instant::now();
-                match from {
-                    Some(FromConnection::Frames(connection, frames)) => {
-                        for frame in frames {
-                            if peers.frame_on(connection, &frame, now, &mut out) {
-                                out.push(LinkEvent::Frame(Box::new(frame)));
-                            }
+}
+
+impl Table {
+    /// Keeps the table: admits connections, reads every admitted one and delivers the frames of the served,
+    /// drops the ones that closed or stopped reading, and does the table's expiries; the link's senders
+    /// write themselves, through the outbox this keeps current.
+    async fn keep(
+        mut self,
+        mut opened: mpsc::Receiver<Opened>,
+        mut from_connections: mpsc::UnboundedReceiver<FromConnection>,
+    ) {
+        let mut next_id = 0;
+        let mut out = Vec::new();
+        let mut read = Reads::new();
+        // Whether the last turn of reads found every connection drained.
+        let mut drained = true;
+        loop {
+            let tick = self.peers.next_tick();
+            tokio::select! {
+                _ = self.plumbing.events.closed() => return,
+                opened_one = opened.recv() => {
+                    let Some(opened_one) = opened_one else {
+                        return;
+                    };
+                    next_id += 1;
+                    let connection = Connection { id: next_id, peer: opened_one.peer };
+                    let served = start(connection, opened_one, &self.to_table, &self.plumbing.stats);
+                    self.peers.admit(connection, served, Instant::now(), &mut out);
+                }
+                told = from_connections.recv() => {
+                    let now = Instant::now();
+                    match told {
+                        Some(FromConnection::Closed(connection)) => {
+                            self.peers.remove(connection, now, &mut out);
+                        }
+                        Some(FromConnection::Stalled(connection, stall)) => {
+                            tracing::warn!(%connection, "tcp peer stopped reading ({stall}); dropping it");
+                            self.peers.drop_stalled(connection, now, &mut out);
+                        }
+                        None => return,
+                    }
+                }
+                all_read = std::future::poll_fn(|cx| read.poll(&mut self.peers, cx)) => {
+                    drained = all_read;
+                    let now = Instant::now();
+                    for (connection, frame) in read.frames.drain(..) {
+                        if self.peers.frame_on(connection, &frame, now, &mut out) {
+                            out.push(LinkEvent::Frame(Box::new(frame)));
                         }
                     }
-                    Some(FromConnection::Closed(connection)) => peers.remove(connection, now, &mut out),
-                    Some(FromConnection::Stalled(connection)) => {
-                        tracing::warn!(%connection, "tcp peer stalled for {WRITE_TIMEOUT:?}; dropping it");
-                        peers.drop_stalled(connection, now, &mut out);
+                    for connection in read.closed.drain(..) {
+                        self.peers.remove(connection, now, &mut out);
                     }
-                    None => return,
                 }
+                () = super::sleep_until(tick) => {}
             }
-            filled = batch.fill(&mut queue, std::future::pending()) => {
-                if !filled {
-                    return;
-                }
-                let mut sent = false;
-                let (mut stalled, mut failed) = (Vec::new(), Vec::new());
-                for (connection, served) in peers.served() {
-                    match served.send(batch.bytes(), connection) {
-                        Sent::Taken => sent = true,
-                        Sent::QueueFull => stalled.push(connection),
-                        Sent::Gone => {}
-                        Sent::Failed => failed.push(connection),
-                    }
-                }
+            // Everything the connections had sent is handled: silence is judged from here.
+            if drained {
                 let now = Instant::now();
-                for connection in stalled {
-                    tracing::warn!(%connection, "tcp peer's send queue is full; dropping it");
-                    peers.drop_stalled(connection, now, &mut out);
-                }
-                for connection in failed {
-                    peers.remove(connection, now, &mut out);
-                }
-                batch.count(&plumbing.stats, sent);
+                self.peers.caught_up(now);
+                self.peers.tick(now, &mut out);
             }
-            () = super::sleep_until(tick) => {}
-        }
-        // Everything the connections handed over is handled: silence is judged from here.
-        if from_connections.is_empty() {
-            let now = Instant::now();
-            peers.caught_up(now);
-            peers.tick(now, &mut out);
-        }
-        if !plumbing.report(&mut out).await {
-            return;
+            // The senders write to whom the events about to be reported say is served.
+            self.outbox.0.serve(&mut self.peers);
+            if !self.plumbing.report(&mut out).await {
+                return;
+            }
         }
     }
 }
 
-/// Starts a connection's reader and writer.
+/// What one turn of reads found: the frames of each connection, in order, and the connections that closed.
+struct Reads {
+    frames: Vec<(Connection, Frame)>,
+    closed: Vec<Connection>,
+    parsed: Vec<Frame>,
+    buffer: Vec<u8>,
+}
+
+impl Reads {
+    fn new() -> Reads {
+        Reads {
+            frames: Vec::new(),
+            closed: Vec::new(),
+            parsed: Vec::new(),
+            buffer: vec![0; MAX_WRITE_BYTES],
+        }
+    }
+
+    /// Reads every admitted connection that has bytes, at most [`READS_PER_TURN`] times each; ready once
+    /// any frame or end of stream was read, with whether every connection was read dry.
+    fn poll(
+        &mut self,
+        peers: &mut Peers<Connection, Served>,
+        cx: &mut std::task::Context<'_>,
+    ) -> Poll<bool> {
+        let mut dry = true;
+        for (connection, served) in peers.all() {
+            let mut reads = 0;
+            loop {
+                if reads == READS_PER_TURN {
+                    dry = false;
+                    break;
+                }
+                reads += 1;
+                let mut filled = ReadBuf::new(&mut self.buffer);
+                match Pin::new(&mut served.reader).poll_read(cx, &mut filled) {
+                    Poll::Pending => break,
+                    Poll::Ready(Ok(())) if filled.filled().is_empty() => {
+                        self.closed.push(connection);
+                        break;
+                    }
+                    Poll::Ready(Ok(())) => {
+                        served.parser.push(filled.filled(), &mut self.parsed);
+                        self.frames
+                            .extend(self.parsed.drain(..).map(|frame| (connection, frame)));
+                    }
+                    Poll::Ready(Err(error)) => {
+                        tracing::debug!(%error, %connection, "tcp read error");
+                        self.closed.push(connection);
+                        break;
+                    }
+                }
+            }
+        }
+        if self.frames.is_empty() && self.closed.is_empty() {
+            if !dry {
+                // Bytes that made no frame yet, and more behind them: another turn.
+                cx.waker().wake_by_ref();
+            }
+            Poll::Pending
+        } else {
+            Poll::Ready(dry)
+        }
+    }
+}
+
+/// Starts a connection's writer; the table reads it.
 fn start(
     connection: Connection,
     opened: Opened,
-    to_table: &mpsc::Sender<FromConnection>,
+    to_table: &mpsc::UnboundedSender<FromConnection>,
     stats: &Arc<LinkStats>,
 ) -> Served {
     let stream = opened.stream;
@@ -321,97 +555,66 @@ fn start(
         tracing::debug!(%error, %connection, "tcp send buffer left at the system default");
     }
     let (reader, writer) = stream.into_split();
-    let socket = Arc::new(writer);
-    let (queue, batches) = mpsc::channel(PEER_QUEUE_BATCHES);
-    let queued = Arc::new(AtomicUsize::new(0));
+    let end = WriteEnd {
+        socket: Arc::new(writer),
+        queue: Arc::default(),
+    };
     let writer = Writer {
         connection,
-        socket: socket.clone(),
-        queued: queued.clone(),
+        end: end.clone(),
     };
     Served {
-        socket,
-        queue,
-        queued,
-        reader: tokio::spawn(read(
-            connection,
-            reader,
-            FrameParser::new(stats.clone()),
-            to_table.clone(),
-        )),
-        writer: tokio::spawn(writer.write(batches, to_table.clone())),
+        reader,
+        parser: FrameParser::new(stats.clone()),
+        end,
+        writer: tokio::spawn(writer.write(to_table.clone())),
         _closed: opened.closed,
     }
-}
-
-/// Reads one connection until end of stream or an error, handing its frames to the table.
-async fn read(
-    connection: Connection,
-    mut reader: OwnedReadHalf,
-    mut parser: FrameParser,
-    to_table: mpsc::Sender<FromConnection>,
-) {
-    let mut buffer = vec![0; 4096];
-    loop {
-        match reader.read(&mut buffer).await {
-            Ok(0) => break,
-            Ok(len) => {
-                let mut frames = Vec::new();
-                parser.push(&buffer[..len], &mut frames);
-                if !frames.is_empty()
-                    && to_table
-                        .send(FromConnection::Frames(connection, frames))
-                        .await
-                        .is_err()
-                {
-                    return;
-                }
-            }
-            Err(error) => {
-                tracing::debug!(%error, %connection, "tcp read error");
-                break;
-            }
-        }
-    }
-    let _ = to_table.send(FromConnection::Closed(connection)).await;
 }
 
 /// One connection's writer task: what the socket did not take at once.
 struct Writer {
     connection: Connection,
-    socket: Arc<OwnedWriteHalf>,
-    queued: Arc<AtomicUsize>,
+    end: WriteEnd,
 }
 
 impl Writer {
-    /// Writes the queued batches in order; tells the table when a write fails or stalls.
-    async fn write(
-        self,
-        mut batches: mpsc::Receiver<Arc<[u8]>>,
-        to_table: mpsc::Sender<FromConnection>,
-    ) {
+    /// Writes the queued bytes in order, at most [`MAX_WRITE_BYTES`] at a time; tells the table when a
+    /// write fails or stalls.
+    async fn write(self, to_table: mpsc::UnboundedSender<FromConnection>) {
         let connection = self.connection;
-        while let Some(bytes) = batches.recv().await {
-            let told = match tokio::time::timeout(WRITE_TIMEOUT, self.write_all(&bytes)).await {
-                Ok(Ok(())) => {
-                    self.queued.fetch_sub(1, Ordering::AcqRel);
-                    continue;
-                }
+        let queue = &self.end.queue;
+        let mut chunk = Vec::with_capacity(MAX_WRITE_BYTES);
+        let told = loop {
+            let took = {
+                let mut unwritten = queue.lock();
+                let take = unwritten.bytes.len().min(MAX_WRITE_BYTES);
+                chunk.extend(unwritten.bytes.drain(..take));
+                unwritten.writing = take > 0;
+                unwritten.writing
+            };
+            if !took {
+                queue.arrived.notified().await;
+                continue;
+            }
+            match tokio::time::timeout(WRITE_TIMEOUT, self.write_all(&chunk)).await {
+                Ok(Ok(())) => chunk.clear(),
                 Ok(Err(error)) => {
                     tracing::debug!(%error, %connection, "tcp write error");
-                    FromConnection::Closed(connection)
+                    break FromConnection::Closed(connection);
                 }
-                Err(_) => FromConnection::Stalled(connection),
-            };
-            let _ = to_table.send(told).await;
-            return;
-        }
+                Err(_) => break FromConnection::Stalled(connection, Stall::WriteTimeout),
+            }
+        };
+        queue.lock().ended = true;
+        let _ = to_table.send(told);
     }
 
     async fn write_all(&self, mut bytes: &[u8]) -> io::Result<()> {
+        let socket = &self.end.socket;
         while !bytes.is_empty() {
-            self.socket.writable().await?;
-            match self.socket.try_write(bytes) {
+            socket.writable().await?;
+            match socket.try_write(bytes) {
                 Ok(written) => bytes = &bytes[written..],
                 Err(error) if error.kind() == io::ErrorKind::WouldBlock => {}
                 Err(error) => return Err(error),

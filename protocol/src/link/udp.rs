@@ -15,7 +15,7 @@ use tokio::time::Instant;
 use super::peers::{Peers, Transport};
 use super::{
     Batch, Link, LinkError, LinkEvent, LinkOptions, Outgoing, PeerPolicy, Plumbing,
-    SEND_QUEUE_FRAMES,
+    SEND_QUEUE_FRAMES, SendPath,
 };
 use crate::address::Address;
 use crate::frame::FrameParser;
@@ -83,7 +83,13 @@ pub(super) async fn open(address: &Address, options: &LinkOptions) -> Result<Lin
         plumbing.clone(),
     ));
     tokio::spawn(write(socket, targets, queue, plumbing));
-    Ok(Link::assemble(address, events, queue_tx, stats, local_addr))
+    Ok(Link::assemble(
+        address,
+        events,
+        SendPath::Queue(queue_tx),
+        stats,
+        local_addr,
+    ))
 }
 
 /// Kernel receive buffer asked for, bytes (Linux caps it at `net.core.rmem_max`, 4 MiB on the reference
