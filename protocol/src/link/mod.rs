@@ -3,7 +3,9 @@
 //! [`Link::open`] starts the link's tasks on the current tokio runtime and returns at once (a `tcpout` link
 //! keeps trying to connect in the background, like PX4). Received frames and peer events come out of
 //! [`Link::recv`]; frames go in through a [`LinkSender`], which never blocks: it queues, or on TCP writes
-//! what the socket takes at once. Dropping the [`Link`] stops its tasks and closes its sockets.
+//! what the socket takes at once. A TCP link's peer table lives in the [`Link`] and does its work (admits,
+//! reads, expiries) as the link is received from, in the receiver's own task: its owner keeps receiving, as
+//! every owner of a link does to hear it. Dropping the [`Link`] stops its tasks and closes its sockets.
 //!
 //! - [`peers`]: who a socket link serves — [`PeerPolicy::Many`] (ground stations: every peer, bounded,
 //!   UDP ones expiring) or [`PeerPolicy::Firmware`] (one firmware, taken over only by a sender that speaks
@@ -44,7 +46,8 @@ use crate::stats::LinkStats;
 /// Frames a [`LinkSender`] queues before [`LinkSender::send`] reports [`LinkError::QueueFull`].
 pub const SEND_QUEUE_FRAMES: usize = 1024;
 
-/// Events a link buffers for [`Link::recv`] before its readers wait (TCP and serial) or drop (UDP).
+/// Events a UDP, serial or in-process link buffers for [`Link::recv`] before its sender waits (serial) or
+/// drops (UDP, in-process).
 pub const EVENT_QUEUE_LEN: usize = 4096;
 
 /// How a link is opened.
@@ -177,9 +180,18 @@ pub enum LinkError {
 #[derive(Debug)]
 pub struct Link {
     address: Address,
-    events: mpsc::Receiver<LinkEvent>,
+    events: Events,
     sender: LinkSender,
     local_addr: Option<SocketAddr>,
+}
+
+/// Where a link's events come from.
+#[derive(Debug)]
+pub(crate) enum Events {
+    /// The queue the link's tasks or threads report to (UDP, serial, in-process).
+    Queue(mpsc::Receiver<LinkEvent>),
+    /// The peer table itself, driven by the link's receiving (TCP).
+    Table(Box<tcp::Table>),
 }
 
 /// The sending half of a link: `Clone + Send`, queues frames and never blocks.
@@ -514,7 +526,7 @@ impl Link {
         };
         let make = |events, own_stats: &Arc<LinkStats>, peer: Arc<PairEnd>| Link {
             address: Address::InProcess,
-            events,
+            events: Events::Queue(events),
             sender: LinkSender {
                 address: Address::InProcess.to_string().into(),
                 stats: own_stats.clone(),
@@ -533,7 +545,7 @@ impl Link {
     /// Assembles a link from its parts (used by each transport).
     pub(crate) fn assemble(
         address: &Address,
-        events: mpsc::Receiver<LinkEvent>,
+        events: Events,
         path: SendPath,
         stats: Arc<LinkStats>,
         local_addr: Option<SocketAddr>,
@@ -552,7 +564,7 @@ impl Link {
 
     /// The next frame or peer event; `None` once the link is closed for good.
     pub async fn recv(&mut self) -> Option<LinkEvent> {
-        self.events.recv().await
+        std::future::poll_fn(|cx| self.poll_recv(cx)).await
     }
 
     /// Polls for the next event, for a caller that waits on several links in one future; `Ready(None)` once
@@ -561,13 +573,31 @@ impl Link {
         &mut self,
         cx: &mut std::task::Context<'_>,
     ) -> std::task::Poll<Option<LinkEvent>> {
-        self.events.poll_recv(cx)
+        match &mut self.events {
+            Events::Queue(queue) => queue.poll_recv(cx),
+            Events::Table(table) => table.poll_next(cx),
+        }
     }
 
     /// Waits for the next event, then appends it and up to `limit` − 1 more already queued to `events`;
     /// returns how many (0 once the link is closed for good).
     pub async fn recv_many(&mut self, events: &mut Vec<LinkEvent>, limit: usize) -> usize {
-        self.events.recv_many(events, limit).await
+        std::future::poll_fn(|cx| {
+            let mut taken = 0;
+            while taken < limit {
+                match self.poll_recv(cx) {
+                    std::task::Poll::Ready(Some(event)) => {
+                        events.push(event);
+                        taken += 1;
+                    }
+                    std::task::Poll::Ready(None) => break,
+                    std::task::Poll::Pending if taken == 0 => return std::task::Poll::Pending,
+                    std::task::Poll::Pending => break,
+                }
+            }
+            std::task::Poll::Ready(taken)
+        })
+        .await
     }
 
     /// A sender for this link (clone it freely, move it to other tasks).

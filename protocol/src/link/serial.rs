@@ -18,7 +18,8 @@ use serialport::{ErrorKind, SerialPort};
 use tokio::sync::mpsc;
 
 use super::{
-    Link, LinkError, LinkEvent, LinkOptions, Outgoing, Plumbing, SEND_QUEUE_FRAMES, SendPath,
+    Events, Link, LinkError, LinkEvent, LinkOptions, Outgoing, Plumbing, SEND_QUEUE_FRAMES,
+    SendPath,
 };
 use crate::address::Address;
 use crate::frame::{FrameParser, MAX_FRAME_LEN};
@@ -102,7 +103,7 @@ pub(super) fn open(
         })?;
     Ok(Link::assemble(
         address,
-        events,
+        Events::Queue(events),
         SendPath::Queue(queue_tx),
         stats,
         None,

@@ -4,21 +4,24 @@
 //! `tcpout` connects, retrying every [`RECONNECT_INTERVAL`] until the server answers, and again after it
 //! drops. Nagle is off: lockstep traffic is one small frame each way per step.
 //!
-//! One task per link keeps the peer table: it takes new connections, reads every admitted connection
-//! itself (each with its own frame parser) and reports what it reads. The link's senders write themselves:
-//! `Outbox` gathers a sender's frames into batches, as the table lists whom to serve, and writes each batch
-//! to every served connection in the sender's own task when nothing is queued for it (the lockstep case: one
-//! small write per step, with no task hop, copy or timer). What a socket does not take goes to that
+//! The peer table lives in the [`Link`] and works as the link is received from ([`Link::poll_recv`], in the
+//! caller's task: no task hop between the socket and the caller). It takes new connections, reads every
+//! admitted one itself (each with its own frame parser) and hands over what it reads. The link's senders
+//! write themselves: `Outbox` gathers a sender's frames into batches and writes each batch to every
+//! connection the table serves, in the sender's own task, when nothing is queued for it (the lockstep case:
+//! one small write per step, with no task hop, copy or timer). What a socket does not take goes to that
 //! connection's writer task, which holds at most [`PEER_QUEUE_BYTES`] and writes them in order, at most
 //! [`MAX_WRITE_BYTES`] at a time. A connection whose queue is full, or whose queued write stalls for
-//! [`WRITE_TIMEOUT`], is dropped (reported as refused, then `Disconnected`). So a ground station that stops reading never holds up the others or the loop that sends.
+//! [`WRITE_TIMEOUT`], is dropped (reported as refused, then `Disconnected`). So a ground station that stops
+//! reading never holds up the others or the loop that sends.
 
+use std::collections::VecDeque;
 use std::fmt;
 use std::io;
 use std::net::SocketAddr;
 use std::pin::Pin;
 use std::sync::{Arc, Mutex, PoisonError};
-use std::task::Poll;
+use std::task::{Context, Poll};
 use std::time::Duration;
 
 use tokio::io::{AsyncRead, ReadBuf};
@@ -26,10 +29,10 @@ use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{Notify, mpsc, oneshot};
 use tokio::task::JoinHandle;
-use tokio::time::Instant;
+use tokio::time::{Instant, Sleep};
 
 use super::peers::{Peers, Transport};
-use super::{Batch, Link, LinkError, LinkEvent, LinkOptions, Outgoing, Plumbing, SendPath};
+use super::{Batch, Events, Link, LinkError, LinkEvent, LinkOptions, Outgoing, SendPath};
 use crate::address::Address;
 use crate::frame::{Frame, FrameParser};
 use crate::stats::LinkStats;
@@ -293,8 +296,7 @@ impl Drop for CloseOnDrop {
 
 /// Opens `tcpin` or `tcpout`.
 pub(super) async fn open(address: &Address, options: &LinkOptions) -> Result<Link, LinkError> {
-    let (plumbing, events) = Plumbing::new();
-    let stats = plumbing.stats.clone();
+    let stats = Arc::new(LinkStats::new());
     let (to_table, from_connections) = mpsc::unbounded_channel();
     let outbox = Arc::new(Outbox {
         inner: Mutex::new(OutboxInner {
@@ -325,13 +327,19 @@ pub(super) async fn open(address: &Address, options: &LinkOptions) -> Result<Lin
     let table = Table {
         peers: Peers::new(options.peers, Transport::Stream, stats.clone()),
         outbox: CloseOnDrop(outbox.clone()),
+        stats: stats.clone(),
+        opened,
         to_table,
-        plumbing,
+        from_connections,
+        reads: Reads::new(),
+        tick: None,
+        next_id: 0,
+        out: VecDeque::new(),
+        events: Vec::new(),
     };
-    tokio::spawn(table.keep(opened, from_connections));
     Ok(Link::assemble(
         address,
-        events,
+        Events::Table(Box::new(table)),
         SendPath::Tcp(outbox),
         stats,
         local_addr,
@@ -397,80 +405,127 @@ async fn connect(target: SocketAddr, opened: mpsc::Sender<Opened>) {
 /// Reads a connection takes per turn of the table before the others get theirs.
 const READS_PER_TURN: usize = 8;
 
-/// The peer table's task: its connections, the senders' [`Outbox`], and the link's events.
-struct Table {
+/// The peer table, kept inside the [`Link`] and driven by its [`Link::poll_recv`] in the caller's own task
+/// (no task of its own, no channel between it and the caller): its connections, the senders' [`Outbox`],
+/// and the events not yet taken.
+pub(crate) struct Table {
     peers: Peers<Connection, Served>,
     outbox: CloseOnDrop,
+    stats: Arc<LinkStats>,
+    opened: mpsc::Receiver<Opened>,
     to_table: mpsc::UnboundedSender<FromConnection>,
-    plumbing: Plumbing,
+    from_connections: mpsc::UnboundedReceiver<FromConnection>,
+    reads: Reads,
+    /// When the table next has something to do ([`Peers::next_tick`]); made at the first such instant.
+    tick: Option<Pin<Box<Sleep>>>,
+    next_id: u64,
+    /// What happened and is not yet taken by [`Table::poll_next`].
+    out: VecDeque<LinkEvent>,
+    events: Vec<LinkEvent>,
+}
+
+impl fmt::Debug for Table {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Table").finish_non_exhaustive()
+    }
 }
 
 impl Table {
-    /// Keeps the table: admits connections, reads every admitted one and delivers the frames of the served,
-    /// drops the ones that closed or stopped reading, and does the table's expiries; the link's senders
-    /// write themselves, through the outbox this keeps current.
-    async fn keep(
-        mut self,
-        mut opened: mpsc::Receiver<Opened>,
-        mut from_connections: mpsc::UnboundedReceiver<FromConnection>,
-    ) {
-        let mut next_id = 0;
-        let mut out = Vec::new();
-        let mut read = Reads::new();
-        // Whether the last turn of reads found every connection drained.
-        let mut drained = true;
+    /// The next event: a frame of a served connection, or a connection admitted, held, dropped or closed.
+    /// Admits connections, reads every admitted one, drops the ones that closed or stopped reading, and does
+    /// the table's expiries, as far as it takes to find one; the link's senders write themselves, through
+    /// the outbox this keeps current. `Ready(None)` once connections can no longer come.
+    pub(crate) fn poll_next(&mut self, cx: &mut Context<'_>) -> Poll<Option<LinkEvent>> {
         loop {
-            let tick = self.peers.next_tick();
-            tokio::select! {
-                _ = self.plumbing.events.closed() => return,
-                opened_one = opened.recv() => {
-                    let Some(opened_one) = opened_one else {
-                        return;
-                    };
-                    next_id += 1;
-                    let connection = Connection { id: next_id, peer: opened_one.peer };
-                    let served = start(connection, opened_one, &self.to_table, &self.plumbing.stats);
-                    self.peers.admit(connection, served, Instant::now(), &mut out);
-                }
-                told = from_connections.recv() => {
-                    let now = Instant::now();
-                    match told {
-                        Some(FromConnection::Closed(connection)) => {
-                            self.peers.remove(connection, now, &mut out);
-                        }
-                        Some(FromConnection::Stalled(connection, stall)) => {
-                            tracing::warn!(%connection, "tcp peer stopped reading ({stall}); dropping it");
-                            self.peers.drop_stalled(connection, now, &mut out);
-                        }
-                        None => return,
-                    }
-                }
-                all_read = std::future::poll_fn(|cx| read.poll(&mut self.peers, cx)) => {
-                    drained = all_read;
-                    let now = Instant::now();
-                    for (connection, frame) in read.frames.drain(..) {
-                        if self.peers.frame_on(connection, &frame, now, &mut out) {
-                            out.push(LinkEvent::Frame(Box::new(frame)));
-                        }
-                    }
-                    for connection in read.closed.drain(..) {
-                        self.peers.remove(connection, now, &mut out);
-                    }
-                }
-                () = super::sleep_until(tick) => {}
+            if let Some(event) = self.out.pop_front() {
+                return Poll::Ready(Some(event));
             }
-            // Everything the connections had sent is handled: silence is judged from here.
-            if drained {
-                let now = Instant::now();
-                self.peers.caught_up(now);
-                self.peers.tick(now, &mut out);
-            }
-            // The senders write to whom the events about to be reported say is served.
-            self.outbox.0.serve(&mut self.peers);
-            if !self.plumbing.report(&mut out).await {
-                return;
+            match self.turn(cx) {
+                Poll::Ready(true) => {}
+                Poll::Ready(false) => return Poll::Ready(None),
+                Poll::Pending => return Poll::Pending,
             }
         }
+    }
+
+    /// One turn over everything that may have happened: ready (true) when something did, false once the
+    /// connections' source has ended.
+    fn turn(&mut self, cx: &mut Context<'_>) -> Poll<bool> {
+        let mut happened = false;
+        while let Poll::Ready(opened) = self.opened.poll_recv(cx) {
+            let Some(opened) = opened else {
+                return Poll::Ready(false);
+            };
+            self.next_id += 1;
+            let connection = Connection {
+                id: self.next_id,
+                peer: opened.peer,
+            };
+            let served = start(connection, opened, &self.to_table, &self.stats);
+            self.peers
+                .admit(connection, served, Instant::now(), &mut self.events);
+            happened = true;
+        }
+        while let Poll::Ready(Some(told)) = self.from_connections.poll_recv(cx) {
+            let now = Instant::now();
+            match told {
+                FromConnection::Closed(connection) => {
+                    self.peers.remove(connection, now, &mut self.events);
+                }
+                FromConnection::Stalled(connection, stall) => {
+                    tracing::warn!(%connection, "tcp peer stopped reading ({stall}); dropping it");
+                    self.peers.drop_stalled(connection, now, &mut self.events);
+                }
+            }
+            happened = true;
+        }
+        if self.reads.poll(&mut self.peers, cx).is_ready() {
+            let now = Instant::now();
+            for (connection, frame) in self.reads.frames.drain(..) {
+                if self
+                    .peers
+                    .frame_on(connection, &frame, now, &mut self.events)
+                {
+                    self.events.push(LinkEvent::Frame(Box::new(frame)));
+                }
+            }
+            for connection in self.reads.closed.drain(..) {
+                self.peers.remove(connection, now, &mut self.events);
+            }
+            happened = true;
+        }
+        // A tick that is due counts once the reads are dry (it is done then, and moves on).
+        happened |= self.tick_due(cx) && self.reads.dry;
+        if !happened {
+            return Poll::Pending;
+        }
+        // Everything the connections had sent is handled: silence is judged from here.
+        if self.reads.dry {
+            let now = Instant::now();
+            self.peers.caught_up(now);
+            self.peers.tick(now, &mut self.events);
+        }
+        // The senders write to whom the events about to be taken say is served.
+        self.outbox.0.serve(&mut self.peers);
+        self.out.extend(self.events.drain(..));
+        Poll::Ready(true)
+    }
+
+    /// Whether the table's next instant ([`Peers::next_tick`]) has come; otherwise its timer waits for it.
+    fn tick_due(&mut self, cx: &mut Context<'_>) -> bool {
+        let Some(at) = self.peers.next_tick() else {
+            return false;
+        };
+        let timer = match &mut self.tick {
+            Some(timer) => {
+                if timer.deadline() != at {
+                    timer.as_mut().reset(at);
+                }
+                timer
+            }
+            None => self.tick.insert(Box::pin(tokio::time::sleep_until(at))),
+        };
+        timer.as_mut().poll(cx).is_ready()
     }
 }
 
@@ -480,6 +535,8 @@ struct Reads {
     closed: Vec<Connection>,
     parsed: Vec<Frame>,
     buffer: Vec<u8>,
+    /// Whether the last turn read every connection dry (true before the first).
+    dry: bool,
 }
 
 impl Reads {
@@ -489,16 +546,13 @@ impl Reads {
             closed: Vec::new(),
             parsed: Vec::new(),
             buffer: vec![0; MAX_WRITE_BYTES],
+            dry: true,
         }
     }
 
-    /// Reads every admitted connection that has bytes, at most [`READS_PER_TURN`] times each; ready once
-    /// any frame or end of stream was read, with whether every connection was read dry.
-    fn poll(
-        &mut self,
-        peers: &mut Peers<Connection, Served>,
-        cx: &mut std::task::Context<'_>,
-    ) -> Poll<bool> {
+    /// Reads every admitted connection that has bytes, at most [`READS_PER_TURN`] times each, and notes
+    /// whether every one was read dry; ready once any frame or end of stream was read.
+    fn poll(&mut self, peers: &mut Peers<Connection, Served>, cx: &mut Context<'_>) -> Poll<()> {
         let mut dry = true;
         for (connection, served) in peers.all() {
             let mut reads = 0;
@@ -528,6 +582,7 @@ impl Reads {
                 }
             }
         }
+        self.dry = dry;
         if self.frames.is_empty() && self.closed.is_empty() {
             if !dry {
                 // Bytes that made no frame yet, and more behind them: another turn.
@@ -535,7 +590,7 @@ impl Reads {
             }
             Poll::Pending
         } else {
-            Poll::Ready(dry)
+            Poll::Ready(())
         }
     }
 }

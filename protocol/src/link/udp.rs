@@ -14,7 +14,7 @@ use tokio::time::Instant;
 
 use super::peers::{Peers, Transport};
 use super::{
-    Batch, Link, LinkError, LinkEvent, LinkOptions, Outgoing, PeerPolicy, Plumbing,
+    Batch, Events, Link, LinkError, LinkEvent, LinkOptions, Outgoing, PeerPolicy, Plumbing,
     SEND_QUEUE_FRAMES, SendPath,
 };
 use crate::address::Address;
@@ -85,7 +85,7 @@ pub(super) async fn open(address: &Address, options: &LinkOptions) -> Result<Lin
     tokio::spawn(write(socket, targets, queue, plumbing));
     Ok(Link::assemble(
         address,
-        events,
+        Events::Queue(events),
         SendPath::Queue(queue_tx),
         stats,
         local_addr,
