@@ -43,7 +43,8 @@ use crate::address::Address;
 use crate::frame::Frame;
 use crate::stats::LinkStats;
 
-/// Frames a [`LinkSender`] queues before [`LinkSender::send`] reports [`LinkError::QueueFull`].
+/// Frames a [`LinkSender`] of a UDP or serial link queues before [`LinkSender::send`] reports
+/// [`LinkError::QueueFull`] (a TCP sender writes itself; a connection whose own queue is full is dropped).
 pub const SEND_QUEUE_FRAMES: usize = 1024;
 
 /// Events a UDP, serial or in-process link buffers for [`Link::recv`] before its sender waits (serial) or
@@ -194,7 +195,7 @@ pub(crate) enum Events {
     Table(Box<tcp::Table>),
 }
 
-/// The sending half of a link: `Clone + Send`, queues frames and never blocks.
+/// The sending half of a link: `Clone + Send`, queues (or on TCP writes) frames and never blocks.
 #[derive(Debug, Clone)]
 pub struct LinkSender {
     address: Arc<str>,
@@ -253,8 +254,9 @@ pub(crate) struct Outgoing {
 }
 
 impl LinkSender {
-    /// Queues a frame's raw bytes for sending. Counted in `frames_out` once written; when the queue is full
-    /// the frame is dropped, counted in `frames_unsent` and [`LinkError::QueueFull`] returned.
+    /// Queues a frame's raw bytes for sending (on TCP, writes them to every served connection that takes
+    /// them). Counted in `frames_out` once written; when the queue is full the frame is dropped, counted in
+    /// `frames_unsent` and [`LinkError::QueueFull`] returned.
     pub fn send(&self, frame: &Frame) -> Result<(), LinkError> {
         self.queue(frame, false)
     }

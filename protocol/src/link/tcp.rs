@@ -1,8 +1,8 @@
-//! TCP links. `tcpin` listens and admits the connections its [`PeerPolicy`](super::PeerPolicy) allows ([`super::peers`]:
-//! ground stations as they connect, up to a bound; on the firmware link, one connection that speaks like a
-//! firmware, others held), accepting new ones whenever they come (PX4 SITL reconnects after a restart);
-//! `tcpout` connects, retrying every [`RECONNECT_INTERVAL`] until the server answers, and again after it
-//! drops. Nagle is off: lockstep traffic is one small frame each way per step.
+//! TCP links. `tcpin` listens and admits the connections its [`PeerPolicy`](super::PeerPolicy) allows
+//! ([`super::peers`]: ground stations as they connect, up to a bound; on the firmware link, one connection
+//! that speaks like a firmware, others held), accepting new ones whenever they come (PX4 SITL reconnects
+//! after a restart); `tcpout` connects, retrying every [`RECONNECT_INTERVAL`] until the server answers, and
+//! again after it drops. Nagle is off: lockstep traffic is one small frame each way per step.
 //!
 //! The peer table lives in the [`Link`] and works as the link is received from ([`Link::poll_recv`], in the
 //! caller's task: no task hop between the socket and the caller). It takes new connections, reads every
