@@ -208,11 +208,21 @@ async fn fly_px4_on_the_simulators_defaults(build: Px4Build) {
         ));
     }
     println!("truth over the last 20 s: {seen}");
-    // PX4 takes the rangefinder and the camera's sightings.
-    for topic in ["distance_sensor", "irlock_report"] {
-        if let Err(e) = topic_updates(&px4, topic) {
-            fail(&e);
-        }
+    // PX4 takes the rangefinder, which always sees the ground, and the camera's sightings, which it gets
+    // while the mark is in the camera's field of view (±22.5° across): PX4 drifts with the GPS's wander, by
+    // up to half a metre at 1.5 m up, and can leave the mark at the image's edge. So the rangefinder must
+    // be updating at the end, and the last sighting must have come after the take-off.
+    if let Err(e) = topic_updates(&px4, "distance_sensor") {
+        fail(&e);
+    }
+    let sighting = px4
+        .command("listener", ["irlock_report"])
+        .unwrap_or_else(|e| panic!("px4-listener irlock_report: {e:#}"));
+    let takeoff_us = number(&result, "/takeoff_at_s") * 1e6;
+    if !listener_timestamp(&sighting).is_some_and(|t| t as f64 > takeoff_us) {
+        fail(&format!(
+            "no camera sighting (irlock_report) since the take-off at {takeoff_us} µs:\n{sighting}"
+        ));
     }
     // PX4's own log: nothing from the modules that judge the contract but its documented start-up lines.
     let log = px4.log();
