@@ -32,8 +32,6 @@ use crate::session::{ParamValue, Session};
 const STARTUP_TIMEOUT: Duration = Duration::from_secs(15);
 /// The same for PX4, which boots only once the simulator answers and takes seconds more at real time.
 pub(crate) const PX4_STARTUP_TIMEOUT: Duration = Duration::from_secs(90);
-/// The simulator's port for PX4 instance 0; an instance's port is this plus the instance.
-const PX4_SIMULATOR_PORT: u16 = 4560;
 /// PX4's speed factor when the bench runs it at `--speed max`: its wall-clock timeouts are scaled by it, and
 /// it keeps up with about this much on two cores (BENCHMARKS.md).
 pub(crate) const PX4_MAX_SPEED_FACTOR: f64 = 20.0;
@@ -246,16 +244,13 @@ impl UnderTest {
         let instance = match self {
             UnderTest::Px4(_, ports) => ports.instance,
             UnderTest::External(address @ Address::TcpIn { .. }) => {
-                let port = address.port().unwrap_or(PX4_SIMULATOR_PORT);
-                port.checked_sub(PX4_SIMULATOR_PORT)
-                    .filter(|i| *i <= px4::MAX_INSTANCE)
-                    .with_context(|| {
-                        format!(
-                            "{address} is not the simulator port of a PX4 instance (4560 + 0..={}): give \
-                             the autopilot's MAVLink link with --autopilot udpin:127.0.0.1:PORT",
-                            px4::MAX_INSTANCE
-                        )
-                    })?
+                px4_instance_of(address).with_context(|| {
+                    format!(
+                        "{address} is not the simulator port of a PX4 instance (4560 + 0..={}): give the \
+                         autopilot's MAVLink link with --autopilot udpin:127.0.0.1:PORT",
+                        px4::MAX_INSTANCE
+                    )
+                })?
             }
             UnderTest::Reference(_) | UnderTest::External(_) => return Ok(None),
         };
@@ -278,6 +273,12 @@ impl UnderTest {
             }
         }
     }
+}
+
+/// The PX4 SITL instance whose simulator port `address` is (PX4 connects to TCP 4560 + its instance).
+fn px4_instance_of(address: &Address) -> Option<u16> {
+    let port = address.port()?;
+    (0..=px4::MAX_INSTANCE).find(|&instance| px4::Ports { instance }.simulator() == port)
 }
 
 /// PX4's speed factor for the bench's `--speed`.
@@ -407,16 +408,25 @@ pub async fn run_bench(options: BenchOptions) -> anyhow::Result<Summary> {
             bail!("{reason}");
         }
         let hint = match &under_test {
-            UnderTest::External(address @ Address::TcpIn { .. }) => format!(
-                "hil-server waits for PX4 on {address}: start PX4 SITL beside the bench with the same speed \
-                 factor (`PX4_SIM_SPEED_FACTOR={} run-px4 -i {}`), with a none_* airframe (a PX4 running a \
-                 simulator of its own never connects), or let the bench start it (--px4 BIN or {})",
-                px4_speed_factor(&options.speed).unwrap_or(1.0),
-                firmware_link
-                    .port()
-                    .map_or(0, |p| p.saturating_sub(PX4_SIMULATOR_PORT)),
-                px4::PX4_SITL_BIN_ENV
-            ),
+            UnderTest::External(address @ Address::TcpIn { .. }) => {
+                let factor = px4_speed_factor(&options.speed).unwrap_or(1.0);
+                let start = match px4_instance_of(address) {
+                    Some(instance) => {
+                        format!("`PX4_SIM_SPEED_FACTOR={factor} run-px4 -i {instance}`")
+                    }
+                    None => format!(
+                        "PX4_SIM_SPEED_FACTOR={factor}; PX4 SITL connects to TCP 4560 + its instance \
+                         0..={}, which {address} is not",
+                        px4::MAX_INSTANCE
+                    ),
+                };
+                format!(
+                    "hil-server waits for PX4 on {address}: start PX4 SITL beside the bench with the same \
+                     speed factor ({start}), with a none_* airframe (a PX4 running a simulator of its own \
+                     never connects), or let the bench start it (--px4 BIN or {})",
+                    px4::PX4_SITL_BIN_ENV
+                )
+            }
             _ => "the bench's simulator and firmware did not come up".to_string(),
         };
         return Err(e.context(hint));
@@ -557,5 +567,15 @@ mod tests {
         std::fs::write(&path, b"not an mcap file").unwrap();
         let r = read_recording(&path, dir.path());
         assert!(r.messages.is_none() && r.error.is_some());
+    }
+
+    #[test]
+    fn a_px4_instance_is_read_from_its_simulator_port_only() {
+        let instance = |address: &str| px4_instance_of(&address.parse().unwrap());
+        assert_eq!(instance("tcpin:127.0.0.1:4560"), Some(0));
+        assert_eq!(instance("tcpin:127.0.0.1:4569"), Some(px4::MAX_INSTANCE));
+        assert_eq!(instance("tcpin:127.0.0.1:4570"), None);
+        assert_eq!(instance("tcpin:127.0.0.1:4559"), None);
+        assert_eq!(instance("tcpin:127.0.0.1:40123"), None);
     }
 }

@@ -381,6 +381,35 @@ fn a_px4_started_at_another_speed_factor_than_the_bench_is_refused_naming_both()
 }
 
 #[test]
+fn a_bench_waiting_for_a_px4_never_started_names_the_ports_and_the_command_to_start_it() {
+    // No PX4 is needed: none is started. The flight lock keeps the instance's ports this test's alone.
+    let _flight = one_flight_at_a_time();
+    let dir = tempfile::tempdir().expect("a scratch directory");
+    let ports = px4::free_instance();
+    let args = beside(ports, SPEED_FACTOR);
+    let BenchRun { code, process, .. } = bench(
+        &dir.path().join("report"),
+        &args.each_ref().map(String::as_str),
+    );
+    assert_ne!(code, 0, "{}", process.logs());
+    let stderr = process.stderr();
+    let named = [
+        format!("tcpin:127.0.0.1:{}", ports.simulator()),
+        format!("udpin:127.0.0.1:{}", ports.api()),
+        format!("PX4_SIM_SPEED_FACTOR=20 run-px4 -i {}", ports.instance),
+        "none_*".to_string(),
+    ];
+    for needle in &named {
+        assert!(
+            stderr.contains(needle.as_str()),
+            "the error names `{needle}`:\n{}",
+            process.logs()
+        );
+    }
+    println!("{}", stderr.trim());
+}
+
+#[test]
 fn a_px4_with_two_motor_outputs_swapped_fails_the_attitude_check() {
     let Some((build, _flight, dir)) = px4_test() else {
         return;
