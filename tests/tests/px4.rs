@@ -59,15 +59,17 @@ fn listener_timestamp(output: &str) -> Option<u64> {
         .and_then(|n| n.parse().ok())
 }
 
+/// What `px4-listener topic` prints.
+fn listen(px4: &Px4Instance, topic: &str) -> String {
+    px4.command("listener", [topic])
+        .unwrap_or_else(|e| panic!("px4-listener {topic}: {e:#}"))
+}
+
 /// Whether `topic` is published and updating: two listens a little apart show different timestamps.
 fn topic_updates(px4: &Px4Instance, topic: &str) -> Result<(), String> {
-    let listen = || {
-        px4.command("listener", [topic])
-            .unwrap_or_else(|e| panic!("px4-listener {topic}: {e:#}"))
-    };
-    let first = listen();
+    let first = listen(px4, topic);
     std::thread::sleep(Duration::from_millis(300));
-    let second = listen();
+    let second = listen(px4, topic);
     match (listener_timestamp(&first), listener_timestamp(&second)) {
         (Some(a), Some(b)) if a != b => Ok(()),
         _ => Err(format!("{topic} not updating:\n{first}\n{second}")),
@@ -215,9 +217,7 @@ async fn fly_px4_on_the_simulators_defaults(build: Px4Build) {
     if let Err(e) = topic_updates(&px4, "distance_sensor") {
         fail(&e);
     }
-    let sighting = px4
-        .command("listener", ["irlock_report"])
-        .unwrap_or_else(|e| panic!("px4-listener irlock_report: {e:#}"));
+    let sighting = listen(&px4, "irlock_report");
     let takeoff_us = number(&result, "/takeoff_at_s") * 1e6;
     if !listener_timestamp(&sighting).is_some_and(|t| t as f64 > takeoff_us) {
         fail(&format!(
@@ -279,14 +279,14 @@ fn bench_px4(bin: &Path, out: &Path, args: &[&str]) -> (i32, Value) {
     bench_summary(out, &[&["--px4", bin, "--speed", "max"], args].concat())
 }
 
-/// The bench's `--firmware` and `--speed` for a PX4 SITL started beside it, as the README says.
-fn beside(ports: Ports, speed: f64) -> [String; 4] {
-    [
-        "--firmware".to_string(),
-        format!("tcpin:127.0.0.1:{}", ports.simulator()),
-        "--speed".to_string(),
-        speed.to_string(),
-    ]
+/// Runs `hil-gcs bench` into `out` for a PX4 SITL started beside it on `ports` (or not started), at
+/// `speed`, as the README says: `--firmware tcpin:127.0.0.1:4560+i --speed X`.
+fn bench_beside(out: &Path, ports: Ports, speed: f64) -> BenchRun {
+    let firmware = format!("tcpin:127.0.0.1:{}", ports.simulator());
+    bench(
+        out,
+        &["--firmware", &firmware, "--speed", &speed.to_string()],
+    )
 }
 
 /// What the PX4 test running on this thread (libtest names it after the test) starts from: the PX4 build
@@ -314,8 +314,7 @@ fn the_bench_flies_a_px4_started_beside_it_and_every_check_passes() {
     // The README's way: PX4 started beside the bench at the bench's speed, the bench reaching its API link.
     let ports = px4::free_instance();
     let px4 = px4::start(&build, ports, dir.path(), SPEED_FACTOR);
-    let args = beside(ports, SPEED_FACTOR);
-    let (_, summary) = bench_summary(&out, &args.each_ref().map(String::as_str));
+    let summary = bench_beside(&out, ports, SPEED_FACTOR).summary().clone();
     drop(px4);
     for name in ["attitude", "altitude", "position"] {
         let check = check(&summary, name);
@@ -365,11 +364,7 @@ fn a_px4_started_at_another_speed_factor_than_the_bench_is_refused_naming_both()
     };
     let ports = px4::free_instance();
     let px4 = px4::start(&build, ports, dir.path(), SPEED_FACTOR);
-    let args = beside(ports, 5.0);
-    let BenchRun { code, process, .. } = bench(
-        &dir.path().join("report"),
-        &args.each_ref().map(String::as_str),
-    );
+    let BenchRun { code, process, .. } = bench_beside(&dir.path().join("report"), ports, 5.0);
     drop(px4);
     assert_ne!(code, 0, "{}", process.logs());
     let stderr = process.stderr();
@@ -386,11 +381,8 @@ fn a_bench_waiting_for_a_px4_never_started_names_the_ports_and_the_command_to_st
     let _flight = one_flight_at_a_time();
     let dir = tempfile::tempdir().expect("a scratch directory");
     let ports = px4::free_instance();
-    let args = beside(ports, SPEED_FACTOR);
-    let BenchRun { code, process, .. } = bench(
-        &dir.path().join("report"),
-        &args.each_ref().map(String::as_str),
-    );
+    let BenchRun { code, process, .. } =
+        bench_beside(&dir.path().join("report"), ports, SPEED_FACTOR);
     assert_ne!(code, 0, "{}", process.logs());
     let stderr = process.stderr();
     let named = [

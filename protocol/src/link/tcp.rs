@@ -421,6 +421,8 @@ pub(crate) struct Table {
     next_id: u64,
     /// What happened and is not yet taken by [`Table::poll_next`].
     out: VecDeque<LinkEvent>,
+    /// What the current turn's peer-table calls report; moved to `out` once the outbox serves whom they
+    /// say is served.
     events: Vec<LinkEvent>,
 }
 
